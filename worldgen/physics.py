@@ -21,15 +21,15 @@ COLLISION_SHAPES = ("convex_hull", "mesh", "box", "sphere")
 
 
 def _import_pybullet():
-    """Import pybullet with its C-level "build time" banner kept off stdout (pipes, --quiet)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
+    """Import pybullet with its C-level "build time" banner kept off stderr (clean --quiet runs)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
     try:
         with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
             import pybullet
     finally:
-        os.dup2(saved, 1)
+        os.dup2(saved, 2)
         os.close(saved)
     return pybullet
 

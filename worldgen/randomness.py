@@ -81,12 +81,9 @@ class IntRange:
         return {"int": [self.low, self.high]}
 
 
-Dist = Uniform | Normal | Choice | IntRange
-
-
 def draw(value, rng: np.random.Generator):
     """A concrete value: a distribution is sampled, a number (or list of them) is returned as is."""
-    if isinstance(value, (Uniform, Normal, Choice, IntRange)):
+    if isinstance(value, DISTRIBUTIONS):
         return value.sample(rng)
     if isinstance(value, (list, tuple)):
         return [draw(v, rng) for v in value]
@@ -154,6 +151,9 @@ class Clipped:
         return self.dist.dump()
 
 
+DISTRIBUTIONS = (Uniform, Normal, Choice, IntRange, Clipped)
+
+
 def _validator(integer: bool, ge: float | None, gt: float | None, le: float | None):
     low = ge if ge is not None else gt
     high = le if le is not None else math.inf
@@ -167,7 +167,7 @@ def _validator(integer: bool, ge: float | None, gt: float | None, le: float | No
             raise ValueError(f"must be <= {le}, got {x}")
 
     def validate(value: Any):
-        if isinstance(value, (Uniform, Normal, Choice, IntRange, Clipped)):
+        if isinstance(value, DISTRIBUTIONS):
             return value
         parsed = _parse(value, integer)
         if isinstance(parsed, Normal):
@@ -189,7 +189,7 @@ def _validator(integer: bool, ge: float | None, gt: float | None, le: float | No
 
 
 def _serialise(value):
-    if isinstance(value, (Uniform, Normal, Choice, IntRange, Clipped)):
+    if isinstance(value, DISTRIBUTIONS):
         return value.dump()
     return value
 

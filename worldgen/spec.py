@@ -230,7 +230,7 @@ class Spec(Strict):
         phys = self.generator.pile.physics
         for what, seconds in (("1/fps", 1 / self.dataset.fps), ("warmup", phys.warmup)):
             steps = seconds / phys.timestep
-            if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+            if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
                 raise ValueError(f"generator.pile.physics.timestep: {phys.timestep} s does not divide "
                                  f"{what} = {seconds} s into whole steps")
         names = [o.name for o in self.objects]
@@ -334,7 +334,9 @@ def read_toml(path: Path) -> dict:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise SpecError(f"{path}:{e.lineno}:{e.colno}: invalid TOML: {e.msg}") from None
+        m = re.search(r"^(.*) \(at line (\d+), column (\d+)\)$", str(e))
+        where, msg = (f"{m.group(2)}:{m.group(3)}", m.group(1)) if m else ("", str(e))
+        raise SpecError(f"{path}:{where}: invalid TOML: {msg}") from None
 
 
 def _absolutise(data: dict, base: Path) -> None:

@@ -1,0 +1,156 @@
+"""The Dask pool: embedded cluster, an external scheduler, batch scripts, retries, kill and resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from worldgen import writer
+from worldgen.format import SHARDS_DIR
+from worldgen.jobs import render_dataset
+from worldgen.spec import load_spec
+
+from conftest import tree_bytes
+
+PY = sys.executable
+
+
+def worldgen_cmd(*args):
+    return [PY, "-m", "worldgen.cli.main", *map(str, args)]
+
+
+def reference(spec, out):
+    writer.prepare(out, writer.dataset_metadata(spec))
+    for s in range(len(writer.shard_scenes(spec))):
+        writer.write_shard(spec, s, out)
+    return tree_bytes(out)
+
+
+def test_local_cluster_matches_in_process(tiny_spec_path, tmp_path):
+    spec = load_spec(tiny_spec_path)
+    report = render_dataset(spec, tmp_path / "pool", workers=2, progress=False)
+    assert report.rendered == [0, 1, 2] and not report.failed
+    assert tree_bytes(tmp_path / "pool") == reference(spec, tmp_path / "ref")
+    again = render_dataset(spec, tmp_path / "pool", workers=2, progress=False)
+    assert again.skipped == [0, 1, 2] and again.rendered == []
+
+
+def test_failed_scene_is_retried_then_reported(tiny_spec_path, tmp_path, monkeypatch):
+    from distributed import Client, LocalCluster
+
+    spec = load_spec(tiny_spec_path)
+    attempts = []
+    real = writer.generate_scene
+
+    def flaky(spec, index):
+        if index == 1:
+            attempts.append(index)
+            raise ValueError("scene 1 is cursed")
+        return real(spec, index)
+
+    monkeypatch.setattr(writer, "generate_scene", flaky)
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as lc, \
+            Client(lc) as client:
+        report = render_dataset(spec, tmp_path, retries=2, progress=False, client=client)
+    assert report.rendered == [0, 2]
+    assert [f.shard for f in report.failed] == [1] and report.failed[0].scenes == [1]
+    assert "ValueError: scene 1 is cursed" in report.failed[0].error
+    assert "in flaky" in report.failed[0].traceback
+    assert len(attempts) == 3  # first try + 2 retries
+    assert writer.pending_shards(tmp_path, spec) == [1]
+
+
+def test_cli_exit_status_on_failure(tmp_path):
+    """A shard that fails at render time (an asset list edited after validation) exits 1 and names its scenes."""
+    (tmp_path / "a.txt").write_text("# empty\n")
+    (tmp_path / "s.toml").write_text((Path(__file__).parent.parent / "scenespecs" / "pile.toml").read_text())
+    r = subprocess.run(worldgen_cmd("render", tmp_path / "s.toml", "--out", tmp_path / "o", "--quiet", "--retries", "0",
+                                    "--set", "generator.pile.assets=['list:a.txt']"),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1
+    assert "a.txt" in r.stderr
+
+
+@pytest.mark.slow
+def test_kill_and_resume_is_identical(tiny_spec_path, tmp_path):
+    spec_args = ["--set", "dataset.scenes=6", "--set", "camera.resolution=[96,72]"]
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(worldgen_cmd("render", tiny_spec_path, "--out", out, "--workers", "1", "--quiet",
+                                         *spec_args), start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / SHARDS_DIR).glob("0*"))) < 2:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = len(list((out / SHARDS_DIR).glob("0*")))
+    assert 2 <= done < 6, f"kill came too late ({done} shards)"
+    r = subprocess.run(worldgen_cmd("render", tiny_spec_path, "--out", out, "--workers", "2", *spec_args),
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"{6 - done} shards rendered, {done} already finished" in r.stdout
+    spec = load_spec(tiny_spec_path, [a for a in spec_args if a != "--set"])
+    assert tree_bytes(out) == reference(spec, tmp_path / "ref")
+
+
+@pytest.mark.slow
+def test_external_scheduler_and_two_workers(tiny_spec_path, tmp_path):
+    sched_file = tmp_path / "scheduler.json"
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
+    procs = [subprocess.Popen([PY, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(sched_file)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)]
+    try:
+        deadline = time.time() + 60
+        while not sched_file.exists() and time.time() < deadline:
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for name in ("w1", "w2"):
+            procs.append(subprocess.Popen([PY, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                                           "--name", name, "--no-dashboard", "--host", "127.0.0.1"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+        from distributed import Client
+
+        with Client(address, timeout="30s") as c:
+            c.wait_for_workers(2, timeout=60)
+            r = subprocess.run(worldgen_cmd("render", tiny_spec_path, "--out", tmp_path / "ext", "--scheduler",
+                                            address, "--quiet"), capture_output=True, text=True, timeout=300)
+            assert r.returncode == 0, r.stderr
+            executed = c.run(lambda dask_worker: dask_worker.state.executed_count)
+            assert len(executed) == 2 and all(n >= 1 for n in executed.values()), executed
+    finally:
+        for p in procs[::-1]:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)
+    spec = load_spec(tiny_spec_path)
+    assert tree_bytes(tmp_path / "ext") == reference(spec, tmp_path / "ref")
+
+
+def test_print_job_script_slurm(tiny_spec_path):
+    env = dict(os.environ, DASK_JOBQUEUE__SLURM__CORES="4", DASK_JOBQUEUE__SLURM__MEMORY="16GB",
+               DASK_JOBQUEUE__SLURM__QUEUE="gpu", DASK_JOBQUEUE__SLURM__WALLTIME="02:00:00")
+    r = subprocess.run(worldgen_cmd("render", tiny_spec_path, "--out", "unused", "--cluster", "slurm",
+                                    "--print-job-script"), capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "#SBATCH -p gpu" in r.stdout and "#SBATCH -t 02:00:00" in r.stdout
+    assert "#SBATCH --cpus-per-task=4" in r.stdout and "#SBATCH --mem=15G" in r.stdout
+    assert f"{PY} -m distributed.cli.dask_worker" in r.stdout and "--nthreads 1" in r.stdout
+    assert not Path("unused").exists()
+
+
+def test_job_script_needs_configuration(tiny_spec_path, tmp_path):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("DASK_JOBQUEUE")}
+    env["DASK_CONFIG"] = str(tmp_path)  # no jobqueue.yaml here
+    r = subprocess.run(worldgen_cmd("render", tiny_spec_path, "--out", tmp_path / "o", "--cluster", "pbs",
+                                    "--print-job-script"), capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 1
+    assert r.stderr.strip().splitlines() == [r.stderr.strip()]
+    assert "set jobqueue.pbs.cores and jobqueue.pbs.memory" in r.stderr

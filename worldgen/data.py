@@ -1,0 +1,181 @@
+"""PyTorch access to WorldGen shards: random access and shard-shuffled streaming.
+
+Both datasets read only the shard format (docs/FORMAT.md). Each file is hashed against its
+shard manifest the first time a process reads it (the bytes are in memory anyway, so the
+check costs one sha256 per file per process); a corrupt or missing file raises
+:class:`~worldgen.format.FormatError` naming it.
+
+Samples are dicts of tensors: images channel-first (``rgb`` 3xHxW float32, ``depth`` 1xHxW,
+``normals`` 3xHxW, ``flow_fw``/``flow_bw`` 2xHxW, ids 1xHxW int64, masks 1xHxW bool) plus the
+per-frame metadata (``K``, ``camera_to_world``, ``world_to_camera``, ``scene``, ``frame``,
+``timestamp``; the variable-length ``object_ids``/``object_classes``/``object_poses`` when asked
+for with ``metadata=``, which then needs a custom collate). With ``pairs=True`` a sample is ``{"frame0": ..., "frame1": ..., "T_1_0": ...}``,
+two frames ``offset`` apart of one scene and camera, where ``T_1_0`` maps points from the first
+frame's camera coordinates into the second's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset, IterableDataset, get_worker_info
+
+from .format import (MODALITIES, SHARDS_DIR, FormatError, decode_exr, load_dataset_json, load_manifest, read_exr,
+                     read_npz, sha256_bytes)
+
+# Fixed-size metadata, batched by the default collate; per-object arrays (variable length) on request.
+DEFAULT_METADATA = ("scene", "frame", "timestamp", "K", "camera_to_world", "world_to_camera")
+OBJECT_METADATA = ("object_ids", "object_classes", "object_poses")
+
+
+@dataclass(frozen=True)
+class SampleRef:
+    shard: str
+    scene: int
+    camera: str
+    frame: int
+    files: tuple[str, ...]
+
+
+class ShardReader:
+    """Reads samples of one dataset folder, verifying each file once per process."""
+
+    def __init__(self, root: str | Path, modalities: list[str] | tuple[str, ...] | None = None, verify: bool = True,
+                 metadata: tuple[str, ...] = DEFAULT_METADATA):
+        self.root = Path(root)
+        bad = sorted(set(metadata) - set(DEFAULT_METADATA) - set(OBJECT_METADATA))
+        if bad:
+            raise ValueError(f"unknown metadata keys {bad}")
+        self.metadata = tuple(metadata)
+        self.meta = load_dataset_json(self.root)
+        available = [m["name"] for m in self.meta["modalities"]]
+        self.modalities = list(available if modalities is None else modalities)
+        unknown = [m for m in self.modalities if m not in available]
+        if unknown:
+            raise ValueError(f"{self.root}: modalities {unknown} not in this dataset (it has {available})")
+        self.verify = verify
+        self.shards: dict[str, list[SampleRef]] = {}
+        self._files: dict[str, dict] = {}
+        for entry in self.meta["shards"]:
+            manifest = load_manifest(self.root / SHARDS_DIR / entry["id"])
+            if manifest is None:
+                continue  # unfinished: does not exist for readers
+            self._files[entry["id"]] = manifest["files"]
+            self.shards[entry["id"]] = [SampleRef(entry["id"], s["scene"], s["camera"], s["frame"], tuple(s["files"]))
+                                        for s in manifest["samples"]]
+        if not self.shards:
+            raise FormatError(f"{self.root}: no finished shards")
+        self._verified: set[str] = set()
+
+    def _read(self, shard: str, name: str) -> bytes:
+        path = self.root / SHARDS_DIR / shard / name
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            raise FormatError(f"{path}: missing (listed in the shard manifest)") from None
+        key = f"{shard}/{name}"
+        if self.verify and key not in self._verified:
+            entry = self._files[shard].get(name)
+            if entry is None or sha256_bytes(data) != entry["sha256"]:
+                raise FormatError(f"{path}: checksum mismatch, the shard is corrupt (worldgen inspect --verify)")
+            self._verified.add(key)
+        return data
+
+    def read(self, ref: SampleRef) -> dict[str, torch.Tensor]:
+        stem = f"{ref.scene:06d}-{ref.camera}-{ref.frame:04d}"
+        npz = read_npz(self._read(ref.shard, f"{stem}.npz"))
+        out: dict[str, torch.Tensor] = {k: torch.from_numpy(np.asarray(npz[k])) for k in self.metadata}
+        exr_names = [m for m in self.modalities if MODALITIES[m].file == "exr"]
+        if exr_names:
+            self._read(ref.shard, f"{stem}.exr")  # checksum before decoding
+            arrays = decode_exr(read_exr(self.root / SHARDS_DIR / ref.shard / f"{stem}.exr"), exr_names)
+        else:
+            arrays = {}
+        for m in self.modalities:
+            arr = arrays[m] if m in arrays else npz[m]
+            out[m] = _to_tensor(arr)
+        return out
+
+
+def _to_tensor(arr: np.ndarray) -> torch.Tensor:
+    if arr.dtype == np.uint32:
+        arr = arr.astype(np.int64)
+    t = torch.from_numpy(np.ascontiguousarray(arr))
+    return t.unsqueeze(0) if t.ndim == 2 else t.permute(2, 0, 1).contiguous()
+
+
+def _pairs(refs: list[SampleRef], offset: int) -> list[tuple[SampleRef, SampleRef]]:
+    by_key = {(r.scene, r.camera, r.frame): r for r in refs}
+    return [(r, by_key[(r.scene, r.camera, r.frame + offset)]) for r in refs
+            if (r.scene, r.camera, r.frame + offset) in by_key]
+
+
+def _pair_sample(reader: ShardReader, a: SampleRef, b: SampleRef) -> dict:
+    s0, s1 = reader.read(a), reader.read(b)
+    return {"frame0": s0, "frame1": s1, "T_1_0": s1["world_to_camera"] @ s0["camera_to_world"]}
+
+
+class WorldGenDataset(Dataset):
+    """Random access over every finished sample (or consecutive pair) of a dataset folder."""
+
+    def __init__(self, root, modalities=None, pairs: bool = False, offset: int = 1, verify: bool = True,
+                 metadata: tuple[str, ...] = DEFAULT_METADATA):
+        self.reader = ShardReader(root, modalities, verify, metadata)
+        refs = [r for shard in sorted(self.reader.shards) for r in self.reader.shards[shard]]
+        refs.sort(key=lambda r: (r.scene, r.camera, r.frame))
+        self.items = _pairs(refs, offset) if pairs else refs
+        self.pairs = pairs
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> dict:
+        item = self.items[i]
+        return _pair_sample(self.reader, *item) if self.pairs else self.reader.read(item)
+
+
+class WorldGenStream(IterableDataset):
+    """Shard-shuffled streaming: each epoch visits every shard once across all ranks and workers.
+
+    Shards are permuted with ``seed + epoch`` (call :meth:`set_epoch` each epoch), dealt round-robin
+    to the ``world_size x num_workers`` readers, and samples are shuffled within a shard; no sample is
+    yielded twice in an epoch. ``rank``/``world_size`` default to torch.distributed's when initialised.
+    """
+
+    def __init__(self, root, modalities=None, pairs: bool = False, offset: int = 1, shuffle: bool = True,
+                 seed: int = 0, rank: int | None = None, world_size: int | None = None, verify: bool = True,
+                 metadata: tuple[str, ...] = DEFAULT_METADATA):
+        self.reader = ShardReader(root, modalities, verify, metadata)
+        self.pairs, self.offset, self.shuffle, self.seed = pairs, offset, shuffle, seed
+        dist = torch.distributed.is_available() and torch.distributed.is_initialized()
+        self.rank = rank if rank is not None else (torch.distributed.get_rank() if dist else 0)
+        self.world_size = world_size if world_size is not None else (torch.distributed.get_world_size() if dist else 1)
+        if not 0 <= self.rank < self.world_size:
+            raise ValueError(f"rank {self.rank} is outside world_size {self.world_size}")
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def my_shards(self) -> list[str]:
+        info = get_worker_info()
+        workers, worker = (info.num_workers, info.id) if info is not None else (1, 0)
+        shards = sorted(self.reader.shards)
+        if self.shuffle:
+            order = np.random.default_rng([self.seed, self.epoch]).permutation(len(shards))
+            shards = [shards[i] for i in order]
+        reader_id = self.rank * workers + worker
+        return shards[reader_id::self.world_size * workers]
+
+    def __iter__(self):
+        rng = np.random.default_rng([self.seed, self.epoch, self.rank, get_worker_info().id if get_worker_info() else 0])
+        for shard in self.my_shards():
+            refs = sorted(self.reader.shards[shard], key=lambda r: (r.scene, r.camera, r.frame))
+            items = _pairs(refs, self.offset) if self.pairs else refs
+            order = rng.permutation(len(items)) if self.shuffle else range(len(items))
+            for i in order:
+                item = items[i]
+                yield _pair_sample(self.reader, *item) if self.pairs else self.reader.read(item)

@@ -1,0 +1,222 @@
+"""Shard format v1: the contract every consumer reads (written down in docs/FORMAT.md).
+
+This module is the only place that knows file names, channel names and dtypes. It writes
+deterministic bytes (same arrays -> same files), writes every file atomically, and reads
+files back with their checksums verified.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+
+FORMAT_VERSION = 1
+DATASET_FILE = "dataset.json"
+MANIFEST_FILE = "manifest.json"
+SHARDS_DIR = "shards"
+
+
+@dataclass(frozen=True)
+class Modality:
+    name: str
+    file: str  # "exr" or "npz"
+    channels: tuple[str, ...]  # EXR channel suffixes; () for NPZ arrays
+    dtype: str
+    units: str
+    convention: str
+
+    def shape(self, width: int, height: int) -> list[int]:
+        return [height, width] + ([len(self.channels)] if len(self.channels) > 1 else [])
+
+    def describe(self, width: int, height: int) -> dict:
+        return {"name": self.name, "file": self.file, "dtype": self.dtype, "shape": self.shape(width, height),
+                "channels": [f"{self.name}.{c}" for c in self.channels] if self.file == "exr" else [],
+                "units": self.units, "convention": self.convention}
+
+
+MODALITIES: dict[str, Modality] = {m.name: m for m in [
+    Modality("rgb", "exr", ("R", "G", "B"), "float32", "linear radiance, [0, 1] nominal", "scene-referred linear RGB"),
+    Modality("depth", "exr", ("Z",), "float32", "metres",
+             "z along the optical axis (camera-frame z), +inf where no surface"),
+    Modality("normals", "exr", ("X", "Y", "Z"), "float32", "unit vector",
+             "surface normal in the OpenCV camera frame, facing the camera; 0 on background"),
+    Modality("flow_fw", "exr", ("U", "V"), "float32", "pixels",
+             "where this pixel's surface point lands in frame f+1, minus its pixel centre; x right, y down"),
+    Modality("flow_bw", "exr", ("U", "V"), "float32", "pixels",
+             "where this pixel's surface point lands in frame f-1, minus its pixel centre; x right, y down"),
+    Modality("instance", "exr", ("ID",), "uint32", "id", "object instance id, 0 = background"),
+    Modality("semantic", "exr", ("ID",), "uint32", "id", "semantic class id, 0 = background (dataset class_names)"),
+    Modality("flow_fw_valid", "npz", (), "bool", "mask",
+             "flow_fw is defined: point in front of the camera, inside the image and unoccluded in frame f+1"),
+    Modality("flow_bw_valid", "npz", (), "bool", "mask", "flow_bw is defined (as flow_fw_valid, for frame f-1)"),
+    Modality("boundary", "npz", (), "bool", "mask",
+             "occlusion boundary: a 4-neighbour has another instance id or a relative depth step above the threshold"),
+]}
+
+# Spec output names -> the modalities they produce.
+OUTPUT_MODALITIES = {"flow_fw": ("flow_fw", "flow_fw_valid"), "flow_bw": ("flow_bw", "flow_bw_valid")}
+
+
+def expand_outputs(outputs: list[str]) -> list[str]:
+    return [m for o in outputs for m in OUTPUT_MODALITIES.get(o, (o,))]
+
+
+def sample_stem(scene: int, camera: str, frame: int) -> str:
+    return f"{scene:06d}-{camera}-{frame:04d}"
+
+
+def shard_name(shard: int) -> str:
+    return f"{shard:06d}"
+
+
+# --- byte-level I/O -------------------------------------------------------------------------------
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write via a temp file in the same folder + fsync + rename: readers see all or nothing."""
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_json(path: Path, obj) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
+    """A ZIP-compressed scanline EXR of float32 (FLOAT) and uint32 (UINT) channels; deterministic bytes."""
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    for name, arr in channels.items():
+        if arr.dtype not in (np.float32, np.uint32):
+            raise TypeError(f"EXR channel {name}: dtype {arr.dtype} (expected float32 or uint32)")
+    OpenEXR.File(header, {k: np.ascontiguousarray(v) for k, v in channels.items()}).write(str(path))
+
+
+def read_exr(path: Path) -> dict[str, np.ndarray]:
+    with OpenEXR.File(str(path), separate_channels=True) as f:
+        return {name: ch.pixels.copy() for name, ch in f.channels().items()}
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """An .npz (zip of .npy, deflated) with fixed timestamps, so equal arrays give equal bytes."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(arrays):
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with zf.open(info, "w") as f:
+                np.lib.format.write_array(f, np.asarray(arrays[name]), allow_pickle=False)
+    return buf.getvalue()
+
+
+def read_npz(data: bytes) -> dict[str, np.ndarray]:
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+# --- frame encoding -------------------------------------------------------------------------------
+
+
+def write_frame(folder: Path, stem: str, arrays: dict[str, np.ndarray], meta: dict[str, np.ndarray]) -> list[str]:
+    """Write one sample as ``stem.exr`` (image modalities) and ``stem.npz`` (masks, metadata); returns the names.
+
+    The caller writes into a private folder that becomes visible only as a whole (see writer.py),
+    so these files need no atomic rename of their own.
+    """
+    channels: dict[str, np.ndarray] = {}
+    npz = dict(meta)
+    for name, arr in arrays.items():
+        mod = MODALITIES[name]
+        arr = np.asarray(arr, dtype=mod.dtype)
+        if mod.file == "npz":
+            npz[name] = arr
+        elif len(mod.channels) == 1:
+            channels[f"{name}.{mod.channels[0]}"] = arr
+        else:
+            for k, c in enumerate(mod.channels):
+                channels[f"{name}.{c}"] = arr[..., k]
+    names = [f"{stem}.npz"]
+    (folder / names[0]).write_bytes(npz_bytes(npz))
+    if channels:
+        names.append(f"{stem}.exr")
+        write_exr(folder / names[1], channels)
+    return names
+
+
+def decode_exr(channels: dict[str, np.ndarray], names: list[str]) -> dict[str, np.ndarray]:
+    out = {}
+    for name in names:
+        mod = MODALITIES[name]
+        planes = [channels[f"{name}.{c}"] for c in mod.channels]
+        out[name] = planes[0] if len(planes) == 1 else np.stack(planes, axis=-1)
+    return out
+
+
+class FormatError(ValueError):
+    """A dataset file is missing, corrupt or not of this format; the message names the file."""
+
+
+def load_dataset_json(root: Path) -> dict:
+    path = Path(root) / DATASET_FILE
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file (not a WorldGen dataset)") from None
+    except (OSError, json.JSONDecodeError) as e:
+        raise FormatError(f"{path}: unreadable: {e}") from None
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise FormatError(f"{path}: format version {meta.get('format_version')!r}, this reader knows {FORMAT_VERSION}")
+    return meta
+
+
+def load_manifest(shard_dir: Path) -> dict | None:
+    """The shard's manifest, or None when the shard does not exist (no manifest = unfinished)."""
+    path = shard_dir / MANIFEST_FILE
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, json.JSONDecodeError) as e:
+        raise FormatError(f"{path}: unreadable manifest: {e}") from None
+
+
+def verify_shard(shard_dir: Path) -> list[str]:
+    """Problems found in a finished shard, one line each naming the file; empty when it is intact."""
+    manifest = load_manifest(shard_dir)
+    if manifest is None:
+        return [f"{shard_dir / MANIFEST_FILE}: missing (shard unfinished)"]
+    problems = []
+    for name, entry in sorted(manifest["files"].items()):
+        path = shard_dir / name
+        if not path.is_file():
+            problems.append(f"{path}: missing")
+        elif path.stat().st_size != entry["bytes"] or sha256_file(path) != entry["sha256"]:
+            problems.append(f"{path}: checksum mismatch")
+    listed = set(manifest["files"]) | {MANIFEST_FILE}
+    for path in sorted(shard_dir.iterdir()):
+        if path.name not in listed:
+            problems.append(f"{path}: not in the manifest")
+    return problems

@@ -1,0 +1,149 @@
+"""The shard writer: the only code that writes dataset files.
+
+A shard is rendered into a private folder ``shards/.tmp-<id>-<token>``; its manifest (sha256
+of every file) is written last, atomically, and only then is the folder renamed to
+``shards/<id>``. A shard folder without a manifest therefore never appears, and a crash
+leaves only a temp folder that the next run removes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, MODALITIES, SHARDS_DIR, expand_outputs,
+                     load_manifest, sample_stem, sha256_file, shard_name, write_frame, write_json)
+from .generators import class_names, generate_scene
+from .renderers import make_renderer
+from .scene import Scene
+from .spec import Spec
+from .transforms import invert
+
+
+def shard_scenes(spec: Spec) -> list[list[int]]:
+    """Scene indices of each shard, in order."""
+    n, k = spec.dataset.scenes, spec.dataset.scenes_per_shard
+    return [list(range(s, min(s + k, n))) for s in range(0, n, k)]
+
+
+def dataset_metadata(spec: Spec) -> dict:
+    """The content of dataset.json: fully determined by the spec (no clocks, no host names)."""
+    w, h = spec.camera.resolution
+    modalities = expand_outputs(spec.outputs.modalities())
+    frames = spec.dataset.frames
+    return {
+        "format_version": FORMAT_VERSION,
+        "worldgen_version": __version__,
+        "name": spec.dataset.name,
+        "spec": spec.model_dump(mode="json"),
+        "spec_sha256": spec.sha256(),
+        "fps": spec.dataset.fps,
+        "frames_per_scene": frames,
+        "cameras": [{"name": "cam0", "width": w, "height": h}],
+        "class_names": class_names(spec),
+        "modalities": [MODALITIES[m].describe(w, h) for m in modalities],
+        "shards": [{"id": shard_name(i), "scenes": scenes, "samples": len(scenes) * frames}
+                   for i, scenes in enumerate(shard_scenes(spec))],
+    }
+
+
+def frame_metadata(scene: Scene, cam_index: int, frame: int) -> dict[str, np.ndarray]:
+    cam = scene.cameras[cam_index]
+    return {
+        "scene": np.int64(scene.index),
+        "frame": np.int64(frame),
+        "timestamp": np.float64(scene.timestamp(frame)),
+        "camera": np.str_(cam.name),
+        "K": cam.K,
+        "camera_to_world": cam.poses[frame],
+        "world_to_camera": invert(cam.poses[frame]),
+        "resolution": np.array([cam.width, cam.height], dtype=np.int64),
+        "object_ids": np.array([o.instance_id for o in scene.objects], dtype=np.uint32),
+        "object_names": np.array([o.name for o in scene.objects], dtype=np.str_),
+        "object_classes": np.array([o.semantic_class for o in scene.objects], dtype=np.uint32),
+        "object_poses": np.array([o.poses[frame] for o in scene.objects], dtype=np.float64).reshape(-1, 4, 4),
+        "class_names": np.array(scene.class_names, dtype=np.str_),
+    }
+
+
+def check_target(out: Path, meta: dict) -> None:
+    """Refuse to write into a folder that holds a dataset of another spec (checked before anything is written)."""
+    path = out / DATASET_FILE
+    if not path.exists():
+        return
+    try:
+        old = json.loads(path.read_text()).get("spec_sha256", "?")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        raise FileExistsError(f"{path}: exists but is not a readable dataset.json; choose a new --out") from None
+    if old != meta["spec_sha256"]:
+        raise FileExistsError(f"{out}: holds a dataset of another spec (sha256 {str(old)[:12]}, this spec "
+                              f"{meta['spec_sha256'][:12]}); choose a new --out")
+
+
+def prepare(out: Path, meta: dict) -> None:
+    """Create or reopen ``out``: write dataset.json on first use and clear a crashed run's temp folders."""
+    check_target(out, meta)
+    (out / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
+    for debris in (out / SHARDS_DIR).glob(".tmp-*"):
+        shutil.rmtree(debris, ignore_errors=True)
+    if not (out / DATASET_FILE).exists():
+        write_json(out / DATASET_FILE, meta)
+
+
+def pending_shards(out: Path, spec: Spec) -> list[int]:
+    """Shards with no manifest yet: the work a (re)run still has to do."""
+    return [i for i in range(len(shard_scenes(spec)))
+            if load_manifest(out / SHARDS_DIR / shard_name(i)) is None]
+
+
+def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
+    """Render every scene of ``shard`` and publish the shard; a pure function of (spec, shard)."""
+    out = Path(out)
+    final = out / SHARDS_DIR / shard_name(shard)
+    existing = load_manifest(final)
+    if existing is not None:
+        return existing
+    scenes = shard_scenes(spec)[shard]
+    modalities = set(spec.outputs.modalities())
+    renderer = make_renderer(spec)
+    tmp = out / SHARDS_DIR / f".tmp-{shard_name(shard)}-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir(parents=True)
+    try:
+        samples = []
+        for index in scenes:
+            scene = generate_scene(spec, index)
+            for c, cam in enumerate(scene.cameras):
+                for frame, arrays in enumerate(renderer.render(scene, c, modalities)):
+                    stem = sample_stem(index, cam.name, frame)
+                    names = write_frame(tmp, stem, arrays, frame_metadata(scene, c, frame))
+                    samples.append({"scene": index, "camera": cam.name, "frame": frame, "files": names})
+        files = {name: {"sha256": sha256_file(tmp / name), "bytes": (tmp / name).stat().st_size}
+                 for s in samples for name in s["files"]}
+        manifest = {"format_version": FORMAT_VERSION, "shard": shard_name(shard), "scenes": scenes,
+                    "samples": samples, "files": files}
+        _fsync_dir_files(tmp)
+        write_json(tmp / MANIFEST_FILE, manifest)
+        if final.exists() and load_manifest(final) is None:
+            shutil.rmtree(final)  # a folder without a manifest is not a shard (e.g. damaged by hand)
+        try:
+            os.rename(tmp, final)
+        except OSError:
+            if load_manifest(final) is None:  # not a concurrent duplicate that finished first
+                raise
+            shutil.rmtree(tmp, ignore_errors=True)
+        return manifest
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _fsync_dir_files(folder: Path) -> None:
+    for path in folder.iterdir():
+        with open(path, "rb") as f:
+            os.fsync(f.fileno())
