@@ -12,6 +12,7 @@ import contextlib
 import fcntl
 import logging
 import os
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -123,9 +124,7 @@ def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, s
                     report.rendered.append(s)
                 else:
                     exc = fut.exception()
-                    import traceback as tb
-
-                    trace = "".join(tb.format_exception(type(exc), exc, fut.traceback()))
+                    trace = "".join(traceback.format_exception(type(exc), exc, fut.traceback()))
                     report.failed.append(Failure(s, shard_scenes(spec)[s], f"{type(exc).__name__}: {exc}", trace))
                 bar.update(1)
     report.rendered.sort()
