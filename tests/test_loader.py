@@ -115,6 +115,6 @@ def test_training_loop_reads_batches(dataset_dir):
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += float(loss)
+            total += loss.item()
         losses.append(total)
     assert losses[-1] < 0.5 * losses[0]
