@@ -1,0 +1,257 @@
+"""Lights, world and climate: the scene's suns and point lights, presets, weather and sky.
+
+Presets (``midday``, ``sunset``, ``night``) replace the elevation, power and colour temperature of
+the scene's sun (its azimuth is kept); ``night`` also lights the scene's point lights and makes
+objects whose semantic class is a street light emissive. Weather: ``cloudy`` dims and softens the
+sun under a grey sky, ``fog`` fills the world with a homogeneous scattering volume, ``rain`` adds
+thin falling streaks in front of the camera. The world is the scene's background colour, Blender's
+sky texture, or a user HDRI. Sun keyframes animate elevation, azimuth, power and temperature.
+Nothing here affects the ground-truth passes: weather geometry and the world volume are hidden
+in the GT render (see :mod:`worldgen.renderers.cycles`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from worldgen.scene import Light, Scene
+
+@dataclass(frozen=True)
+class Preset:
+    elevation: float  # degrees (night: the moon)
+    power: float  # W/m^2
+    temperature: float  # kelvin
+    background: tuple[float, float, float]  # world colour when sky = "color"
+    sky_strength: float  # strength of Blender's sky texture when sky = "sky_texture"
+
+
+PRESETS = {
+    "midday": Preset(65.0, 3.0, 5800.0, (0.35, 0.5, 0.8), 1.0),
+    "sunset": Preset(4.0, 3.0, 2600.0, (0.5, 0.28, 0.15), 2.0),
+    "night": Preset(35.0, 0.03, 7500.0, (0.004, 0.005, 0.01), 0.01),
+}
+SKY_TEXTURE_STRENGTH = 1.0  # Hosek-Wilkie sky, next to a sun of a few W/m^2
+STREET_LIGHT_CLASSES = ("street_light", "streetlight", "street_lamp", "lamp_post", "lamp")
+
+
+@dataclass(frozen=True)
+class SunKey:
+    frame: int
+    elevation: float | None = None  # degrees
+    azimuth: float | None = None  # degrees, counter-clockwise from +x
+    power: float | None = None
+    temperature: float | None = None  # kelvin
+
+
+@dataclass(frozen=True)
+class LightingOptions:
+    preset: str = "scene"  # scene | midday | sunset | night
+    weather: str = "clear"  # clear | cloudy | fog | rain
+    sky: str = "color"  # color | sky_texture | hdri
+    hdri: str | None = None
+    hdri_strength: float = 1.0
+    fog_density: float = 0.08  # 1/m, scattering density of the fog volume
+    rain_drops: int = 300
+    sun_keyframes: tuple[SunKey, ...] = ()
+
+    @property
+    def hides_from_ground_truth(self) -> bool:
+        """Weather that puts matter between camera and surfaces needs a separate, clear GT render."""
+        return self.weather in ("fog", "rain")
+
+
+def _sun_angles(light: Light) -> tuple[float, float]:
+    d = -np.asarray(light.direction, dtype=np.float64)
+    d /= np.linalg.norm(d)
+    return math.degrees(math.asin(np.clip(d[2], -1, 1))), math.degrees(math.atan2(d[1], d[0]))
+
+
+def _sun_rotation(elevation: float, azimuth: float):
+    """Euler XYZ of a Blender sun (it shines along its local −z) for a sun at elevation/azimuth (deg)."""
+    from scipy.spatial.transform import Rotation
+
+    el, az = math.radians(elevation), math.radians(azimuth)
+    to_sun = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    z = to_sun  # local +z points at the sun, so −z is the direction light travels
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    y = np.cross(z, x)
+    return Rotation.from_matrix(np.stack([x, y, z], axis=1)).as_euler("xyz")
+
+
+def add_lights(bpy, scene: Scene, options: LightingOptions) -> dict:
+    """Blender lights for the scene's lights under the preset; returns them by role."""
+    col = bpy.context.scene.collection
+    suns, points = [], []
+    preset = PRESETS.get(options.preset)
+    for k, light in enumerate(scene.lights):
+        if light.kind == "sun":
+            data = bpy.data.lights.new(f"sun{k}", "SUN")
+            data.energy = light.power
+            data.color = light.color
+            data.angle = math.radians(0.53)
+            el, az = _sun_angles(light)
+            if preset is not None:
+                el, data.energy = preset.elevation, preset.power
+                data.use_temperature, data.temperature = True, preset.temperature
+            if options.weather == "cloudy":
+                data.energy *= 0.15
+                data.angle = math.radians(35.0)
+            obj = bpy.data.objects.new(f"sun{k}", data)
+            obj.rotation_euler = _sun_rotation(el, az)
+            col.objects.link(obj)
+            suns.append((obj, el, az))
+            _sun_keys(obj, data, el, az, options)
+        elif light.kind == "point":
+            data = bpy.data.lights.new(f"lamp{k}", "POINT")
+            data.energy = light.power * (1.0 if options.preset != "night" else 5.0)
+            data.color = light.color
+            obj = bpy.data.objects.new(f"lamp{k}", data)
+            obj.location = light.position
+            col.objects.link(obj)
+            points.append(obj)
+        else:
+            raise ValueError(f"light {k}: unknown kind {light.kind!r} (sun or point)")
+    return {"suns": suns, "points": points}
+
+
+def _sun_keys(obj, data, el: float, az: float, options: LightingOptions) -> None:
+    for key in options.sun_keyframes:
+        e = key.elevation if key.elevation is not None else el
+        a = key.azimuth if key.azimuth is not None else az
+        obj.rotation_euler = _sun_rotation(e, a)
+        obj.keyframe_insert("rotation_euler", frame=key.frame)
+        if key.power is not None:
+            data.energy = key.power
+            data.keyframe_insert("energy", frame=key.frame)
+        if key.temperature is not None:
+            data.use_temperature = True
+            data.temperature = key.temperature
+            data.keyframe_insert("temperature", frame=key.frame)
+
+
+def street_light_ids(scene: Scene) -> set[int]:
+    """Instance ids of the objects whose semantic class names a street light."""
+    classes = {i for i, n in enumerate(scene.class_names) if n.lower() in STREET_LIGHT_CLASSES}
+    return {o.instance_id for o in scene.objects if o.semantic_class in classes}
+
+
+def make_emissive(material, strength: float = 30.0, temperature_rgb=(1.0, 0.75, 0.45)) -> None:
+    nodes = material.node_tree.nodes
+    bsdf = nodes.get("Principled BSDF")
+    bsdf.inputs["Emission Color"].default_value = (*temperature_rgb, 1.0)
+    bsdf.inputs["Emission Strength"].default_value = strength
+
+
+def setup_world(bpy, scene: Scene, options: LightingOptions, sun_angles: tuple[float, float] | None):
+    """The world shader (background colour, sky texture or HDRI) and, for fog, its volume."""
+    world = bpy.data.worlds.new("world")
+    bpy.context.scene.world = world
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    background = nodes.get("Background") or nodes.new("ShaderNodeBackground")
+    output = nodes.get("World Output") or nodes.new("ShaderNodeOutputWorld")
+    links.new(background.outputs["Background"], output.inputs["Surface"])
+    preset = PRESETS.get(options.preset)
+    strength = 1.0
+    if options.sky == "hdri":
+        if options.hdri is None or not Path(options.hdri).is_file():
+            raise FileNotFoundError(f"render.cycles.lighting.hdri: no such file: {options.hdri}")
+        env = nodes.new("ShaderNodeTexEnvironment")
+        env.image = bpy.data.images.load(options.hdri, check_existing=True)
+        links.new(env.outputs["Color"], background.inputs["Color"])
+        strength = options.hdri_strength
+    elif options.sky == "sky_texture":
+        sky = nodes.new("ShaderNodeTexSky")
+        # Hosek-Wilkie: analytic and cheap. Blender's physical MULTIPLE_SCATTERING sky recomputes a
+        # table at every frame's sync (~0.6 s per frame on 2 CPU cores), more than the render itself.
+        sky.sky_type = "HOSEK_WILKIE"
+        el, az = sun_angles if sun_angles is not None else (45.0, 0.0)
+        if preset is not None:
+            el = preset.elevation if options.preset != "night" else -10.0  # the moon lights a dark sky
+        e, a = math.radians(max(el, 0.5)), math.radians(az)
+        sky.sun_direction = (math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e))
+        sky.turbidity = 2.5 if options.preset != "sunset" else 4.0
+        sky.ground_albedo = 0.3
+        links.new(sky.outputs["Color"], background.inputs["Color"])
+        strength = preset.sky_strength if preset is not None else SKY_TEXTURE_STRENGTH
+    else:
+        colour = preset.background if preset is not None else scene.background_color
+        background.inputs["Color"].default_value = (*colour, 1.0)
+    if options.weather in ("cloudy", "fog") and options.sky != "hdri":  # overcast: a grey, even sky
+        grey = 0.35 * (preset.power / 3.0 if preset is not None else 1.0)
+        background.inputs["Color"].default_value = (grey, grey, grey * 1.05, 1.0)
+        for link in list(background.inputs["Color"].links):
+            links.remove(link)
+        strength = 1.0
+    background.inputs["Strength"].default_value = strength
+    # Importance map of the world for light sampling, evaluated at every frame's sync: Blender's
+    # default 1024 costs more than a small render; 256 samples a sky well (the sun lamp carries the
+    # direct light).
+    world.cycles.sampling_method = "MANUAL"
+    world.cycles.sample_map_resolution = 256 if options.sky != "color" else 64
+    return world
+
+
+def add_fog(bpy, scene: Scene, camera_index: int, options: LightingOptions) -> list:
+    """A box of scattering volume around camera and scene (a world volume would swallow the sun)."""
+    if options.weather != "fog":
+        return []
+    points = [cam.poses[:, :3, 3] for cam in scene.cameras[camera_index:camera_index + 1]]
+    points += [o.poses[:, :3, 3] for o in scene.objects if len(o.mesh.vertices) and
+               float(np.ptp(o.mesh.vertices, axis=0).max()) < 50.0]  # skip huge ground planes
+    points = np.concatenate(points)
+    centre = (points.max(axis=0) + points.min(axis=0)) / 2
+    size = float(np.ptp(points, axis=0).max()) * 2 + 10.0
+    mesh = bpy.data.meshes.new("fog")
+    h = size / 2
+    v = [(x, y, z) for x in (-h, h) for y in (-h, h) for z in (-h, h)]
+    mesh.from_pydata(v, [], [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)])
+    mat = bpy.data.materials.new("fog")
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.remove(nodes.get("Principled BSDF"))
+    vol = nodes.new("ShaderNodeVolumePrincipled")
+    vol.inputs["Density"].default_value = options.fog_density
+    vol.inputs["Color"].default_value = (0.9, 0.92, 0.95, 1.0)
+    links.new(vol.outputs["Volume"], nodes.get("Material Output").inputs["Volume"])
+    mesh.materials.append(mat)
+    obj = bpy.data.objects.new("fog", mesh)
+    obj.location = centre
+    bpy.context.scene.collection.objects.link(obj)
+    return [obj]
+
+
+def add_rain(bpy, scene: Scene, camera_index: int, options: LightingOptions, rng: np.random.Generator) -> list:
+    """Thin glassy streaks falling through the view of the camera (hidden from ground truth)."""
+    if options.weather != "rain":
+        return []
+    cam = scene.cameras[camera_index]
+    centre = cam.poses[0][:3, 3]
+    forward = cam.poses[0][:3, 2]
+    mat = bpy.data.materials.new("rain")
+    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf.inputs["Transmission Weight"].default_value = 1.0
+    bsdf.inputs["Roughness"].default_value = 0.05
+    bsdf.inputs["IOR"].default_value = 1.33
+    mesh = bpy.data.meshes.new("raindrop")
+    # a thin vertical streak (a drop smeared over the exposure): a ribbon 6 mm wide, 12 cm long, plus the same rotated 90°
+    w, h = 0.003, 0.06
+    v = [(-w, 0, -h), (w, 0, -h), (w, 0, h), (-w, 0, h), (0, -w, -h), (0, w, -h), (0, w, h), (0, -w, h)]
+    mesh.from_pydata(v, [], [(0, 1, 2, 3), (4, 5, 6, 7)])
+    mesh.materials.append(mat)
+    drops = []
+    col = bpy.context.scene.collection
+    fall = 6.0 / scene.fps  # metres per frame (terminal velocity of rain ~ 6-9 m/s)
+    for k in range(options.rain_drops):
+        dist = rng.uniform(0.3, 4.0)
+        p = centre + forward * dist + rng.uniform(-1.5, 1.5, 3) * [dist * 0.8, dist * 0.8, dist * 0.6]
+        obj = bpy.data.objects.new(f"rain{k}", mesh)
+        col.objects.link(obj)
+        for f in (0, scene.frames - 1):
+            obj.location = (p[0], p[1], p[2] - fall * f)
+            obj.keyframe_insert("location", frame=f)
+        drops.append(obj)
+    return drops

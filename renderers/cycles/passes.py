@@ -1,0 +1,136 @@
+"""Cycles render passes -> WorldGen modalities (pure numpy: no bpy here).
+
+Blender conventions converted (measured in tests/test_cycles.py against the exact ray-cast path):
+
+- ``Depth.Z`` is camera-frame z for perspective and orthographic cameras and the distance from the
+  camera for panoramic ones (the same rule as :func:`worldgen.camera_models.depth_of`); background
+  is written as 1e10 and becomes +inf.
+- ``Normal`` is the world-space shading normal; it is rotated into the OpenCV camera frame and
+  flipped to face the camera.
+- ``Vector`` holds (pre − current) in X, Y and (current − post) in Z, W, in raster pixels with y
+  up. So ``flow_bw = (X, −Y)`` and ``flow_fw = (−Z, W)`` in our convention (x right, y down).
+- Orthographic cameras: Cycles 5.0's Vector pass is wrong for them (tens of pixels where the exact
+  flow is 0.3 px: measured), so their flow is reprojected from the Depth and index passes with
+  the scene's rigid motions (:func:`flow_valid` with ``flow=None``).
+- ``Object Index`` / ``Material Index`` (first sample only, never filtered or averaged) carry the
+  instance id as ``id % 32768`` and ``id // 32768``: Blender's pass_index stops at 32767.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import OpenEXR
+
+from worldgen.camera_models import depth_of, project, unproject, pixel_centres
+from worldgen.transforms import invert
+
+BACKGROUND_DEPTH = 1e9  # Cycles writes 1e10 where a ray escapes
+INDEX_RADIX = 32768  # Blender's pass_index is 0..32767
+OCCLUSION_REL_TOL = 1e-2  # flow validity from sampled depth: 1 % (float32 passes, nearest pixel)
+
+
+def read_layers(path) -> dict[str, np.ndarray]:
+    """Passes of a multilayer EXR written by Blender: ``{"Depth": (H, W), "Normal": (H, W, 3), ...}``."""
+    layers: dict[str, dict[str, np.ndarray]] = {}
+    with OpenEXR.File(str(path), separate_channels=True) as f:
+        for part in f.parts:
+            for name, channel in part.channels.items():
+                _view_layer, layer, component = name.rsplit(".", 2) if name.count(".") >= 2 else ("", *name.split("."))
+                layers.setdefault(layer, {})[component] = np.array(channel.pixels, dtype=np.float32)
+    order = {"Combined": "RGBA", "Noisy Image": "RGBA", "Depth": "Z", "Normal": "XYZ", "Vector": "XYZW",
+             "Object Index": "X", "Material Index": "X"}
+    out = {}
+    for layer, comps in layers.items():
+        keys = order.get(layer, "".join(sorted(comps)))
+        arr = np.stack([comps[k] for k in keys if k in comps], axis=-1)
+        out[layer] = arr[..., 0] if arr.shape[-1] == 1 else arr
+    return out
+
+
+def depth(z: np.ndarray) -> np.ndarray:
+    """(H, W) float32 depth in metres, +inf on background."""
+    return np.where(z < BACKGROUND_DEPTH, z, np.inf).astype(np.float32)
+
+
+def instance_ids(object_index: np.ndarray, material_index: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) uint32 instance ids from the index passes (exact: float32 holds integers to 2^24)."""
+    ids = np.rint(object_index).astype(np.uint32)
+    if material_index is not None:
+        ids += np.rint(material_index).astype(np.uint32) * np.uint32(INDEX_RADIX)
+    return ids
+
+
+def camera_normals(normal_world: np.ndarray, camera_to_world: np.ndarray, rays: np.ndarray,
+                   hit: np.ndarray) -> np.ndarray:
+    """(H, W, 3) float32 OpenCV camera-frame unit normals facing the camera; 0 on background.
+
+    ``rays``: (H*W, 3) camera-frame ray directions (to decide which side faces the camera).
+    """
+    H, W = hit.shape
+    n = normal_world.reshape(-1, 3).astype(np.float64) @ camera_to_world[:3, :3]  # R^T n
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+    flip = np.einsum("ij,ij->i", n, rays) > 0
+    n[flip] *= -1.0
+    n[~hit.ravel()] = 0.0
+    return n.reshape(H, W, 3).astype(np.float32)
+
+
+def flows(vector: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(flow_fw, flow_bw), each (H, W, 2) float32 in pixels, x right, y down."""
+    fw = np.stack([-vector[..., 2], vector[..., 3]], axis=-1)
+    bw = np.stack([vector[..., 0], -vector[..., 1]], axis=-1)
+    return fw.astype(np.float32), bw.astype(np.float32)
+
+
+def flow_valid(flow: np.ndarray | None, depth_f: np.ndarray, ids_f: np.ndarray, depth_g: np.ndarray,
+               ids_g: np.ndarray, motions: dict[int, np.ndarray], cam_pose_f: np.ndarray, cam_pose_g: np.ndarray,
+               model: str, K_f: np.ndarray, K_g: np.ndarray, max_angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where a pass-derived flow is defined (docs/FORMAT.md ``flow_fw_valid``), from the passes of f and g.
+
+    The surface point at each pixel is rebuilt from frame f's depth, carried with its object
+    (``motions[id]``: world transform from frame f to g, from the scene model) and must be in front
+    of camera g, land inside the image, and not lie behind what frame g's depth pass sees at the
+    landing pixel (unless that pixel shows the same object).
+
+    ``flow`` is the Vector-pass flow; None reprojects the rebuilt point instead (used for
+    orthographic cameras, whose Vector pass Cycles gets wrong). Returns (flow, valid), (H, W, 2)
+    float32 and (H, W) bool.
+    """
+    H, W = depth_f.shape
+    hit = np.isfinite(depth_f.ravel()) & (ids_f.ravel() > 0)
+    idx = np.flatnonzero(hit)
+    valid = np.zeros(H * W, dtype=bool)
+    out_flow = np.zeros((H * W, 2)) if flow is None else flow.reshape(-1, 2).astype(np.float64)
+    if len(idx) == 0:
+        return out_flow.reshape(H, W, 2).astype(np.float32), valid.reshape(H, W)
+    uv0 = pixel_centres(W, H)[idx]
+    o, d, _ = unproject(model, K_f, uv0, max_angle)
+    z = depth_f.ravel()[idx].astype(np.float64)
+    if model in ("pinhole", "orthographic"):
+        p_cam = o + d * ((z - o[:, 2]) / d[:, 2])[:, None]
+    else:
+        p_cam = o + d * (z / np.linalg.norm(d, axis=1))[:, None]
+    X = p_cam @ cam_pose_f[:3, :3].T + cam_pose_f[:3, 3]
+    ids = ids_f.ravel()[idx]
+    Xg = np.empty_like(X)
+    for k in np.unique(ids):
+        sel = ids == k
+        M = motions.get(int(k), np.eye(4))
+        Xg[sel] = X[sel] @ M[:3, :3].T + M[:3, 3]
+    to_cam = invert(cam_pose_g)
+    cam_g = Xg @ to_cam[:3, :3].T + to_cam[:3, 3]
+    uv_g, in_front = project(model, K_g, cam_g, max_angle)
+    if flow is None:
+        out_flow[idx] = uv_g - uv0
+    uv = uv0 + out_flow[idx]
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    ok = in_front & inside
+    j = np.clip(np.floor(uv[:, 0]).astype(np.int64), 0, W - 1)
+    i = np.clip(np.floor(uv[:, 1]).astype(np.int64), 0, H - 1)
+    seen_depth = depth_g[i, j].astype(np.float64)
+    seen_id = ids_g[i, j]
+    expected = depth_of(model, cam_g)
+    unoccluded = (seen_id == ids) | (seen_depth >= expected * (1.0 - OCCLUSION_REL_TOL))
+    valid[idx[ok & unoccluded]] = True
+    return out_flow.reshape(H, W, 2).astype(np.float32), valid.reshape(H, W)
