@@ -1,0 +1,256 @@
+"""Fragmentation: an object standing on the ground breaks into Voronoi fragments when it is hit.
+
+The target is one rigid body until the trigger fires: the projectile's first contact with it
+(with a contact impulse above ``fracture.threshold``) or the total force of the spec's fields on
+it exceeding the threshold. At that step the body is replaced by its fragments
+(:mod:`worldgen.fracture`, seeds uniform or clustered round the impact point), each a new body
+at the target's pose with the target's rigid velocity field (v + w x r at its centre of mass) and
+its share of the mass (by volume). Bullet's whole-body answer to the hit is undone for that step
+(target and projectile keep their pre-step velocities), and the impulse then reaches the pieces
+through Bullet's contacts with the ones the projectile actually strikes: momentum is conserved
+and a bullet passes through a cup, knocking out only what is in its way.
+
+The scene holds the fragments, not the intact target, for every frame: before the break they
+move rigidly together in their rest arrangement (they tile the target exactly, so depth, normals
+and flow are those of the intact object, and flow across the break frame is exact). Each
+fragment has its own instance id, the class ``fragment of <class>``, ``SceneObject.parent``
+(the target's name) and ``detached_from`` (the first frame it moves on its own); the NPZ carries
+both (``object_parents``, ``object_detached``). If the trigger never fires, the target is one
+ordinary object.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..assets import list_source, load_source
+from ..forcefields import BodyState, total_force
+from ..fracture import FractureError, fracture, inside_points
+from ..physics import HULL_MARGIN, RigidBody, World, run
+from ..randomness import draw, scene_rng
+from ..scene import Material, Scene, SceneObject
+from ..spec import FragmentationSpec, Spec
+from ..transforms import invert, pose_matrix
+from . import simulation
+from .common import STREAM_LAYOUT, make_camera, make_sun
+from .pile import _explicit_asset, explicit_entries, ground_entry
+
+STREAM_FRACTURE = 4
+OVERLAP_TOLERANCE = 1e-4  # metres of hull overlap between sibling fragments that Bullet may resolve itself
+RECHECK_STEPS = 10  # steps between checks whether overlapping sibling pairs have come apart
+
+
+def _frag_spec(spec: Spec) -> FragmentationSpec:
+    return spec.generator.fragmentation or FragmentationSpec()
+
+
+def _targets(spec: Spec):
+    return [ref for src in _frag_spec(spec).targets for ref in list_source(src, Path("/"))]
+
+
+def fragment_class(name: str) -> str:
+    return f"fragment of {name}"
+
+
+def class_names(spec: Spec) -> list[str]:
+    frag = _frag_spec(spec)
+    names = set()
+    for ref in _targets(spec):
+        c = frag.class_name or ref.category
+        names |= {c, fragment_class(c)}
+    names |= {o.class_name or _explicit_asset(o).category for o in spec.objects}
+    names |= {"projectile"} if frag.shot() is not None else set()
+    names |= {"pusher"} if frag.physics.pushers else set()
+    return ["background", "ground", *sorted(names - {"background", "ground"})]
+
+
+class _Breaker:
+    """The on_step hook: watches the trigger and swaps the target for its fragments."""
+
+    def __init__(self, frag: FragmentationSpec, target: int, projectile: int | None, target_mesh, target_mass: float,
+                 body_kw: dict, frng: np.random.Generator, gravity: float):
+        self.frag, self.target, self.projectile = frag, target, projectile
+        self.mesh, self.mass, self.body_kw, self.frng = target_mesh, target_mass, body_kw, frng
+        self.gravity = gravity
+        self.threshold = float(draw(frag.fracture.threshold, frng))
+        self.break_step: int | None = None
+        self.fragments: list = []  # (world index, centre of mass in the target frame, mesh about that centre)
+        self.impact_local: np.ndarray | None = None
+        self.ignored: list[tuple[int, int]] = []  # fragment pairs whose hulls overlapped at the break
+        self._pre: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def remember(self, world: World) -> None:
+        """Velocities at the start of the next step (to undo Bullet's whole-body answer to the hit)."""
+        for i in (self.target, self.projectile):
+            if i is not None and world.alive(i):
+                self._pre[i] = world.velocity(i)
+
+    def __call__(self, world: World) -> None:
+        if self.break_step is not None:
+            if self.ignored and (world.step_count - self.break_step) % RECHECK_STEPS == 0:
+                apart = [p for p in self.ignored if not world.penetrating(*p, OVERLAP_TOLERANCE)]
+                for p in apart:
+                    world.set_collide(*p, True)
+                self.ignored = [p for p in self.ignored if p not in apart]
+            return
+        point = self._triggered(world)
+        if point is None:
+            self.remember(world)
+            return
+        T = world.pose(self.target)
+        local_impact = (invert(T) @ np.append(point, 1.0))[:3]
+        self.impact_local = local_impact
+        f = self.frag.fracture
+        n = int(draw(f.pieces, self.frng))
+        seeds = inside_points(self.mesh, n, self.frng, f.seeds, local_impact, draw(f.spread, self.frng))
+        pieces = fracture(self.mesh, seeds, name="fragmentation target")
+        v, w = self._pre.get(self.target, world.velocity(self.target))
+        total = sum(p.volume for p in pieces)
+        world.remove(self.target)
+        R = T[:3, :3]
+        for p in pieces:
+            com = p.mesh.center_mass
+            local = p.mesh.copy()
+            local.apply_translation(-com)
+            body = RigidBody(mesh=local, pose=T @ pose_matrix(com), dynamic=True, mass=self.mass * p.volume / total,
+                             linear_velocity=tuple(v + np.cross(w, R @ com)), angular_velocity=tuple(w),
+                             collision="convex_hull", **self.body_kw)
+            self.fragments.append((world.add(body), com, local))
+        # The hulls of neighbouring pieces of a curved solid overlap; Bullet would blow them apart.
+        # Such pairs ignore each other until their hulls have separated (checked in `__call__`).
+        idx = [wi for wi, _, _ in self.fragments]
+        for a in range(len(idx)):
+            for b in range(a + 1, len(idx)):
+                if world.penetrating(idx[a], idx[b], OVERLAP_TOLERANCE):
+                    world.set_collide(idx[a], idx[b], False)
+                    self.ignored.append((idx[a], idx[b]))
+        if self.projectile is not None and self.frag.fracture.trigger == "impact":
+            vp, wp = self._pre[self.projectile]
+            world.set_velocity(self.projectile, vp + np.array([0.0, 0.0, self.gravity * world.dt]), wp)
+        self.break_step = world.step_count
+
+    def _triggered(self, world: World) -> np.ndarray | None:
+        """World point of the impact when the trigger fires at this step, else None."""
+        f = self.frag.fracture
+        threshold = self.threshold
+        if f.trigger == "impact":
+            contacts = world.contacts(self.target, self.projectile)
+            touching = [c for c in contacts if c[2] <= 0.0 or c[3] > 0.0]
+            if not touching:
+                return None
+            impulse = sum(c[3] for c in touching) * world.dt / world.settings.substeps
+            if impulse < threshold or (threshold > 0 and impulse == threshold):
+                return None
+            return np.mean([c[0] for c in touching], axis=0)
+        pos = world.pose(self.target)[:3, 3]
+        v, _ = world.velocity(self.target)
+        state = BodyState(pos[None], v[None], np.array([self.mass]), np.array([self.mesh.area / 4.0]))
+        force = total_force(world.settings.fields, state, world.since_frame0(world.time))[0]
+        return pos if np.linalg.norm(force) > threshold else None
+
+
+def generate(spec: Spec, index: int) -> Scene:
+    ds, frag = spec.dataset, _frag_spec(spec)
+    phys = frag.physics
+    rng = scene_rng(ds.seed, index, STREAM_LAYOUT)
+    prng = scene_rng(ds.seed, index, simulation.STREAM_PHYSICS)
+    frng = scene_rng(ds.seed, index, STREAM_FRACTURE)
+    classes = class_names(spec)
+    cls = {name: i for i, name in enumerate(classes)}
+
+    entries = [ground_entry(frag.ground_size, frag.ground_color, phys, rng, cls)]
+    explicit, _ = explicit_entries(spec, phys, rng, prng, cls)
+    entries += explicit
+
+    pool = _targets(spec)
+    asset = pool[int(rng.integers(len(pool)))].load()
+    if not asset.collision_ok:
+        raise FractureError(f"generator.fragmentation.targets: {asset.name} is not a closed solid; only watertight "
+                            f"meshes can be fractured")
+    mesh = asset.mesh
+    mesh.apply_scale(draw(frag.size, rng))
+    rot = Rotation.from_euler("z", draw(frag.yaw, rng), degrees=True)
+    x, y = draw(list(frag.position), rng)
+    lowest = float((mesh.vertices @ rot.as_matrix().T)[:, 2].min())
+    target_class = frag.class_name or asset.category
+    mass = draw(phys.density, rng) * mesh.volume
+    if phys.mass is not None:
+        mass = draw(phys.mass, prng)
+    target_kw = simulation.body_options(phys, prng)
+    collision = simulation.collision_for(phys, target_class, asset.collision_ok)
+    margin = target_kw["collision_margin"]
+    gap = (HULL_MARGIN if margin is None else margin) if collision in ("convex_hull", "convex_decomposition") else 0.0
+    # standing on the ground, its collision margin just touching it (a margin overlap would push it up)
+    target_pose = pose_matrix((x, y, gap - lowest), rot)
+    friction, restitution = draw(phys.friction, rng), draw(phys.restitution, rng)
+    target_color = asset.base_color if asset.base_color is not None else (0.85, 0.85, 0.8)
+    ti = len(entries)
+    name = asset.category if asset.category not in {o.name for o in spec.objects} else f"{asset.category}_target"
+    entries.append(dict(name=name, mesh=mesh, pose=target_pose, dynamic=True, mass=mass,
+                        cls=cls[target_class], smooth=asset.smooth,
+                        collision=collision, friction=friction, restitution=restitution, extra=target_kw,
+                        material=Material(asset.category, tuple(target_color), roughness=0.4, texture=asset.texture)))
+
+    pi = None
+    p = frag.shot()
+    if p is not None:
+        pmesh = load_source(p.mesh, Path("/"))[0].mesh
+        pmesh.apply_scale(draw(p.size, rng))
+        start = np.array(draw(list(p.start), rng), dtype=np.float64)
+        aim = target_pose[:3, 3] + np.array(draw(list(p.aim), rng))
+        direction = aim - start
+        if not np.linalg.norm(direction) > 0:
+            raise ValueError("generator.fragmentation.projectile.start: the projectile starts at its aim point")
+        velocity = draw(p.speed, rng) * direction / np.linalg.norm(direction)
+        pi = len(entries)
+        entries.append(dict(name="projectile", mesh=pmesh, pose=pose_matrix(start), dynamic=True, mass=draw(p.mass, rng),
+                            cls=cls["projectile"], smooth=True, collision=p.collision, friction=friction,
+                            restitution=restitution, extra=dict(simulation.body_options(phys, prng), ccd=True,
+                                                                linear_velocity=tuple(velocity)),
+                            material=Material("projectile", tuple(p.color), roughness=0.3, metallic=1.0)))
+
+    body_of = {0: ti}
+    body_of.update({e["name"]: k for k, e in enumerate(entries[1:ti], 1)})
+    pushes = simulation.pushes(phys, body_of, "generator.fragmentation.physics", prng)
+    bodies = [RigidBody(mesh=e["mesh"], pose=e["pose"], dynamic=e["dynamic"], mass=e["mass"],
+                        friction=e["friction"], restitution=e["restitution"], collision=e["collision"], **e["extra"])
+              for e in entries]
+    pushers = simulation.pusher_bodies(phys, ds.fps, prng)
+    for j, body in enumerate(pushers):
+        bodies.append(body)
+        entries.append(dict(name=f"pusher_{j}", mesh=body.mesh, dynamic=True, cls=cls["pusher"], smooth=False,
+                            material=Material(f"pusher_{j}", tuple(phys.pushers[j].color), roughness=0.6)))
+    settings = simulation.settings(phys, prng, pushes)
+    breaker = _Breaker(frag, ti, pi, mesh, mass, dict(friction=friction, restitution=restitution, **target_kw), frng,
+                       phys.gravity)
+    result = run(bodies, settings, ds.frames, ds.fps, on_step=breaker)
+    poses = result.poses
+
+    objects: list[SceneObject] = []
+
+    def emit(e: dict, pose_track: np.ndarray, **kw) -> None:
+        objects.append(SceneObject(name=e["name"], mesh=e["mesh"], poses=pose_track, instance_id=len(objects) + 1,
+                                   semantic_class=e["cls"], material=e["material"], dynamic=e["dynamic"],
+                                   smooth=e["smooth"], **kw))
+
+    for i, e in enumerate(entries):
+        if i != ti or breaker.break_step is None:
+            emit(e, poses[i])
+            continue
+        detached = next((k for k, s in enumerate(result.frame_steps) if s >= breaker.break_step), ds.frames)
+        whole = poses[ti]
+        for n, (wi, com, piece) in enumerate(breaker.fragments):
+            track = poses[wi].copy()
+            offset = pose_matrix(com)
+            for k in range(detached):  # before the break: rigidly in place inside the intact target
+                track[k] = whole[k] @ offset
+            emit(dict(e, name=f"{e['name']}/fragment_{n:03d}", mesh=piece, cls=cls[fragment_class(target_class)],
+                      smooth=False, material=Material(f"{e['name']}/fragment_{n:03d}", e["material"].base_color,
+                                                      e["material"].roughness, texture=e["material"].texture)),
+                 track, parent=e["name"], detached_from=detached)
+    return Scene(index=index, seed=ds.seed, fps=ds.fps, frames=ds.frames, objects=objects,
+                 cameras=[make_camera(spec, index)], lights=[make_sun(spec, index)], class_names=classes,
+                 background_color=tuple(spec.render.background))
