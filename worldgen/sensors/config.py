@@ -1,0 +1,198 @@
+"""The ``[[sensors]]`` spec tables: cameras and stereo pairs on a rig, multizone ToF, event and lens parameters.
+
+The rig follows the ``[camera]`` trajectory: its pose at frame f is the pose ``[camera].motion`` gives,
+in the OpenCV camera frame (x right, y down, z forward). Each camera sensor is mounted on the rig by
+6-DoF extrinsics (``position`` in metres, ``rotation`` XYZ Euler degrees, both in the rig frame);
+a ToF is mounted on the camera it is ``attach``-ed to (extrinsics relative to that camera).
+Without camera sensors the scene keeps its single camera ``cam0`` (the rig itself).
+
+Kept free of other worldgen imports except :mod:`worldgen.randomness`, so :mod:`worldgen.spec` can
+import it without a cycle.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal, Union
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+
+from ..randomness import Num
+
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_]*$"  # appears in file names {scene}-{camera}-{frame}: no '-'
+DEFAULT_CAMERA = "cam0"
+
+
+class _Strict(BaseModel):  # same rules as spec.Strict (not imported: spec imports this module)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+Vec3f = tuple[float, float, float]
+
+
+class LensSpec(_Strict):
+    """Post-render lens and sensor effects (docs/FORMAT.md "Lens and sensor effects").
+
+    Geometric effects (Brown-Conrady distortion) remap every image modality with one mapping;
+    photometric ones (chromatic aberration, vignetting, bloom, exposure, noise, gamma) touch rgb only.
+    """
+
+    k1: float = Field(0.0, description="radial distortion (OpenCV): k1 < 0 barrel, k1 > 0 pincushion")
+    k2: float = 0.0
+    k3: float = 0.0
+    p1: float = Field(0.0, description="tangential distortion (OpenCV)")
+    p2: float = 0.0
+    chromatic_aberration: float = Field(0.0, ge=-0.05, le=0.05, description="lateral CA: red is scaled radially "
+                                        "by 1 + c, blue by 1 - c, green stays")
+    vignetting: float = Field(0.0, ge=0.0, le=1.0, description="blend towards the cos^4 law: gain = 1 - v + v cos^4")
+    bloom: float = Field(0.0, ge=0.0, description="strength of the glow around pixels above bloom_threshold")
+    bloom_threshold: float = Field(0.9, ge=0.0, description="linear rgb level where glare starts")
+    bloom_sigma: float = Field(0.01, gt=0.0, le=0.5, description="glow radius (Gaussian sigma) / image diagonal")
+    exposure: float = Field(0.0, ge=-16.0, le=16.0, description="stops: rgb x 2^exposure")
+    full_well: float | None = Field(None, gt=0.0, description="electrons at rgb = 1: switches on Poisson shot noise")
+    read_noise: float = Field(0.0, ge=0.0, description="Gaussian read noise, electrons RMS (needs full_well)")
+    gamma: float = Field(1.0, gt=0.0, le=10.0, description="rgb = clip(x, 0, 1)^(1/gamma); 1 keeps rgb linear")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.read_noise > 0 and self.full_well is None:
+            raise ValueError("read_noise is in electrons: give full_well too")
+        return self
+
+    def distortion(self) -> tuple[float, float, float, float, float]:
+        """OpenCV's coefficient order (k1, k2, p1, p2, k3)."""
+        return (self.k1, self.k2, self.p1, self.p2, self.k3)
+
+    @property
+    def geometric(self) -> bool:
+        return any(c != 0.0 for c in self.distortion())
+
+
+class EventSpec(_Strict):
+    """A DVS pixel model; parameter names and defaults follow v2e (ESIM's ``log_eps``).
+
+    An event of polarity +1 (-1) fires when log(I + log_eps) has risen (fallen) by the pixel's
+    threshold since its last event; thresholds are drawn per pixel from N(pos_thres, sigma_thres)
+    (resp. neg_thres), clipped at 0.01.
+    """
+
+    pos_thres: float = Field(0.2, gt=0.0, description="ON threshold, log-intensity units")
+    neg_thres: float = Field(0.2, gt=0.0, description="OFF threshold, log-intensity units")
+    sigma_thres: float = Field(0.03, ge=0.0, description="per-pixel threshold mismatch (std dev)")
+    refractory_period_s: float = Field(0.0005, ge=0.0, description="seconds a pixel stays blind after an event")
+    leak_rate_hz: float = Field(0.01, ge=0.0, description="ON leak events per pixel per second (reference drift)")
+    shot_noise_rate_hz: float = Field(0.001, ge=0.0, description="random events per pixel per second, both polarities")
+    log_eps: float = Field(0.001, gt=0.0, description="log(I + log_eps): keeps black pixels finite (ESIM)")
+    subframes: int | Literal["adaptive"] = Field(
+        "adaptive", description="renders per frame interval, or 'adaptive': enough that no pixel moves more than "
+                                "max_pixel_motion between sub-frames (from the exact flow)")
+    max_pixel_motion: float = Field(1.0, gt=0.0, description="pixels per sub-frame, for subframes = 'adaptive'")
+    max_subframes: int = Field(64, ge=1, le=4096, description="cap on adaptive sub-frames per frame interval")
+    event_frames: bool = Field(True, description="write event_frame (per-frame ON/OFF counts)")
+    voxel_bins: int = Field(0, ge=0, le=64, description="B > 0 writes event_voxel with B temporal bins")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if isinstance(self.subframes, int) and self.subframes < 1:
+            raise ValueError(f"subframes must be >= 1 or 'adaptive', got {self.subframes}")
+        return self
+
+
+class CameraSensor(_Strict):
+    """An RGB camera on the rig; it writes every ``[outputs]`` modality (and events/lens effects if given)."""
+
+    kind: Literal["camera"]
+    name: str = Field(pattern=NAME_PATTERN, description="camera name (letters, digits, _), used in file names")
+    position: Vec3f = Field((0.0, 0.0, 0.0), description="metres, in the rig frame (OpenCV axes)")
+    rotation: Vec3f = Field((0.0, 0.0, 0.0), description="XYZ Euler angles, degrees, in the rig frame")
+    resolution: list[int] | None = Field(None, min_length=2, max_length=2, description="[W, H]; default [camera]'s")
+    fov: float | None = Field(None, gt=0, lt=180, description="horizontal fov, degrees; default [camera]'s")
+    lens: LensSpec | None = None
+    events: EventSpec | None = None
+
+    @model_validator(mode="after")
+    def _check_resolution(self):
+        if self.resolution is not None and not all(1 <= x <= 16384 for x in self.resolution):
+            raise ValueError(f"resolution must be [W, H] with 1 <= W, H <= 16384, got {list(self.resolution)}")
+        return self
+
+    def camera_names(self) -> list[str]:
+        return [self.name]
+
+
+class StereoSensor(CameraSensor):
+    """A rectified stereo pair ``{name}_left`` / ``{name}_right``: the right camera sits ``baseline`` metres
+    along the left camera's +x axis with the same orientation and intrinsics."""
+
+    kind: Literal["stereo"]
+    baseline: float = Field(gt=0.0, description="metres between the optical centres")
+    disparity: bool = Field(True, description="write disparity = fx * baseline / depth for both cameras")
+
+    def camera_names(self) -> list[str]:
+        return [f"{self.name}_left", f"{self.name}_right"]
+
+
+class TofSensor(_Strict):
+    """A VL53L5CX-like multizone time-of-flight sensor, read out with the samples of the camera it is attached to."""
+
+    kind: Literal["tof"]
+    name: str = Field(pattern=NAME_PATTERN)
+    attach: str = Field(DEFAULT_CAMERA, description="camera whose samples carry this reading (stereo: NAME_left)")
+    position: Vec3f = Field((0.0, 0.0, 0.0), description="metres, relative to the attached camera (OpenCV axes)")
+    rotation: Vec3f = Field((0.0, 0.0, 0.0), description="XYZ Euler degrees, relative to the attached camera")
+    zones: Literal[4, 8] = Field(8, description="zones per side (8x8 or 4x4)")
+    fov: float = Field(45.0, gt=0, lt=120, description="square field of view, degrees (45 x 45, 63 diagonal)")
+    samples_per_zone: int = Field(16, ge=1, le=128, description="rays per zone side cast to build the histograms")
+    max_range: float = Field(4.0, gt=0.0, description="metres; returns beyond are lost")
+    bin_width: float = Field(0.04, gt=0.0, description="histogram bin and output quantum, metres")
+    min_returns: float = Field(0.05, ge=0.0, le=1.0, description="fraction of a zone's rays that must return "
+                                                                  "in range, else status 255 (no target)")
+    inverse_square: bool = Field(True, description="weight each return by (1 m / depth)^2, so nearer targets "
+                                                   "are stronger; false counts rays")
+    noise_sigma: Num(ge=0.0) = Field(0.0, description="Gaussian noise on the value, metres (drawn per scene)")
+    zone_dropout: Num(ge=0.0, le=1.0) = Field(0.0, description="probability a zone has no signal (status 1)")
+    frame_dropout: Num(ge=0.0, le=1.0) = Field(0.0, description="probability a whole reading has no signal")
+    image: bool = Field(True, description="write tof_image: each zone's value painted over its pixels")
+
+    @model_validator(mode="after")
+    def _check(self):
+        bins = self.max_range / self.bin_width
+        if abs(bins - round(bins)) > 1e-9 * bins or round(bins) < 1:
+            raise ValueError(f"max_range {self.max_range} is not a whole number of bin_width {self.bin_width}")
+        return self
+
+    @property
+    def bins(self) -> int:
+        return int(round(self.max_range / self.bin_width))
+
+    def half_angle(self) -> float:
+        return math.radians(self.fov) / 2
+
+
+AnySensor = Annotated[Union[CameraSensor, StereoSensor, TofSensor], Field(discriminator="kind")]
+
+
+def _check_sensors(sensors: list) -> list:
+    cams = [n for s in sensors if s.kind != "tof" for n in s.camera_names()] or [DEFAULT_CAMERA]
+    seen: set[str] = set()
+    for i, s in enumerate(sensors):
+        names = s.camera_names() if s.kind != "tof" else [s.name]
+        for n in names:
+            if n in seen:
+                raise ValueError(f"[{i}]: name {n!r} is used twice")
+            seen.add(n)
+    attached: dict[str, str] = {}
+    for i, s in enumerate(sensors):
+        if s.kind != "tof":
+            continue
+        if s.attach not in cams:
+            raise ValueError(f"[{i}].attach: no camera named {s.attach!r} (cameras: {', '.join(cams)})")
+        if s.attach in attached:
+            raise ValueError(f"[{i}].attach: camera {s.attach!r} already carries ToF {attached[s.attach]!r}")
+        if s.name == DEFAULT_CAMERA or s.name in cams:
+            raise ValueError(f"[{i}].name: {s.name!r} is a camera name")
+        attached[s.attach] = s.name
+    return sensors
+
+
+Sensors = Annotated[list[AnySensor], AfterValidator(_check_sensors)]
