@@ -1,0 +1,154 @@
+"""The ``tinydepth`` command: ``train``, ``eval``, ``predict``.
+
+Errors (bad flags, files, datasets) print one line naming what is wrong and exit 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+from torch.utils.data import DataLoader
+
+from worldgen.format import FormatError
+
+from .augment import AugmentConfig
+from .losses import REGRESSION, LossConfig
+from .model import CONFIGS
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tinydepth", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("train", help="train on a WorldGen dataset with a ToF sensor")
+    t.add_argument("data", help="WorldGen dataset folder (rgb, depth and tof modalities)")
+    t.add_argument("--out", required=True, help="run folder: config, checkpoints, logs")
+    t.add_argument("--val", help="dataset folder evaluated after every epoch (no augmentation)")
+    t.add_argument("--model", default="tinydepth", choices=sorted(CONFIGS))
+    t.add_argument("--size", type=int, default=320, help="network input side in pixels (thesis: 320)")
+    t.add_argument("--epochs", type=int, default=10)
+    t.add_argument("--batch-size", type=int, default=8)
+    t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument("--weight-decay", type=float, default=0.01)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
+    t.add_argument("--max-pairs", type=int, help="use only the first N training pairs")
+    t.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, cuda:1, ...")
+    t.add_argument("--loss", default="l2", choices=REGRESSION, help="regression loss L_r")
+    t.add_argument("--weights", type=_floats, default=(0.8, 0.2, 0.2, 0.01),
+                   help="gamma_1..4 for L_r, L_SSIM, L_fb, L_edge (default 0.8,0.2,0.2,0.01)")
+    t.add_argument("--crop-min", type=float, default=0.6, help="smallest random crop, fraction of the image side")
+    t.add_argument("--l5-sigmas", type=_floats, default=(0.4, 0.8, 1.2), help="ToF noise sigmas, metres")
+    t.add_argument("--l5-noise-p", type=float, default=1.0, help="probability that a pair gets ToF noise")
+    t.add_argument("--l5-drop-p", type=float, default=0.1, help="probability of no ToF signal at all")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
+
+    e = sub.add_parser("eval", help="RMSE, REL, delta1-3 of a model and of the ToF alone on a dataset")
+    e.add_argument("data", help="WorldGen dataset folder (held out; ideally another generator)")
+    e.add_argument("--checkpoint", help="model.pt or last.pt from train (omit for the ToF baseline only)")
+    e.add_argument("--torchscript", help="an exported (e.g. int8) TorchScript model instead of --checkpoint")
+    e.add_argument("--size", type=int, default=320)
+    e.add_argument("--batch-size", type=int, default=4)
+    e.add_argument("--max-pairs", type=int, help="evaluate only the first N pairs")
+    e.add_argument("--device", default="auto")
+    e.add_argument("--json", help="also write the metrics to this file")
+    e.add_argument("--label", default="tinydepth", help="row name for the model in the table")
+
+    r = sub.add_parser("predict", help="depth EXR + coloured PNG for two images and two 8x8 ToF readings")
+    r.add_argument("image1")
+    r.add_argument("image2")
+    r.add_argument("tof1", help="8x8 metres: .npy, .txt or .csv")
+    r.add_argument("tof2")
+    r.add_argument("--checkpoint", help="model.pt or last.pt from train")
+    r.add_argument("--torchscript", help="an exported TorchScript model instead of --checkpoint")
+    r.add_argument("--out", required=True, help="output prefix: writes OUT.exr and OUT.png")
+    r.add_argument("--size", type=int, default=320)
+    return p
+
+
+def _load(args, device, optional: bool = False):
+    from .quantize import load_exported
+    from .train import load_model
+
+    if args.checkpoint and args.torchscript:
+        raise ValueError("give only one of --checkpoint and --torchscript")
+    if not args.checkpoint and not args.torchscript:
+        if optional:
+            return None
+        raise ValueError("give --checkpoint (model.pt from train) or --torchscript (an exported model)")
+    if args.torchscript:
+        if not Path(args.torchscript).is_file():
+            raise FileNotFoundError(f"{args.torchscript}: no such file")
+        return load_exported(args.torchscript)  # quantised models run on the CPU
+    return load_model(args.checkpoint, device)
+
+
+def _train(args) -> None:
+    from .train import TrainConfig, train
+
+    if len(args.weights) != 4:
+        raise ValueError(f"--weights: expected 4 numbers, got {len(args.weights)}")
+    loss = LossConfig(args.loss, *args.weights)
+    aug = AugmentConfig(size=args.size, crop_min=args.crop_min, l5_sigmas=args.l5_sigmas, l5_noise_p=args.l5_noise_p,
+                        l5_drop_p=args.l5_drop_p)
+    cfg = TrainConfig(data=args.data, out=args.out, val_data=args.val, model=args.model, size=args.size,
+                      epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
+                      seed=args.seed, workers=args.workers, max_pairs=args.max_pairs, device=args.device, loss=loss,
+                      augment=aug)
+    path = train(cfg, resume=args.resume)
+    print(f"wrote {path}")
+
+
+def _eval(args) -> None:
+    from .data import TinyDepthPairs
+    from .evaluate import THESIS_TABLE_5_1, evaluate, format_table
+    from .train import pick_device
+
+    device = pick_device(args.device)
+    model = _load(args, device, optional=True)
+    if args.torchscript:
+        device = torch.device("cpu")
+    ds = TinyDepthPairs(args.data, args.size, None)
+    if args.max_pairs:
+        ds = torch.utils.data.Subset(ds, list(range(min(args.max_pairs, len(ds)))))
+    results = evaluate(model, DataLoader(ds, batch_size=args.batch_size), device)
+    if "tinydepth" in results:
+        results = {args.label: results.pop("tinydepth"), **results}
+    print(f"{args.data}: {len(ds)} pairs at {args.size}x{args.size}")
+    print(format_table(results, THESIS_TABLE_5_1))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"data": args.data, "pairs": len(ds), "size": args.size,
+                                               "results": results}, indent=2) + "\n")
+
+
+def _predict(args) -> None:
+    from .predict import predict_files
+
+    model = _load(args, torch.device("cpu"))
+    exr, png = predict_files(model, args.image1, args.image2, args.tof1, args.tof2, args.out, args.size)
+    print(f"wrote {exr} and {png}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        {"train": _train, "eval": _eval, "predict": _predict}[args.command](args)
+    except (ValueError, FileNotFoundError, FormatError, FloatingPointError) as e:
+        print(f"tinydepth {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

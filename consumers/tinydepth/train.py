@@ -1,0 +1,178 @@
+"""Training loop: AdamW, per-epoch checkpoints with resume, CSV + JSON logs, deterministic seeds.
+
+Determinism: every random draw is a function of (seed, epoch, index) -- the pair order comes from a
+``torch.Generator`` seeded with (seed, epoch), the augmentation from numpy's
+``default_rng([seed, epoch, index])`` -- and the weights and optimiser state are checkpointed at
+the end of every epoch, so a run stopped after any epoch and resumed gives the same weights as an
+uninterrupted one (on the same device and thread count).
+
+The output folder holds ``config.json`` (the run's settings), ``last.pt`` (model, optimiser, epoch),
+``model.pt`` (weights + model config only, what ``eval``/``predict`` load), ``log.csv`` and
+``log.json`` (one row per epoch: mean training losses, validation metrics, seconds).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+from torch.utils.data import DataLoader
+
+from .augment import AugmentConfig
+from .data import TinyDepthPairs
+from .evaluate import evaluate
+from .losses import LossConfig, total_loss
+from .model import CONFIGS, ModelConfig, TinyDepth, swap_views
+
+
+@dataclass
+class TrainConfig:
+    data: str
+    out: str
+    val_data: str | None = None
+    model: str = "tinydepth"
+    size: int = 320
+    epochs: int = 10
+    batch_size: int = 8
+    lr: float = 1e-3
+    betas: tuple[float, float] = (0.9, 0.999)
+    weight_decay: float = 0.01
+    seed: int = 0
+    workers: int = 0
+    max_pairs: int | None = None       # use only the first N pairs of the training set (small runs)
+    device: str = "auto"
+    loss: LossConfig = field(default_factory=LossConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["betas"] = list(self.betas)
+        return d
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def save_model(path: Path, model: TinyDepth, extra: dict | None = None) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save({"model_config": model.config.to_dict(), "state_dict": model.state_dict(), **(extra or {})}, tmp)
+    tmp.replace(path)
+
+
+def load_model(path: str | Path, device: torch.device | str = "cpu") -> TinyDepth:
+    """A model saved by :func:`save_model` (``model.pt``) or a training checkpoint (``last.pt``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such checkpoint")
+    ck = torch.load(path, map_location=device, weights_only=False)
+    if "model_config" not in ck:
+        raise ValueError(f"{path}: not a TinyDepth checkpoint (no model_config)")
+    cfg = ck["model_config"]
+    model = TinyDepth(ModelConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()}))
+    model.load_state_dict(ck["state_dict"])
+    return model.to(device)
+
+
+def _collate_epoch_means(rows: list[dict[str, float]]) -> dict[str, float]:
+    keys = rows[0].keys()
+    return {k: sum(r[k] for r in rows) / len(rows) for k in keys}
+
+
+def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
+    """Train per ``cfg``; with ``resume`` continue from ``out/last.pt``. Returns the path of model.pt."""
+    if cfg.model not in CONFIGS:
+        raise ValueError(f"model: unknown {cfg.model!r} (choose from {sorted(CONFIGS)})")
+    out = Path(cfg.out)
+    device = pick_device(cfg.device)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    if device.type == "cuda":
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    multiple = 2 ** (len(CONFIGS[cfg.model].blocks) + 1)
+    if cfg.size % multiple:
+        raise ValueError(f"size: {cfg.size} is not a multiple of {multiple} (needed by {cfg.model})")
+
+    train_set = TinyDepthPairs(cfg.data, cfg.size, cfg.augment, cfg.seed, max_depth=cfg.augment.max_depth)
+    indices = list(range(len(train_set)))[: cfg.max_pairs] if cfg.max_pairs else list(range(len(train_set)))
+    subset = torch.utils.data.Subset(train_set, indices)
+    val_loader = None
+    if cfg.val_data:
+        val_set = TinyDepthPairs(cfg.val_data, cfg.size, None, cfg.seed, max_depth=cfg.augment.max_depth)
+        val_loader = DataLoader(val_set, batch_size=cfg.batch_size, num_workers=cfg.workers)
+
+    start_epoch, history = 0, []
+    torch.manual_seed(cfg.seed)
+    model = TinyDepth(CONFIGS[cfg.model]).to(device)  # initial weights from the seed
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
+    if resume and (out / "last.pt").is_file():
+        ck = torch.load(out / "last.pt", map_location=device, weights_only=False)
+        saved = json.loads((out / "config.json").read_text())
+        for key in ("data", "model", "size", "seed", "batch_size", "max_pairs"):
+            if saved.get(key) != cfg.to_dict().get(key):
+                raise ValueError(f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now {cfg.to_dict()[key]!r}")
+        model.load_state_dict(ck["state_dict"])
+        opt.load_state_dict(ck["optimizer"])
+        start_epoch = ck["epoch"] + 1
+        history = json.loads((out / "log.json").read_text()) if (out / "log.json").is_file() else []
+        history = [h for h in history if h["epoch"] < start_epoch]
+        log(f"resumed from {out / 'last.pt'} after epoch {ck['epoch']}")
+    elif (out / "last.pt").is_file():
+        raise ValueError(f"{out}: holds a run already (last.pt); pass --resume to continue it or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    log(f"{cfg.model}: {sum(p.numel() for p in model.parameters()):,} parameters on {device}; "
+        f"{len(subset)} training pairs at {cfg.size}x{cfg.size}")
+
+    for epoch in range(start_epoch, cfg.epochs):
+        t0 = time.perf_counter()
+        train_set.set_epoch(epoch)
+        torch.manual_seed(cfg.seed * 100_003 + epoch)
+        order = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
+        loader = DataLoader(subset, batch_size=cfg.batch_size, shuffle=True, generator=order,
+                            num_workers=cfg.workers, drop_last=len(subset) >= 2 * cfg.batch_size)
+        model.train()
+        rows = []
+        for batch in loader:
+            batch = {k: v.to(device) for k, v in batch.items()}
+            x = batch["input"]
+            pred = model(x)
+            swapped = model(swap_views(x)) if cfg.loss.w_fb else None
+            loss, parts = total_loss(pred, swapped, batch, cfg.loss)
+            if not math.isfinite(parts["total"]):
+                raise FloatingPointError(f"epoch {epoch}: non-finite loss {parts}")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            rows.append(parts)
+        row = {"epoch": epoch} | {f"train_{k}": v for k, v in _collate_epoch_means(rows).items()}
+        if val_loader is not None:
+            metrics = evaluate(model, val_loader, device, cfg.augment.max_depth, baseline=epoch == start_epoch)
+            row |= {f"val_{k}": v for k, v in metrics["tinydepth"].items() if k != "pixels"}
+            if "l5_smooth" in metrics:
+                log("val l5 baseline: " + ", ".join(f"{k} {v:.4g}" for k, v in metrics["l5_smooth"].items()))
+        row["seconds"] = time.perf_counter() - t0
+        history.append(row)
+        torch.save({"model_config": model.config.to_dict(), "state_dict": model.state_dict(),
+                    "optimizer": opt.state_dict(), "epoch": epoch}, out / "last.pt.tmp")
+        (out / "last.pt.tmp").replace(out / "last.pt")
+        _write_logs(out, history)
+        log(" ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
+    save_model(out / "model.pt", model, {"train_config": cfg.to_dict()})
+    return out / "model.pt"
+
+
+def _write_logs(out: Path, history: list[dict]) -> None:
+    (out / "log.json").write_text(json.dumps(history, indent=1) + "\n")
+    keys = list(dict.fromkeys(k for row in history for k in row))
+    with open(out / "log.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(history)

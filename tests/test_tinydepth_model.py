@@ -1,0 +1,102 @@
+"""TinyDepth network: shapes, sizes, the FastUpProj identity, gradients, int8 export round trip."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from tinydepth.blocks import FastUpConv, UpConv, unpool2x
+from tinydepth.model import CONFIGS, ModelConfig, TinyDepth, build, count_parameters, swap_views
+from tinydepth.quantize import export, load_exported, quantize_int8
+
+TINY = ModelConfig(widths=(4, 8, 8), blocks=(1, 1), slow_levels=1)
+
+
+def test_parameter_counts_near_the_thesis():
+    # thesis Table 5.1: 15.782 M and 0.156 M
+    assert count_parameters(build("tinydepth")) == 15_764_083
+    assert count_parameters(build("tinydepth-s")) == 159_962
+    with pytest.raises(ValueError, match="unknown model"):
+        build("huge")
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_two_metric_depth_maps_in_range(name):
+    torch.manual_seed(0)
+    m = build(name).eval()
+    x = torch.rand(2, 8, 64, 64) * torch.tensor([1.0] * 6 + [4.0] * 2).view(1, 8, 1, 1)
+    with torch.no_grad():
+        y = m(x)
+    assert y.shape == (2, 2, 64, 64)
+    assert torch.all(y > 0) and torch.all(y < 4.0)
+
+
+def test_unpool_places_values_top_left():
+    x = torch.arange(4.0).reshape(1, 1, 2, 2)
+    u = unpool2x(x)
+    expected = torch.zeros(1, 1, 4, 4)
+    expected[0, 0, ::2, ::2] = x[0, 0]
+    assert torch.equal(u, expected)
+
+
+def test_fast_upconv_equals_unpool_then_5x5_conv():
+    # Laina et al.'s identity, checked against an independent reference: zero-insertion + F.conv2d.
+    torch.manual_seed(1)
+    x = torch.randn(2, 3, 5, 7, dtype=torch.float64)
+    w = torch.randn(4, 3, 5, 5, dtype=torch.float64)
+    zero_inserted = torch.zeros(2, 3, 10, 14, dtype=torch.float64)
+    zero_inserted[:, :, ::2, ::2] = x
+    reference = F.conv2d(zero_inserted, w, padding=2)
+    slow, fast = UpConv(3, 4).double(), FastUpConv(3, 4).double()
+    with torch.no_grad():
+        slow.conv.weight.copy_(w)
+    fast.load_from_5x5(w)
+    assert torch.allclose(slow(x), reference, atol=1e-12)
+    assert torch.allclose(fast(x), reference, atol=1e-12)
+
+
+def test_swap_views_exchanges_rgb_and_l5():
+    x = torch.arange(8.0).view(1, 8, 1, 1)
+    assert swap_views(x).flatten().tolist() == [3, 4, 5, 0, 1, 2, 7, 6]
+    assert torch.equal(swap_views(swap_views(x)), x)
+
+
+def test_every_parameter_gets_a_gradient():
+    torch.manual_seed(0)
+    m = TinyDepth(TINY)
+    m(torch.rand(2, 8, 32, 32)).mean().backward()
+    missing = [n for n, p in m.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all()]
+    assert not missing
+    assert all(float(p.grad.abs().sum()) > 0 for p in m.parameters())
+
+
+def test_input_size_must_fit_the_stages():
+    m = TinyDepth(TINY)
+    assert m.multiple == 8
+    with pytest.raises(RuntimeError):
+        m(torch.rand(1, 8, 36, 36))  # 36 is not a multiple of 8: skip shapes disagree
+
+
+def test_int8_export_round_trip(tmp_path):
+    torch.manual_seed(0)
+    m = build("tinydepth-s")
+    m.train()
+    with torch.no_grad():
+        for _ in range(3):  # settle the BatchNorm statistics away from their init
+            m(torch.rand(4, 8, 64, 64))
+    m.eval()
+    calib = [torch.rand(2, 8, 64, 64) for _ in range(3)]
+    q = quantize_int8(m, calib)
+    x = torch.rand(1, 8, 64, 64)
+    path = tmp_path / "tinydepth-s.int8.pt"
+    data = export(q, x, path)
+    assert path.read_bytes() == data
+    loaded = load_exported(path)
+    with torch.no_grad():
+        y_float, y_q, y_loaded = m(x), q(x), loaded(x)
+    assert torch.equal(y_q, y_loaded)  # the file is the quantised model
+    assert float((y_float - y_q).abs().mean()) < 0.05  # metres: int8 stays close to float
+    assert any("quantized" in str(type(mod)).lower() for mod in q.modules())
+    with torch.no_grad():
+        assert loaded(torch.rand(1, 8, 128, 128)).shape == (1, 2, 128, 128)  # not tied to the trace size
