@@ -15,4 +15,8 @@ def make_renderer(spec: Spec):
         from .raycast import RaycastRenderer
 
         return RaycastRenderer(boundary_depth_jump=spec.outputs.boundary_depth_jump)
+    if spec.render.renderer == "cycles":
+        from .cycles import CyclesRenderer, settings_from_spec
+
+        return CyclesRenderer(settings_from_spec(spec.render.cycles), boundary_depth_jump=spec.outputs.boundary_depth_jump)
     raise ValueError(f"render.renderer: unknown renderer {spec.render.renderer!r}")

@@ -13,10 +13,12 @@ centre at ``g`` towards ``X'`` meets (within a relative tolerance of ``OCCLUSION
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
 
+from worldgen.camera_models import project, rays_to
 from worldgen.transforms import invert
 
 OCCLUSION_REL_TOL = 1e-5
@@ -48,6 +50,8 @@ def reproject(
     width: int,
     height: int,
     geometry_g: RayCaster,
+    model: str = "pinhole",
+    max_angle: float = math.pi,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Project world points of frame f into the camera of frame g.
 
@@ -56,7 +60,8 @@ def reproject(
         object_index: (N,) index (into the scene's object list) of the object each point lies on.
         motions: (n_objects, 4, 4) from :func:`motion_transforms`.
         camera_pose_g: camera-to-world pose at frame g.
-        K: intrinsics; ``width``/``height`` the image size.
+        K: intrinsics at frame g; ``width``/``height`` the image size.
+        model, max_angle: the camera's projection model (:mod:`worldgen.camera_models`).
         geometry_g: the scene's geometry at frame g, for the occlusion test.
 
     Returns:
@@ -79,21 +84,25 @@ def reproject(
         moved[group] = p @ M[:3, :3].T + M[:3, 3]
         C = world_to_cam @ M  # straight from frame-f world to camera g
         cam[group] = p @ C[:3, :3].T + C[:3, 3]
-    z = cam[:, 2]
-    valid = z > 0
-    proj = cam[valid] @ K.T
-    uv_v = proj[:, :2] / proj[:, 2:3]
-    uv[valid] = uv_v
+    uv, valid = project(model, K, cam, max_angle)
+    uv_v = uv[valid]
     inside = (uv_v[:, 0] >= 0) & (uv_v[:, 0] < width) & (uv_v[:, 1] >= 0) & (uv_v[:, 1] < height)
     valid[np.flatnonzero(valid)[~inside]] = False
 
-    # Occlusion: the first surface along the ray from the camera centre to X' must be X' itself.
+    # Occlusion: the first surface along the camera's ray to X' must be X' itself (the ray starts at
+    # the camera centre, or on the image plane for an orthographic camera).
     idx = np.flatnonzero(valid)
     if len(idx):
         centre = camera_pose_g[:3, 3]
-        directions = moved[idx] - centre  # unnormalised: X' sits at t == 1
+        if model == "orthographic":
+            R = camera_pose_g[:3, :3]
+            foot, _ = rays_to(model, cam[idx])
+            origins = foot @ R.T + centre
+        else:
+            origins = centre
+        directions = moved[idx] - origins  # unnormalised: X' sits at t == 1
         dist = np.linalg.norm(directions, axis=1)
-        face, t, _ = geometry_g.cast(centre, directions)
+        face, t, _ = geometry_g.cast(origins, directions)
         threshold = (1.0 - OCCLUSION_REL_TOL) - OCCLUSION_ABS_TOL / dist
         # t is exact (float64) for whatever face Embree found, so a hit on X's own face or on a
         # neighbour of the same object (float32 picking across a shared edge) lands at t ~ 1 and

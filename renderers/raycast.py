@@ -30,6 +30,7 @@ import numpy as np
 import trimesh
 from trimesh.ray.ray_pyembree import RayMeshIntersector
 
+from worldgen.camera_models import RANGE_DEPTH, pixel_centres, unproject
 from worldgen.renderers.flow import motion_transforms, reproject
 from worldgen.scene import Camera, Scene
 from worldgen.transforms import transform_points
@@ -211,11 +212,24 @@ class _GeometryCache:
             self._poses.pop(frame, None)
 
 
-def pixel_rays(camera: Camera) -> np.ndarray:
-    """(H*W, 3) camera-frame rays K^-1 [j+0.5, i+0.5, 1] through the pixel centres, row-major."""
+def pixel_rays(camera: Camera, K: np.ndarray | None = None) -> np.ndarray:
+    """(H*W, 3) camera-frame pinhole rays K^-1 [j+0.5, i+0.5, 1] through the pixel centres, row-major."""
     jj, ii = np.meshgrid(np.arange(camera.width) + 0.5, np.arange(camera.height) + 0.5)
     pix = np.stack([jj.ravel(), ii.ravel(), np.ones(jj.size)], axis=1)
-    return pix @ np.linalg.inv(camera.K).T
+    return pix @ np.linalg.inv(camera.K if K is None else K).T
+
+
+def camera_rays(camera: Camera, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Camera-frame (origins, directions, valid) through every pixel centre at ``frame``, row-major.
+
+    Pinhole directions are ``K^-1 [u, v, 1]`` (z = 1, so the ray parameter is depth); other models
+    follow :func:`worldgen.camera_models.unproject`.
+    """
+    if camera.model == "pinhole":
+        rays = pixel_rays(camera, camera.intrinsics(frame))
+        return np.zeros_like(rays), rays, np.ones(len(rays), dtype=bool)
+    return unproject(camera.model, camera.intrinsics(frame), pixel_centres(camera.width, camera.height),
+                     camera.max_angle)
 
 
 def occlusion_boundary(instance: np.ndarray, depth: np.ndarray, depth_jump: float) -> np.ndarray:
@@ -256,7 +270,7 @@ class RaycastRenderer:
         if unknown:
             raise ValueError(f"unknown modalities {sorted(unknown)}; known: {MODALITIES}")
         cam = scene.cameras[camera]
-        rays = pixel_rays(cam)
+        rays = camera_rays(cam, 0) if cam.K_frames is None else None  # else per frame
         out = []
         with contextlib.ExitStack() as stack:
             pool = stack.enter_context(ThreadPoolExecutor(self.threads)) if self.threads > 1 else None
@@ -264,25 +278,37 @@ class RaycastRenderer:
             for f in range(scene.frames):
                 lo = f - 1 if "flow_bw" in modalities else f
                 cache.keep(range(lo, f + 2))
-                out.append(self._render_frame(scene, cam, f, modalities, cache, rays) if modalities else {})
+                frame_rays = rays if rays is not None else camera_rays(cam, f)
+                out.append(self._render_frame(scene, cam, f, modalities, cache, frame_rays) if modalities else {})
         return out
 
     def _render_frame(
-        self, scene: Scene, cam: Camera, f: int, modalities: frozenset[str], cache: _GeometryCache, rays: np.ndarray
+        self, scene: Scene, cam: Camera, f: int, modalities: frozenset[str], cache: _GeometryCache,
+        camera_frame_rays: tuple[np.ndarray, np.ndarray, np.ndarray],
     ) -> dict[str, np.ndarray]:
         H, W = cam.height, cam.width
         pose = cam.poses[f]
         R, centre = pose[:3, :3], pose[:3, 3]
         geometry = cache.get(f)
-        directions = rays @ R.T  # world-space pixel rays; t is then camera-frame z
-        face, t, bary = geometry.cast(centre, directions)
+        ray_origins, rays, ray_valid = camera_frame_rays
+        directions = rays @ R.T  # world-space pixel rays; for a pinhole t is then camera-frame z
+        origin = centre if cam.model != "orthographic" else ray_origins @ R.T + centre
+        if ray_valid.all():
+            face, t, bary = geometry.cast(origin, directions)
+        else:  # pixels outside a fisheye's image circle cast nothing
+            face, t, bary = np.full(H * W, -1, dtype=np.int64), np.full(H * W, np.inf), np.zeros((H * W, 3))
+            cast = np.flatnonzero(ray_valid)
+            face[cast], t[cast], bary[cast] = geometry.cast(origin, directions[cast])
         hit = np.flatnonzero(face >= 0)
         hit_face = face[hit]
         obj = geometry.face_obj[hit_face]
         result: dict[str, np.ndarray] = {}
 
         depth = np.full(H * W, np.inf)
-        depth[hit] = t[hit] * rays[hit, 2]  # camera-frame z of C + t d, with d = R rays
+        if cam.model in RANGE_DEPTH:  # distance from the centre (unit directions: t itself)
+            depth[hit] = t[hit] * np.linalg.norm(rays[hit], axis=1)
+        else:  # camera-frame z of o + t d (pinhole: o = 0, d_z = 1; orthographic: o_z = 0, d = +z)
+            depth[hit] = t[hit] * rays[hit, 2] + ray_origins[hit, 2]
         if "depth" in modalities:
             result["depth"] = depth.reshape(H, W).astype(np.float32)
 
@@ -321,7 +347,8 @@ class RaycastRenderer:
             valid = np.zeros(H * W, dtype=bool)
             if 0 <= g < scene.frames and len(hit):
                 if points is None:
-                    points = centre + t[hit, None] * directions[hit]
+                    o = origin if np.ndim(origin) == 1 else origin[hit]
+                    points = o + t[hit, None] * directions[hit]
                     pix = np.stack([hit % W + 0.5, hit // W + 0.5], axis=1)
                 motions = motion_transforms(cache.object_poses(f), cache.object_poses(g))
                 uv, ok = reproject(
@@ -329,10 +356,12 @@ class RaycastRenderer:
                     obj,
                     motions,
                     cam.poses[g],
-                    cam.K,
+                    cam.intrinsics(g),
                     W,
                     H,
                     cache.get(g),
+                    cam.model,
+                    cam.max_angle,
                 )
                 flow[hit[ok]] = uv[ok] - pix[ok]
                 valid[hit[ok]] = True

@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
+import tempfile
 import textwrap
 from pathlib import Path
 
 import pytest
+
+# Hermetic runs: processed assets are cached on disk; never reuse (or pollute) the user's cache.
+# Set at import time so subprocesses and Dask workers started by tests inherit it.
+os.environ["WORLDGEN_CACHE"] = tempfile.mkdtemp(prefix="worldgen-test-cache-")
+atexit.register(shutil.rmtree, os.environ["WORLDGEN_CACHE"], ignore_errors=True)
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "scenespecs"

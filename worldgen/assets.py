@@ -1,9 +1,23 @@
-"""Mesh sources (primitives, pyvista examples, files, asset lists), normalised to a common frame.
+"""Mesh sources, normalised to a common frame.
+
+Sources: ``primitive:NAME``, ``pyvista:NAME`` (the meshes pyvista bundles), ``library:FAMILY[:N]``
+(procedural families, :mod:`worldgen.asset_library`), ``list:PATH`` (the original WorldGen asset
+list), a mesh path, and local copies of two public datasets in their own layouts:
+``shapenet:ROOT[/SYNSET[/MODEL]]`` (ShapeNetCore.v2: ``ROOT/SYNSET/MODEL/models/model_normalized.obj``,
+class from ``ROOT/taxonomy.json`` when present) and ``gso:ROOT[/NAME]`` (Google Scanned Objects:
+``ROOT/NAME/meshes/model.obj`` with ``ROOT/NAME/materials/textures/``).
 
 Every asset comes out centred at its centre of mass and scaled so its longest bounding-box side
-is 1 m: generators then pick sizes without knowing where a model came from, and physics can put
-the inertial frame at the mesh origin. Parsed files are cached per (path, mtime), so scenes that
-reuse a model pay for parsing once per process.
+is 1 m (ShapeNet's y-up models are turned z-up first): generators then pick sizes without knowing
+where a model came from, and physics can put the inertial frame at the mesh origin. Parsed files
+are cached per (path, mtime) in the process and, after first processing, on disk under
+``$WORLDGEN_CACHE/assets`` keyed by the content hash of the mesh and its material, so a dataset
+of thousands of models is parsed once per machine. :func:`list_source` names a source's assets
+without loading them; generators load only the ones a scene uses.
+
+Meshes that are not closed 2-manifolds (open boundaries, non-manifold edges, degenerate faces)
+are still usable for rendering; they get a warning and ``Asset.collision_ok = False``, and
+generators then give them a convex-hull collision shape.
 """
 
 from __future__ import annotations
@@ -11,13 +25,19 @@ from __future__ import annotations
 import dataclasses
 import functools
 import importlib.util
+import io
+import json
+import re
 import shlex
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import trimesh
+
+from .cache import cache_dir, content_key, write_atomic
 
 PRIMITIVES = ("cube", "sphere", "cylinder", "cone", "capsule", "torus")
 PYVISTA_MESHES = ("airplane", "ant", "nut")
@@ -37,9 +57,22 @@ class Asset:
     base_color: tuple[float, float, float] | None  # .mtl diffuse (Kd), if any
     texture: str | None  # absolute path of the .mtl map_Kd image, if any
     smooth: bool  # shade with interpolated normals (curved primitives, scanned meshes)
+    collision_ok: bool = True  # closed 2-manifold: exact-mesh / decomposed collision allowed
 
     def copy(self) -> Asset:
         return dataclasses.replace(self, mesh=self.mesh.copy())
+
+
+@dataclass
+class AssetRef:
+    """An asset known by name and class before it is loaded (dataset sources hold thousands)."""
+
+    name: str
+    category: str
+    loader: Callable[[], Asset]
+
+    def load(self) -> Asset:
+        return self.loader()
 
 
 def normalise(mesh: trimesh.Trimesh, size: float, name: str = "mesh") -> trimesh.Trimesh:
@@ -78,21 +111,43 @@ def normalise(mesh: trimesh.Trimesh, size: float, name: str = "mesh") -> trimesh
 
 
 def load_source(source: str, base_dir: Path) -> list[Asset]:
-    """Assets named by ``source``: ``primitive:NAME``, ``pyvista:NAME``, ``list:PATH`` or a mesh path."""
+    """Every asset named by ``source`` (see the module docstring for the forms), loaded."""
+    return [ref.load() for ref in list_source(source, base_dir)]
+
+
+def list_source(source: str, base_dir: Path) -> list[AssetRef]:
+    """The assets named by ``source``, in a fixed order; dataset models are loaded only on ``load()``."""
     base_dir = Path(base_dir)
     prefix, sep, rest = source.partition(":")
     if sep and len(prefix) > 1:  # a one-letter prefix is a Windows drive, i.e. a path
         if prefix == "primitive":
-            return [_primitive(rest).copy()]
+            a = _primitive(rest)
+            return [AssetRef(a.name, a.category, a.copy)]
         if prefix == "pyvista":
-            return [_pyvista(rest).copy()]
+            a = _pyvista(rest)
+            return [AssetRef(a.name, a.category, a.copy)]
+        if prefix == "library":
+            return _library(rest)
         if prefix == "list":
-            return _load_list(rest, base_dir)
-        raise AssetError(f"unknown asset source prefix {prefix!r} in {source!r} (expected primitive:, pyvista:, list: or a mesh path)")
+            return [AssetRef(a.name, a.category, a.copy) for a in _load_list(rest, base_dir)]
+        if prefix == "shapenet":
+            return _shapenet(base_dir / rest, source)
+        if prefix == "gso":
+            return _gso(base_dir / rest, source)
+        raise AssetError(f"unknown asset source prefix {prefix!r} in {source!r} (expected primitive:, pyvista:, "
+                         f"library:, shapenet:, gso:, list: or a mesh path)")
     path = base_dir / source
     if not path.is_file():
         raise AssetError(f"no such file: {source}")
-    return [_load_file(path, None, source)]
+    a = _load_file(path, None, source)
+    return [AssetRef(a.name, a.category, a.copy)]
+
+
+def check_source(source: str, base_dir: Path) -> int:
+    """Fail early on a bad source: list it and load its first asset (all of them for small sources)."""
+    refs = list_source(source, base_dir)
+    refs[0].load()
+    return len(refs)
 
 
 # -- sources ---------------------------------------------------------------------------------
@@ -113,6 +168,103 @@ def _primitive(name: str) -> Asset:
         raise AssetError(f"unknown primitive {name!r} (expected one of: {', '.join(PRIMITIVES)})")
     mesh = normalise(makers[name](), 1.0, name)
     return Asset(name, name, mesh, None, None, name in _CURVED)
+
+
+def _library(rest: str) -> list[AssetRef]:
+    from . import asset_library as lib
+
+    family, _, count = rest.partition(":")
+    if family not in lib.FAMILIES:
+        raise AssetError(f"unknown library family {family!r} (expected one of: {', '.join(lib.FAMILIES)})")
+    n = lib.DEFAULT_VARIANTS
+    if count:
+        if not count.isdigit() or not 1 <= int(count) <= lib.MAX_VARIANTS:
+            raise AssetError(f"library:{rest}: variant count must be an integer in 1..{lib.MAX_VARIANTS}")
+        n = int(count)
+    return [AssetRef(f"{family}_{k}", family, functools.partial(_library_variant, family, k)) for k in range(n)]
+
+
+def _library_variant(family: str, k: int) -> Asset:
+    return _library_cached(family, k).copy()
+
+
+@functools.lru_cache(maxsize=256)
+def _library_cached(family: str, k: int) -> Asset:
+    from . import asset_library as lib
+
+    mesh, color = lib.make(family, k)
+    name = f"{family}_{k}"
+    return Asset(name, family, normalise(mesh, 1.0, f"library:{name}"), color, None, family in lib.SMOOTH)
+
+
+SHAPENET_MODEL = Path("models") / "model_normalized.obj"
+GSO_MODEL = Path("meshes") / "model.obj"
+_Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])  # +90 deg about x
+
+
+def _shapenet(path: Path, source: str) -> list[AssetRef]:
+    """ShapeNetCore.v2: ROOT/SYNSET/MODEL/models/model_normalized.obj; ``path`` is ROOT, a synset or a model."""
+    if not path.is_dir():
+        raise AssetError(f"{source}: no such directory: {path}")
+    if (path / SHAPENET_MODEL).is_file():
+        models, root = [path], path.parent.parent
+    elif any((d / SHAPENET_MODEL).is_file() for d in _subdirs(path)):
+        models, root = [d for d in _subdirs(path) if (d / SHAPENET_MODEL).is_file()], path.parent
+    else:
+        models = [m for s in _subdirs(path) for m in _subdirs(s) if (m / SHAPENET_MODEL).is_file()]
+        root = path
+    if not models:
+        raise AssetError(f"{source}: no ShapeNetCore.v2 models (SYNSET/MODEL/{SHAPENET_MODEL.as_posix()}) under {path}")
+    names = _shapenet_taxonomy(root)
+    refs = []
+    for m in models:
+        synset = m.parent.name
+        category = names.get(synset, synset)
+        refs.append(AssetRef(f"{category}_{m.name}", category,
+                             functools.partial(_load_file, m / SHAPENET_MODEL, None, f"shapenet:{synset}/{m.name}",
+                                               _Y_UP_TO_Z_UP, None, f"{category}_{m.name}", category)))
+    return refs
+
+
+def _shapenet_taxonomy(root: Path) -> dict[str, str]:
+    """synset id -> first name in ``taxonomy.json`` ("mug,coffee mug" -> "mug"), if the file is there."""
+    path = root / "taxonomy.json"
+    if not path.is_file():
+        return {}
+    try:
+        entries = json.loads(path.read_text(encoding="utf-8"))
+        return {e["synsetId"]: e["name"].split(",")[0].strip().replace(" ", "_") for e in entries}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise AssetError(f"{path}: not a ShapeNet taxonomy: {_one_line(exc)}") from None
+
+
+def _gso(path: Path, source: str) -> list[AssetRef]:
+    """Google Scanned Objects: ROOT/NAME/meshes/model.obj (+ materials/textures/); ``path`` is ROOT or one model."""
+    if not path.is_dir():
+        raise AssetError(f"{source}: no such directory: {path}")
+    models = [path] if (path / GSO_MODEL).is_file() else [d for d in _subdirs(path) if (d / GSO_MODEL).is_file()]
+    if not models:
+        raise AssetError(f"{source}: no Google Scanned Objects models (NAME/{GSO_MODEL.as_posix()}) under {path}")
+    refs = []
+    for m in models:
+        category = _gso_category(m) or m.name
+        refs.append(AssetRef(m.name, category,
+                             functools.partial(_load_file, m / GSO_MODEL, None, f"gso:{m.name}", None,
+                                               m / "materials" / "textures", m.name, category)))
+    return refs
+
+
+def _gso_category(model: Path) -> str | None:
+    """The first ``categories { first: "..." }`` of the model's metadata.pbtxt, if any."""
+    meta = model / "metadata.pbtxt"
+    if not meta.is_file():
+        return None
+    m = re.search(r'categories\s*\{\s*first:\s*"([^"]+)"', meta.read_text(encoding="utf-8", errors="replace"))
+    return m.group(1).strip().replace(" ", "_") if m else None
+
+
+def _subdirs(path: Path) -> list[Path]:
+    return sorted(d for d in path.iterdir() if d.is_dir() and not d.name.startswith("."))
 
 
 def _pyvista(name: str) -> Asset:
@@ -164,18 +316,27 @@ def _load_list(rel: str, base_dir: Path) -> list[Asset]:
     return assets
 
 
-_FILE_CACHE: dict[tuple, tuple[tuple, Asset]] = {}  # (path, explicit mtl) -> (file mtimes, asset)
+_FILE_CACHE: dict[tuple, tuple[tuple, Asset]] = {}  # (path, explicit mtl, ...) -> (file mtimes, asset)
 _FILE_CACHE_SIZE = 256
+_DISK_CACHE_VERSION = "asset-v1"
 
 
-def _load_file(path: Path, mtl: Path | None, display: str) -> Asset:
-    """Parsed, normalised file asset; re-parsed only when the mesh or its .mtl changes on disk."""
+def _load_file(path: Path, mtl: Path | None, display: str, transform: np.ndarray | None = None,
+               texture_dir: Path | None = None, name: str | None = None, category: str | None = None) -> Asset:
+    """Parsed, normalised file asset; re-parsed only when the mesh or its .mtl changes on disk.
+
+    ``transform`` (4x4) is applied before normalising (ShapeNet's y-up to z-up); ``texture_dir`` is
+    searched for a texture the .mtl names but does not hold (GSO keeps them in materials/textures).
+    """
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise AssetError(f"{display}: unsupported mesh format {path.suffix!r} (expected {', '.join(MESH_SUFFIXES)})")
-    key = (path.resolve(), mtl.resolve() if mtl is not None else None)
+    key = (path.resolve(), mtl.resolve() if mtl is not None else None,
+           None if transform is None else np.asarray(transform, dtype=np.float64).tobytes(), texture_dir, name, category)
     hit = _FILE_CACHE.get(key)
     if hit is None or _stamp(p for p, _ in hit[0]) != hit[0]:
-        asset, deps = _parse_file(key[0], key[1], display)
+        asset, deps = _parse_file(key[0], key[1], display, transform, texture_dir)
+        if name is not None:
+            asset = dataclasses.replace(asset, name=name, category=category or name)
         if len(_FILE_CACHE) >= _FILE_CACHE_SIZE:
             _FILE_CACHE.pop(next(iter(_FILE_CACHE)))
         hit = _FILE_CACHE[key] = (_stamp(deps), asset)
@@ -187,26 +348,92 @@ def _stamp(paths) -> tuple:
     return tuple((p, p.stat().st_mtime_ns if p.is_file() else None) for p in paths)
 
 
-def _parse_file(path: Path, mtl: Path | None, display: str) -> tuple[Asset, list[Path]]:
+def _parse_file(path: Path, mtl: Path | None, display: str, transform: np.ndarray | None = None,
+                texture_dir: Path | None = None) -> tuple[Asset, list[Path]]:
+    deps = [path]
+    color = texture = None
+    if path.suffix.lower() == ".obj":
+        color, texture, used = _obj_material(path, mtl, display, texture_dir)
+        deps += [used] if used else []
+    try:
+        parts = [path.read_bytes()] + [p.read_bytes() for p in deps[1:] if p.is_file()]
+    except OSError as exc:
+        raise AssetError(f"{display}: cannot read: {_one_line(exc)}") from None
+    key = content_key(_DISK_CACHE_VERSION, *parts, b"" if transform is None else np.asarray(transform, float).tobytes())
+    folder = cache_dir("assets")
+    entry = folder / f"{key}.npz" if folder is not None else None
+    arrays = _read_cache_entry(entry) if entry is not None else None
+    if arrays is None:
+        arrays = _process(path, display, transform)
+        if entry is not None:
+            buf = io.BytesIO()
+            np.savez(buf, **{k: v for k, v in arrays.items() if v is not None})
+            write_atomic(entry, buf.getvalue())
+    for message in arrays["warnings"]:
+        warnings.warn(str(message), stacklevel=4)
+    meta = json.loads(str(arrays["meta"]))
+    visual = trimesh.visual.TextureVisuals(uv=arrays["uv"]) if arrays.get("uv") is not None else None
+    mesh = trimesh.Trimesh(arrays["vertices"], arrays["faces"], vertex_normals=arrays["vertex_normals"],
+                           visual=visual, process=False)
+    return Asset(path.stem, path.stem, mesh, color, texture, meta["smooth"], meta["collision_ok"]), deps
+
+
+def _read_cache_entry(entry: Path) -> dict | None:
+    if not entry.is_file():
+        return None
+    try:
+        with np.load(entry, allow_pickle=False) as z:
+            out = {k: z[k] for k in z.files}
+        out.setdefault("uv", None)
+        return out if {"vertices", "faces", "vertex_normals", "meta", "warnings"} <= out.keys() else None
+    except (OSError, ValueError, KeyError):  # a damaged entry is just a miss
+        return None
+
+
+def _process(path: Path, display: str, transform: np.ndarray | None) -> dict:
+    """Parse, orient, normalise and validate a mesh file; the arrays the disk cache stores."""
     try:
         mesh = trimesh.load_mesh(path)
     except Exception as exc:  # trimesh raises anything from ValueError to IndexError on bad input
         raise AssetError(f"{display}: cannot read mesh: {_one_line(exc)}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise AssetError(f"{display}: empty mesh (no faces)")
-    deps = [path]
-    color = texture = None
-    if path.suffix.lower() == ".obj":
-        color, texture, used = _obj_material(path, mtl, display)
-        deps += [used] if used else []
-    mesh = normalise(mesh, 1.0, display)
-    return Asset(path.stem, path.stem, mesh, color, texture, _looks_smooth(mesh)), deps
+    if transform is not None:
+        mesh.apply_transform(transform)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        mesh = normalise(mesh, 1.0, display)
+        collision_ok = validate(mesh, display)
+    uv = getattr(mesh.visual, "uv", None)
+    return {
+        "vertices": np.asarray(mesh.vertices, dtype=np.float64),
+        "faces": np.asarray(mesh.faces, dtype=np.int64),
+        "vertex_normals": np.asarray(mesh.vertex_normals, dtype=np.float64),
+        "uv": None if uv is None or len(uv) != len(mesh.vertices) else np.asarray(uv, dtype=np.float64),
+        "meta": np.str_(json.dumps({"smooth": _looks_smooth(mesh), "collision_ok": collision_ok})),
+        "warnings": np.array([str(w.message) for w in caught], dtype=np.str_),
+    }
+
+
+def validate(mesh: trimesh.Trimesh, name: str = "mesh") -> bool:
+    """True for a closed 2-manifold without degenerate faces; otherwise warn that collision uses the convex hull."""
+    geo = mesh.copy()
+    geo.merge_vertices(merge_tex=True, merge_norm=True)
+    _, counts = np.unique(geo.edges_sorted, axis=0, return_counts=True)
+    open_edges, nonmanifold = int((counts == 1).sum()), int((counts > 2).sum())
+    degenerate = int((geo.area_faces <= 1e-14 * float(geo.extents.max()) ** 2).sum())
+    problems = [f"{n} {what}" for n, what in ((open_edges, "open edges"), (nonmanifold, "non-manifold edges"),
+                                             (degenerate, "degenerate faces")) if n]
+    if problems:
+        warnings.warn(f"{name}: not a closed 2-manifold ({', '.join(problems)}); "
+                      f"its collision shape falls back to the convex hull", stacklevel=2)
+    return not problems
 
 
 # -- helpers ---------------------------------------------------------------------------------
 
 
-def _obj_material(obj: Path, mtl: Path | None, display: str):
+def _obj_material(obj: Path, mtl: Path | None, display: str, texture_dir: Path | None = None):
     """(Kd, map_Kd, .mtl path) of the material the .obj uses first, from ``mtl`` or its own ``mtllib``."""
     wanted = None
     lib = None
@@ -251,6 +478,8 @@ def _obj_material(obj: Path, mtl: Path | None, display: str):
     texture = None
     if "map_Kd" in material:
         image = (mtl.parent / material["map_Kd"]).resolve()
+        if not image.is_file() and texture_dir is not None:
+            image = (texture_dir / Path(material["map_Kd"]).name).resolve()
         if image.is_file():
             texture = str(image)
         else:

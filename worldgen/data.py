@@ -11,7 +11,14 @@ per-frame metadata (``K``, ``camera_to_world``, ``world_to_camera``, ``scene``, 
 ``timestamp``; the variable-length ``object_ids``/``object_classes``/``object_poses`` when asked
 for with ``metadata=``, which then needs a custom collate). With ``pairs=True`` a sample is ``{"frame0": ..., "frame1": ..., "T_1_0": ...}``,
 two frames ``offset`` apart of one scene and camera, where ``T_1_0`` maps points from the first
-frame's camera coordinates into the second's.
+frame's camera coordinates into the second's. With ``pairs="cameras"`` the two samples are two cameras of one
+rig at the same frame (``camera_pairs``, by default the dataset's stereo pairs), with the same keys.
+
+Multi-camera datasets (``[[sensors]]``): ``cameras=`` selects cameras by name; by default every camera that
+holds all the requested modalities (so ``["rgb", "tof_image"]`` reads only cameras with a ToF). Sensor
+arrays (``tof_depth`` ZxZ, ``tof_status``, ``tof_histogram`` ZxZxB, ``tof_zones`` ZxZx4) come as stored;
+the variable-length ``events_*`` arrays too (batching them needs a custom collate), image-like ones
+(``disparity``, ``tof_image``, ``event_frame``, ``event_voxel``) channel-first like the others.
 """
 
 from __future__ import annotations
@@ -44,7 +51,7 @@ class ShardReader:
     """Reads samples of one dataset folder, verifying each file once per process."""
 
     def __init__(self, root: str | Path, modalities: list[str] | tuple[str, ...] | None = None, verify: bool = True,
-                 metadata: tuple[str, ...] = DEFAULT_METADATA):
+                 metadata: tuple[str, ...] = DEFAULT_METADATA, cameras: list[str] | tuple[str, ...] | None = None):
         self.root = Path(root)
         bad = sorted(set(metadata) - set(DEFAULT_METADATA) - set(OBJECT_METADATA))
         if bad:
@@ -56,6 +63,7 @@ class ShardReader:
         unknown = [m for m in self.modalities if m not in available]
         if unknown:
             raise ValueError(f"{self.root}: modalities {unknown} not in this dataset (it has {available})")
+        self.cameras = _select_cameras(self.root, self.meta, self.modalities, cameras)
         self.verify = verify
         self.shards: dict[str, list[SampleRef]] = {}
         self._files: dict[str, dict] = {}
@@ -65,7 +73,7 @@ class ShardReader:
                 continue  # unfinished: does not exist for readers
             self._files[entry["id"]] = manifest["files"]
             self.shards[entry["id"]] = [SampleRef(entry["id"], s["scene"], s["camera"], s["frame"], tuple(s["files"]))
-                                        for s in manifest["samples"]]
+                                        for s in manifest["samples"] if s["camera"] in self.cameras]
         if not self.shards:
             raise FormatError(f"{self.root}: no finished shards")
         self._verified: set[str] = set()
@@ -96,8 +104,41 @@ class ShardReader:
             arrays = {}
         for m in self.modalities:
             arr = arrays[m] if m in arrays else npz[m]
-            out[m] = _to_tensor(arr)
+            out[m] = _to_tensor(arr) if MODALITIES[m].layout == "image" else _array_tensor(arr)
         return out
+
+
+def _select_cameras(root: Path, meta: dict, modalities: list[str], wanted) -> list[str]:
+    """Cameras to read: ``wanted`` (each must hold every modality), else all that hold every modality."""
+    held = {c["name"]: {m["name"] for m in c.get("modalities", meta["modalities"])} for c in meta["cameras"]}
+    if wanted is not None:
+        for name in wanted:
+            if name not in held:
+                raise ValueError(f"{root}: no camera {name!r} (it has {sorted(held)})")
+            missing = sorted(set(modalities) - held[name])
+            if missing:
+                raise ValueError(f"{root}: camera {name!r} has no {missing}")
+        return list(wanted)
+    names = [n for n, mods in held.items() if set(modalities) <= mods]
+    if not names:
+        raise ValueError(f"{root}: no camera holds all of {list(modalities)}")
+    return names
+
+
+def stereo_pairs(meta: dict) -> list[tuple[str, str]]:
+    """(left, right) camera names of every stereo pair in dataset.json."""
+    return [(c["name"], c["stereo"]["partner"]) for c in meta["cameras"]
+            if c.get("stereo", {}).get("side") == "left"]
+
+
+def _array_tensor(arr: np.ndarray) -> torch.Tensor:
+    """A sensor array as stored; unsigned types widened to what torch computes with."""
+    arr = np.asarray(arr)
+    if arr.dtype == np.uint32:
+        arr = arr.astype(np.int64)
+    elif arr.dtype == np.uint16:
+        arr = arr.astype(np.int32)
+    return torch.from_numpy(np.ascontiguousarray(arr))
 
 
 def _to_tensor(arr: np.ndarray) -> torch.Tensor:
@@ -113,6 +154,28 @@ def _pairs(refs: list[SampleRef], offset: int) -> list[tuple[SampleRef, SampleRe
             if (r.scene, r.camera, r.frame + offset) in by_key]
 
 
+def _camera_pairs(refs: list[SampleRef], pairs: list[tuple[str, str]]) -> list[tuple[SampleRef, SampleRef]]:
+    by_key = {(r.scene, r.frame, r.camera): r for r in refs}
+    return [(by_key[(r.scene, r.frame, a)], by_key[(r.scene, r.frame, b)]) for r in refs for a, b in pairs
+            if r.camera == a and (r.scene, r.frame, b) in by_key]
+
+
+def _make_pairs(reader: ShardReader, refs: list[SampleRef], pairs, offset: int, camera_pairs):
+    if pairs is True or pairs == "frames":
+        return _pairs(refs, offset)
+    if pairs == "cameras":
+        chosen = [tuple(p) for p in camera_pairs] if camera_pairs is not None else stereo_pairs(reader.meta)
+        if not chosen:
+            raise ValueError(f"{reader.root}: pairs='cameras' needs camera_pairs (the dataset has no stereo pair)")
+        for a, b in chosen:
+            for name in (a, b):
+                if name not in reader.cameras:
+                    raise ValueError(f"{reader.root}: camera_pairs names {name!r}, which is not read "
+                                     f"(cameras read: {reader.cameras})")
+        return _camera_pairs(refs, chosen)
+    raise ValueError(f"pairs must be False, True/'frames' or 'cameras', got {pairs!r}")
+
+
 def _pair_sample(reader: ShardReader, a: SampleRef, b: SampleRef) -> dict:
     s0, s1 = reader.read(a), reader.read(b)
     return {"frame0": s0, "frame1": s1, "T_1_0": s1["world_to_camera"] @ s0["camera_to_world"]}
@@ -121,13 +184,13 @@ def _pair_sample(reader: ShardReader, a: SampleRef, b: SampleRef) -> dict:
 class WorldGenDataset(Dataset):
     """Random access over every finished sample (or consecutive pair) of a dataset folder."""
 
-    def __init__(self, root, modalities=None, pairs: bool = False, offset: int = 1, verify: bool = True,
-                 metadata: tuple[str, ...] = DEFAULT_METADATA):
-        self.reader = ShardReader(root, modalities, verify, metadata)
+    def __init__(self, root, modalities=None, pairs: bool | str = False, offset: int = 1, verify: bool = True,
+                 metadata: tuple[str, ...] = DEFAULT_METADATA, cameras=None, camera_pairs=None):
+        self.reader = ShardReader(root, modalities, verify, metadata, cameras)
         refs = [r for shard in sorted(self.reader.shards) for r in self.reader.shards[shard]]
         refs.sort(key=lambda r: (r.scene, r.camera, r.frame))
-        self.items = _pairs(refs, offset) if pairs else refs
-        self.pairs = pairs
+        self.items = _make_pairs(self.reader, refs, pairs, offset, camera_pairs) if pairs else refs
+        self.pairs = bool(pairs)
 
     def __len__(self) -> int:
         return len(self.items)
@@ -145,11 +208,14 @@ class WorldGenStream(IterableDataset):
     yielded twice in an epoch. ``rank``/``world_size`` default to torch.distributed's when initialised.
     """
 
-    def __init__(self, root, modalities=None, pairs: bool = False, offset: int = 1, shuffle: bool = True,
+    def __init__(self, root, modalities=None, pairs: bool | str = False, offset: int = 1, shuffle: bool = True,
                  seed: int = 0, rank: int | None = None, world_size: int | None = None, verify: bool = True,
-                 metadata: tuple[str, ...] = DEFAULT_METADATA):
-        self.reader = ShardReader(root, modalities, verify, metadata)
+                 metadata: tuple[str, ...] = DEFAULT_METADATA, cameras=None, camera_pairs=None):
+        self.reader = ShardReader(root, modalities, verify, metadata, cameras)
         self.pairs, self.offset, self.shuffle, self.seed = pairs, offset, shuffle, seed
+        self.camera_pairs = camera_pairs
+        if pairs:  # fail now on bad pair arguments, not inside a worker
+            _make_pairs(self.reader, [], pairs, offset, camera_pairs)
         dist = torch.distributed.is_available() and torch.distributed.is_initialized()
         self.rank = rank if rank is not None else (torch.distributed.get_rank() if dist else 0)
         self.world_size = world_size if world_size is not None else (torch.distributed.get_world_size() if dist else 1)
@@ -174,7 +240,7 @@ class WorldGenStream(IterableDataset):
         rng = np.random.default_rng([self.seed, self.epoch, self.rank, get_worker_info().id if get_worker_info() else 0])
         for shard in self.my_shards():
             refs = sorted(self.reader.shards[shard], key=lambda r: (r.scene, r.camera, r.frame))
-            items = _pairs(refs, self.offset) if self.pairs else refs
+            items = _make_pairs(self.reader, refs, self.pairs, self.offset, self.camera_pairs) if self.pairs else refs
             order = rng.permutation(len(items)) if self.shuffle else range(len(items))
             for i in order:
                 item = items[i]

@@ -32,12 +32,14 @@ class Modality:
     dtype: str
     units: str
     convention: str
+    layout: str = "image"  # "image": (H, W[, C]) per pixel; "array": sensor arrays of their own shape (ToF, events)
 
     def shape(self, width: int, height: int) -> list[int]:
         return [height, width] + ([len(self.channels)] if len(self.channels) > 1 else [])
 
-    def describe(self, width: int, height: int) -> dict:
-        return {"name": self.name, "file": self.file, "dtype": self.dtype, "shape": self.shape(width, height),
+    def describe(self, width: int, height: int, shape: list[int] | None = None) -> dict:
+        shape = self.shape(width, height) if shape is None else list(shape)
+        return {"name": self.name, "file": self.file, "dtype": self.dtype, "shape": shape,
                 "channels": [f"{self.name}.{c}" for c in self.channels] if self.file == "exr" else [],
                 "units": self.units, "convention": self.convention}
 
@@ -60,6 +62,32 @@ MODALITIES: dict[str, Modality] = {m.name: m for m in [
     Modality("boundary", "npz", (), "bool", "mask",
              "occlusion boundary: a 4-neighbour has another instance id or a relative depth step above the threshold"),
 ]}
+
+# Sensor modalities (worldgen.sensors; docs/FORMAT.md "Sensors"): written for the cameras whose [[sensors]] entry
+# asks for them; dataset.json's per-camera entries list them with concrete shapes.
+MODALITIES.update({m.name: m for m in [
+    Modality("disparity", "exr", ("D",), "float32", "pixels",
+             "rectified stereo: fx * baseline / depth at this camera's pixels (left: match at u - d, right: u + d); "
+             "0 where no surface"),
+    Modality("tof_depth", "npz", (), "float32", "metres", "ToF zone value: mean depth of the strongest return, "
+             "quantised to the bin width, noise and dropout applied; 0 where status != 5", "array"),
+    Modality("tof_status", "npz", (), "uint8", "code", "ToF zone status (ST target_status): 5 valid, "
+             "1 no signal (dropout), 255 no target (too few returns in range)", "array"),
+    Modality("tof_histogram", "npz", (), "float32", "returns per ray", "ToF noise-free photon-return histogram per "
+             "zone over [0, max_range) in bin_width bins", "array"),
+    Modality("tof_zones", "npz", (), "float64", "pixels", "ToF zone rectangles [u0, v0, u1, v1] in this camera's "
+             "pinhole (undistorted) image", "array"),
+    Modality("tof_image", "exr", ("Z",), "float32", "metres",
+             "ToF reading upsampled: each zone's tof_depth over the pixels that look through it; 0 outside or invalid"),
+    Modality("events_x", "npz", (), "uint16", "pixels", "event column, events of the interval [f, f+1]", "array"),
+    Modality("events_y", "npz", (), "uint16", "pixels", "event row", "array"),
+    Modality("events_t", "npz", (), "int64", "microseconds", "event time since frame 0, sorted", "array"),
+    Modality("events_p", "npz", (), "int8", "polarity", "+1 ON (brighter), -1 OFF (darker)", "array"),
+    Modality("event_frame", "exr", ("P", "N"), "uint32", "events",
+             "ON (P) and OFF (N) event counts per pixel over the interval [f, f+1]"),
+    Modality("event_voxel", "npz", (), "float32", "polarity",
+             "voxel grid (H, W, B): polarity summed into B temporal bins over [f, f+1], linear in time"),
+]})
 
 # Spec output names -> the modalities they produce.
 OUTPUT_MODALITIES = {"flow_fw": ("flow_fw", "flow_fw_valid"), "flow_bw": ("flow_bw", "flow_bw_valid")}

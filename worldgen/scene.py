@@ -15,10 +15,13 @@ Conventions (also in docs/FORMAT.md):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
+
+from .camera_models import check_model
 
 
 @dataclass
@@ -44,6 +47,8 @@ class SceneObject:
     material: Material
     dynamic: bool = False
     smooth: bool = False  # shade with interpolated vertex normals
+    parent: str | None = None  # fragments: name of the object they were broken from
+    detached_from: int | None = None  # fragments: first frame at which the piece moves as its own body
 
     def __post_init__(self) -> None:
         self.poses = np.asarray(self.poses, dtype=np.float64)
@@ -55,13 +60,23 @@ class SceneObject:
 
 @dataclass
 class Camera:
-    """A pinhole camera with fixed intrinsics and one camera-to-world pose per frame."""
+    """A camera with one camera-to-world pose per frame; pinhole with fixed intrinsics by default.
+
+    ``model`` names the projection (worldgen.camera_models: how K is read per model); ``K_frames``
+    gives per-frame intrinsics (zoom) and overrides ``K``; ``fstop``/``focus_distance`` switch on
+    depth of field in renderers that simulate optics (ground truth stays a pinhole ray per pixel).
+    """
 
     name: str
     width: int
     height: int
     K: np.ndarray  # (3, 3) intrinsics in pixels, OpenCV
     poses: np.ndarray  # (frames, 4, 4) float64, camera-to-world, OpenCV camera frame
+    model: str = "pinhole"  # see worldgen.camera_models.MODELS
+    max_angle: float = math.pi  # fisheye models: half field of view, radians
+    K_frames: np.ndarray | None = None  # (frames, 3, 3): intrinsics per frame (dynamic focal length)
+    fstop: float | None = None  # aperture f-number; None: no depth of field
+    focus_distance: float | None = None  # metres along the optical axis (with fstop)
 
     def __post_init__(self) -> None:
         self.K = np.asarray(self.K, dtype=np.float64)
@@ -70,6 +85,17 @@ class Camera:
             raise ValueError(f"camera {self.name!r}: K must be 3x3")
         if self.poses.ndim != 3 or self.poses.shape[1:] != (4, 4):
             raise ValueError(f"camera {self.name!r}: poses must be (frames, 4, 4), got {self.poses.shape}")
+        check_model(self.model)
+        if self.K_frames is not None:
+            self.K_frames = np.asarray(self.K_frames, dtype=np.float64)
+            if self.K_frames.shape != (len(self.poses), 3, 3):
+                raise ValueError(f"camera {self.name!r}: K_frames must be (frames, 3, 3), got {self.K_frames.shape}")
+        if self.fstop is not None and (self.fstop <= 0 or self.focus_distance is None or self.focus_distance <= 0):
+            raise ValueError(f"camera {self.name!r}: depth of field needs fstop > 0 and focus_distance > 0")
+
+    def intrinsics(self, frame: int) -> np.ndarray:
+        """K at ``frame``."""
+        return self.K if self.K_frames is None else self.K_frames[frame]
 
 
 @dataclass

@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, MODALITIES, SHARDS_DIR, expand_outputs,
+from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, SHARDS_DIR,
                      load_manifest, sample_stem, sha256_file, shard_name, write_frame, write_json)
 from .generators import class_names, generate_scene
 from .renderers import make_renderer
 from .scene import Scene
+from .sensors.pipeline import camera_entries, render_camera
 from .spec import Spec
 from .transforms import invert
 
@@ -34,8 +35,11 @@ def shard_scenes(spec: Spec) -> list[list[int]]:
 
 def dataset_metadata(spec: Spec) -> dict:
     """The content of dataset.json: fully determined by the spec (no clocks, no host names)."""
-    w, h = spec.camera.resolution
-    modalities = expand_outputs(spec.outputs.modalities())
+    cameras = camera_entries(spec)  # the rig's cameras ([[sensors]]), or cam0
+    union: dict[str, dict] = {}
+    for cam in cameras:  # every modality once, described at the first camera that has it
+        for m in cam["modalities"]:
+            union.setdefault(m["name"], m)
     frames = spec.dataset.frames
     return {
         "format_version": FORMAT_VERSION,
@@ -45,10 +49,10 @@ def dataset_metadata(spec: Spec) -> dict:
         "spec_sha256": spec.sha256(),
         "fps": spec.dataset.fps,
         "frames_per_scene": frames,
-        "cameras": [{"name": "cam0", "width": w, "height": h}],
+        "cameras": cameras,
         "class_names": class_names(spec),
-        "modalities": [MODALITIES[m].describe(w, h) for m in modalities],
-        "shards": [{"id": shard_name(i), "scenes": scenes, "samples": len(scenes) * frames}
+        "modalities": list(union.values()),
+        "shards": [{"id": shard_name(i), "scenes": scenes, "samples": len(scenes) * frames * len(cameras)}
                    for i, scenes in enumerate(shard_scenes(spec))],
     }
 
@@ -60,7 +64,9 @@ def frame_metadata(scene: Scene, cam_index: int, frame: int) -> dict[str, np.nda
         "frame": np.int64(frame),
         "timestamp": np.float64(scene.timestamp(frame)),
         "camera": np.str_(cam.name),
-        "K": cam.K,
+        "K": cam.intrinsics(frame),
+        "camera_model": np.str_(cam.model),
+        "camera_max_angle": np.float64(cam.max_angle),
         "camera_to_world": cam.poses[frame],
         "world_to_camera": invert(cam.poses[frame]),
         "resolution": np.array([cam.width, cam.height], dtype=np.int64),
@@ -68,6 +74,9 @@ def frame_metadata(scene: Scene, cam_index: int, frame: int) -> dict[str, np.nda
         "object_names": np.array([o.name for o in scene.objects], dtype=np.str_),
         "object_classes": np.array([o.semantic_class for o in scene.objects], dtype=np.uint32),
         "object_poses": np.array([o.poses[frame] for o in scene.objects], dtype=np.float64).reshape(-1, 4, 4),
+        "object_parents": np.array([o.parent or "" for o in scene.objects], dtype=np.str_),
+        "object_detached": np.array([o.detached_from is not None and frame >= o.detached_from
+                                     for o in scene.objects], dtype=bool),
         "class_names": np.array(scene.class_names, dtype=np.str_),
     }
 
@@ -119,7 +128,7 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
         for index in scenes:
             scene = generate_scene(spec, index)
             for c, cam in enumerate(scene.cameras):
-                for frame, arrays in enumerate(renderer.render(scene, c, modalities)):
+                for frame, arrays in enumerate(render_camera(spec, scene, c, renderer, modalities)):
                     stem = sample_stem(index, cam.name, frame)
                     names = write_frame(tmp, stem, arrays, frame_metadata(scene, c, frame))
                     samples.append({"scene": index, "camera": cam.name, "frame": frame, "files": names})

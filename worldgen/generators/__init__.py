@@ -11,7 +11,8 @@ from importlib import import_module
 from ..scene import Scene
 from ..spec import Spec
 
-GENERATORS = {"pile": "worldgen.generators.pile"}
+GENERATORS = {"pile": "worldgen.generators.pile", "city": "worldgen.generators.city",
+              "fragmentation": "worldgen.generators.fragmentation"}
 
 
 def _module(spec: Spec):
@@ -22,7 +23,9 @@ def generate_scene(spec: Spec, index: int) -> Scene:
     """Scene ``index`` of the dataset; bit-identical wherever and whenever it is called."""
     if not 0 <= index < spec.dataset.scenes:
         raise IndexError(f"scene {index} out of range (dataset has {spec.dataset.scenes})")
-    return _module(spec).generate(spec, index)
+    from .common import mount_rig
+
+    return mount_rig(spec, _module(spec).generate(spec, index))  # [[sensors]] cameras on the trajectory
 
 
 def class_names(spec: Spec) -> list[str]:
