@@ -1,0 +1,79 @@
+"""The whole spec: its sections and the checks that span several of them."""
+
+from __future__ import annotations
+
+import hashlib
+
+from pydantic import Field, model_validator
+
+from ..sensors.config import Sensors
+from .base import Strict, canonical_json
+from .camera import CameraSpec
+from .generators import GeneratorSpec
+from .objects import ObjectSpec
+from .render import LightSpec, OutputsSpec, RenderSpec
+
+
+class DatasetSpec(Strict):
+    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", description="dataset name (letters, digits, _ . -)")
+    seed: int = Field(ge=0, lt=2**63, description="master seed; scene i draws from (seed, i) alone")
+    scenes: int = Field(ge=1, description="number of scenes")
+    frames: int = Field(ge=1, description="frames per scene")
+    fps: float = Field(24.0, gt=0, description="frames per second of the recorded sequence")
+    scenes_per_shard: int = Field(1, ge=1, description="scenes written into one shard (the unit of resume)")
+
+
+
+
+class Spec(Strict):
+    dataset: DatasetSpec
+    generator: GeneratorSpec
+    objects: list[ObjectSpec] = []
+    camera: CameraSpec = CameraSpec()
+    light: LightSpec = LightSpec()
+    render: RenderSpec = RenderSpec()
+    outputs: OutputsSpec = OutputsSpec()
+    sensors: Sensors = Field([], description="[[sensors]]: rig cameras, stereo pairs, ToF (worldgen.sensors)")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if not self.outputs.modalities():
+            raise ValueError("outputs: every modality is switched off")
+        if self.sensors:
+            from ..sensors.rig import check_rig
+
+            check_rig(self)  # sensors that need something of [camera] (e.g. a pinhole model)
+        where, phys = self.generator.physics() or ("", None)
+        checks = (("1/fps", 1 / self.dataset.fps), ("warmup", phys.warmup)) if phys is not None else ()
+        for what, seconds in checks:
+            steps = seconds / phys.timestep
+            if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+                raise ValueError(f"{where}.timestep: {phys.timestep} s does not divide "
+                                 f"{what} = {seconds} s into whole steps")
+        dynamic_objects = {o.name for o in self.objects if o.dynamic}
+        for i, push in enumerate(phys.pushes if phys is not None else []):
+            if isinstance(push.object, str) and push.object not in dynamic_objects:
+                raise ValueError(f"{where}.pushes[{i}].object: {push.object!r} is not a dynamic [[objects]] entry")
+            if isinstance(push.object, int) and push.object < 0:
+                raise ValueError(f"{where}.pushes[{i}].object: index must be >= 0, got {push.object}")
+            if isinstance(push.object, int) and self.generator.kind == "pile":
+                count = self.generator.pile.count
+                fewest = int(count.support()[0]) if hasattr(count, "support") else int(count)
+                if push.object >= fewest:
+                    raise ValueError(f"{where}.pushes[{i}].object: index {push.object} but a scene may have only "
+                                     f"{fewest} dropped objects (generator.pile.count)")
+            if isinstance(push.object, int) and self.generator.kind == "fragmentation" and push.object != 0:
+                raise ValueError(f"{where}.pushes[{i}].object: 0 (the target) or an [[objects]] name, got {push.object}")
+        if self.generator.kind == "city" and self.objects:
+            raise ValueError("objects: [[objects]] are not supported by generator 'city' (its scene comes from the map)")
+        names = [o.name for o in self.objects]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ValueError(f"objects: duplicate names {dupes}")
+        return self
+
+    def sha256(self) -> str:
+        """Hash of the canonical JSON form: equal specs give equal hashes, whatever their TOML layout."""
+        return hashlib.sha256(canonical_json(self.model_dump(mode="json")).encode()).hexdigest()
+
+
