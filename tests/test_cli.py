@@ -87,3 +87,14 @@ def test_shipped_specs_render(spec, tmp_path, capsys):
     assert main(["render", str(spec), "--out", str(out), "--quiet", "--workers", "1", "--set", "dataset.scenes=1",
                  "--set", "dataset.frames=2", "--set", "camera.resolution=[32,24]"]) == 0
     assert main(["inspect", str(out), "--verify"]) == 0
+
+
+@pytest.mark.parametrize("spec", sorted(p for p in SPECS.glob("*.toml") if p.name != "pile_cycles.toml"),
+                         ids=lambda p: p.name)
+def test_shipped_specs_render_with_cycles(spec, tmp_path):
+    """The photoreal renderer takes every generator's scenes too (1 sample, thumbnail size)."""
+    out = tmp_path / "out"
+    assert main(["render", str(spec), "--out", str(out), "--quiet", "--workers", "1", "--renderer", "cycles",
+                 "--set", "render.cycles.samples=1", "--set", "dataset.scenes=1", "--set", "dataset.frames=2",
+                 "--set", "camera.resolution=[32,24]"]) == 0
+    assert main(["inspect", str(out), "--verify"]) == 0
