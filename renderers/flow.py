@@ -9,6 +9,12 @@ The flow is valid where frame ``g`` exists, the moved point ``X'`` lies in front
 projects inside the image ``[0, W) x [0, H)`` and is the first surface a ray from the camera
 centre at ``g`` towards ``X'`` meets (within a relative tolerance of ``OCCLUSION_REL_TOL`` plus
 ``OCCLUSION_ABS_TOL`` metres).
+
+Objects invisible at g (``SceneObject.visible``) are not in frame g's geometry. A point whose
+object is gone at g is carried by the motion of the visible child that continues it (a fragment of
+a broken object, chosen by the ray-cast renderer); without one it keeps its own motion and is valid
+only where the ray meets a surface *at* ``X'`` (``exact``): another object's surface there makes
+the point visible, nothing behind it does.
 """
 
 from __future__ import annotations
@@ -52,6 +58,7 @@ def reproject(
     geometry_g: RayCaster,
     model: str = "pinhole",
     max_angle: float = math.pi,
+    exact: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Project world points of frame f into the camera of frame g.
 
@@ -63,6 +70,8 @@ def reproject(
         K: intrinsics at frame g; ``width``/``height`` the image size.
         model, max_angle: the camera's projection model (:mod:`worldgen.camera_models`).
         geometry_g: the scene's geometry at frame g, for the occlusion test.
+        exact: (N,) bool or None: points that are valid only where the first hit is at ``X'`` itself
+            (their own object is not in ``geometry_g``), not also where nothing lies in front of it.
 
     Returns:
         ``uv`` (N, 2) float64 image coordinates in frame g (undefined where not valid) and
@@ -108,4 +117,7 @@ def reproject(
         # neighbour of the same object (float32 picking across a shared edge) lands at t ~ 1 and
         # passes. A miss (t = inf) can only be float32 grazing X's own silhouette: nothing occludes.
         valid[idx[t < threshold]] = False
+        if exact is not None:
+            beyond = (1.0 + OCCLUSION_REL_TOL) + OCCLUSION_ABS_TOL / dist
+            valid[idx[exact[idx] & ~(t <= beyond)]] = False
     return uv, valid

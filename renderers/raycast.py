@@ -12,6 +12,7 @@ exactly for the scene model, one ray through each pixel centre:
   motion, no small-motion formula), with an occlusion test by casting into that frame's scene
   (see :mod:`worldgen.renderers.flow`).
 - RGB is only a simple Lambert preview (sun lights + ambient, no shadows).
+- An object with ``visible[f] == False`` is left out of frame f's geometry (not hit, not an occluder).
 
 Per ``render()`` call, each frame's world-space geometry (all objects concatenated, with a
 face-to-object map and one Embree scene) is built once and shared by frames f-1, f and f+1; frames
@@ -31,7 +32,7 @@ import trimesh
 from trimesh.ray.ray_pyembree import RayMeshIntersector
 
 from worldgen.camera_models import RANGE_DEPTH, pixel_centres, unproject
-from worldgen.renderers.flow import motion_transforms, reproject
+from worldgen.renderers.flow import OCCLUSION_ABS_TOL, OCCLUSION_REL_TOL, motion_transforms, reproject
 from worldgen.scene import Camera, Scene
 from worldgen.transforms import transform_points
 
@@ -74,16 +75,24 @@ def intersect_triangles(
 _CHUNK = 1 << 16  # rays per Embree query
 
 
-class _FrameGeometry:
-    """All objects of one frame in world space, concatenated, with an Embree scene over them."""
+def visibility(scene: Scene, frame: int) -> np.ndarray:
+    """(n_objects,) bool: which objects are part of ``frame``'s scene (``SceneObject.visible``)."""
+    return np.array([o.visible_at(frame) for o in scene.objects], dtype=bool)
 
-    def __init__(self, scene: Scene, frame: int, pool: ThreadPoolExecutor | None = None):
+
+class _FrameGeometry:
+    """The objects of one frame (those in ``include``, default: the visible ones) in world space,
+    concatenated, with an Embree scene over them."""
+
+    def __init__(self, scene: Scene, frame: int, pool: ThreadPoolExecutor | None = None,
+                 include: np.ndarray | None = None):
         self._pool = pool
+        include = visibility(scene, frame) if include is None else include
         vertices, faces, face_obj, vertex_normals = [], [], [], []
         offset = 0
         for k, obj in enumerate(scene.objects):
             mesh = obj.mesh
-            if len(mesh.faces) == 0:
+            if len(mesh.faces) == 0 or not include[k]:
                 continue
             pose = obj.poses[frame]
             vertices.append(transform_points(pose, np.asarray(mesh.vertices, dtype=np.float64)))
@@ -180,13 +189,15 @@ class _FrameGeometry:
 
 
 class _GeometryCache:
-    """Frame geometry for one render() call, reusing builds across frames with identical poses."""
+    """Frame geometry for one render() call, reusing builds across frames with identical poses and
+    visibility. ``get(frame, include)`` builds a subset of the objects (flow's successor look-up)."""
 
     def __init__(self, scene: Scene, pool: ThreadPoolExecutor | None = None):
         self.scene = scene
         self.pool = pool
-        self._by_frame: dict[int, _FrameGeometry] = {}
+        self._by_frame: dict[tuple[int, bytes | None], _FrameGeometry] = {}
         self._poses: dict[int, np.ndarray] = {}
+        self._visible: dict[int, np.ndarray] = {}
 
     def object_poses(self, frame: int) -> np.ndarray:
         if frame not in self._poses:
@@ -194,22 +205,32 @@ class _GeometryCache:
             self._poses[frame] = np.stack(poses) if poses else np.zeros((0, 4, 4))
         return self._poses[frame]
 
-    def get(self, frame: int) -> _FrameGeometry:
-        if frame not in self._by_frame:
+    def visible(self, frame: int) -> np.ndarray:
+        if frame not in self._visible:
+            self._visible[frame] = visibility(self.scene, frame)
+        return self._visible[frame]
+
+    def get(self, frame: int, include: np.ndarray | None = None) -> _FrameGeometry:
+        mask = self.visible(frame) if include is None else np.asarray(include, dtype=bool)
+        key = (frame, mask.tobytes())
+        if key not in self._by_frame:
             poses = self.object_poses(frame)
-            for other, geometry in self._by_frame.items():
-                if np.array_equal(self._poses[other], poses):
-                    self._by_frame[frame] = geometry
+            for (other, other_mask), geometry in self._by_frame.items():
+                if other_mask == key[1] and np.array_equal(self._poses[other], poses):
+                    self._by_frame[key] = geometry
                     break
             else:
-                self._by_frame[frame] = _FrameGeometry(self.scene, frame, self.pool)
-        return self._by_frame[frame]
+                self._by_frame[key] = (_FrameGeometry(self.scene, frame, self.pool) if include is None
+                                       else _FrameGeometry(self.scene, frame, self.pool, include=mask))
+        return self._by_frame[key]
 
     def keep(self, frames: range) -> None:
         """Drop every cached frame outside ``frames``."""
-        for frame in [f for f in self._by_frame if f not in frames]:
-            del self._by_frame[frame]
+        for key in [k for k in self._by_frame if k[0] not in frames]:
+            del self._by_frame[key]
+        for frame in [f for f in self._poses if f not in frames]:
             self._poses.pop(frame, None)
+            self._visible.pop(frame, None)
 
 
 def pixel_rays(camera: Camera, K: np.ndarray | None = None) -> np.ndarray:
@@ -230,6 +251,38 @@ def camera_rays(camera: Camera, frame: int) -> tuple[np.ndarray, np.ndarray, np.
         return np.zeros_like(rays), rays, np.ones(len(rays), dtype=bool)
     return unproject(camera.model, camera.intrinsics(frame), pixel_centres(camera.width, camera.height),
                      camera.max_angle)
+
+
+def _movers(scene: Scene, cache: _GeometryCache, f: int, g: int, obj: np.ndarray, origin: np.ndarray,
+            directions: np.ndarray, t: np.ndarray, hit: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Which object's motion carries each hit point from frame f to g, and which points must land on a surface.
+
+    A point on an object that is gone at g (``visible[g]`` false, e.g. an intact object at the
+    break frame) is carried by the child (``parent`` = its name) visible at g whose frame-f surface
+    passes through it: fragments tile their parent, so the parent's surface point is a point of one
+    fragment, and that fragment's motion is the point's true motion. Without such a child it keeps
+    its own motion but must land on a surface of frame g (``exact``), since its own object is not
+    there to be hit. Returns (object index per point, ``exact`` mask or None).
+    """
+    visible_g = cache.visible(g)
+    gone = ~visible_g[obj]
+    if not gone.any():
+        return obj, None
+    mover, exact = obj.copy(), gone.copy()
+    names = [o.name for o in scene.objects]
+    parent_of = np.array([names.index(o.parent) if o.parent in names else -1 for o in scene.objects], dtype=np.int64)
+    children = (parent_of >= 0) & visible_g & np.isin(parent_of, np.unique(obj[gone]))
+    idx = np.flatnonzero(gone)
+    if children.any():
+        geometry = cache.get(f, children)
+        o = origin if np.ndim(origin) == 1 else origin[hit[idx]]
+        face, t_child, _ = geometry.cast(o, directions[idx])
+        child = np.where(face >= 0, geometry.face_obj[np.maximum(face, 0)], -1)
+        tol = OCCLUSION_REL_TOL * t[idx] + OCCLUSION_ABS_TOL / np.linalg.norm(directions[idx], axis=1)
+        same = (face >= 0) & (np.abs(t_child - t[idx]) <= tol) & (parent_of[np.maximum(child, 0)] == obj[idx])
+        mover[idx[same]] = child[same]
+        exact[idx[same]] = False
+    return mover, exact
 
 
 def occlusion_boundary(instance: np.ndarray, depth: np.ndarray, depth_jump: float) -> np.ndarray:
@@ -351,9 +404,10 @@ class RaycastRenderer:
                     points = o + t[hit, None] * directions[hit]
                     pix = np.stack([hit % W + 0.5, hit // W + 0.5], axis=1)
                 motions = motion_transforms(cache.object_poses(f), cache.object_poses(g))
+                mover, exact = _movers(scene, cache, f, g, obj, origin, directions[hit], t[hit], hit)
                 uv, ok = reproject(
                     points,
-                    obj,
+                    mover,
                     motions,
                     cam.poses[g],
                     cam.intrinsics(g),
@@ -362,6 +416,7 @@ class RaycastRenderer:
                     cache.get(g),
                     cam.model,
                     cam.max_angle,
+                    exact,
                 )
                 flow[hit[ok]] = uv[ok] - pix[ok]
                 valid[hit[ok]] = True

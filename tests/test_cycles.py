@@ -410,3 +410,67 @@ def test_hdri_world_lights_and_shows_in_the_background(tmp_path):
     s = CyclesSettings(samples=2, denoiser="none", lighting=LightingOptions(sky="hdri", hdri=str(hdr), hdri_strength=2.0))
     out = CyclesRenderer(s).render(scene, 0, {"rgb", "instance"})[0]
     np.testing.assert_allclose(out["rgb"][out["instance"] == 0].mean(axis=0), 2.0 * colour, rtol=0.02)
+
+
+# --------------------------------------------------------------- per-frame visibility
+
+
+def _iou_per_object(scene, ref, cyc):
+    """Per frame, every object's instance mask agrees (IoU >= 0.99), including objects absent from that frame."""
+    for k, (a, b) in enumerate(zip(ref, cyc)):
+        for o in scene.objects:
+            ma, mb = a["instance"] == o.instance_id, b["instance"] == o.instance_id
+            if not o.visible_at(k):
+                assert not ma.any() and not mb.any(), (o.name, k)
+            if ma.sum() == 0:
+                assert mb.sum() == 0, (o.name, k)
+                continue
+            assert (ma & mb).sum() / (ma | mb).sum() >= 0.99, (o.name, k)
+
+
+def test_object_that_appears_at_frame_1_matches_the_exact_path():
+    """hide_render is keyed per frame: absent at frame 0 (the ground shows through), present from frame 1;
+    flow back into frame 0, where it was absent, is invalid in both renderers."""
+    frames = 3
+    cam = _cam(poses=np.stack([look_at((0.3, -2.5, 1.6), (0, 0, 0.2))] * frames))
+    box = _box("box", 2, (0, 0, 0.25), frames=frames, step=(0.05, 0.0, 0.0))
+    box.visible = np.array([False, True, True])
+    box.__post_init__()
+    scene = _scene([_ground(frames=frames), box], [cam], frames=frames)
+    mods = {"instance", "depth", "flow_fw", "flow_bw"}
+    out = CyclesRenderer(FAST).render(scene, 0, mods)
+    ref = RaycastRenderer().render(scene, 0, mods)
+    _iou_per_object(scene, ref, out)
+    assert (ref[0]["instance"] == 2).sum() == 0 and (ref[1]["instance"] == 2).sum() > 40
+    m = interior(ref[0], out[0])
+    np.testing.assert_allclose(out[0]["depth"][m], ref[0]["depth"][m], rtol=1e-3)  # the ground where the box will be
+    on_box = ref[1]["instance"] == 2
+    assert not ref[1]["flow_bw_valid"][on_box].any()  # Cycles' 1 % depth test may pass where the box meets the ground
+    assert not out[1]["flow_bw_valid"][on_box & interior(ref[1], out[1])].any()
+    both = interior(ref[1], out[1]) & on_box & ref[1]["flow_fw_valid"] & out[1]["flow_fw_valid"]
+    assert both.sum() > 10
+    np.testing.assert_allclose(out[1]["flow_fw"][both], ref[1]["flow_fw"][both], atol=0.05)
+    # the ground behind the box's place at frame 0 is hidden at frame 1: no forward flow there
+    covered = (ref[1]["instance"] == 2) & (ref[0]["instance"] == 1)
+    assert covered.sum() > 20 and not ref[0]["flow_fw_valid"][covered & interior(ref[1], out[1])].any()
+
+
+def test_fragmentation_instances_match_the_exact_path():
+    """The shipped fragmentation spec (a bullet through a can) at 64x48: one id for the can before the break,
+    the fragments' ids after it, the same in both renderers in every frame."""
+    from conftest import SPECS
+
+    shot = ["generator.fragmentation.physics.gravity=0", "generator.fragmentation.projectile.speed=15",
+            "generator.fragmentation.targets=['library:can:1']", "generator.fragmentation.projectile.aim=[0,0,0]",
+            "generator.fragmentation.projectile.start=[-0.6,0,0.06]", "dataset.frames=5", "camera.resolution=[64,48]"]
+    scene = generate_scene(load_spec(SPECS / "fragmentation.toml", shot), 0)
+    frags = [o for o in scene.objects if o.parent is not None]
+    d = frags[0].detached_from
+    assert 0 < d < scene.frames
+    mods = {"instance", "depth"}
+    out = CyclesRenderer(FAST).render(scene, 0, mods)
+    ref = RaycastRenderer().render(scene, 0, mods)
+    _iou_per_object(scene, ref, out)
+    (can,) = [o for o in scene.objects if o.name == "can"]
+    assert (out[d - 1]["instance"] == can.instance_id).sum() > 50 and (out[d]["instance"] == can.instance_id).sum() == 0
+    assert len(set(np.unique(out[d]["instance"]).tolist()) & {o.instance_id for o in frags}) >= 3

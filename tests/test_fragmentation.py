@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import textwrap
 
@@ -43,7 +44,9 @@ def test_break_happens_at_the_impact_frame(shot):
     spec, scene = shot
     frags, proj = _parts(scene)
     assert len(frags) >= 10
-    assert {o.parent for o in frags} == {"can"} and "can" not in [o.name for o in scene.objects]
+    assert {o.parent for o in frags} == {"can"}
+    (can,) = [o for o in scene.objects if o.name == "can"]
+    assert scene.class_names[can.semantic_class] == "can" and can.parent is None
     assert {scene.class_names[o.semantic_class] for o in frags} == {"fragment of can"}
     # closed form: first time the projectile's sphere touches the target's convex hull (Bullet collides hulls,
     # with their margin), the projectile moving in a straight line (no gravity) at the spec's speed
@@ -61,6 +64,9 @@ def test_break_happens_at_the_impact_frame(shot):
     assert 0.1 < (t_contact * FPS) % 1.0 < 0.9  # the frame is unambiguous (Bullet reports contact a step later)
     impact_frame = math.ceil(t_contact * FPS)
     assert all(o.detached_from == impact_frame for o in frags)
+    frames = np.arange(scene.frames)
+    assert np.array_equal(can.visible, frames < impact_frame)
+    assert all(np.array_equal(o.visible, frames >= impact_frame) for o in frags)
     # before: the pieces move as one rigid body; after: they come apart
     ref = frags[0]
     for o in frags[1:]:
@@ -74,8 +80,11 @@ def test_break_happens_at_the_impact_frame(shot):
         meta = frame_metadata(scene, 0, k)
         parents = dict(zip(meta["object_names"], meta["object_parents"]))
         detached = dict(zip(meta["object_names"], meta["object_detached"]))
+        visible = dict(zip(meta["object_names"], meta["object_visible"]))
         assert all(parents[o.name] == "can" and detached[o.name] == (k >= impact_frame) for o in frags)
-        assert parents["projectile"] == "" and not detached["projectile"]
+        assert all(visible[o.name] == (k >= impact_frame) for o in frags)
+        assert visible["can"] == (k < impact_frame) and parents["can"] == "" and not detached["can"]
+        assert parents["projectile"] == "" and not detached["projectile"] and visible["projectile"]
 
 
 def test_momentum_is_conserved_through_the_break(shot):
@@ -156,3 +165,81 @@ def test_field_above_threshold_breaks_the_object(tmp_path):
     t_break = threshold / (2.0 * mass)
     assert 0.1 < (t_break * 20) % 1.0 < 0.9
     assert all(o.detached_from == math.ceil(t_break * 20) for o in frags)
+
+
+# ------------------------------------------------------------------ rendering across the break
+
+ALL_GT = {"instance", "depth", "flow_fw", "flow_bw"}
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    """The shot at 128x96, rendered by the exact path; plus the same scene with the fragments shown in every
+    frame (the former model: they tile the can, so it is the reference for depth and flow across the break)."""
+    from worldgen.renderers.raycast import RaycastRenderer
+
+    spec = load_spec(SPECS / "fragmentation.toml", [*SHOT, "camera.resolution=[128,96]"])
+    scene = generate_scene(spec, 0)
+    tiled = dataclasses.replace(scene, objects=[
+        dataclasses.replace(o, visible=None) for o in scene.objects if o.name != "can"])
+    r = RaycastRenderer()
+    return scene, r.render(scene, 0, ALL_GT), r.render(tiled, 0, ALL_GT)
+
+
+def test_one_instance_before_the_break_and_the_fragments_after(rendered):
+    scene, out, _ = rendered
+    frags, proj = _parts(scene)
+    (can,) = [o for o in scene.objects if o.name == "can"]
+    (ground,) = [o for o in scene.objects if o.name == "ground"]
+    d = frags[0].detached_from
+    assert 0 < d < scene.frames - 1
+    others = {0, ground.instance_id, proj.instance_id}
+    frag_ids = {o.instance_id for o in frags}
+    for k, fr in enumerate(out):
+        seen = set(np.unique(fr["instance"]).tolist()) - others
+        if k < d:
+            assert seen == {can.instance_id}, k
+        else:
+            assert seen and seen <= frag_ids, k
+            assert (fr["instance"] == can.instance_id).sum() == 0
+
+
+def test_depth_and_flow_are_continuous_across_the_break(rendered):
+    scene, out, tiled = rendered
+    frags, _ = _parts(scene)
+    d = frags[0].detached_from
+    target = out[d - 1]["instance"] == [o for o in scene.objects if o.name == "can"][0].instance_id
+    assert target.sum() > 200
+    for k in range(scene.frames):  # the intact can and the union of its fragments have one outer surface
+        np.testing.assert_allclose(out[k]["depth"], tiled[k]["depth"], rtol=1e-9)
+    # flow into the break frame follows the fragment that holds each surface point of the intact can,
+    # and flow back from it lands on the intact can: both as if the fragments had been there all along
+    for key, k in (("flow_fw", d - 1), ("flow_bw", d)):
+        a, b = out[k], tiled[k]
+        agree = a[key + "_valid"] == b[key + "_valid"]
+        assert agree.mean() >= 0.995, key
+        both = a[key + "_valid"] & b[key + "_valid"]
+        np.testing.assert_allclose(a[key][both], b[key][both], atol=1e-4)
+    fw = out[d - 1]["flow_fw_valid"][target]
+    assert fw.mean() > 0.9  # the can's surface is seen again on the fragments
+    # freshly exposed inner faces (points off the can's surface, carried back into its rest frame) were
+    # inside the can: no backward flow there; points on its surface seen at d - 1 do have it
+    (can,) = [o for o in scene.objects if o.name == "can"]
+    fr, cam = out[d], scene.cameras[0]
+    ii, jj = np.nonzero(np.isin(fr["instance"], [o.instance_id for o in frags]))
+    z = fr["depth"][ii, jj].astype(np.float64)
+    rays = np.stack([jj + 0.5, ii + 0.5, np.ones_like(z)], axis=1) @ np.linalg.inv(cam.intrinsics(d)).T
+    world = (rays * z[:, None]) @ cam.poses[d][:3, :3].T + cam.poses[d][:3, 3]
+    by_id = {o.instance_id: o for o in frags}
+    local = np.empty_like(world)
+    for n, (i, j) in enumerate(zip(ii, jj)):
+        o = by_id[int(fr["instance"][i, j])]
+        M = invert(can.poses[d - 1]) @ o.poses[d - 1] @ invert(o.poses[d])
+        local[n] = M[:3, :3] @ world[n] + M[:3, 3]
+    hull = ConvexHull(can.mesh.vertices)  # the can is convex: distance inside = -(max plane offset)
+    assert abs(hull.volume - can.mesh.volume) < 1e-9
+    dist = -(local @ hull.equations[:, :3].T + hull.equations[:, 3]).max(axis=1)
+    inner = dist > 1e-4  # depth is float32: ~1e-7 relative
+    assert inner.sum() >= 5 and (~inner).sum() >= 50
+    assert not fr["flow_bw_valid"][ii[inner], jj[inner]].any()
+    assert fr["flow_bw_valid"][ii[~inner], jj[~inner]].mean() > 0.8

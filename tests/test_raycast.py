@@ -508,3 +508,89 @@ def test_chunked_threaded_casting_is_exact_too(monkeypatch):
     test_normals_of_tilted_plane_are_analytic()
     test_flow_general_motion_matches_independent_reprojection()
     test_flow_invalid_where_occluded_in_next_frame()
+
+
+# ----------------------------------------------------------------------------- per-frame visibility
+
+
+def _card(name, iid, poses, visible, size=(0.41, 0.41), parent=None, centre=(0.0, 0.0)):
+    mesh = quad(*size)
+    mesh.apply_translation([centre[0], centre[1], 0.0])
+    o = obj(name, mesh, poses, iid)
+    o.visible, o.parent = np.asarray(visible, dtype=bool), parent
+    o.__post_init__()
+    return o
+
+
+def _track(steps):
+    return np.stack([pose_matrix([x, y, 2.0]) for x, y in steps])
+
+
+def test_visible_must_be_one_bool_per_frame():
+    with pytest.raises(ValueError, match="visible must be a bool array of shape"):
+        _card("c", 2, _track([(0, 0)] * 3), [True, False])
+    with pytest.raises(ValueError, match="visible"):
+        o = obj("c", quad(1.0), pose_matrix([0, 0, 2]), 2, frames=2)
+        o.visible = np.array([1, 0])
+        o.__post_init__()
+
+
+def test_invisible_object_is_neither_hit_nor_an_occluder():
+    """A card at z = 2 shown only at frame 1, before a wall at z = 3 (camera at the origin, f = 100)."""
+    cam = camera(64, 48, np.repeat(np.eye(4)[None], 3, axis=0))
+    wall = obj("wall", quad(20.0), pose_matrix([0, 0, 3]), 1, frames=3)
+    card = _card("card", 2, _track([(0.0, 0.0), (0.013, 0.0), (0.026, 0.0)]), [False, True, False])
+    out = render(scene([wall, card], cam), MODALITIES)
+    u, v = pixel_centres(64, 48)
+    footprint = (np.abs((u - 32) * 2 / 100 - 0.013) < 0.205) & (np.abs((v - 24) * 2 / 100) < 0.205)
+    for k in (0, 2):
+        np.testing.assert_allclose(out[k]["depth"], 3.0, rtol=1e-12)
+        assert set(np.unique(out[k]["instance"])) == {1}
+    np.testing.assert_allclose(out[1]["depth"][footprint], 2.0, rtol=1e-12)
+    assert (out[1]["instance"] == 2).sum() == footprint.sum()
+    # the wall point behind the card's place at frame 1 is hidden there; everything else is still
+    assert not out[0]["flow_fw_valid"][footprint].any() and out[0]["flow_fw_valid"][~footprint].all()
+    assert not out[2]["flow_bw_valid"][footprint].any() and out[2]["flow_bw_valid"][~footprint].all()
+    # the card is gone at frames 0 and 2 and nothing lies where its points would be: no flow either way
+    assert not out[1]["flow_fw_valid"][footprint].any() and not out[1]["flow_bw_valid"][footprint].any()
+
+
+def test_a_gone_point_is_valid_only_where_another_surface_takes_its_place():
+    """Card a (frame 0) and card b (frames 1, 2) are the same surface moving +1.3 cm/frame; no parent link."""
+    cam = camera(64, 48, np.repeat(np.eye(4)[None], 3, axis=0))
+    wall = obj("wall", quad(20.0), pose_matrix([0, 0, 3]), 1, frames=3)
+    track = _track([(0.0, 0.0), (0.013, 0.0), (0.026, 0.0)])
+    a = _card("a", 2, track, [True, False, False])
+    b = _card("b", 3, track, [False, True, True])
+    out = render(scene([wall, a, b], cam), {"instance", "flow_fw", "flow_bw"})
+    on_a, on_b = out[0]["instance"] == 2, out[1]["instance"] == 3
+    assert on_a.sum() > 100 and out[0]["flow_fw_valid"][on_a].all()
+    np.testing.assert_allclose(out[0]["flow_fw"][on_a], np.broadcast_to([0.65, 0.0], (on_a.sum(), 2)), atol=1e-5)
+    assert out[1]["flow_bw_valid"][on_b].all()
+    np.testing.assert_allclose(out[1]["flow_bw"][on_b], np.broadcast_to([-0.65, 0.0], (on_b.sum(), 2)), atol=1e-5)
+
+
+def test_a_broken_objects_points_move_with_the_fragment_that_holds_them():
+    """Card p (frame 0) splits into halves l (x < 0) and r (x > 0) that tile it; at frame 1 l moves -2 cm in
+    x and r +2 cm in y: flow of p's pixels is -1 px in u on its left half and +1 px in v on its right half."""
+    cam = camera(64, 48, np.repeat(np.eye(4)[None], 2, axis=0))
+    wall = obj("wall", quad(20.0), pose_matrix([0, 0, 3]), 1, frames=2)
+    p = _card("p", 2, _track([(0, 0), (0, 0)]), [True, False], size=(0.4, 0.4))
+    left = _card("p/l", 3, _track([(0, 0), (-0.02, 0)]), [False, True], size=(0.2, 0.4), parent="p",
+                 centre=(-0.1, 0.0))
+    right = _card("p/r", 4, _track([(0, 0), (0, 0.02)]), [False, True], size=(0.2, 0.4), parent="p",
+                  centre=(0.1, 0.0))
+    out = render(scene([wall, p, left, right], cam), {"instance", "depth", "flow_fw", "flow_bw"})
+    u, _ = pixel_centres(64, 48)
+    on_p = out[0]["instance"] == 2
+    assert on_p.sum() > 100 and out[0]["flow_fw_valid"][on_p].all()
+    lhs, rhs = on_p & (u < 32), on_p & (u > 32)
+    np.testing.assert_allclose(out[0]["flow_fw"][lhs], np.broadcast_to([-1.0, 0.0], (lhs.sum(), 2)), atol=1e-5)
+    np.testing.assert_allclose(out[0]["flow_fw"][rhs], np.broadcast_to([0.0, 1.0], (rhs.sum(), 2)), atol=1e-5)
+    # backward: each half's pixels land on the intact card (which is at their rest place at frame 0)
+    for iid, expect in ((3, [1.0, 0.0]), (4, [0.0, -1.0])):
+        m = out[1]["instance"] == iid
+        assert m.sum() > 50 and out[1]["flow_bw_valid"][m].all()
+        np.testing.assert_allclose(out[1]["flow_bw"][m], np.broadcast_to(expect, (m.sum(), 2)), atol=1e-5)
+    # the intact card is gone at frame 1: its id is nowhere, the halves are
+    assert not (out[1]["instance"] == 2).any()

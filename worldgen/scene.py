@@ -11,6 +11,8 @@ Conventions (also in docs/FORMAT.md):
 - Pixel (row i, column j) has its centre at image coordinates (u, v) = (j + 0.5, i + 0.5).
 - Instance id 0 is background; objects carry ids 1..N, unique within a scene.
 - Semantic class id 0 is background; ``Scene.class_names[k]`` names class k.
+- ``SceneObject.visible[f] == False``: the object contributes nothing to frame ``f`` (its pose there
+  is kept finite but carries no meaning beyond flow, see worldgen.renderers.flow).
 """
 
 from __future__ import annotations
@@ -49,11 +51,23 @@ class SceneObject:
     smooth: bool = False  # shade with interpolated vertex normals
     parent: str | None = None  # fragments: name of the object they were broken from
     detached_from: int | None = None  # fragments: first frame at which the piece moves as its own body
+    # (frames,) bool: False where the object is not part of the frame's scene (no geometry, no id);
+    # None: always visible. An intact object that breaks is visible up to the break, its fragments after.
+    visible: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.poses = np.asarray(self.poses, dtype=np.float64)
         if self.poses.ndim != 3 or self.poses.shape[1:] != (4, 4):
             raise ValueError(f"object {self.name!r}: poses must be (frames, 4, 4), got {self.poses.shape}")
+        if self.visible is not None:
+            self.visible = np.asarray(self.visible)
+            if self.visible.dtype != bool or self.visible.shape != (len(self.poses),):
+                raise ValueError(f"object {self.name!r}: visible must be a bool array of shape ({len(self.poses)},), "
+                                 f"got {self.visible.dtype} {self.visible.shape}")
+
+    def visible_at(self, frame: int) -> bool:
+        """Whether the object is in the scene at ``frame``."""
+        return self.visible is None or bool(self.visible[frame])
         if self.instance_id < 1:
             raise ValueError(f"object {self.name!r}: instance_id must be >= 1 (0 is background)")
 

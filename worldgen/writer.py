@@ -77,6 +77,7 @@ def frame_metadata(scene: Scene, cam_index: int, frame: int) -> dict[str, np.nda
         "object_parents": np.array([o.parent or "" for o in scene.objects], dtype=np.str_),
         "object_detached": np.array([o.detached_from is not None and frame >= o.detached_from
                                      for o in scene.objects], dtype=bool),
+        "object_visible": np.array([o.visible_at(frame) for o in scene.objects], dtype=bool),
         "class_names": np.array(scene.class_names, dtype=np.str_),
     }
 

@@ -96,6 +96,16 @@ def select_device(bpy, device: str) -> None:
     scene.cycles.device = "GPU"
 
 
+def gone_at(scene: Scene, g: int) -> dict[int, set[int]]:
+    """Id of each object invisible at frame g -> ids of its children (``parent``) visible at g."""
+    out = {o.instance_id: set() for o in scene.objects if not o.visible_at(g)}
+    by_name = {o.name: o.instance_id for o in scene.objects}
+    for o in scene.objects:
+        if o.parent in by_name and by_name[o.parent] in out and o.visible_at(g):
+            out[by_name[o.parent]].add(o.instance_id)
+    return out
+
+
 class CyclesRenderer:
     """Photoreal RGB plus pass-derived ground truth (see module docstring)."""
 
@@ -273,7 +283,7 @@ class CyclesRenderer:
                         vector = None if cam.model == "orthographic" else flow  # see passes docstring
                         flow, valid = passes.flow_valid(vector, depths[f], ids[f], depths[g], ids[g], motions,
                                                         cam.poses[f], cam.poses[g], cam.model, cam.intrinsics(f),
-                                                        cam.intrinsics(g), cam.max_angle)
+                                                        cam.intrinsics(g), cam.max_angle, gone_at(scene, g))
                     else:
                         valid = np.zeros((H, W), dtype=bool)
                     result[key] = np.where(valid[..., None], flow, 0.0).astype(np.float32)

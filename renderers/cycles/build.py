@@ -114,7 +114,32 @@ def add_object(bpy, collection, obj: SceneObject, material):
     bobj.pass_index = obj.instance_id % INDEX_RADIX
     material.pass_index = obj.instance_id // INDEX_RADIX
     keyframe_poses(bobj, obj.poses)
+    keyframe_visibility(bobj, obj.visible)
     return bobj
+
+
+def keyframe_visibility(bobj, visible) -> None:
+    """``hide_render`` keyed per frame with constant interpolation (an object absent from a frame is
+    not drawn, shadows nothing and has no pass values there); None: always shown, no keys."""
+    if visible is None:
+        return
+    for f, shown in enumerate(visible):
+        bobj.hide_render = not bool(shown)
+        bobj.keyframe_insert("hide_render", frame=f)
+    for fc in _fcurves(bobj):
+        if fc.data_path == "hide_render":
+            for k in fc.keyframe_points:
+                k.interpolation = "CONSTANT"
+
+
+def _fcurves(bid) -> list:
+    """Every F-curve of ``bid``'s action (Blender 5 layered actions and the legacy list)."""
+    anim = bid.animation_data
+    if anim is None or anim.action is None:
+        return []
+    out = [fc for layer in getattr(anim.action, "layers", []) for strip in layer.strips
+           for bag in strip.channelbags for fc in bag.fcurves]
+    return out + list(getattr(anim.action, "fcurves", []) or [])
 
 
 def lens_settings(cam: Camera, K: np.ndarray) -> dict[str, float]:

@@ -85,7 +85,8 @@ def flows(vector: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def flow_valid(flow: np.ndarray | None, depth_f: np.ndarray, ids_f: np.ndarray, depth_g: np.ndarray,
                ids_g: np.ndarray, motions: dict[int, np.ndarray], cam_pose_f: np.ndarray, cam_pose_g: np.ndarray,
-               model: str, K_f: np.ndarray, K_g: np.ndarray, max_angle: float) -> tuple[np.ndarray, np.ndarray]:
+               model: str, K_f: np.ndarray, K_g: np.ndarray, max_angle: float,
+               gone: dict[int, set[int]] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Where a pass-derived flow is defined (docs/FORMAT.md ``flow_fw_valid``), from the passes of f and g.
 
     The surface point at each pixel is rebuilt from frame f's depth, carried with its object
@@ -96,6 +97,12 @@ def flow_valid(flow: np.ndarray | None, depth_f: np.ndarray, ids_f: np.ndarray, 
     ``flow`` is the Vector-pass flow; None reprojects the rebuilt point instead (used for
     orthographic cameras, whose Vector pass Cycles gets wrong). Returns (flow, valid), (H, W, 2)
     float32 and (H, W) bool.
+
+    ``gone`` maps the id of each object that is invisible at g to the ids of its children visible
+    at g (fragments of a broken object). Cycles gives such points no motion (zero vectors), so
+    their flow is reprojected: a point whose landing pixel shows one of the children is carried
+    again with that child's motion (the child holds it: fragments tile their parent) and must land
+    on that child at the expected depth; any other point must land on a surface at its own depth.
     """
     H, W = depth_f.shape
     hit = np.isfinite(depth_f.ravel()) & (ids_f.ravel() > 0)
@@ -113,24 +120,47 @@ def flow_valid(flow: np.ndarray | None, depth_f: np.ndarray, ids_f: np.ndarray, 
         p_cam = o + d * (z / np.linalg.norm(d, axis=1))[:, None]
     X = p_cam @ cam_pose_f[:3, :3].T + cam_pose_f[:3, 3]
     ids = ids_f.ravel()[idx]
-    Xg = np.empty_like(X)
-    for k in np.unique(ids):
-        sel = ids == k
-        M = motions.get(int(k), np.eye(4))
-        Xg[sel] = X[sel] @ M[:3, :3].T + M[:3, 3]
     to_cam = invert(cam_pose_g)
-    cam_g = Xg @ to_cam[:3, :3].T + to_cam[:3, 3]
-    uv_g, in_front = project(model, K_g, cam_g, max_angle)
+
+    def carry(movers):
+        Xg = np.empty_like(X)
+        for k in np.unique(movers):
+            sel = movers == k
+            M = motions.get(int(k), np.eye(4))
+            Xg[sel] = X[sel] @ M[:3, :3].T + M[:3, 3]
+        cam_g = Xg @ to_cam[:3, :3].T + to_cam[:3, 3]
+        return (cam_g, *project(model, K_g, cam_g, max_angle))
+
+    def look(uv):
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+        j = np.clip(np.floor(uv[:, 0]).astype(np.int64), 0, W - 1)
+        i = np.clip(np.floor(uv[:, 1]).astype(np.int64), 0, H - 1)
+        return inside, depth_g[i, j].astype(np.float64), ids_g[i, j]
+
+    cam_g, uv_g, in_front = carry(ids)
+    lost = np.isin(ids, list(gone)) if gone else np.zeros(len(ids), dtype=bool)
     if flow is None:
         out_flow[idx] = uv_g - uv0
+    else:
+        out_flow[idx[lost]] = uv_g[lost] - uv0[lost]
     uv = uv0 + out_flow[idx]
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    inside, seen_depth, seen_id = look(uv)
     ok = in_front & inside
-    j = np.clip(np.floor(uv[:, 0]).astype(np.int64), 0, W - 1)
-    i = np.clip(np.floor(uv[:, 1]).astype(np.int64), 0, H - 1)
-    seen_depth = depth_g[i, j].astype(np.float64)
-    seen_id = ids_g[i, j]
     expected = depth_of(model, cam_g)
     unoccluded = (seen_id == ids) | (seen_depth >= expected * (1.0 - OCCLUSION_REL_TOL))
+    if lost.any():  # points whose object is gone at g (see docstring)
+        movers = ids.copy()
+        for k, children in gone.items():
+            sel = lost & (ids == k) & np.isin(seen_id, list(children))
+            movers[sel] = seen_id[sel]
+        moved = lost & (movers != ids)
+        cam_2, uv_2, front_2 = carry(movers)
+        inside_2, depth_2, id_2 = look(uv_2)
+        out_flow[idx[moved]] = uv_2[moved] - uv0[moved]
+        cam_g[moved], ok[moved] = cam_2[moved], (front_2 & inside_2 & (id_2 == movers))[moved]
+        seen_depth[moved] = depth_2[moved]
+        expected = depth_of(model, cam_g)
+        at_place = np.abs(seen_depth - expected) <= expected * OCCLUSION_REL_TOL
+        unoccluded[lost] = at_place[lost]
     valid[idx[ok & unoccluded]] = True
     return out_flow.reshape(H, W, 2).astype(np.float32), valid.reshape(H, W)

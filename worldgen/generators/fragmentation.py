@@ -10,13 +10,16 @@ its share of the mass (by volume). Bullet's whole-body answer to the hit is undo
 through Bullet's contacts with the ones the projectile actually strikes: momentum is conserved
 and a bullet passes through a cup, knocking out only what is in its way.
 
-The scene holds the fragments, not the intact target, for every frame: before the break they
-move rigidly together in their rest arrangement (they tile the target exactly, so depth, normals
-and flow are those of the intact object, and flow across the break frame is exact). Each
-fragment has its own instance id, the class ``fragment of <class>``, ``SceneObject.parent``
-(the target's name) and ``detached_from`` (the first frame it moves on its own); the NPZ carries
-both (``object_parents``, ``object_detached``). If the trigger never fires, the target is one
-ordinary object.
+The break frame ``d`` is the first recorded frame whose simulation step is at or after the break
+step (the first frame recorded after the swap). Before it the scene shows the intact target (one
+object, one instance id, the target's class); from it on the target is invisible
+(``SceneObject.visible``) and the fragments are visible, each with its own instance id, the class
+``fragment of <class>``, ``SceneObject.parent`` (the target's name) and ``detached_from = d``; the
+NPZ carries ``object_visible``, ``object_parents`` and ``object_detached``. While invisible, the
+fragments sit in their rest arrangement inside the target (they tile it, so flow from frame d back
+to d - 1 is exact and the renderers carry the target's surface points forward with the fragment
+that holds them); the invisible target keeps its last recorded pose. If the trigger never fires,
+the target is one ordinary object.
 """
 
 from __future__ import annotations
@@ -152,6 +155,11 @@ class _Breaker:
         return pos if np.linalg.norm(force) > threshold else None
 
 
+def break_frame(frame_steps: list[int], break_step: int) -> int:
+    """First recorded frame at or after the break step (frames are recorded after that step's hook ran)."""
+    return next((k for k, s in enumerate(frame_steps) if s >= break_step), len(frame_steps))
+
+
 def generate(spec: Spec, index: int) -> Scene:
     ds, frag = spec.dataset, _frag_spec(spec)
     phys = frag.physics
@@ -240,17 +248,21 @@ def generate(spec: Spec, index: int) -> Scene:
         if i != ti or breaker.break_step is None:
             emit(e, poses[i])
             continue
-        detached = next((k for k, s in enumerate(result.frame_steps) if s >= breaker.break_step), ds.frames)
-        whole = poses[ti]
+        detached = break_frame(result.frame_steps, breaker.break_step)
+        frames = np.arange(ds.frames)
+        whole = poses[ti].copy()
+        if detached > 0:  # the intact target, up to the break; afterwards it keeps its last pose, unseen
+            whole[detached:] = whole[detached - 1]
+            emit(e, whole, visible=frames < detached)
         for n, (wi, com, piece) in enumerate(breaker.fragments):
             track = poses[wi].copy()
             offset = pose_matrix(com)
-            for k in range(detached):  # before the break: rigidly in place inside the intact target
+            for k in range(detached):  # before the break: unseen, in place inside the intact target
                 track[k] = whole[k] @ offset
             emit(dict(e, name=f"{e['name']}/fragment_{n:03d}", mesh=piece, cls=cls[fragment_class(target_class)],
                       smooth=False, material=Material(f"{e['name']}/fragment_{n:03d}", e["material"].base_color,
                                                       e["material"].roughness, texture=e["material"].texture)),
-                 track, parent=e["name"], detached_from=detached)
+                 track, parent=e["name"], detached_from=detached, visible=frames >= detached)
     return Scene(index=index, seed=ds.seed, fps=ds.fps, frames=ds.frames, objects=objects,
                  cameras=[make_camera(spec, index)], lights=[make_sun(spec, index)], class_names=classes,
                  background_color=tuple(spec.render.background))

@@ -58,7 +58,10 @@ def _reference_point(mesh) -> np.ndarray:
 def interval_scene(scene: Scene, camera: int, frame: int, s: np.ndarray) -> Scene:
     """A scene whose frames are the instants ``frame + s`` (fractions in [0, 1]) seen by ``camera`` alone."""
     s = np.asarray(s, dtype=np.float64)
-    objects = [dataclasses.replace(o, poses=interpolate_poses(o.poses, frame, s, _reference_point(o.mesh)))
+    # visibility holds from a frame until the next one (s = 1 is the next frame itself)
+    objects = [dataclasses.replace(o, poses=interpolate_poses(o.poses, frame, s, _reference_point(o.mesh)),
+                                   visible=None if o.visible is None else
+                                   np.where(s < 1.0, o.visible[frame], o.visible[min(frame + 1, len(o.visible) - 1)]))
                for o in scene.objects]
     cam: Camera = scene.cameras[camera]
     changes = {"poses": interpolate_poses(cam.poses, frame, s, np.zeros(3))}
