@@ -9,7 +9,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from tinydepth.augment import AugmentConfig, Pair, augment, center_crop, color_jitter, crop_resize, flip, paint
+from tinydepth.augment import (AugmentConfig, Pair, augment, center_crop, color_jitter, crop_resize, flip, paint,
+                               tof_noise)
 from tinydepth.data import pair_to_item, regular_zones
 from tinydepth.losses import backproject_warp
 
@@ -148,3 +149,19 @@ def test_item_layout_and_validity():
     assert not item["valid"][0, 0, 0] and not item["valid"][1, 0, 0] and item["valid"][0, 1, 1]
     assert torch.isfinite(item["depth"]).all()
     assert torch.allclose(item["T_1_2"].double() @ p.T_2_1, torch.eye(4, dtype=torch.float64), atol=1e-6)
+
+
+def test_evaluation_tof_noise_touches_only_the_tof_and_is_reproducible():
+    p = plane_pair()
+    base = replace(p, l5=torch.full_like(p.l5, 2.0))
+    cfg = AugmentConfig(l5_sigmas=(0.8,), l5_drop_p=0.0)
+    noisy = [tof_noise(base, cfg, np.random.default_rng([5, i])) for i in range(40)]
+    assert float(torch.stack([a.l5 - 2.0 for a in noisy]).std()) == pytest.approx(0.8, rel=0.15)
+    a, b = tof_noise(base, cfg, np.random.default_rng([5, 0])), noisy[0]
+    assert torch.equal(a.l5, b.l5)
+    assert torch.equal(a.rgb, base.rgb) and torch.equal(a.depth, base.depth) and torch.equal(a.K, base.K)
+    assert not torch.equal(noisy[0].l5, noisy[1].l5)
+    silent = tof_noise(base, replace(cfg, l5_drop_p=1.0), np.random.default_rng(0))
+    assert not silent.l5_valid.any()
+    drops = sum(not tof_noise(base, AugmentConfig(), np.random.default_rng([1, i])).l5_valid.any() for i in range(400))
+    assert 20 <= drops <= 60  # p = 0.1 of no signal by default

@@ -135,3 +135,24 @@ def test_eval_and_predict_commands(tof_dataset, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "bad.txt" in err and "8x8" in err
     assert not (tmp_path / "x.exr").exists()
+
+
+def test_eval_with_thesis_tof_noise_is_reproducible(tof_dataset, tmp_path, capsys):
+    args = ["eval", str(tof_dataset), "--size", str(SIZE)]
+    assert main(args + ["--json", str(tmp_path / "exact.json")]) == 0
+    noisy = args + ["--l5-noise", "thesis", "--l5-drop-p", "0", "--noise-seed", "4"]
+    assert main(noisy + ["--json", str(tmp_path / "a.json")]) == 0
+    assert main(noisy + ["--json", str(tmp_path / "b.json")]) == 0
+    exact, a, b = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("exact", "a", "b"))
+    assert a == b  # fixed seed: the same noise every time
+    assert exact["l5_noise"] is None and a["l5_noise"] == {"sigmas": [0.4, 0.8, 1.2], "drop_p": 0.0, "seed": 4}
+    assert a["results"]["l5_smooth"]["rmse"] > exact["results"]["l5_smooth"]["rmse"] + 0.1
+    # the network and the baseline see the same noisy reading: the painted input is the noisy l5
+    ds = TinyDepthPairs(tof_dataset, SIZE, None, seed=4, noise_cfg=AugmentConfig(l5_drop_p=0.0))
+    item, clean = ds[0], TinyDepthPairs(tof_dataset, SIZE, None)[0]
+    assert not torch.equal(item["l5"], clean["l5"])
+    assert torch.allclose(item["input"][6, :4, :4], item["l5"][0, 0, 0].expand(4, 4))
+    capsys.readouterr()
+    assert main(args + ["--l5-noise", "thesis", "--l5-drop-p", "2"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--l5-drop-p" in err

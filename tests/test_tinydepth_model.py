@@ -7,7 +7,9 @@ import torch
 import torch.nn.functional as F
 
 from tinydepth.blocks import FastUpConv, UpConv, unpool2x
-from tinydepth.model import CONFIGS, ModelConfig, TinyDepth, build, count_parameters, swap_views
+from tinydepth.augment import paint
+from tinydepth.data import regular_zones
+from tinydepth.model import CONFIGS, ModelConfig, TinyDepth, ToFPrior, build, count_parameters, swap_views
 from tinydepth.quantize import export, load_exported, quantize_int8
 
 TINY = ModelConfig(widths=(4, 8, 8), blocks=(1, 1), slow_levels=1)
@@ -100,3 +102,42 @@ def test_int8_export_round_trip(tmp_path):
     assert any("quantized" in str(type(mod)).lower() for mod in q.modules())
     with torch.no_grad():
         assert loaded(torch.rand(1, 8, 128, 128)).shape == (1, 2, 128, 128)  # not tied to the trace size
+
+
+def test_tof_prior_is_bilinear_between_zone_centres_and_fills_holes():
+    # independent reference: bilinear interpolation of the 8x8 reading between zone centres
+    g = torch.Generator().manual_seed(2)
+    values = torch.rand(2, 8, 8, generator=g, dtype=torch.float64) * 3 + 0.5
+    valid = torch.ones(2, 8, 8, dtype=torch.bool)
+    img = paint(values, valid, regular_zones(40, 40, 8))
+    prior = ToFPrior()(img[None])[0]
+    ref = F.interpolate(values[None], size=(40, 40), mode="bilinear", align_corners=False)[0]
+    assert torch.allclose(prior, ref, atol=1e-9)
+    valid[0, 3, 4] = False  # a silent zone takes the mean of its neighbours
+    flat = ToFPrior()(paint(torch.full((2, 8, 8), 2.0, dtype=torch.float64), valid, regular_zones(40, 40, 8))[None])
+    assert torch.allclose(flat, torch.full_like(flat, 2.0))
+    silent = ToFPrior(max_depth=4.0)(torch.zeros(1, 2, 16, 16))  # no signal at all: max_depth / 2
+    assert torch.allclose(silent, torch.full_like(silent, 2.0))
+
+
+def test_residual_output_corrects_the_tof_prior():
+    cfg = ModelConfig(widths=(4, 8, 8), blocks=(1, 1), slow_levels=1, tof_residual=True)
+    m = TinyDepth(cfg).eval()
+    torch.nn.init.zeros_(m.head.weight)
+    torch.nn.init.zeros_(m.head.bias)
+    values = torch.linspace(0.5, 3.5, 64).reshape(1, 8, 8).expand(2, 8, 8)
+    x = torch.rand(1, 8, 32, 32)
+    x[0, 6:] = paint(values, torch.ones(2, 8, 8, dtype=torch.bool), regular_zones(32, 32, 8))
+    with torch.no_grad():
+        y = m(x)
+        ref = F.interpolate(values[None], size=(32, 32), mode="bilinear", align_corners=False)[0]
+        assert torch.allclose(y[0], ref, atol=1e-5)  # a zero correction gives the ToF prior back
+        torch.nn.init.constant_(m.head.bias, float(torch.log(torch.tensor(2.0))))
+        odds = m(x)[0] / (4.0 - m(x)[0])
+        assert torch.allclose(odds, 2 * ref / (4.0 - ref), rtol=1e-4)  # r scales the depth odds by e^r
+    assert count_parameters(m) == count_parameters(TinyDepth(ModelConfig(widths=(4, 8, 8), blocks=(1, 1))))
+    plain = TinyDepth(ModelConfig(widths=(4, 8, 8), blocks=(1, 1))).eval()
+    torch.nn.init.zeros_(plain.head.weight)
+    torch.nn.init.zeros_(plain.head.bias)
+    with torch.no_grad():
+        assert torch.allclose(plain(x), torch.full((1, 2, 32, 32), 2.0))  # plain: max_depth * sigmoid(0)

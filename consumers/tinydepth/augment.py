@@ -152,8 +152,25 @@ def augment(p: Pair, cfg: AugmentConfig, rng: np.random.Generator) -> Pair:
     if do_flip:
         p = flip(p)
     p = replace(p, rgb=color_jitter(p.rgb, b, c, sat))
+    return _apply_tof_noise(p, drop, noisy, sigma, noise, cfg.max_depth)
+
+
+def _apply_tof_noise(p: Pair, drop: bool, noisy: bool, sigma: float, noise: torch.Tensor, max_depth: float) -> Pair:
     if drop:
-        p = replace(p, l5=torch.zeros_like(p.l5), l5_valid=torch.zeros_like(p.l5_valid))
-    elif noisy and sigma > 0:
-        p = replace(p, l5=torch.where(p.l5_valid, (p.l5 + sigma * noise).clamp(0, cfg.max_depth), p.l5))
+        return replace(p, l5=torch.zeros_like(p.l5), l5_valid=torch.zeros_like(p.l5_valid))
+    if noisy and sigma > 0:
+        return replace(p, l5=torch.where(p.l5_valid, (p.l5 + sigma * noise).clamp(0, max_depth), p.l5))
     return p
+
+
+def tof_noise(p: Pair, cfg: AugmentConfig, rng: np.random.Generator) -> Pair:
+    """Only the ToF part of :func:`augment` (same draws, same model): the realistic sensor for evaluation.
+
+    The thesis evaluates with the L5 as it is (noisy, sometimes silent); our simulated L5 is exact, so
+    ``tinydepth eval --l5-noise thesis`` applies this to every pair -- one draw per pair from
+    ``default_rng([noise_seed, index])``, seen identically by the network and the L5-only baseline."""
+    drop = bool(rng.random() < cfg.l5_drop_p)
+    noisy = bool(rng.random() < cfg.l5_noise_p)
+    sigma = float(rng.choice(cfg.l5_sigmas)) if cfg.l5_sigmas else 0.0
+    noise = torch.from_numpy(rng.standard_normal(tuple(p.l5.shape))).to(p.l5.dtype)
+    return _apply_tof_noise(p, drop, noisy, sigma, noise, cfg.max_depth)

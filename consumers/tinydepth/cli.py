@@ -53,6 +53,10 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--l5-noise-p", type=float, default=1.0, help="probability that a pair gets ToF noise")
     t.add_argument("--l5-drop-p", type=float, default=0.1, help="probability of no ToF signal at all")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
+    t.add_argument("--no-tof-residual", action="store_true",
+                   help="plain sigmoid output instead of a correction of the ToF prior (model.py)")
+    t.add_argument("--val-l5-noise", action="store_true",
+                   help="validate with the training ToF noise (fixed seed, like eval --l5-noise thesis)")
 
     e = sub.add_parser("eval", help="RMSE, REL, delta1-3 of a model and of the ToF alone on a dataset")
     e.add_argument("data", help="WorldGen dataset folder (held out; ideally another generator)")
@@ -64,6 +68,13 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--device", default="auto")
     e.add_argument("--json", help="also write the metrics to this file")
     e.add_argument("--label", default="tinydepth", help="row name for the model in the table")
+    e.add_argument("--l5-noise", choices=("none", "thesis"), default="none",
+                   help="ToF as simulated (none: exact) or as the thesis evaluates a real L5 (thesis: per-zone "
+                        "Gaussian noise, sigma from --l5-sigmas, no signal with p = --l5-drop-p), the same draw "
+                        "for the network's input and the L5 baseline")
+    e.add_argument("--l5-sigmas", type=_floats, default=(0.4, 0.8, 1.2), help="ToF noise sigmas, metres")
+    e.add_argument("--l5-drop-p", type=float, default=0.1, help="probability of no ToF signal for a pair")
+    e.add_argument("--noise-seed", type=int, default=0, help="seed of the evaluation noise (reproducible)")
 
     r = sub.add_parser("predict", help="depth EXR + coloured PNG for two images and two 8x8 ToF readings")
     r.add_argument("image1")
@@ -105,7 +116,7 @@ def _train(args) -> None:
     cfg = TrainConfig(data=args.data, out=args.out, val_data=args.val, model=args.model, size=args.size,
                       epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
                       seed=args.seed, workers=args.workers, max_pairs=args.max_pairs, device=args.device, loss=loss,
-                      augment=aug)
+                      augment=aug, tof_residual=not args.no_tof_residual, val_l5_noise=args.val_l5_noise)
     path = train(cfg, resume=args.resume)
     print(f"wrote {path}")
 
@@ -119,17 +130,26 @@ def _eval(args) -> None:
     model = _load(args, device, optional=True)
     if args.torchscript:
         device = torch.device("cpu")
-    ds = TinyDepthPairs(args.data, args.size, None)
+    noise = None
+    if args.l5_noise == "thesis":
+        if not 0.0 <= args.l5_drop_p <= 1.0 or any(x < 0 for x in args.l5_sigmas):
+            raise ValueError("--l5-drop-p must be in [0, 1] and --l5-sigmas non-negative")
+        noise = AugmentConfig(size=args.size, l5_sigmas=args.l5_sigmas, l5_drop_p=args.l5_drop_p)
+    ds = TinyDepthPairs(args.data, args.size, None, seed=args.noise_seed, noise_cfg=noise)
     if args.max_pairs:
         ds = torch.utils.data.Subset(ds, list(range(min(args.max_pairs, len(ds)))))
     results = evaluate(model, DataLoader(ds, batch_size=args.batch_size), device)
     if "tinydepth" in results:
         results = {args.label: results.pop("tinydepth"), **results}
-    print(f"{args.data}: {len(ds)} pairs at {args.size}x{args.size}")
+    noise_text = ("exact ToF" if noise is None else
+                  f"ToF noise sigma in {list(args.l5_sigmas)} m, no signal p = {args.l5_drop_p}, seed {args.noise_seed}")
+    print(f"{args.data}: {len(ds)} pairs at {args.size}x{args.size}, {noise_text}")
     print(format_table(results, THESIS_TABLE_5_1))
     if args.json:
+        l5_noise = None if noise is None else {"sigmas": list(args.l5_sigmas), "drop_p": args.l5_drop_p,
+                                               "seed": args.noise_seed}
         Path(args.json).write_text(json.dumps({"data": args.data, "pairs": len(ds), "size": args.size,
-                                               "results": results}, indent=2) + "\n")
+                                               "l5_noise": l5_noise, "results": results}, indent=2) + "\n")
 
 
 def _predict(args) -> None:

@@ -23,7 +23,7 @@ from torch.utils.data import Dataset
 from worldgen.data import WorldGenDataset
 from worldgen.format import load_dataset_json
 
-from .augment import AugmentConfig, Pair, augment, center_crop, paint
+from .augment import AugmentConfig, Pair, augment, center_crop, paint, tof_noise
 
 RGB, DEPTH, TOF_DEPTH, TOF_STATUS, TOF_ZONES, TOF_IMAGE = ("rgb", "depth", "tof_depth", "tof_status", "tof_zones",
                                                          "tof_image")
@@ -108,10 +108,13 @@ class TinyDepthPairs(Dataset):
 
     Augmentation draws come from ``numpy.random.default_rng([seed, epoch, index])``: the same
     (seed, epoch) gives the same batches whatever the worker count; call :meth:`set_epoch` each epoch.
+    Without augmentation, ``noise_cfg`` adds only its ToF noise / dropout (:func:`tinydepth.augment.tof_noise`)
+    to the centre crop, from ``default_rng([seed, index])``: a fixed, reproducible realistic sensor.
     """
 
     def __init__(self, root, size: int = 320, augment_cfg: AugmentConfig | None = None, seed: int = 0,
-                 offset: int = 1, max_depth: float = 4.0, verify: bool = True):
+                 offset: int = 1, max_depth: float = 4.0, verify: bool = True,
+                 noise_cfg: AugmentConfig | None = None):
         self.root = root
         self.pairs = WorldGenDataset(root, MODALITIES if _has_image(root) else MODALITIES[:-1],
                                      pairs=True, offset=offset, verify=verify)
@@ -119,6 +122,7 @@ class TinyDepthPairs(Dataset):
             raise ValueError(f"{root}: no frame pairs {offset} apart (needs at least {offset + 1} frames per scene)")
         self.size, self.seed, self.max_depth = size, seed, max_depth
         self.augment_cfg = None if augment_cfg is None else replace(augment_cfg, size=size)
+        self.noise_cfg = noise_cfg
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -135,6 +139,8 @@ class TinyDepthPairs(Dataset):
             pair = augment(pair, self.augment_cfg, rng)
         else:
             pair = center_crop(pair, self.size)
+            if self.noise_cfg is not None:
+                pair = tof_noise(pair, self.noise_cfg, np.random.default_rng([self.seed, i]))
         return pair_to_item(pair, self.max_depth)
 
 

@@ -7,6 +7,17 @@ encoder feature of the same resolution (skip connection), a 3x3 head, and a fina
 up-sampling. Output: ``max_depth * sigmoid``, metres, never normalised; channel 0 is the depth of
 view C1, channel 1 of view C2.
 
+Residual on the ToF (``tof_residual``, on for both sizes): the head's output is a correction added, in
+logit space, to a ToF prior D0 computed from the input's own ToF channels (no parameters):
+D = max_depth * sigmoid(logit(D0 / max_depth) + head), i.e. D / (max_depth - D) = e^head * D0 / (max_depth - D0),
+close to D0 * e^head for depths well below max_depth -- a multiplicative, so roughly scale-free, correction.
+D0 is the masked mean of each view's painted ToF image over an 8 x 8 grid of cells (pixels with value 0
+carry no signal), empty cells filled from their neighbours, then the mean of the valid cells, then
+max_depth / 2, bilinearly up-sampled to the image: on evenly tiled zones exactly the ``l5_smooth``
+baseline of evaluate.py, so an untrained network starts at the sensor's accuracy and learns what the
+sensor gets wrong (the thesis's "residual learning" applied to the output, not only inside the encoder).
+Without a ToF signal the prior is flat and the network has to infer depth from the images alone.
+
 Sizes (parameter counts are checked by tests/test_tinydepth_model.py):
 
 - ``tinydepth``:   15,764,083 parameters (thesis: 15.782 M, 61 MB float32).
@@ -33,16 +44,60 @@ class ModelConfig:
     blocks: tuple[int, ...]        # residual blocks after each stage's bottleneck
     slow_levels: int = 2           # decoder levels (from the coarsest) using UpProj; the rest FastUpProj
     max_depth: float = MAX_DEPTH
+    tof_residual: bool = False     # predict a correction of the ToF prior (see the module docstring); False
+                                   # is the plain max_depth * sigmoid output of checkpoints saved before it
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 CONFIGS: dict[str, ModelConfig] = {
-    "tinydepth": ModelConfig(widths=(32, 64, 128, 256, 332), blocks=(2, 2, 3, 2), slow_levels=2),
+    "tinydepth": ModelConfig(widths=(32, 64, 128, 256, 332), blocks=(2, 2, 3, 2), slow_levels=2, tof_residual=True),
     # "a reduced number of encoder-decoder blocks": three stages, FastUpProj throughout.
-    "tinydepth-s": ModelConfig(widths=(8, 16, 24, 40), blocks=(1, 1, 2), slow_levels=0),
+    "tinydepth-s": ModelConfig(widths=(8, 16, 24, 40), blocks=(1, 1, 2), slow_levels=0, tof_residual=True),
 }
+
+TOF_CELLS = 8  # the L5's 8 x 8 zones
+
+
+class ToFPrior(nn.Module):
+    """The dense ToF prior D0 (N x 2 x H x W, metres) from the painted ToF channels (N x 2 x H x W).
+
+    No parameters; kept a module so that quantisation can leave it in float (quantize.py)."""
+
+    def __init__(self, max_depth: float = MAX_DEPTH, cells: int = TOF_CELLS):
+        super().__init__()
+        self.max_depth, self.cells = max_depth, cells
+
+    def forward(self, tof: torch.Tensor) -> torch.Tensor:
+        m = (tof > 0).to(tof.dtype)
+        s = F.adaptive_avg_pool2d(tof * m, self.cells)
+        c = F.adaptive_avg_pool2d(m, self.cells)
+        v = s / c.clamp_min(1e-6)
+        have = (c > 0).to(tof.dtype)
+        # one ring of neighbours (3 x 3 masked mean), then the mean of the valid cells, then max_depth / 2
+        ns = F.avg_pool2d(v * have, 3, 1, 1, count_include_pad=False)
+        nc = F.avg_pool2d(have, 3, 1, 1, count_include_pad=False)
+        v = torch.where(have > 0, v, torch.where(nc > 0, ns / nc.clamp_min(1e-6), torch.zeros_like(v)))
+        have = torch.maximum(have, (nc > 0).to(tof.dtype))
+        total = have.sum(dim=(2, 3), keepdim=True)
+        mean = torch.where(total > 0, (v * have).sum(dim=(2, 3), keepdim=True) / total.clamp_min(1.0),
+                           torch.full_like(total, self.max_depth / 2))
+        v = torch.where(have > 0, v, mean)
+        return F.interpolate(v, size=tof.shape[-2:], mode="bilinear", align_corners=False)
+
+
+class ResidualOutput(nn.Module):
+    """D = max_depth * sigmoid(logit(D0 / max_depth) + r): the head's r corrects the prior D0 (float, kept
+    out of quantisation with the head)."""
+
+    def __init__(self, max_depth: float = MAX_DEPTH, margin: float = 1e-3):
+        super().__init__()
+        self.max_depth, self.margin = max_depth, margin
+
+    def forward(self, r: torch.Tensor, prior: torch.Tensor) -> torch.Tensor:
+        p = (prior / self.max_depth).clamp(self.margin, 1.0 - self.margin)
+        return torch.sigmoid(torch.log(p) - torch.log1p(-p) + r) * self.max_depth
 
 
 class TinyDepth(nn.Module):
@@ -60,6 +115,8 @@ class TinyDepth(nn.Module):
         self.ups = nn.ModuleList(UpProj(w[i + 1], w[i], fast=(levels - 1 - i) >= config.slow_levels)
                                  for i in reversed(range(levels)))
         self.head = nn.Conv2d(w[0], 2, 3, 1, 1)
+        if config.tof_residual:
+            self.prior, self.output = ToFPrior(config.max_depth), ResidualOutput(config.max_depth)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: N x 8 x H x W (H, W multiples of 2**(stages+1)) -> N x 2 x H x W depth in metres."""
@@ -70,6 +127,8 @@ class TinyDepth(nn.Module):
         for up in self.ups:
             y = up(y) + skips.pop()
         y = F.interpolate(self.head(y), scale_factor=2.0, mode="bilinear", align_corners=False)
+        if self.config.tof_residual:
+            return self.output(y, self.prior(x[:, 6:8]))
         return torch.sigmoid(y) * self.config.max_depth
 
     @property

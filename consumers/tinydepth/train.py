@@ -18,7 +18,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -49,6 +49,8 @@ class TrainConfig:
     device: str = "auto"
     loss: LossConfig = field(default_factory=LossConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
+    tof_residual: bool = True          # the model corrects the ToF prior (model.py); False: plain sigmoid output
+    val_l5_noise: bool = False         # validation ToF with the training noise model, fixed seed
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -105,18 +107,19 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
     subset = torch.utils.data.Subset(train_set, indices)
     val_loader = None
     if cfg.val_data:
-        val_set = TinyDepthPairs(cfg.val_data, cfg.size, None, cfg.seed, max_depth=cfg.augment.max_depth)
+        val_set = TinyDepthPairs(cfg.val_data, cfg.size, None, cfg.seed, max_depth=cfg.augment.max_depth,
+                                 noise_cfg=cfg.augment if cfg.val_l5_noise else None)
         val_loader = DataLoader(val_set, batch_size=cfg.batch_size, num_workers=cfg.workers)
 
     start_epoch, history = 0, []
     torch.manual_seed(cfg.seed)
-    model = TinyDepth(CONFIGS[cfg.model]).to(device)  # initial weights from the seed
+    model = TinyDepth(replace(CONFIGS[cfg.model], tof_residual=cfg.tof_residual)).to(device)  # weights from the seed
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
     if resume and (out / "last.pt").is_file():
         ck = torch.load(out / "last.pt", map_location=device, weights_only=False)
         saved = json.loads((out / "config.json").read_text())
-        for key in ("data", "model", "size", "seed", "batch_size", "max_pairs"):
-            if saved.get(key) != cfg.to_dict().get(key):
+        for key in ("data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual"):
+            if saved.get(key, False if key == "tof_residual" else None) != cfg.to_dict().get(key):
                 raise ValueError(f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now {cfg.to_dict()[key]!r}")
         model.load_state_dict(ck["state_dict"])
         opt.load_state_dict(ck["optimizer"])
