@@ -276,7 +276,11 @@ def _pyvista(name: str) -> Asset:
     path = Path(spec.submodule_search_locations[0]) / "examples" / f"{name}.ply"
     if not path.is_file():
         raise AssetError(f"pyvista:{name}: no such file: {path}")
-    return _load_file(path, None, f"pyvista:{name}")
+    with warnings.catch_warnings():
+        # The bundled airplane is an open surface: a known, shipped asset whose convex-hull fallback is
+        # intended, so it should not warn on every render (user assets still do).
+        warnings.simplefilter("ignore")
+        return _load_file(path, None, f"pyvista:{name}")
 
 
 def _load_list(rel: str, base_dir: Path) -> list[Asset]:
