@@ -79,12 +79,11 @@ def test_break_happens_at_the_impact_frame(shot):
     for k in range(scene.frames):
         meta = frame_metadata(scene, 0, k)
         parents = dict(zip(meta["object_names"], meta["object_parents"]))
-        detached = dict(zip(meta["object_names"], meta["object_detached"]))
         visible = dict(zip(meta["object_names"], meta["object_visible"]))
-        assert all(parents[o.name] == "can" and detached[o.name] == (k >= impact_frame) for o in frags)
+        assert all(parents[o.name] == "can" for o in frags)
         assert all(visible[o.name] == (k >= impact_frame) for o in frags)
-        assert visible["can"] == (k < impact_frame) and parents["can"] == "" and not detached["can"]
-        assert parents["projectile"] == "" and not detached["projectile"] and visible["projectile"]
+        assert visible["can"] == (k < impact_frame) and parents["can"] == ""
+        assert parents["projectile"] == "" and visible["projectile"]
 
 
 def test_momentum_is_conserved_through_the_break(shot):

@@ -75,8 +75,6 @@ def frame_metadata(scene: Scene, cam_index: int, frame: int) -> dict[str, np.nda
         "object_classes": np.array([o.semantic_class for o in scene.objects], dtype=np.uint32),
         "object_poses": np.array([o.poses[frame] for o in scene.objects], dtype=np.float64).reshape(-1, 4, 4),
         "object_parents": np.array([o.parent or "" for o in scene.objects], dtype=np.str_),
-        "object_detached": np.array([o.detached_from is not None and frame >= o.detached_from
-                                     for o in scene.objects], dtype=bool),
         "object_visible": np.array([o.visible_at(frame) for o in scene.objects], dtype=bool),
         "class_names": np.array(scene.class_names, dtype=np.str_),
     }

@@ -15,7 +15,7 @@ step (the first frame recorded after the swap). Before it the scene shows the in
 object, one instance id, the target's class); from it on the target is invisible
 (``SceneObject.visible``) and the fragments are visible, each with its own instance id, the class
 ``fragment of <class>``, ``SceneObject.parent`` (the target's name) and ``detached_from = d``; the
-NPZ carries ``object_visible``, ``object_parents`` and ``object_detached``. While invisible, the
+NPZ carries ``object_visible`` and ``object_parents``. While invisible, the
 fragments sit in their rest arrangement inside the target (they tile it, so flow from frame d back
 to d - 1 is exact and the renderers carry the target's surface points forward with the fragment
 that holds them); the invisible target keeps its last recorded pose. If the trigger never fires,
