@@ -57,6 +57,16 @@ def test_round_trip_points_to_pixels_to_rays(model):
     assert (np.einsum("ij,ij->i", rel, d) > 0).all()
 
 
+@pytest.mark.parametrize("model", cm.MODELS)
+def test_points_at_depth_inverts_projection_and_depth(model):
+    rng = np.random.default_rng(1)
+    p = rng.uniform([-1, -1, 0.2], [1, 1, 3], size=(200, 3))
+    K = MODEL_K[model]
+    uv, ok = cm.project(model, K, p)
+    assert ok.all()
+    np.testing.assert_allclose(cm.points_at_depth(model, K, uv, cm.depth_of(model, p)), p, atol=1e-9)
+
+
 def test_known_angles():
     f = 10.0
     K = K_of(f)

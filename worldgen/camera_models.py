@@ -132,6 +132,16 @@ def depth_of(model: str, points: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p, axis=1) if model in RANGE_DEPTH else p[:, 2].copy()
 
 
+def points_at_depth(model: str, K: np.ndarray, uv: np.ndarray, depth: np.ndarray,
+                    max_angle: float = math.pi) -> np.ndarray:
+    """Camera-frame points seen at pixels ``uv`` with the given depth modality: the inverse of :func:`depth_of`."""
+    o, d, _ = unproject(model, K, uv, max_angle)
+    z = np.asarray(depth, dtype=np.float64).reshape(-1)
+    if model in RANGE_DEPTH:
+        return o + d * (z / np.linalg.norm(d, axis=1))[:, None]
+    return o + d * ((z - o[:, 2]) / d[:, 2])[:, None]
+
+
 def rays_to(model: str, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera-frame rays (origins, directions) that reach each point at ray parameter 1.
 

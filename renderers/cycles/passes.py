@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import OpenEXR
 
-from worldgen.camera_models import depth_of, project, unproject, pixel_centres
+from worldgen.camera_models import depth_of, pixel_centres, points_at_depth, project
 from worldgen.transforms import invert
 
 BACKGROUND_DEPTH = 1e9  # Cycles writes 1e10 where a ray escapes
@@ -112,12 +112,7 @@ def flow_valid(flow: np.ndarray | None, depth_f: np.ndarray, ids_f: np.ndarray, 
     if len(idx) == 0:
         return out_flow.reshape(H, W, 2).astype(np.float32), valid.reshape(H, W)
     uv0 = pixel_centres(W, H)[idx]
-    o, d, _ = unproject(model, K_f, uv0, max_angle)
-    z = depth_f.ravel()[idx].astype(np.float64)
-    if model in ("pinhole", "orthographic"):
-        p_cam = o + d * ((z - o[:, 2]) / d[:, 2])[:, None]
-    else:
-        p_cam = o + d * (z / np.linalg.norm(d, axis=1))[:, None]
+    p_cam = points_at_depth(model, K_f, uv0, depth_f.ravel()[idx], max_angle)
     X = p_cam @ cam_pose_f[:3, :3].T + cam_pose_f[:3, 3]
     ids = ids_f.ravel()[idx]
     to_cam = invert(cam_pose_g)
