@@ -1,4 +1,4 @@
-"""The ``worldgen`` command: render, validate, schema, inspect, preview.
+"""The ``worldgen`` command: render, validate, schema, inspect, preview, export.
 
 User errors print one line ``worldgen: error: ...`` and exit 1, having written nothing.
 """
@@ -122,6 +122,20 @@ def cmd_preview(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from worldgen.export import export_dataset
+
+    try:
+        n = export_dataset(args.dir, args.to, args.out, cameras=args.camera, progress=not args.quiet)
+    except FormatError:
+        raise
+    except ValueError as e:  # e.g. --camera naming a camera the dataset does not have
+        raise UsageError(str(e)) from None
+    if not args.quiet:
+        print(f"{args.out}: {n} {args.to} items")
+    return 0
+
+
 def _chw_to_hwc(a):
     return a[0] if a.shape[0] == 1 else a.transpose(1, 2, 0)
 
@@ -162,6 +176,14 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("dir")
     i.add_argument("--verify", action="store_true")
     i.set_defaults(func=cmd_inspect)
+
+    e = sub.add_parser("export", help="rewrite a dataset as Sintel, KITTI, COCO or WebDataset (docs/FORMAT.md)")
+    e.add_argument("dir", help="dataset folder")
+    e.add_argument("--to", required=True, choices=["sintel", "kitti", "coco", "webdataset"])
+    e.add_argument("--out", required=True, help="new folder for the export")
+    e.add_argument("--camera", action="append", help="export only this camera (repeatable; default: all that fit)")
+    e.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    e.set_defaults(func=cmd_export)
 
     pv = sub.add_parser("preview", help="contact sheet PNG of a spec (scene 0) or a dataset folder")
     pv.add_argument("source", help="spec (TOML) or dataset folder")
