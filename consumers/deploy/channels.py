@@ -7,8 +7,10 @@ A policy speaks in four normalised sticks, each in [-1, 1], with vehicle meaning
 
 ArduPilot's RC inputs are PWM microseconds around a trim; in Loiter, centred sticks hold position.
 The ArduPilot default is that a *low* RC2 (pitch) pulse is nose-down, i.e. forward, so the copter
-map reverses pitch. Per channel: ``pwm = trim + s * (max - trim)`` for ``s >= 0`` and
-``trim + s * (trim - min)`` below, after the deadband (``|s| < deadband`` is 0) and the speed cap.
+map reverses pitch. The flight controller ignores ``fc_deadzone`` us around the trim (RCn_DZ, THR_DZ)
+and rescales the rest, so the map skips it: ``pwm = trim + sign(s) * (dz + |s| * (span - dz))`` with
+``span = max - trim`` or ``trim - min``, after the policy-side deadband (``|s| < deadband`` is 0)
+and the speed cap. A stick of ``s`` thus reaches the vehicle as exactly ``s`` of full scale.
 The slew limit bounds the change of PWM per second; going to neutral in a fail-safe bypasses it
 (Loiter brakes at once, which is the safe reaction).
 
@@ -38,7 +40,8 @@ class Channel:
     trim: int = 1500
     max: int = 1900
     reversed: bool = False
-    deadband: float = 0.0  # normalised stick units
+    deadband: float = 0.0  # normalised stick units, applied before the map
+    fc_deadzone: int = 0  # us the flight controller ignores around trim (RCn_DZ / THR_DZ)
 
     def __post_init__(self):
         if not 1 <= self.number <= N_CHANNELS:
@@ -48,6 +51,9 @@ class Channel:
                              f"got {self.min}, {self.trim}, {self.max}")
         if not 0.0 <= self.deadband < 1.0:
             raise ValueError(f"channel {self.number}: deadband must be in [0, 1), got {self.deadband}")
+        if not 0 <= self.fc_deadzone < min(self.max - self.trim, self.trim - self.min):
+            raise ValueError(f"channel {self.number}: fc_deadzone must be in [0, the smaller span), "
+                             f"got {self.fc_deadzone}")
 
     def pwm(self, stick: float) -> float:
         s = float(np.clip(stick, -1.0, 1.0))
@@ -55,7 +61,10 @@ class Channel:
             s = 0.0
         if self.reversed:
             s = -s
-        return self.trim + s * ((self.max - self.trim) if s >= 0 else (self.trim - self.min))
+        if s == 0:
+            return float(self.trim)
+        span = (self.max - self.trim) if s > 0 else (self.trim - self.min)
+        return self.trim + np.sign(s) * (self.fc_deadzone + abs(s) * (span - self.fc_deadzone))
 
 
 @dataclass(frozen=True)
@@ -84,17 +93,22 @@ class ChannelMap:
 
     @classmethod
     def copter(cls, **kw) -> "ChannelMap":
-        """ArduCopter's default RCMAP (1 roll, 2 pitch, 3 throttle, 4 yaw), pitch reversed."""
-        chans = {"roll": Channel(1, deadband=0.02), "pitch": Channel(2, reversed=True, deadband=0.02),
-                 "throttle": Channel(3, deadband=0.02), "yaw": Channel(4, deadband=0.02)}
+        """ArduCopter's defaults: RCMAP 1 roll, 2 pitch (reversed), 3 throttle, 4 yaw; RCn_DZ 20 us,
+        THR_DZ 100 us."""
+        chans = {"roll": Channel(1, deadband=0.02, fc_deadzone=20),
+                 "pitch": Channel(2, reversed=True, deadband=0.02, fc_deadzone=20),
+                 "throttle": Channel(3, deadband=0.02, fc_deadzone=100),
+                 "yaw": Channel(4, deadband=0.02, fc_deadzone=20)}
         return cls(chans, **kw)
 
     @classmethod
     def rover(cls, **kw) -> "ChannelMap":
-        """ArduRover's default (1 steering <- yaw, 3 throttle); the speed axis is the throttle."""
+        """ArduRover's defaults (1 steering <- yaw, 3 throttle; RC1_DZ 20 us, RC3_DZ 30 us); the speed
+        axis is the throttle."""
         kw.setdefault("speed_axes", ("throttle",))
         kw.setdefault("full_stick_speed", 1.0)
-        return cls({"yaw": Channel(1, deadband=0.02), "throttle": Channel(3, deadband=0.02)}, **kw)
+        return cls({"yaw": Channel(1, deadband=0.02, fc_deadzone=20),
+                    "throttle": Channel(3, deadband=0.02, fc_deadzone=30)}, **kw)
 
     def capped(self, sticks: np.ndarray) -> np.ndarray:
         """Sticks clipped to [-1, 1] with the speed axes' norm clipped to the speed cap."""

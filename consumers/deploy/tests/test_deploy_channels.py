@@ -12,7 +12,25 @@ def test_copter_map_follows_ardupilot_conventions():
     full = m.target_pwm([1, 1, 1, 1])
     assert full[1] == 1900 and full[3] == 1900 and full[4] == 1900
     assert full[2] == 1100  # forward is a low RC2 pulse (nose down)
-    assert m.target_pwm([-0.5, 0, -1, 0])[1] == 1300 and m.target_pwm([0, 0, -1, 0])[3] == 1100
+    assert m.target_pwm([0, 0, -1, 0])[3] == 1100
+    # half stick past the flight controller's 20 us deadzone: 1500 - (20 + 0.5 * 380)
+    assert m.target_pwm([-0.5, 0, 0, 0])[1] == 1290
+    assert m.target_pwm([0, 0, 0.5, 0])[3] == 1500 + 100 + 0.5 * 300  # THR_DZ 100 us
+
+
+def test_the_simulator_decodes_exactly_what_the_map_encodes():
+    from deploy_helpers import free_port
+
+    from mavdeploy.sim import SimVehicle
+
+    m = ChannelMap.copter(slew=None)
+    with SimVehicle("copter", f"udpin:127.0.0.1:{free_port()}") as sim:
+        for sticks in ([0.3, -0.7, 0.25, 0.9], [-1, 1, -1, -1], [0.05, 0.0, -0.1, 0.0]):
+            pwm = m.target_pwm(sticks)
+            sim._override = [(int(round(pwm[c])), 0.0) for c in (1, 2, 3, 4)] + [None] * 14
+            roll, pitch, thr, yaw = sim.inputs()
+            # within one PWM step; RC2 is reversed: forward stick = nose down = negative pitch input
+            assert (roll, -pitch, thr, yaw) == pytest.approx(sticks, abs=1 / 300)
 
 
 def test_asymmetric_limits_trim_and_deadband():
