@@ -21,7 +21,7 @@ from mavdeploy import ChannelMap, Pilot, PilotConfig, VehicleLink
 from mavdeploy.mavlink import mavutil
 from mavdeploy.sim import SimVehicle
 
-INSTALL = 'pip install --no-deps "MAVProxy==1.8.75" pyserial defusedxml pynmeagps'
+INSTALL = 'pip install --no-deps "MAVProxy==1.8.75" "pyserial==3.5" "defusedxml==0.7.1" "pynmeagps==1.1.8"'
 
 
 def _mavproxy() -> str:
