@@ -98,7 +98,7 @@ def test_mavproxy_as_gcs_and_as_router(tmp_path):
         assert wait_until(lambda: sim.state.pos[2] < -1.0, timeout=10)
         mp.send("rc 3 1500")
         mp.send("rc 2 1300")  # pitch forward: north at yaw 0
-        assert wait_until(lambda: sim.state.vel[0] > 1.0, timeout=10)
+        assert wait_until(lambda: sim.state.vel[0] > 1.0 and sim.state.pos[0] > 1.0, timeout=10)
         assert abs(sim.state.vel[1]) < 0.05
         mp.send("status LOCAL_POSITION_NED")
         line = mp.expect("LOCAL_POSITION_NED {")
