@@ -11,8 +11,9 @@ Copter (ArduCopter Loiter, simplified): sticks command a horizontal velocity up 
 ``loiter.accel_max`` and the lean-angle limit; with centred sticks it brakes to its stopping point
 and holds it. The attitude follows the commanded lean angles with a first-order lag; acceleration
 is ``g * tan(angle)`` minus linear drag. ALT_HOLD and STABILIZE map sticks to lean angles (no
-position hold); in every flying mode the throttle is a climb rate (mid stick holds altitude),
-yaw a yaw rate. LAND descends at ``land_speed`` and disarms on touchdown.
+position hold); in these four modes the throttle is a climb rate (mid stick holds altitude), yaw a
+yaw rate. GUIDED and BRAKE ignore the sticks and hold position and altitude (no guided targets are
+simulated); LAND descends at ``land_speed`` and disarms on touchdown.
 
 Car (ArduRover, Tiny Car): throttle -> forward speed up to ``cruise_speed``, steering (``roll``
 input, RC1) -> turn rate; the two wheel sides saturate at ``wheel_speed_max`` and follow their
@@ -31,6 +32,7 @@ from .params import SimParams
 G = 9.80665
 COPTER_FLYING = {"LOITER", "POSHOLD", "GUIDED", "BRAKE", "ALT_HOLD", "STABILIZE", "LAND"}
 COPTER_POSITION_HOLD = {"LOITER", "POSHOLD", "GUIDED", "BRAKE", "LAND"}
+COPTER_STICKS = {"LOITER", "POSHOLD", "ALT_HOLD", "STABILIZE"}  # GUIDED, BRAKE, LAND ignore the sticks
 CAR_DRIVING = {"MANUAL", "ACRO", "STEERING"}
 CAR_STOPPED = {"HOLD", "LOITER"}
 
@@ -67,9 +69,9 @@ def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
 def copter_step(s: VehicleState, inp, mode: str, armed: bool, dt: float, p: SimParams,
                 rng: np.random.Generator) -> VehicleState:
     lp = p.loiter
-    roll_in, pitch_in, thr_in, yaw_in = (float(x) for x in inp)
+    roll_in, pitch_in, thr_in, yaw_in = (float(x) for x in inp) if mode in COPTER_STICKS else (0.0,) * 4
     pos, vel = np.array(s.pos), np.array(s.vel)
-    if s.landed and not (armed and mode in COPTER_FLYING and mode != "LAND" and thr_in > 0):
+    if s.landed and not (armed and mode in COPTER_STICKS and thr_in > 0):
         return replace(s, t=s.t + dt, vel=(0.0, 0.0, 0.0), roll=0.0, pitch=0.0, yaw_rate=0.0,
                        landed=True, hold=None)
     cy, sy = math.cos(s.yaw), math.sin(s.yaw)
@@ -81,7 +83,7 @@ def copter_step(s: VehicleState, inp, mode: str, armed: bool, dt: float, p: SimP
         climb_d, a_z_free = None, G
     elif mode in COPTER_POSITION_HOLD:
         stick = _clip_norm(np.array([-pitch_in, roll_in]), 1.0)
-        if mode != "LAND" and np.any(stick != 0):
+        if np.any(stick != 0):
             v_des = to_ne @ stick * lp.speed
             hold = None
         else:

@@ -185,3 +185,15 @@ def test_bad_params_name_file_and_key(tmp_path):
         load_params(bad)
     with pytest.raises(ParamsError, match=r"missing.toml: cannot read"):
         load_params(tmp_path / "missing.toml")
+
+
+def test_guided_ignores_the_sticks_and_holds():
+    sim = _flying_sim(mode="GUIDED")
+    gcs = Gcs(sim)
+    try:
+        for _ in range(20):
+            gcs.override(1900, 1100, 1900, 1900)
+            sim.step(0.1)
+        assert sim.state.speed < 1e-9 and sim.state.pos == (0.0, 0.0, -2.0) and sim.state.yaw == 0.0
+    finally:
+        gcs.close(); sim.close()
