@@ -63,6 +63,7 @@ class SimVehicle:
         self.overrides_received = 0
         self.last_override_wall: float | None = None
         self.gcs_heartbeat_t: float | None = None  # sim time of the last GCS heartbeat
+        self.gcs_heartbeats = 0
         #: called as ``on_override(msg, wall_time)`` for every accepted RC_CHANNELS_OVERRIDE
         self.on_override: Callable | None = None
         self._next = {"HEARTBEAT": 0.0, "SYS_STATUS": 0.0, "TELEMETRY": 0.0}
@@ -200,6 +201,7 @@ class SimVehicle:
         if kind == "HEARTBEAT":
             if msg.get_srcSystem() != self.sysid:
                 self.gcs_heartbeat_t = self.state.t
+                self.gcs_heartbeats += 1
         elif kind == "RC_CHANNELS_OVERRIDE":
             if self._for_me(msg) and msg.get_srcSystem() == int(self.ap_params["SYSID_MYGCS"]):
                 self._take_override(msg)

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 from deploy_helpers import free_port
 
 CLI = [sys.executable, "-m", "mavdeploy.cli"]
@@ -13,6 +14,7 @@ def _run(*args, timeout=60):
     return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow  # separate processes
 def test_sim_process_and_fly_process():
     port = free_port()
     sim = subprocess.Popen([*CLI, "sim", "--listen", f"udpin:127.0.0.1:{port}"], stderr=subprocess.PIPE, text=True)
@@ -34,6 +36,7 @@ def test_sim_process_and_fly_process():
         sim.wait(timeout=10)
 
 
+@pytest.mark.slow  # separate processes
 def test_errors_are_one_line(tmp_path):
     port = free_port()
     r = _run("status", f"udpout:127.0.0.1:{port}", "--timeout", "0.5")

@@ -117,6 +117,7 @@ def test_hard_speed_cap_in_flight():
         assert 0.9 < peak <= 1.0 + 0.02
 
 
+@pytest.mark.slow  # separate processes
 def test_ctrl_c_to_the_fly_command(tmp_path):
     port = free_port()
     record = []

@@ -15,8 +15,9 @@ from mavdeploy.sim import SimVehicle
 
 def test_heartbeat_mode_arm_and_telemetry_over_udp():
     with sim_and_link() as (sim, link):
+        t0, n0, hb0 = time.monotonic(), sim.gcs_heartbeats, link.state.heartbeat_at
         assert link.target_system == 1 and link.mav_type == 2 and link.state.mode == "STABILIZE"
-        assert sim.gcs_heartbeat_t is not None  # our heartbeat reached the vehicle
+        assert n0 >= 1  # our heartbeat reached the vehicle
         link.set_mode("LOITER")
         assert sim.mode == "LOITER" and link.state.mode == "LOITER"
         link.arm()
@@ -26,6 +27,16 @@ def test_heartbeat_mode_arm_and_telemetry_over_udp():
         assert link.read_param("LOIT_SPEED") == pytest.approx(sim.params.loiter.speed * 100)
         link.disarm()
         assert not sim.armed and not link.state.armed
+        elapsed = time.monotonic() - t0
+        assert abs((sim.gcs_heartbeats - n0) - elapsed) <= 1.5  # ours: 1 Hz
+        assert link.state.heartbeat_at > hb0 + 1.5  # the vehicle's keep coming
+
+
+def test_overrides_from_another_gcs_sysid_are_ignored_as_by_ardupilot():
+    with sim_and_link(source_system=42) as (sim, link):
+        link.send_override([1900] * 4 + [65535] * 14)
+        time.sleep(0.3)
+        assert sim.overrides_received == 0 and sim.channel_pwm(1) == 1500  # SYSID_MYGCS is 255
 
 
 def test_rejections_are_clear_failures():

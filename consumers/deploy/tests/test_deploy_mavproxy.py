@@ -80,6 +80,7 @@ class MavProxy:
                 self.proc.wait()
 
 
+@pytest.mark.slow  # separate processes
 def test_mavproxy_as_gcs_and_as_router(tmp_path):
     exe = _mavproxy()
     vport, oport = free_port(), free_port()
