@@ -13,8 +13,9 @@ no command for            neutral sticks (trims): ArduPilot's Loiter then brakes
 more                      receiver (or ArduPilot's own RC fail-safe) has the vehicle again
 no vehicle HEARTBEAT for  nothing (reported once as ``link_lost``); when heartbeats return
 ``link_timeout``          (``link_restored``) the rows above apply again, by the last command's age
-exception or Ctrl-C in    neutral for ``abort_hold`` s, RELEASE, disarm if ``disarm_on_abort``; the
-the ``with`` block        exception propagates
+exception or Ctrl-C in    neutral for ``abort_hold`` s, RELEASE, disarm if ``disarm_on_abort`` (never
+the ``with`` block        forced: ArduCopter refuses it in the air, reported as ``disarm_failed``); the
+                          exception propagates
 ========================  ============================================================================
 
 Time comes from ``clock`` (``time.monotonic`` by default). For a lock-step simulation pass the
