@@ -1,13 +1,14 @@
-"""Exact ground truth by ray casting with Embree (trimesh + embreex).
+"""Exact ground truth by ray casting with Embree (embreex, used directly).
 
 Why a second renderer: the path tracer gives photoreal RGB, but its depth, normals, ids and
 especially its motion vectors are sampled, filtered and approximate. Ground truth must not inherit
 that. This renderer is an independent, deterministic path that computes every geometric modality
 exactly for the scene model, one ray through each pixel centre:
 
-- Embree (float32) only *finds* the first triangle along each ray; every hit is then re-intersected
-  with that triangle's world vertices in float64 (Moller-Trumbore), so depth and hit points are
-  exact for the mesh to ~1e-12 relative.
+- Embree (float32, vertices relative to the scene's centre) only *finds* the first triangle along
+  each ray; the ray parameter is then recomputed in float64 on that triangle's plane from its world
+  vertices, so depth and hit points are exact for the mesh to ~1e-12 relative. Barycentric weights
+  (float64 Moller-Trumbore) are computed only where they are used: smooth-shaded normals.
 - Flow is an exact rigid reprojection of the hit point to the neighbouring frame (object and camera
   motion, no small-motion formula), with an occlusion test by casting into that frame's scene
   (see :mod:`worldgen.renderers.flow`).
@@ -15,10 +16,11 @@ exactly for the scene model, one ray through each pixel centre:
 - An object with ``visible[f] == False`` is left out of frame f's geometry (not hit, not an occluder).
 
 Per ``render()`` call, each frame's world-space geometry (all objects concatenated, with a
-face-to-object map and one Embree scene) is built once and shared by frames f-1, f and f+1; frames
-whose object poses are identical (static scenes) share one build. Rays are cast in chunks; with
-``threads > 1`` the chunks run on a thread pool owned by that ``render()`` call (embreex releases
-the GIL). The default is one thread: a Dask worker pool already runs one process per core.
+face-to-object map and one Embree scene) is built once and shared by frames f-1, f and f+1 (frame
+f's forward occlusion casts and frame f+1's primary and backward casts use one build); frames whose
+object poses are identical (static scenes) share one build, and all builds share one Embree device.
+Rays are cast in chunks; with ``threads > 1`` the chunks run on a thread pool owned by that
+``render()`` call. The default is one thread: a Dask worker pool already runs one process per core.
 Results do not depend on chunking or threads.
 """
 
@@ -28,18 +30,20 @@ import contextlib
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-import trimesh
-from trimesh.ray.ray_pyembree import RayMeshIntersector
+from embreex import rtcore, rtcore_scene
+from embreex.mesh_construction import TriangleMesh
 
 from worldgen.camera_models import RANGE_DEPTH, pixel_centres, unproject
-from worldgen.renderers.flow import OCCLUSION_ABS_TOL, OCCLUSION_REL_TOL, motion_transforms, reproject
+from worldgen.renderers.common import MODALITIES, gather, motion_transforms, occlusion_boundary, still_objects
+from worldgen.renderers.flow import EXACT_OCCLUSION_ABS_TOL, EXACT_OCCLUSION_REL_TOL, reproject
 from worldgen.scene import Camera, Scene
 from worldgen.transforms import transform_points
 
-MODALITIES = ("rgb", "depth", "normals", "instance", "semantic", "flow_fw", "flow_bw", "boundary")
-
 AMBIENT = 0.25
 SUN_REFERENCE_POWER = 3.0  # a sun of this power gives a Lambert factor of 1 head-on
+
+# Arrays of vectors are component-first, (3, N): numpy gathers and arithmetic on contiguous rows are
+# several times faster than on (N, 3) rows, and that is most of the work per pixel.
 
 
 def intersect_triangles(
@@ -48,15 +52,15 @@ def intersect_triangles(
     """Moller-Trumbore in float64, one triangle per ray (its supporting plane: no bounds test).
 
     Args:
-        origin: (3,) or (N, 3) ray origins; directions: (N, 3), need not be unit.
-        v0, e1, e2: (3, N) component-first first vertex and edges ``v1 - v0``, ``v2 - v0``.
+        origin: (3,) or (3, N) ray origins; directions: (3, N), need not be unit.
+        v0, e1, e2: (3, N) first vertex and edges ``v1 - v0``, ``v2 - v0``.
 
     Returns:
         ``t`` (N,) ray parameter in units of ``|direction|`` (inf where the ray is parallel to the
         plane) and barycentric coordinates ``b1``, ``b2`` (weights of v1 and v2).
     """
-    dx, dy, dz = directions.T
-    ox, oy, oz = np.asarray(origin, dtype=np.float64).T
+    dx, dy, dz = directions
+    ox, oy, oz = np.asarray(origin, dtype=np.float64)
     e1x, e1y, e1z = e1
     e2x, e2y, e2z = e2
     px, py, pz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
@@ -72,7 +76,7 @@ def intersect_triangles(
     return t, b1, b2
 
 
-_CHUNK = 1 << 16  # rays per Embree query
+_CHUNK = 1 << 15  # pixels per block (and rays per Embree query): block temporaries stay small and reused
 
 
 def visibility(scene: Scene, frame: int) -> np.ndarray:
@@ -80,13 +84,22 @@ def visibility(scene: Scene, frame: int) -> np.ndarray:
     return np.array([o.visible_at(frame) for o in scene.objects], dtype=bool)
 
 
+def _repeated(row: np.ndarray, n: int) -> np.ndarray:
+    """(n, 3) view of one float32 row (stride 0): one ray origin for many rays, without a copy."""
+    return np.lib.stride_tricks.as_strided(row, shape=(n, 3), strides=(0, row.itemsize))
+
+
 class _FrameGeometry:
     """The objects of one frame (those in ``include``, default: the visible ones) in world space,
-    concatenated, with an Embree scene over them."""
+    concatenated, with an Embree scene over them.
 
-    def __init__(self, scene: Scene, frame: int, pool: ThreadPoolExecutor | None = None,
+    Embree holds the vertices in float32 relative to ``anchor`` (the centre of their bounding box),
+    so its picking is as fine far from the world origin as near it; every ray parameter it returns
+    is then recomputed in float64 on the supporting plane of the triangle it found.
+    """
+
+    def __init__(self, scene: Scene, frame: int, device: rtcore.EmbreeDevice | None = None,
                  include: np.ndarray | None = None):
-        self._pool = pool
         include = visibility(scene, frame) if include is None else include
         vertices, faces, face_obj, vertex_normals = [], [], [], []
         offset = 0
@@ -108,83 +121,97 @@ class _FrameGeometry:
         self.vertices = np.concatenate(vertices) if vertices else np.zeros((0, 3))
         self.faces = np.concatenate(faces) if faces else np.zeros((0, 3), dtype=np.int64)
         self.face_obj = np.concatenate(face_obj) if face_obj else np.zeros(0, dtype=np.int64)
-        self.vertex_normals = np.concatenate(vertex_normals) if vertex_normals else np.zeros((0, 3))
+        self._vertex_normals = np.ascontiguousarray(
+            (np.concatenate(vertex_normals) if vertex_normals else np.zeros((0, 3))).T)
         instance_of_obj = np.array([o.instance_id for o in scene.objects], dtype=np.int64)
         self.face_instance = instance_of_obj[self.face_obj] if len(instance_of_obj) else np.zeros(0, np.int64)
         self.smooth_of_obj = np.array([o.smooth for o in scene.objects], dtype=bool)
-        # per-face float64 data, component-first for fast gathers
+        # per-face float64 data, component-first
         tri = self.vertices[self.faces]
         self._v0 = np.ascontiguousarray(tri[:, 0].T)
         self._e1 = np.ascontiguousarray((tri[:, 1] - tri[:, 0]).T)
         self._e2 = np.ascontiguousarray((tri[:, 2] - tri[:, 0]).T)
         n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         length = np.linalg.norm(n, axis=1, keepdims=True)
-        self.face_normals = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-        self._intersector = None
+        self._normals = np.ascontiguousarray(np.divide(n, length, out=np.zeros_like(n), where=length > 0).T)
+        self._embree = None
+        self.anchor = np.zeros(3)
         if not self.empty:
-            mesh = trimesh.Trimesh(self.vertices, self.faces, process=False, validate=False)
-            self._intersector = RayMeshIntersector(mesh)
-            # one query builds the Embree scene now, before the thread pool shares it
-            self._intersector.intersects_first(self.vertices[:1] - 1.0, np.ones((1, 3)))
+            self.anchor = (self.vertices.min(axis=0) + self.vertices.max(axis=0)) / 2
+            self._embree = rtcore_scene.EmbreeScene(device if device is not None else rtcore.EmbreeDevice())
+            TriangleMesh(self._embree, (self.vertices - self.anchor).astype(np.float32), self.faces.astype(np.int32))
+            # one query builds the BVH now, before threads share the scene
+            self._embree.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
 
-    def cast(self, origin: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """First hit along each ray: Embree finds the triangle, float64 Moller-Trumbore gives the point.
+    def first_hit(self, origin: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """First surface along each ray: Embree finds the triangle, its plane in float64 gives t.
 
         Args:
-            origin: (3,) or (N, 3); directions: (N, 3), need not be unit.
+            origin: (3,) or (3, N); directions: (3, N), need not be unit.
+            tfar: None, or (N,) ray parameters: only what Embree meets before them counts (a float32
+                decision; the t returned for what it meets is exact all the same).
 
         Returns:
-            ``face`` (N,) int64 (-1 on a miss), ``t`` (N,) float64 in units of ``|direction|``
-            (inf on a miss), barycentric weights (N, 3) of the face's vertices (zeros on a miss).
+            ``face`` (N,) int64 (-1 on a miss) and ``t`` (N,) float64 in units of ``|direction|``
+            (inf on a miss, and where float64 finds the ray parallel to the face's plane).
         """
-        n = len(directions)
+        n = directions.shape[1]
         face = np.full(n, -1, dtype=np.int64)
         t = np.full(n, np.inf)
-        bary = np.zeros((n, 3))
         if self.empty or n == 0:
-            return face, t, bary
+            return face, t
         origin = np.asarray(origin, dtype=np.float64)
-        directions = np.asarray(directions, dtype=np.float64)
+        single = origin.ndim == 1
+        origin32 = (origin - self.anchor).astype(np.float32) if single else (origin.T - self.anchor).astype(np.float32)
+        directions32 = directions.T.astype(np.float32)  # (N, 3) view order is all Embree's loop needs
+        far = None if tfar is None else np.asarray(tfar, dtype=np.float32)
 
         def run(lo: int) -> None:
-            d = directions[lo : lo + _CHUNK]
-            o = origin if origin.ndim == 1 else origin[lo : lo + _CHUNK]
-            found = np.asarray(self._intersector.intersects_first(np.broadcast_to(o, d.shape), d), dtype=np.int64)
-            idx = np.flatnonzero(found >= 0)
-            hit_face = found[idx]
-            t_hit, b1, b2 = intersect_triangles(
-                o if o.ndim == 1 else o[idx],
-                d[idx],
-                self._v0[:, hit_face],
-                self._e1[:, hit_face],
-                self._e2[:, hit_face],
-            )
-            keep = np.isfinite(t_hit)  # float64 says parallel: not a hit
-            idx = idx[keep] + lo
-            face[idx], t[idx] = hit_face[keep], t_hit[keep]
-            bary[idx, 1], bary[idx, 2] = b1[keep], b2[keep]
-            bary[idx, 0] = 1.0 - b1[keep] - b2[keep]
+            d = directions32[lo : lo + _CHUNK]
+            o = _repeated(origin32, len(d)) if single else origin32[lo : lo + _CHUNK]
+            if far is None:
+                face[lo : lo + len(d)] = self._embree.run(o, d)
+            else:
+                face[lo : lo + len(d)] = self._embree.run(o, d, dists=far[lo : lo + _CHUNK].copy())
 
-        starts = range(0, n, _CHUNK)
-        if self._pool is None or len(starts) == 1:
-            for lo in starts:
-                run(lo)
+        for lo in range(0, n, _CHUNK):
+            run(lo)
+
+        # float64 ray parameter on the found face's plane: t = n . (v0 - o) / (n . d)
+        hit = np.flatnonzero(face >= 0)
+        f = face[hit]
+        nx, ny, nz = (c[f] for c in self._normals)
+        dx, dy, dz = gather(directions, hit)
+        if single:
+            num = np.einsum("ij,ij->j", self._normals, self._v0 - origin[:, None])[f]  # per face, then gathered
         else:
-            list(self._pool.map(run, starts))
-        return face, t, bary
+            ox, oy, oz = gather(origin, hit)
+            num = nx * (self._v0[0][f] - ox) + ny * (self._v0[1][f] - oy) + nz * (self._v0[2][f] - oz)
+        with np.errstate(divide="ignore", invalid="ignore"):  # parallel or degenerate: not a hit
+            t_hit = num / (nx * dx + ny * dy + nz * dz)
+        ok = np.isfinite(t_hit)
+        face[hit[~ok]] = -1
+        t[hit[ok]] = t_hit[ok]
+        return face, t
 
-    def normals(self, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
-        """(N, 3) unit world normals at hits: vertex-normal interpolation on smooth objects, else faces."""
-        n = self.face_normals[face]
-        smooth = self.smooth_of_obj[self.face_obj[face]]
-        if smooth.any():
-            vn = self.vertex_normals[self.faces[face[smooth]]]  # (S, 3, 3)
-            interp = np.einsum("sk,skj->sj", bary[smooth], vn)
-            length = np.linalg.norm(interp, axis=1, keepdims=True)
-            good = length[:, 0] > 1e-12  # degenerate interpolation: keep the face normal
-            sub = n[smooth]
-            sub[good] = interp[good] / length[good]
-            n[smooth] = sub
+    def normals(self, face: np.ndarray, origin: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(3, N) unit world normals where rays (origin (3,) or (3, N), directions (3, N)) hit ``face``:
+        vertex-normal interpolation on smooth objects (barycentric weights by float64 Moller-Trumbore),
+        else the face normal."""
+        n = gather(self._normals, face)
+        smooth = np.flatnonzero(self.smooth_of_obj[self.face_obj[face]])
+        if len(smooth):
+            fs = face[smooth]
+            o = origin if origin.ndim == 1 else gather(origin, smooth)
+            _, b1, b2 = intersect_triangles(o, gather(directions, smooth), gather(self._v0, fs),
+                                            gather(self._e1, fs), gather(self._e2, fs))
+            b0 = 1.0 - b1 - b2
+            c0, c1, c2 = self.faces[fs].T
+            interp = np.stack([b0 * vn[c0] + b1 * vn[c1] + b2 * vn[c2] for vn in self._vertex_normals])
+            length = np.sqrt(np.einsum("ij,ij->j", interp, interp))
+            good = np.flatnonzero(length > 1e-12)  # degenerate interpolation: keep the face normal
+            n[:, smooth[good]] = interp[:, good] / length[good]
         return n
 
 
@@ -192,9 +219,9 @@ class _GeometryCache:
     """Frame geometry for one render() call, reusing builds across frames with identical poses and
     visibility. ``get(frame, include)`` builds a subset of the objects (flow's successor look-up)."""
 
-    def __init__(self, scene: Scene, pool: ThreadPoolExecutor | None = None):
+    def __init__(self, scene: Scene):
         self.scene = scene
-        self.pool = pool
+        self.device = rtcore.EmbreeDevice()  # one for all builds of this render() call
         self._by_frame: dict[tuple[int, bytes | None], _FrameGeometry] = {}
         self._poses: dict[int, np.ndarray] = {}
         self._visible: dict[int, np.ndarray] = {}
@@ -220,8 +247,8 @@ class _GeometryCache:
                     self._by_frame[key] = geometry
                     break
             else:
-                self._by_frame[key] = (_FrameGeometry(self.scene, frame, self.pool) if include is None
-                                       else _FrameGeometry(self.scene, frame, self.pool, include=mask))
+                self._by_frame[key] = (_FrameGeometry(self.scene, frame, self.device) if include is None
+                                       else _FrameGeometry(self.scene, frame, self.device, include=mask))
         return self._by_frame[key]
 
     def keep(self, frames: range) -> None:
@@ -253,54 +280,51 @@ def camera_rays(camera: Camera, frame: int) -> tuple[np.ndarray, np.ndarray, np.
                      camera.max_angle)
 
 
-def _movers(scene: Scene, cache: _GeometryCache, f: int, g: int, obj: np.ndarray, origin: np.ndarray,
-            directions: np.ndarray, t: np.ndarray, hit: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """Which object's motion carries each hit point from frame f to g, and which points must land on a surface.
+class _Successor:
+    """How points of frame f reach frame g: the rigid motions, and the fragments that carry the
+    points of objects gone at g.
 
     A point on an object that is gone at g (``visible[g]`` false, e.g. an intact object at the
     break frame) is carried by the child (``parent`` = its name) visible at g whose frame-f surface
     passes through it: fragments tile their parent, so the parent's surface point is a point of one
     fragment, and that fragment's motion is the point's true motion. Without such a child it keeps
     its own motion but must land on a surface of frame g (``exact``), since its own object is not
-    there to be hit. Returns (object index per point, ``exact`` mask or None).
+    there to be hit.
     """
-    visible_g = cache.visible(g)
-    gone = ~visible_g[obj]
-    if not gone.any():
-        return obj, None
-    mover, exact = obj.copy(), gone.copy()
-    names = [o.name for o in scene.objects]
-    parent_of = np.array([names.index(o.parent) if o.parent in names else -1 for o in scene.objects], dtype=np.int64)
-    children = (parent_of >= 0) & visible_g & np.isin(parent_of, np.unique(obj[gone]))
-    idx = np.flatnonzero(gone)
-    if children.any():
-        geometry = cache.get(f, children)
-        o = origin if np.ndim(origin) == 1 else origin[hit[idx]]
-        face, t_child, _ = geometry.cast(o, directions[idx])
-        child = np.where(face >= 0, geometry.face_obj[np.maximum(face, 0)], -1)
-        tol = OCCLUSION_REL_TOL * t[idx] + OCCLUSION_ABS_TOL / np.linalg.norm(directions[idx], axis=1)
-        same = (face >= 0) & (np.abs(t_child - t[idx]) <= tol) & (parent_of[np.maximum(child, 0)] == obj[idx])
-        mover[idx[same]] = child[same]
-        exact[idx[same]] = False
-    return mover, exact
 
+    def __init__(self, scene: Scene, cache: _GeometryCache, f: int, g: int):
+        self.g = g
+        poses_f, poses_g = cache.object_poses(f), cache.object_poses(g)
+        self.motions = motion_transforms(poses_f, poses_g)
+        self.still = still_objects(poses_f, poses_g)
+        self.geometry = cache.get(g)
+        self.visible_g = cache.visible(g)
+        gone = cache.visible(f) & ~self.visible_g
+        names = [o.name for o in scene.objects]
+        self.parent_of = np.array([names.index(o.parent) if o.parent in names else -1 for o in scene.objects],
+                                  dtype=np.int64)
+        children = (self.parent_of >= 0) & self.visible_g & np.isin(self.parent_of, np.flatnonzero(gone))
+        self.children = cache.get(f, children) if children.any() else None  # built now, not inside a block
 
-def occlusion_boundary(instance: np.ndarray, depth: np.ndarray, depth_jump: float) -> np.ndarray:
-    """Pixels whose 4-neighbour has another instance id or a relative depth jump > ``depth_jump``."""
-    boundary = np.zeros(instance.shape, dtype=bool)
-    finite = np.isfinite(depth)
-    z = np.where(finite, depth, 0.0)
-    for axis in (0, 1):
-        a = [slice(None), slice(None)]
-        b = [slice(None), slice(None)]
-        a[axis], b[axis] = slice(None, -1), slice(1, None)
-        a, b = tuple(a), tuple(b)
-        edge = instance[a] != instance[b]
-        both = finite[a] & finite[b]
-        edge |= both & (np.abs(z[a] - z[b]) > depth_jump * np.minimum(z[a], z[b]))
-        boundary[a] |= edge
-        boundary[b] |= edge
-    return boundary
+    def movers(self, obj: np.ndarray, origin: np.ndarray, directions: np.ndarray, t: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(object index whose motion carries each hit point, ``exact`` mask or None) for hits on
+        objects ``obj`` along primary rays (origin (3,) or (3, N), directions (3, N)) at parameters t."""
+        gone = ~self.visible_g[obj]
+        if not gone.any():
+            return obj, None
+        mover, exact = obj.copy(), gone.copy()
+        idx = np.flatnonzero(gone)
+        if self.children is not None:
+            o = origin if origin.ndim == 1 else gather(origin, idx)
+            d = gather(directions, idx)
+            face, t_child = self.children.first_hit(o, d)
+            child = np.where(face >= 0, self.children.face_obj[np.maximum(face, 0)], -1)
+            tol = EXACT_OCCLUSION_REL_TOL * t[idx] + EXACT_OCCLUSION_ABS_TOL / np.sqrt(np.einsum("ij,ij->j", d, d))
+            same = (face >= 0) & (np.abs(t_child - t[idx]) <= tol) & (self.parent_of[np.maximum(child, 0)] == obj[idx])
+            mover[idx[same]] = child[same]
+            exact[idx[same]] = False
+        return mover, exact
 
 
 class RaycastRenderer:
@@ -323,125 +347,153 @@ class RaycastRenderer:
         if unknown:
             raise ValueError(f"unknown modalities {sorted(unknown)}; known: {MODALITIES}")
         cam = scene.cameras[camera]
-        rays = camera_rays(cam, 0) if cam.K_frames is None else None  # else per frame
+        rays = _component_first(camera_rays(cam, 0)) if cam.K_frames is None else None  # else per frame
         out = []
         with contextlib.ExitStack() as stack:
             pool = stack.enter_context(ThreadPoolExecutor(self.threads)) if self.threads > 1 else None
-            cache = _GeometryCache(scene, pool)
+            cache = _GeometryCache(scene)
             for f in range(scene.frames):
                 lo = f - 1 if "flow_bw" in modalities else f
                 cache.keep(range(lo, f + 2))
-                frame_rays = rays if rays is not None else camera_rays(cam, f)
-                out.append(self._render_frame(scene, cam, f, modalities, cache, frame_rays) if modalities else {})
+                if not modalities:
+                    out.append({})
+                    continue
+                frame = _Frame(scene, cam, f, modalities, cache, rays if rays is not None
+                               else _component_first(camera_rays(cam, f)))
+                blocks = range(0, cam.width * cam.height, _CHUNK)
+                if pool is None or len(blocks) == 1:
+                    for block in blocks:
+                        frame.render_block(block)
+                else:  # blocks write disjoint pixels: the result does not depend on the order
+                    list(pool.map(frame.render_block, blocks))
+                out.append(frame.result(self.boundary_depth_jump))
         return out
 
-    def _render_frame(
-        self, scene: Scene, cam: Camera, f: int, modalities: frozenset[str], cache: _GeometryCache,
-        camera_frame_rays: tuple[np.ndarray, np.ndarray, np.ndarray],
-    ) -> dict[str, np.ndarray]:
-        H, W = cam.height, cam.width
+
+class _Frame:
+    """One frame's outputs, filled block by block of pixels (every pixel is independent of the others
+    until the boundary, which is computed from the whole depth and instance images at the end)."""
+
+    def __init__(self, scene: Scene, cam: Camera, f: int, modalities: frozenset[str], cache: _GeometryCache,
+                 camera_frame_rays: tuple[np.ndarray, np.ndarray, np.ndarray]):
+        self.scene, self.cam, self.modalities = scene, cam, modalities
+        self.ray_origins, self.rays, self.ray_valid = camera_frame_rays  # (3, H*W), (3, H*W), (H*W,)
         pose = cam.poses[f]
-        R, centre = pose[:3, :3], pose[:3, 3]
-        geometry = cache.get(f)
-        ray_origins, rays, ray_valid = camera_frame_rays
-        directions = rays @ R.T  # world-space pixel rays; for a pinhole t is then camera-frame z
-        origin = centre if cam.model != "orthographic" else ray_origins @ R.T + centre
+        self.R, self.centre = pose[:3, :3], pose[:3, 3]
+        self.geometry = cache.get(f)  # built here, before any block runs
+        self.flows = {key: _Successor(scene, cache, f, g) for key, g in (("flow_fw", f + 1), ("flow_bw", f - 1))
+                      if key in modalities and 0 <= g < scene.frames}
+        self.semantic_of_obj = np.array([o.semantic_class for o in scene.objects], dtype=np.uint32)
+        n = cam.width * cam.height
+        m = modalities
+        self.out: dict[str, np.ndarray] = {}
+        if "depth" in m:
+            self.out["depth"] = np.full(n, np.inf, dtype=np.float32)
+        if "boundary" in m:
+            self.depth64 = np.full(n, np.inf)
+        if "normals" in m:
+            self.out["normals"] = np.zeros((n, 3), dtype=np.float32)
+        if "rgb" in m:
+            self.out["rgb"] = np.empty((n, 3), dtype=np.float32)
+            self.out["rgb"][:] = np.asarray(scene.background_color, dtype=np.float32)
+        if {"instance", "boundary"} & m:
+            self.out["instance"] = np.zeros(n, dtype=np.uint32)
+        if "semantic" in m:
+            self.out["semantic"] = np.zeros(n, dtype=np.uint32)
+        for key in ("flow_fw", "flow_bw"):
+            if key in m:
+                self.out[key] = np.zeros((n, 2), dtype=np.float32)
+                self.out[key + "_valid"] = np.zeros(n, dtype=bool)
+
+    def render_block(self, lo: int) -> None:
+        """Every modality of pixels ``lo .. lo + _CHUNK`` (row-major)."""
+        cam, out, m = self.cam, self.out, self.modalities
+        hi = min(lo + _CHUNK, cam.width * cam.height)
+        rays, ray_origins, ray_valid = self.rays[:, lo:hi], self.ray_origins[:, lo:hi], self.ray_valid[lo:hi]
+        directions = self.R @ rays  # world-space pixel rays; for a pinhole t is then camera-frame z
+        origin = self.centre if cam.model != "orthographic" else self.R @ ray_origins + self.centre[:, None]
         if ray_valid.all():
-            face, t, bary = geometry.cast(origin, directions)
-        else:  # pixels outside a fisheye's image circle cast nothing
-            face, t, bary = np.full(H * W, -1, dtype=np.int64), np.full(H * W, np.inf), np.zeros((H * W, 3))
+            face, t = self.geometry.first_hit(origin, directions)
+        else:  # pixels outside a fisheye's image circle cast nothing (only central models have such pixels)
+            face, t = np.full(hi - lo, -1, dtype=np.int64), np.full(hi - lo, np.inf)
             cast = np.flatnonzero(ray_valid)
-            face[cast], t[cast], bary[cast] = geometry.cast(origin, directions[cast])
+            face[cast], t[cast] = self.geometry.first_hit(origin, gather(directions, cast))
         hit = np.flatnonzero(face >= 0)
-        hit_face = face[hit]
-        obj = geometry.face_obj[hit_face]
-        result: dict[str, np.ndarray] = {}
+        if not len(hit):
+            return
+        hit_face, t_hit, d_hit = face[hit], t[hit], gather(directions, hit)
+        o_hit = origin if origin.ndim == 1 else gather(origin, hit)
+        obj = self.geometry.face_obj[hit_face]
+        pixel = hit + lo
 
-        depth = np.full(H * W, np.inf)
         if cam.model in RANGE_DEPTH:  # distance from the centre (unit directions: t itself)
-            depth[hit] = t[hit] * np.linalg.norm(rays[hit], axis=1)
+            r = gather(rays, hit)
+            depth = t_hit * np.sqrt(np.einsum("ij,ij->j", r, r))
         else:  # camera-frame z of o + t d (pinhole: o = 0, d_z = 1; orthographic: o_z = 0, d = +z)
-            depth[hit] = t[hit] * rays[hit, 2] + ray_origins[hit, 2]
-        if "depth" in modalities:
-            result["depth"] = depth.reshape(H, W).astype(np.float32)
+            depth = t_hit * rays[2][hit] + ray_origins[2][hit]
+        if "depth" in m:
+            out["depth"][pixel] = depth
+        if "boundary" in m:
+            self.depth64[pixel] = depth
+        if {"normals", "rgb"} & m:
+            n_world = self.geometry.normals(hit_face, o_hit, d_hit)
+            n_world *= np.where(np.einsum("ij,ij->j", n_world, d_hit) > 0, -1.0, 1.0)  # face the camera
+            if "normals" in m:
+                for column, values in zip(out["normals"].T, self.R.T @ n_world):  # R^T n
+                    column[pixel] = values
+            if "rgb" in m:
+                for column, values in zip(out["rgb"].T, _shade(self.scene, obj, n_world)):
+                    column[pixel] = values
+        if "instance" in out:
+            out["instance"][pixel] = self.geometry.face_instance[hit_face]
+        if "semantic" in m:
+            out["semantic"][pixel] = self.semantic_of_obj[obj]
 
-        if {"normals", "rgb"} & modalities:
-            n_world = geometry.normals(hit_face, bary[hit])
-            n_cam = n_world @ R  # R^T n
-            flip = np.einsum("ij,ij->i", n_cam, rays[hit]) > 0
-            n_cam[flip] *= -1.0
-            n_world[flip] *= -1.0
-            if "normals" in modalities:
-                normals = np.zeros((H * W, 3))
-                normals[hit] = n_cam
-                result["normals"] = normals.reshape(H, W, 3).astype(np.float32)
-            if "rgb" in modalities:
-                result["rgb"] = self._shade(scene, hit, obj, n_world, H * W).reshape(H, W, 3)
+        points = o_hit.reshape(3, -1) + t_hit * d_hit if self.flows else None
+        for key, successor in self.flows.items():
+            mover, exact = successor.movers(obj, o_hit, d_hit, t_hit)
+            g = successor.g
+            uv, ok = reproject(points, mover, successor.motions, cam.poses[g], cam.intrinsics(g), cam.width,
+                               cam.height, successor.geometry, cam.model, cam.max_angle, exact, successor.still)
+            seen = pixel[ok]
+            flow = out[key]
+            flow[:, 0][seen] = uv[:, 0][ok] - (seen % cam.width + 0.5)
+            flow[:, 1][seen] = uv[:, 1][ok] - (seen // cam.width + 0.5)
+            out[key + "_valid"][seen] = True
 
-        instance = np.zeros(H * W, dtype=np.uint32)
-        if {"instance", "boundary"} & modalities:
-            instance[hit] = geometry.face_instance[hit_face]
-            if "instance" in modalities:
-                result["instance"] = instance.reshape(H, W)
-        if "semantic" in modalities:
-            semantic = np.zeros(H * W, dtype=np.uint32)
-            semantic[hit] = np.array([o.semantic_class for o in scene.objects], dtype=np.uint32)[obj]
-            result["semantic"] = semantic.reshape(H, W)
-        if "boundary" in modalities:
-            result["boundary"] = occlusion_boundary(
-                instance.reshape(H, W), depth.reshape(H, W), self.boundary_depth_jump
-            )
-
-        points = pix = None
-        for key, g in (("flow_fw", f + 1), ("flow_bw", f - 1)):
-            if key not in modalities:
-                continue
-            flow = np.zeros((H * W, 2))
-            valid = np.zeros(H * W, dtype=bool)
-            if 0 <= g < scene.frames and len(hit):
-                if points is None:
-                    o = origin if np.ndim(origin) == 1 else origin[hit]
-                    points = o + t[hit, None] * directions[hit]
-                    pix = np.stack([hit % W + 0.5, hit // W + 0.5], axis=1)
-                motions = motion_transforms(cache.object_poses(f), cache.object_poses(g))
-                mover, exact = _movers(scene, cache, f, g, obj, origin, directions[hit], t[hit], hit)
-                uv, ok = reproject(
-                    points,
-                    mover,
-                    motions,
-                    cam.poses[g],
-                    cam.intrinsics(g),
-                    W,
-                    H,
-                    cache.get(g),
-                    cam.model,
-                    cam.max_angle,
-                    exact,
-                )
-                flow[hit[ok]] = uv[ok] - pix[ok]
-                valid[hit[ok]] = True
-            result[key] = flow.reshape(H, W, 2).astype(np.float32)
-            result[key + "_valid"] = valid.reshape(H, W)
+    def result(self, boundary_depth_jump: float) -> dict[str, np.ndarray]:
+        H, W = self.cam.height, self.cam.width
+        result = {}
+        for key, value in self.out.items():
+            if key != "instance" or "instance" in self.modalities:
+                result[key] = value.reshape((H, W) + value.shape[1:])
+        if "boundary" in self.modalities:
+            result["boundary"] = occlusion_boundary(self.out["instance"].reshape(H, W), self.depth64.reshape(H, W),
+                                                    boundary_depth_jump)
         return result
 
-    @staticmethod
-    def _shade(scene: Scene, hit: np.ndarray, obj: np.ndarray, n_world: np.ndarray, n_pixels: int) -> np.ndarray:
-        """Lambert preview: suns (power 3 = full strength) + ambient, times base colour; background colour.
 
-        Point lights are ignored: this is a preview, the path tracer does real lighting.
-        """
-        light = np.full((len(hit), 3), AMBIENT)
-        for lamp in scene.lights:
-            if lamp.kind != "sun":
-                continue
-            to_light = -np.asarray(lamp.direction, dtype=np.float64)
-            norm = np.linalg.norm(to_light)
-            if norm == 0:
-                continue
-            cosine = np.clip(n_world @ (to_light / norm), 0.0, None)
-            light += cosine[:, None] * (np.asarray(lamp.color, dtype=np.float64) * lamp.power / SUN_REFERENCE_POWER)
-        base = np.array([o.material.base_color for o in scene.objects], dtype=np.float64).reshape(-1, 3)
-        rgb = np.empty((n_pixels, 3), dtype=np.float32)
-        rgb[:] = np.asarray(scene.background_color, dtype=np.float32)
-        rgb[hit] = np.clip(base[obj] * light, 0.0, 1.0)
-        return rgb
+def _shade(scene: Scene, obj: np.ndarray, n_world: np.ndarray) -> np.ndarray:
+    """(3, N) Lambert preview colour of hits on objects ``obj`` with normals ``n_world`` (3, N): suns
+    (power 3 = full strength) + ambient, times base colour.
+
+    Point lights are ignored: this is a preview, the path tracer does real lighting.
+    """
+    light = np.full(n_world.shape, AMBIENT)
+    for lamp in scene.lights:
+        if lamp.kind != "sun":
+            continue
+        to_light = -np.asarray(lamp.direction, dtype=np.float64)
+        norm = np.linalg.norm(to_light)
+        if norm == 0:
+            continue
+        cosine = np.clip((to_light / norm) @ n_world, 0.0, None)
+        light += (np.asarray(lamp.color, dtype=np.float64) * lamp.power / SUN_REFERENCE_POWER)[:, None] * cosine
+    base = np.array([o.material.base_color for o in scene.objects], dtype=np.float64).reshape(-1, 3)
+    return np.clip(gather(np.ascontiguousarray(base.T), obj) * light, 0.0, 1.0)
+
+
+def _component_first(rays: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Camera rays (origins (N, 3), directions (N, 3), valid) as (3, N), (3, N), valid."""
+    origins, directions, valid = rays
+    return np.ascontiguousarray(origins.T), np.ascontiguousarray(directions.T), valid

@@ -102,8 +102,10 @@ def project(model: str, K: np.ndarray, points: np.ndarray, max_angle: float = ma
     uv = np.zeros((n, 2))
     if model == "pinhole":
         valid = z > 0
-        q = p[valid] @ K.T
-        uv[valid] = q[:, :2] / q[:, 2:3]
+        q = K @ p.T  # (3, N): whole rows, no gathers (this is on the hot path of exact flow)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv[:, 0] = np.where(valid, q[0] / q[2], 0.0)
+            uv[:, 1] = np.where(valid, q[1] / q[2], 0.0)
         return uv, valid
     if model == "orthographic":
         valid = z > 0
