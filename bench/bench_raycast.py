@@ -13,30 +13,37 @@ every modality on, one thread:
 - ratio = exact GT per frame / bare cast per frame (issue 11's target: <= 4). Exact GT needs about
   three casts (primary, forward and backward occlusion), so ~3 is the floor of this design.
 
-The two are timed alternately, ``--repeats`` times each, and medians are reported, so load from
-other processes on the machine hits both sides. Then the precision checks that the speed must not
+One core: BLAS is held to one thread (as Dask's workers do), and both sides are timed by the wall
+clock and by this process's CPU time (the CPU ratio is the steadier one on a shared machine; Embree
+builds its BVH on its own thread pool on both sides alike). The two are timed alternately,
+``--repeats`` times each, and medians are reported, so load from other processes hits both sides. Then the precision checks that the speed must not
 cost: closed-form depth (tilted plane, rel error) and flow (translating camera, px) at the same
 resolution, and a byte-identical rerun.
 """
 
 from __future__ import annotations
 
-import argparse
-import statistics
-import time
-from pathlib import Path
+import os
 
-import numpy as np
-import trimesh
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
-from scipy.spatial.transform import Rotation
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # one core, before numpy loads
+    os.environ.setdefault(_var, "1")
 
-from worldgen.generators import generate_scene
-from worldgen.renderers.raycast import MODALITIES, RaycastRenderer, pixel_rays
-from worldgen.scene import Camera, Material, Scene, SceneObject
-from worldgen.spec import load_spec
-from worldgen.transforms import look_at, pose_matrix, transform_points
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+from embreex import rtcore_scene  # noqa: E402
+from embreex.mesh_construction import TriangleMesh  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from worldgen.generators import generate_scene  # noqa: E402
+from worldgen.renderers.raycast import MODALITIES, RaycastRenderer, pixel_rays  # noqa: E402
+from worldgen.scene import Camera, Material, Scene, SceneObject  # noqa: E402
+from worldgen.spec import load_spec  # noqa: E402
+from worldgen.transforms import look_at, pose_matrix, transform_points  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,10 +64,11 @@ def bare_cast(scene: Scene, frame: int, rays: np.ndarray) -> np.ndarray:
     return embree.run(origins, directions)
 
 
-def per_frame(fn, frames: int) -> float:
-    t = time.perf_counter()
+def per_frame(fn, frames: int) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of this process) per frame of ``fn()``."""
+    t, c = time.perf_counter(), time.process_time()
     fn()
-    return (time.perf_counter() - t) / frames
+    return (time.perf_counter() - t) / frames, (time.process_time() - c) / frames
 
 
 def _plane_scene(width: int, height: int) -> tuple[Scene, np.ndarray, np.ndarray, np.ndarray]:
@@ -124,7 +132,7 @@ def main() -> None:
     for _ in range(a.repeats):
         base.append(per_frame(bare, frames))
         exact.append(per_frame(lambda: renderer.render(scene, 0, modalities), frames))
-    e, b = statistics.median(exact), statistics.median(base)
+    (e, e_cpu), (b, b_cpu) = ([statistics.median(x) for x in zip(*runs)] for runs in (exact, base))
     first = renderer.render(scene, 0, modalities)
     again = renderer.render(scene, 0, modalities)
     identical = all(np.array_equal(x[k], y[k]) and x[k].dtype == y[k].dtype for x, y in zip(first, again) for k in x)
@@ -132,9 +140,9 @@ def main() -> None:
     n_faces = sum(len(o.mesh.faces) for o in scene.objects)
     print(f"scene {a.scene} of pile.toml: {len(scene.objects)} objects, {n_faces} faces, {w}x{h}, {frames} frames, "
           f"{a.repeats} alternating repeats (medians)")
-    print(f"bare embreex cast : {b * 1000:8.1f} ms/frame")
-    print(f"exact GT (all)    : {e * 1000:8.1f} ms/frame")
-    print(f"ratio exact / bare = {e / b:.2f}   (target <= 4)")
+    print(f"bare embreex cast : {b * 1000:8.1f} ms/frame wall, {b_cpu * 1000:8.1f} ms/frame CPU")
+    print(f"exact GT (all)    : {e * 1000:8.1f} ms/frame wall, {e_cpu * 1000:8.1f} ms/frame CPU")
+    print(f"ratio exact / bare = {e / b:.2f} wall, {e_cpu / b_cpu:.2f} CPU   (target <= 4)")
     print(f"precision: depth max rel error {depth_err:.1e} (<= 1e-5), flow max error {flow_err:.1e} px (<= 1e-3); "
           f"rerun byte-identical: {identical}")
 

@@ -26,8 +26,7 @@ import numpy as np
 
 from worldgen.camera_models import pixel_centres, unproject
 from worldgen.randomness import scene_rng
-from worldgen.renderers.flow import motion_transforms
-from worldgen.renderers.raycast import MODALITIES, occlusion_boundary
+from worldgen.renderers.common import MODALITIES, motion_transforms, occlusion_boundary
 from worldgen.scene import Scene
 
 from . import build, lighting, materials, passes, process

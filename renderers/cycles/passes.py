@@ -26,7 +26,7 @@ from worldgen.transforms import invert
 
 BACKGROUND_DEPTH = 1e9  # Cycles writes 1e10 where a ray escapes
 INDEX_RADIX = 32768  # Blender's pass_index is 0..32767
-OCCLUSION_REL_TOL = 1e-2  # flow validity from sampled depth: 1 % (float32 passes, nearest pixel)
+SAMPLED_OCCLUSION_REL_TOL = 1e-2  # flow validity from sampled depth: 1 % (float32 passes, nearest pixel)
 
 
 def read_layers(path) -> dict[str, np.ndarray]:
@@ -142,7 +142,7 @@ def flow_valid(flow: np.ndarray | None, depth_f: np.ndarray, ids_f: np.ndarray, 
     inside, seen_depth, seen_id = look(uv)
     ok = in_front & inside
     expected = depth_of(model, cam_g)
-    unoccluded = (seen_id == ids) | (seen_depth >= expected * (1.0 - OCCLUSION_REL_TOL))
+    unoccluded = (seen_id == ids) | (seen_depth >= expected * (1.0 - SAMPLED_OCCLUSION_REL_TOL))
     if lost.any():  # points whose object is gone at g (see docstring)
         movers = ids.copy()
         for k, children in gone.items():
@@ -155,7 +155,7 @@ def flow_valid(flow: np.ndarray | None, depth_f: np.ndarray, ids_f: np.ndarray, 
         cam_g[moved], ok[moved] = cam_2[moved], (front_2 & inside_2 & (id_2 == movers))[moved]
         seen_depth[moved] = depth_2[moved]
         expected = depth_of(model, cam_g)
-        at_place = np.abs(seen_depth - expected) <= expected * OCCLUSION_REL_TOL
+        at_place = np.abs(seen_depth - expected) <= expected * SAMPLED_OCCLUSION_REL_TOL
         unoccluded[lost] = at_place[lost]
     valid[idx[ok & unoccluded]] = True
     return out_flow.reshape(H, W, 2).astype(np.float32), valid.reshape(H, W)
