@@ -188,11 +188,17 @@ class _FrameGeometry:
         else:
             ox, oy, oz = gather(origin, hit)
             num = nx * (self._v0[0][f] - ox) + ny * (self._v0[1][f] - oy) + nz * (self._v0[2][f] - oz)
+        den = nx * dx
+        den += ny * dy
+        den += nz * dz
         with np.errstate(divide="ignore", invalid="ignore"):  # parallel or degenerate: not a hit
-            t_hit = num / (nx * dx + ny * dy + nz * dz)
+            t_hit = np.divide(num, den, out=den)
         ok = np.isfinite(t_hit)
-        face[hit[~ok]] = -1
-        t[hit[ok]] = t_hit[ok]
+        if ok.all():
+            t[hit] = t_hit
+        else:
+            face[hit[~ok]] = -1
+            t[hit[ok]] = t_hit[ok]
         return face, t
 
     def normals(self, face: np.ndarray, origin: np.ndarray, directions: np.ndarray) -> np.ndarray:
@@ -348,6 +354,7 @@ class RaycastRenderer:
             raise ValueError(f"unknown modalities {sorted(unknown)}; known: {MODALITIES}")
         cam = scene.cameras[camera]
         rays = _component_first(camera_rays(cam, 0)) if cam.K_frames is None else None  # else per frame
+        centres = np.ascontiguousarray(pixel_centres(cam.width, cam.height).T)
         out = []
         with contextlib.ExitStack() as stack:
             pool = stack.enter_context(ThreadPoolExecutor(self.threads)) if self.threads > 1 else None
@@ -359,7 +366,7 @@ class RaycastRenderer:
                     out.append({})
                     continue
                 frame = _Frame(scene, cam, f, modalities, cache, rays if rays is not None
-                               else _component_first(camera_rays(cam, f)))
+                               else _component_first(camera_rays(cam, f)), centres)
                 blocks = range(0, cam.width * cam.height, _CHUNK)
                 if pool is None or len(blocks) == 1:
                     for block in blocks:
@@ -375,9 +382,10 @@ class _Frame:
     until the boundary, which is computed from the whole depth and instance images at the end)."""
 
     def __init__(self, scene: Scene, cam: Camera, f: int, modalities: frozenset[str], cache: _GeometryCache,
-                 camera_frame_rays: tuple[np.ndarray, np.ndarray, np.ndarray]):
+                 camera_frame_rays: tuple[np.ndarray, np.ndarray, np.ndarray], pixel_centres_t: np.ndarray):
         self.scene, self.cam, self.modalities = scene, cam, modalities
         self.ray_origins, self.rays, self.ray_valid = camera_frame_rays  # (3, H*W), (3, H*W), (H*W,)
+        self.pixel_centres = pixel_centres_t  # (2, H*W): u = j + 0.5, v = i + 0.5
         pose = cam.poses[f]
         self.R, self.centre = pose[:3, :3], pose[:3, 3]
         self.geometry = cache.get(f)  # built here, before any block runs
@@ -457,8 +465,8 @@ class _Frame:
                                cam.height, successor.geometry, cam.model, cam.max_angle, exact, successor.still)
             seen = pixel[ok]
             flow = out[key]
-            flow[:, 0][seen] = uv[:, 0][ok] - (seen % cam.width + 0.5)
-            flow[:, 1][seen] = uv[:, 1][ok] - (seen // cam.width + 0.5)
+            flow[:, 0][seen] = uv[:, 0][ok] - self.pixel_centres[0][seen]
+            flow[:, 1][seen] = uv[:, 1][ok] - self.pixel_centres[1][seen]
             out[key + "_valid"][seen] = True
 
     def result(self, boundary_depth_jump: float) -> dict[str, np.ndarray]:
@@ -490,7 +498,9 @@ def _shade(scene: Scene, obj: np.ndarray, n_world: np.ndarray) -> np.ndarray:
         cosine = np.clip((to_light / norm) @ n_world, 0.0, None)
         light += (np.asarray(lamp.color, dtype=np.float64) * lamp.power / SUN_REFERENCE_POWER)[:, None] * cosine
     base = np.array([o.material.base_color for o in scene.objects], dtype=np.float64).reshape(-1, 3)
-    return np.clip(gather(np.ascontiguousarray(base.T), obj) * light, 0.0, 1.0)
+    rgb = gather(np.ascontiguousarray(base.T), obj)
+    rgb *= light
+    return np.minimum(np.maximum(rgb, 0.0, out=rgb), 1.0, out=rgb)
 
 
 def _component_first(rays: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -500,6 +500,70 @@ def test_flow_invalid_when_point_leaves_image_or_goes_behind_camera():
     assert not fr["flow_fw_valid"].any()
 
 
+def test_flow_on_a_2_km_plane_where_float32_alone_would_self_occlude():
+    """A tilted 4 km plane seen from 0.3 m above it, 1.5 km from the origin, camera sliding 1 cm.
+
+    Float32 (Embree's precision) puts every X' about 1e-4 in front of itself, ten times the
+    occlusion tolerance, so a float32-only test would mark the whole plane occluded; the float64
+    ray parameter of the face Embree finds keeps it visible wherever it projects into the image."""
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    W, H, f = 80, 60, 60.0
+    ground = quad(4000.0)
+    P = pose_matrix([0.0, 0.0, 0.0], Rotation.from_euler("xyz", [3.0, -4.0, 20.0], degrees=True))
+    R, normal = P[:3, :3], P[:3, 2]
+    eye, target, step = R @ [-1500.0, 1500.0, 0.3], R @ [-1500.0, 1503.0, 0.0], R @ [0.01, 0.0, 0.0]
+    cam = camera(W, H, np.stack([look_at(eye + k * step, target + k * step, up=normal) for k in range(2)]), f=f)
+    fr = render(scene([obj("ground", ground, P, 1, frames=2)], cam), {"depth", "flow_fw"})[0]
+
+    d = camera_rays(cam) @ cam.poses[0][:3, :3].T
+    t = (normal @ (P[:3, 3] - eye)) / (d @ normal)  # camera z (rays have z = 1)
+    hit = t > 0
+    assert hit.mean() > 0.5
+    np.testing.assert_allclose(fr["depth"][hit], t[hit], rtol=1e-5, atol=0)
+    X = eye + t[..., None] * d
+    xc = (X - cam.poses[1][:3, 3]) @ cam.poses[1][:3, :3]  # the plane is static: X' = X
+    uv = (xc @ cam.K.T)[..., :2] / (xc @ cam.K.T)[..., 2:3]
+    u, v = pixel_centres(W, H)
+    inside = hit & (uv[..., 0] >= 0) & (uv[..., 0] < W) & (uv[..., 1] >= 0) & (uv[..., 1] < H)
+    np.testing.assert_array_equal(fr["flow_fw_valid"], inside)
+    np.testing.assert_allclose(fr["flow_fw"][inside], (uv - np.stack([u, v], -1))[inside], atol=1e-3, rtol=0)
+
+    # the premise: Embree alone, in float32, meets the plane before X' on most of these rays
+    embree = rtcore_scene.EmbreeScene()
+    TriangleMesh(embree, (np.asarray(ground.vertices) @ R.T).astype(np.float32), np.asarray(ground.faces, np.int32))
+    C1 = cam.poses[1][:3, 3]
+    t32 = embree.run(np.tile(C1.astype(np.float32), (inside.sum(), 1)), (X[inside] - C1).astype(np.float32),
+                     query="DISTANCE")
+    assert np.mean(t32 < 1.0 - 1e-5) > 0.9
+
+
+def test_motion_of_an_unmoved_object_is_exactly_the_identity():
+    from worldgen.renderers.common import motion_transforms, still_objects
+
+    rot = Rotation.from_euler("zyx", [31.0, 17.0, -9.0], degrees=True)
+    a, b = pose_matrix([0.05, 0.02, 0.2], rot), pose_matrix([0.35, -0.1, 0.2], rot)
+    poses_f, poses_g = np.stack([a, a, a]), np.stack([a, b, a.copy()])
+    assert not np.array_equal(a @ np.linalg.inv(a), np.eye(4))  # what the general formula gives
+    np.testing.assert_array_equal(still_objects(poses_f, poses_g), [True, False, True])
+    motions = motion_transforms(poses_f, poses_g)
+    np.testing.assert_array_equal(motions[[0, 2]], np.stack([np.eye(4)] * 2))
+    np.testing.assert_allclose(motions[1] @ a, b, atol=1e-12)
+
+
+def test_blocks_and_threads_do_not_change_a_byte(monkeypatch):
+    sc, *_ = moving_box_scene(3)
+    reference = RaycastRenderer().render(sc, 0, set(MODALITIES))
+    monkeypatch.setattr(raycast, "_CHUNK", 777)  # blocks that split rows, a short last block
+    for threads in (1, 3):
+        again = RaycastRenderer(threads=threads).render(sc, 0, set(MODALITIES))
+        for a, b in zip(reference, again):
+            assert a.keys() == b.keys()
+            for key in a:
+                assert a[key].dtype == b[key].dtype and a[key].tobytes() == b[key].tobytes(), (threads, key)
+
+
 def test_chunked_threaded_casting_is_exact_too(monkeypatch):
     """Large images are cast in chunks, on a thread pool with threads > 1; force that path on small images."""
     monkeypatch.setattr(raycast, "_CHUNK", 1000)
