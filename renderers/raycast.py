@@ -157,36 +157,42 @@ class _FrameGeometry:
             (inf on a miss, and where float64 finds the ray parallel to the face's plane).
         """
         n = directions.shape[1]
-        face = np.full(n, -1, dtype=np.int64)
-        t = np.full(n, np.inf)
+        face, t = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
+        hit, face_hit, t_hit, _ = self.hits(origin, directions, tfar)
+        face[hit], t[hit] = face_hit, t_hit
+        return face, t
+
+    def hits(self, origin: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`first_hit` for the rays that hit only: (ray index, face, t, directions (3, M)) of each hit."""
+        n = directions.shape[1]
         if self.empty or n == 0:
-            return face, t
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros((3, 0))
         origin = np.asarray(origin, dtype=np.float64)
         single = origin.ndim == 1
         origin32 = (origin - self.anchor).astype(np.float32) if single else (origin.T - self.anchor).astype(np.float32)
         directions32 = directions.T.astype(np.float32)  # (N, 3) view order is all Embree's loop needs
         far = None if tfar is None else np.asarray(tfar, dtype=np.float32)
-
-        def run(lo: int) -> None:
+        found = np.empty(n, dtype=np.int32)
+        for lo in range(0, n, _CHUNK):
             d = directions32[lo : lo + _CHUNK]
             o = _repeated(origin32, len(d)) if single else origin32[lo : lo + _CHUNK]
             if far is None:
-                face[lo : lo + len(d)] = self._embree.run(o, d)
+                found[lo : lo + len(d)] = self._embree.run(o, d)
             else:
-                face[lo : lo + len(d)] = self._embree.run(o, d, dists=far[lo : lo + _CHUNK].copy())
-
-        for lo in range(0, n, _CHUNK):
-            run(lo)
+                found[lo : lo + len(d)] = self._embree.run(o, d, dists=far[lo : lo + _CHUNK].copy())
 
         # float64 ray parameter on the found face's plane: t = n . (v0 - o) / (n . d)
-        hit = np.flatnonzero(face >= 0)
-        f = face[hit]
+        hit = np.flatnonzero(found >= 0)
+        f = found[hit].astype(np.int64)
         nx, ny, nz = (c[f] for c in self._normals)
-        dx, dy, dz = gather(directions, hit)
-        if single:
-            num = np.einsum("ij,ij->j", self._normals, self._v0 - origin[:, None])[f]  # per face, then gathered
+        d_hit = gather(directions, hit)
+        dx, dy, dz = d_hit
+        if single and len(f) > len(self.faces):  # many hits: n . (v0 - o) once per face, then gathered
+            (ox, oy, oz), (ax, ay, az), (vx, vy, vz) = origin, self._normals, self._v0
+            num = (ax * (vx - ox) + ay * (vy - oy) + az * (vz - oz))[f]  # bit for bit the per-hit formula
         else:
-            ox, oy, oz = gather(origin, hit)
+            ox, oy, oz = origin if single else gather(origin, hit)
             num = nx * (self._v0[0][f] - ox) + ny * (self._v0[1][f] - oy) + nz * (self._v0[2][f] - oz)
         den = nx * dx
         den += ny * dy
@@ -194,12 +200,9 @@ class _FrameGeometry:
         with np.errstate(divide="ignore", invalid="ignore"):  # parallel or degenerate: not a hit
             t_hit = np.divide(num, den, out=den)
         ok = np.isfinite(t_hit)
-        if ok.all():
-            t[hit] = t_hit
-        else:
-            face[hit[~ok]] = -1
-            t[hit[ok]] = t_hit[ok]
-        return face, t
+        if not ok.all():
+            hit, f, t_hit, d_hit = hit[ok], f[ok], t_hit[ok], d_hit[:, ok]
+        return hit, f, t_hit, d_hit
 
     def normals(self, face: np.ndarray, origin: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(3, N) unit world normals where rays (origin (3,) or (3, N), directions (3, N)) hit ``face``:
@@ -402,8 +405,7 @@ class _Frame:
         if "normals" in m:
             self.out["normals"] = np.zeros((n, 3), dtype=np.float32)
         if "rgb" in m:
-            self.out["rgb"] = np.empty((n, 3), dtype=np.float32)
-            self.out["rgb"][:] = np.asarray(scene.background_color, dtype=np.float32)
+            self.out["rgb"] = np.tile(np.asarray(scene.background_color, dtype=np.float32), (n, 1))
         if {"instance", "boundary"} & m:
             self.out["instance"] = np.zeros(n, dtype=np.uint32)
         if "semantic" in m:
@@ -421,15 +423,13 @@ class _Frame:
         directions = self.R @ rays  # world-space pixel rays; for a pinhole t is then camera-frame z
         origin = self.centre if cam.model != "orthographic" else self.R @ ray_origins + self.centre[:, None]
         if ray_valid.all():
-            face, t = self.geometry.first_hit(origin, directions)
+            hit, hit_face, t_hit, d_hit = self.geometry.hits(origin, directions)
         else:  # pixels outside a fisheye's image circle cast nothing (only central models have such pixels)
-            face, t = np.full(hi - lo, -1, dtype=np.int64), np.full(hi - lo, np.inf)
             cast = np.flatnonzero(ray_valid)
-            face[cast], t[cast] = self.geometry.first_hit(origin, gather(directions, cast))
-        hit = np.flatnonzero(face >= 0)
+            hit, hit_face, t_hit, d_hit = self.geometry.hits(origin, gather(directions, cast))
+            hit = cast[hit]
         if not len(hit):
             return
-        hit_face, t_hit, d_hit = face[hit], t[hit], gather(directions, hit)
         o_hit = origin if origin.ndim == 1 else gather(origin, hit)
         obj = self.geometry.face_obj[hit_face]
         pixel = hit + lo
