@@ -19,9 +19,11 @@ Per ``render()`` call, each frame's world-space geometry (all objects concatenat
 face-to-object map and one Embree scene) is built once and shared by frames f-1, f and f+1 (frame
 f's forward occlusion casts and frame f+1's primary and backward casts use one build); frames whose
 object poses are identical (static scenes) share one build, and all builds share one Embree device.
-Rays are cast in chunks; with ``threads > 1`` the chunks run on a thread pool owned by that
+Each frame is processed in blocks of ``_CHUNK`` pixels, every modality of a block at once, so the
+numpy temporaries stay small (no page faults, cache-resident) and are reused; vectors are
+component-first (3, N). With ``threads > 1`` the blocks run on a thread pool owned by that
 ``render()`` call. The default is one thread: a Dask worker pool already runs one process per core.
-Results do not depend on chunking or threads.
+Results do not depend on the block size or on threads (tested byte for byte).
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ AMBIENT = 0.25
 SUN_REFERENCE_POWER = 3.0  # a sun of this power gives a Lambert factor of 1 head-on
 
 # Arrays of vectors are component-first, (3, N): numpy gathers and arithmetic on contiguous rows are
-# several times faster than on (N, 3) rows, and that is most of the work per pixel.
+# several times faster than on (N, 3) rows, and that is most of the work per pixel. Embree alone
+# takes (N, 3) float32, which a transposed view provides.
 
 
 def intersect_triangles(
