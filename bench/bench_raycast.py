@@ -16,9 +16,9 @@ every modality on, one thread:
 One core: BLAS is held to one thread (as Dask's workers do), and both sides are timed by the wall
 clock and by this process's CPU time (the CPU ratio is the steadier one on a shared machine; Embree
 builds its BVH on its own thread pool on both sides alike). The two are timed alternately,
-``--repeats`` times each, and medians are reported, so load from other processes hits both sides. Then the precision checks that the speed must not
-cost: closed-form depth (tilted plane, rel error) and flow (translating camera, px) at the same
-resolution, and a byte-identical rerun.
+``--repeats`` times each, and medians are reported, so load from other processes hits both sides.
+Then the precision checks that the speed must not cost: closed-form depth (tilted plane, rel error)
+and flow (translating camera, px) at the same resolution, and a byte-identical rerun.
 """
 
 from __future__ import annotations
