@@ -12,6 +12,8 @@ from pathlib import Path
 
 from worldgen.format import FormatError
 
+TASK_PREVIEW = ("gap_mask", "imo_mask", "free_mask", "safe_point")  # task scenes' extra preview columns
+
 
 def _spec(args, check_files: bool = True):
     from worldgen.spec import load_spec
@@ -103,7 +105,8 @@ def cmd_preview(args) -> int:
         from worldgen.format import load_dataset_json
 
         names = [m["name"] for m in load_dataset_json(source)["modalities"]]
-        wanted = [m for m in ("rgb", "depth", "flow_fw", "flow_fw_valid", "normals", "instance") if m in names]
+        shown = ("rgb", "depth", "flow_fw", "flow_fw_valid", "normals", "instance", *TASK_PREVIEW)
+        wanted = [m for m in shown if m in names]
         ds = WorldGenDataset(source, wanted)
         for i in range(min(args.frames, len(ds))):
             s = ds[i]
@@ -114,8 +117,11 @@ def cmd_preview(args) -> int:
 
         args.spec = source
         spec = _spec(args)
+        from worldgen.tasks import add_task_outputs
+
         scene = generate_scene(spec, 0)
         outs = make_renderer(spec).render(scene, 0, {"rgb", "depth", "flow_fw", "normals", "instance"})
+        add_task_outputs(scene, 0, outs)  # task scenes: their masks and safe point as extra columns
         frames = outs[: args.frames]
     write_contact_sheet(frames, args.out)
     print(f"{args.out}: {len(frames)} frames")
@@ -123,6 +129,8 @@ def cmd_preview(args) -> int:
 
 
 def _chw_to_hwc(a):
+    if a.ndim < 3:  # sensor / task arrays (e.g. safe_point) come as stored
+        return a
     return a[0] if a.shape[0] == 1 else a.transpose(1, 2, 0)
 
 

@@ -89,6 +89,20 @@ MODALITIES.update({m.name: m for m in [
              "voxel grid (H, W, B): polarity summed into B temporal bins over [f, f+1], linear in time"),
 ]})
 
+# Task modalities (worldgen.tasks; docs/FORMAT.md "Task scenes"): written by the gap / forest / dodge generators.
+MODALITIES.update({m.name: m for m in [
+    Modality("gap_mask", "npz", (), "bool", "mask",
+             "gap: the pixel looks through a hole of the foreground wall (its ray crosses the wall's face inside "
+             "the wall and it does not see the wall)"),
+    Modality("imo_mask", "npz", (), "bool", "mask", "dodge: the pixel sees an independently moving (thrown) object"),
+    Modality("free_mask", "npz", (), "bool", "mask",
+             "gap: through a hole at least robot_radius inside its rim; forest: no obstacle within free_distance "
+             "along the ray"),
+    Modality("safe_point", "npz", (), "float64", "pixels",
+             "ideal safe point (u, v) from the ground truth (gap: thesis eq. 5.12; forest: centre of the largest "
+             "free region around the goal direction); NaN where undefined", "array"),
+]})
+
 # Spec output names -> the modalities they produce.
 OUTPUT_MODALITIES = {"flow_fw": ("flow_fw", "flow_fw_valid"), "flow_bw": ("flow_bw", "flow_bw_valid")}
 

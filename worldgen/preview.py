@@ -1,4 +1,8 @@
-"""Contact sheets: one PNG row per frame, columns rgb | depth | flow (colour wheel) | normals | instances."""
+"""Contact sheets: one PNG row per frame, columns rgb | depth | flow (colour wheel) | normals | instances.
+
+Task scenes (gap / forest / dodge) add one column per task mask (gap_mask, imo_mask, free_mask: white on
+black, over a dimmed copy of the RGB), with the frame's safe point drawn as a cross on the rgb tile.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,30 @@ import numpy as np
 from .format import atomic_write_bytes
 
 COLUMNS = ("rgb", "depth", "flow_fw", "normals", "instance")
+MASK_COLUMNS = ("gap_mask", "imo_mask", "free_mask")  # shown only when a frame has them
+
+
+def columns(frames: list[dict[str, np.ndarray]]) -> tuple[str, ...]:
+    """The sheet's columns: the fixed five, then each task mask present in the first frame."""
+    return COLUMNS + tuple(m for m in MASK_COLUMNS if frames and m in frames[0])
+
+
+def mask_to_display(mask: np.ndarray, rgb: np.ndarray | None = None) -> np.ndarray:
+    """Mask pixels white, the rest a quarter-bright copy of the RGB (black without one)."""
+    base = (rgb_to_display(rgb) // 4) if rgb is not None else np.zeros(mask.shape + (3,), np.uint8)
+    out = base.copy()
+    out[mask.astype(bool)] = 255
+    return out
+
+
+def _mark(tile: np.ndarray, point) -> np.ndarray:
+    if point is None or not np.all(np.isfinite(point)):
+        return tile
+    tile = np.ascontiguousarray(tile)
+    u, v = (int(round(float(c) - 0.5)) for c in point)
+    size = max(2, tile.shape[1] // 24)
+    cv2.drawMarker(tile, (u, v), (255, 0, 255), cv2.MARKER_CROSS, size * 2, 1)
+    return tile
 
 
 def rgb_to_display(rgb: np.ndarray) -> np.ndarray:
@@ -63,14 +91,16 @@ def ids_to_display(ids: np.ndarray) -> np.ndarray:
     return out
 
 
-def frame_row(arrays: dict[str, np.ndarray]) -> np.ndarray:
-    h, w = next(iter(arrays.values())).shape[:2]
+def frame_row(arrays: dict[str, np.ndarray], cols: tuple[str, ...] = COLUMNS) -> np.ndarray:
+    h, w = next(a for a in arrays.values() if np.ndim(a) >= 2).shape[:2]
     tiles = []
-    for col in COLUMNS:
+    for col in cols:
         if col not in arrays:
             tiles.append(np.full((h, w, 3), 40, np.uint8))
         elif col == "rgb":
-            tiles.append(rgb_to_display(arrays[col]))
+            tiles.append(_mark(rgb_to_display(arrays[col]), arrays.get("safe_point")))
+        elif col in MASK_COLUMNS:
+            tiles.append(mask_to_display(arrays[col], arrays.get("rgb")))
         elif col == "depth":
             tiles.append(depth_to_display(arrays[col]))
         elif col == "flow_fw":
@@ -88,11 +118,12 @@ def frame_row(arrays: dict[str, np.ndarray]) -> np.ndarray:
 
 def write_contact_sheet(frames: list[dict[str, np.ndarray]], path: str | Path) -> None:
     """Write the PNG atomically; header labels name the columns."""
-    rows = [frame_row(f) for f in frames]
+    cols = columns(frames)
+    rows = [frame_row(f, cols) for f in frames]
     width = rows[0].shape[1]
     header = np.full((18, width, 3), 255, np.uint8)
-    tile_w = (width - 2 * (len(COLUMNS) - 1)) // len(COLUMNS)
-    for k, col in enumerate(COLUMNS):
+    tile_w = (width - 2 * (len(cols) - 1)) // len(cols)
+    for k, col in enumerate(cols):
         cv2.putText(header, col, (k * (tile_w + 2) + 3, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
     gap = np.full((2, width, 3), 255, np.uint8)
     parts = [header]

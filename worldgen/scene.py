@@ -136,6 +136,7 @@ class Scene:
     lights: list[Light] = field(default_factory=list)
     class_names: list[str] = field(default_factory=lambda: ["background"])
     background_color: tuple[float, float, float] = (0.05, 0.05, 0.08)
+    task: object | None = None  # robot-task ground truth (worldgen.tasks.truth): gap, forest or dodge scenes
 
     def __post_init__(self) -> None:
         ids = [o.instance_id for o in self.objects]

@@ -24,6 +24,7 @@ from .renderers import make_renderer
 from .scene import Scene
 from .sensors.pipeline import camera_entries, render_camera
 from .spec import Spec
+from .tasks import metadata as task_metadata
 from .transforms import invert
 
 
@@ -77,6 +78,7 @@ def frame_metadata(scene: Scene, cam_index: int, frame: int) -> dict[str, np.nda
         "object_parents": np.array([o.parent or "" for o in scene.objects], dtype=np.str_),
         "object_visible": np.array([o.visible_at(frame) for o in scene.objects], dtype=bool),
         "class_names": np.array(scene.class_names, dtype=np.str_),
+        **task_metadata(scene.task),  # gap / forest / dodge scenes (docs/FORMAT.md "Task scenes")
     }
 
 

@@ -12,7 +12,8 @@ from ..scene import Scene
 from ..spec import Spec
 
 GENERATORS = {"pile": "worldgen.generators.pile", "city": "worldgen.generators.city",
-              "fragmentation": "worldgen.generators.fragmentation"}
+              "fragmentation": "worldgen.generators.fragmentation", "gap": "worldgen.generators.gap",
+              "forest": "worldgen.generators.forest", "dodge": "worldgen.generators.dodge"}
 
 
 def _module(spec: Spec):

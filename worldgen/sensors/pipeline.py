@@ -16,6 +16,7 @@ import numpy as np
 from ..format import MODALITIES, expand_outputs
 from ..randomness import draw
 from ..scene import Camera, Scene
+from ..tasks import NEEDS as TASK_NEEDS, TASK_MODALITIES, add_task_outputs
 from . import events as ev
 from . import noise, rig, stereo, timing, tof
 from .lens import LensMapping
@@ -38,6 +39,7 @@ def camera_modalities(spec, rc: rig.RigCamera, outputs=None) -> list[str]:
         mods += list(EVENT_MODALITIES)
         mods += ["event_frame"] if s.events.event_frames else []
         mods += ["event_voxel"] if s.events.voxel_bins else []
+    mods += list(TASK_MODALITIES.get(spec.generator.kind, ()))
     return mods
 
 
@@ -45,7 +47,7 @@ def modality_shape(rc: rig.RigCamera, name: str, width: int, height: int) -> lis
     t = rc.tof
     special = {"tof_depth": lambda: [t.zones, t.zones], "tof_status": lambda: [t.zones, t.zones],
                "tof_histogram": lambda: [t.zones, t.zones, t.bins], "tof_zones": lambda: [t.zones, t.zones, 4],
-               "event_voxel": lambda: [height, width, rc.sensor.events.voxel_bins]}
+               "event_voxel": lambda: [height, width, rc.sensor.events.voxel_bins], "safe_point": lambda: [2]}
     if name in special:
         return special[name]()
     if name in EVENT_MODALITIES:
@@ -115,8 +117,15 @@ def render_camera(spec, scene: Scene, c: int, renderer, outputs: set[str] | froz
         need.add("depth")
     if evspec is not None and evspec.subframes == "adaptive":
         need.add("flow_fw")
+    task = any(m in TASK_MODALITIES.get(spec.generator.kind, ()) for m in wanted)
+    if task:
+        if mapping is not None and not mapping.identity:
+            raise ValueError(f"sensors: camera {cam.name!r}: task masks and safe points need an undistorted lens")
+        need.update(TASK_NEEDS)
     frames = renderer.render(render_scene, ri, need)
     render_cam = render_scene.cameras[ri]
+    if task:
+        add_task_outputs(render_scene, ri, frames)
 
     if "disparity" in wanted:
         for f, arrays in enumerate(frames):

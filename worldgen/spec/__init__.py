@@ -16,6 +16,7 @@ from .base import SpecError, Strict, Vec3, Unit, canonical_json
 from .physics import CollisionName, RegionSpec, WindField, DragField, VortexField, AttractorField, FieldSpec, SettleSpec, PushSpec, PathPoint, PusherSpec, PhysicsSpec
 from .city import RoofShape, StreetView, DroneView, CityOrbitView, SatelliteView, CityCameraSpec, CitySpec
 from .generators import PileSpec, ProjectileSpec, FractureSpec, FragmentationSpec, GeneratorSpec
+from .tasks import HoleSpec, ExploreView, ApproachView, GapSpec, ForestSpec, ThrowSpec, DodgeSpec
 from .objects import MaterialSpec, ObjectSpec
 from .camera import StaticMotion, OrbitMotion, FlyThroughMotion, HoverMotion, Keyframe, KeyframeMotion, Motion, CameraModel, FovKeyframe, CameraSpec
 from .render import LightSpec, SunKeyframe, CyclesLightingSpec, CyclesMaterialsSpec, CyclesSpec, RenderSpec, OutputsSpec
@@ -52,6 +53,13 @@ __all__ = [
     "FractureSpec",
     "FragmentationSpec",
     "GeneratorSpec",
+    "HoleSpec",
+    "ExploreView",
+    "ApproachView",
+    "GapSpec",
+    "ForestSpec",
+    "ThrowSpec",
+    "DodgeSpec",
     "MaterialSpec",
     "ObjectSpec",
     "StaticMotion",

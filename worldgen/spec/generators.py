@@ -10,6 +10,7 @@ from ..randomness import IntNum, Num
 from .base import Strict, Unit, Vec3
 from .city import CitySpec
 from .physics import PhysicsSpec
+from .tasks import DodgeSpec, ForestSpec, GapSpec
 
 
 class PileSpec(Strict):
@@ -80,10 +81,13 @@ class FragmentationSpec(Strict):
 
 
 class GeneratorSpec(Strict):
-    kind: Literal["pile", "city", "fragmentation"]
+    kind: Literal["pile", "city", "fragmentation", "gap", "forest", "dodge"]
     pile: PileSpec = PileSpec()
     city: CitySpec | None = None
     fragmentation: FragmentationSpec | None = None
+    gap: GapSpec | None = None
+    forest: ForestSpec | None = None
+    dodge: DodgeSpec | None = None
 
     @model_validator(mode="after")
     def _check_city(self):
@@ -93,7 +97,17 @@ class GeneratorSpec(Strict):
             raise ValueError(f"[generator.city] is given but generator.kind is {self.kind!r}")
         if self.kind != "fragmentation" and self.fragmentation is not None:
             raise ValueError(f"[generator.fragmentation] is given but generator.kind is {self.kind!r}")
+        for task in ("gap", "forest", "dodge"):
+            if self.kind != task and getattr(self, task) is not None:
+                raise ValueError(f"[generator.{task}] is given but generator.kind is {self.kind!r}")
         return self
+
+    def task(self):
+        """The task table of a gap / forest / dodge generator (its defaults when the table is absent), else None."""
+        defaults = {"gap": GapSpec, "forest": ForestSpec, "dodge": DodgeSpec}
+        if self.kind not in defaults:
+            return None
+        return getattr(self, self.kind) or defaults[self.kind]()
 
     def physics(self) -> tuple[str, PhysicsSpec] | None:
         """(key path, physics table) of the generator that simulates, or None."""
