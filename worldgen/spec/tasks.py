@@ -13,14 +13,15 @@ from pydantic import Field, model_validator
 from ..randomness import IntNum, Num
 from .base import Strict, Vec3
 
-HoleShape = Literal["star", "superellipse", "egg", "infinity", "rectangle", "cartoon", "polygon", "mask"]
+HoleShape = Literal["random", "star", "superellipse", "egg", "infinity", "rectangle", "cartoon", "polygon", "mask"]
 # Offline photos the walls can wear: scikit-image's bundled images, the Cycles renderer's photo source.
 WallTexture = Literal["brick", "grass", "gravel", "coffee", "chelsea", "astronaut", "rocket", "hubble_deep_field"]
 
 
 class HoleSpec(Strict):
     """One hole in the foreground wall; ``position`` is its centre on the wall (x right, z up from the
-    wall's centre), None: placed at random where it overlaps no other hole."""
+    wall's centre), None: placed at random where it overlaps no other hole. ``random`` draws one of the
+    generated shapes (star, superellipse, egg, infinity, rectangle, cartoon) per scene."""
 
     shape: HoleShape = "star"
     size: Num(gt=0.0) = {"uniform": [0.5, 0.9]}  # longest extent, metres
@@ -44,6 +45,13 @@ class HoleSpec(Strict):
             raise ValueError(f"points is for shape = 'polygon', not {self.shape!r}")
         if self.mask is not None and self.shape != "mask":
             raise ValueError(f"mask is for shape = 'mask', not {self.shape!r}")
+        if self.points is not None:
+            import shapely
+            from shapely.geometry import Polygon
+
+            poly = Polygon(self.points)
+            if not poly.is_valid or poly.area <= 0:
+                raise ValueError(f"points: not a simple polygon ({shapely.is_valid_reason(poly)})")
         return self
 
 

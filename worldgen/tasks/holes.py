@@ -23,6 +23,9 @@ CARTOON = np.array([(-0.50, -0.40), (-0.30, -0.52), (0.05, -0.55), (0.35, -0.48)
                     (-0.45, 0.30), (-0.58, 0.05), (-0.60, -0.20)])
 
 
+GENERATED = ("star", "superellipse", "egg", "infinity", "rectangle", "cartoon")  # what shape = "random" draws from
+
+
 class HoleError(ValueError):
     """A hole outline that is not a simple polygon, or a mask image without a region."""
 
@@ -78,6 +81,8 @@ def from_mask(path: str) -> np.ndarray:
 def outline(hole, rng: np.random.Generator) -> np.ndarray:
     """(N, 2) outline of one [[generator.gap.holes]] entry, drawn from ``rng``: scaled, rotated, CCW, valid."""
     shape = hole.shape
+    if shape == "random":
+        shape = GENERATED[int(rng.integers(len(GENERATED)))]
     if shape == "star":
         pts = star(rng, int(draw(hole.vertices, rng)), float(draw(hole.roughness, rng)))
     elif shape == "superellipse":

@@ -12,8 +12,9 @@ its surface point is ``origin + depth·direction`` (the ray parameter is the dep
 - ``imo_mask`` (dodge): the pixel sees a thrown object (an independently moving object).
 
 Safe point (pixels, (u, v) with pixel centres at +0.5; NaN where undefined):
-- gap: thesis eq. 5.12: with B the largest 8-connected region of ``gap_mask`` and F the pixels of the
-  foreground wall, x_s = median(F) if |F| >= |B| else median(B) (per-coordinate medians).
+- gap: thesis eq. 5.12: with B the largest 8-connected region of ``gap_mask`` and F the foreground-wall
+  pixels around it (within B's bounding box grown by half its size on every side: the band GapFlyt
+  tracks), x_s = median(F) if |F| >= |B| else median(B) (per-coordinate medians); NaN without a gap.
 - forest: thesis ch. 2.3.4: the geometric centre of the largest 8-connected ``free_mask`` region in the
   window N (half-size ``neighbourhood``·W) around where the goal direction meets the image.
 """
@@ -99,9 +100,13 @@ def safe_point(task, scene: Scene, cam: Camera, frame: int, masks: dict, instanc
     nan = np.full(2, np.nan)
     if task.kind == "gap":
         B = _largest_region(masks["gap_mask"])
-        F = instance == task.wall_id
-        if not B.any() and not F.any():
+        if not B.any():
             return nan
+        i, j = np.nonzero(B)
+        hi, hj = (i.max() - i.min() + 1) // 2 + 1, (j.max() - j.min() + 1) // 2 + 1
+        band = np.zeros_like(B)
+        band[max(i.min() - hi, 0):i.max() + hi + 1, max(j.min() - hj, 0):j.max() + hj + 1] = True
+        F = band & (instance == task.wall_id)
         return _median_uv(F) if F.sum() >= B.sum() else _median_uv(B)
     if task.kind == "forest":
         P = cam.poses[frame]
