@@ -92,8 +92,8 @@ MODALITIES.update({m.name: m for m in [
 # Task modalities (worldgen.tasks; docs/FORMAT.md "Task scenes"): written by the gap / forest / dodge generators.
 MODALITIES.update({m.name: m for m in [
     Modality("gap_mask", "npz", (), "bool", "mask",
-             "gap: the pixel looks through a hole of the foreground wall (its ray crosses the wall's face inside "
-             "the wall and it does not see the wall)"),
+             "gap: the pixel looks into a hole of the foreground wall (its ray crosses the wall's face plane inside "
+             "the wall and its surface lies behind that plane)"),
     Modality("imo_mask", "npz", (), "bool", "mask", "dodge: the pixel sees an independently moving (thrown) object"),
     Modality("free_mask", "npz", (), "bool", "mask",
              "gap: through a hole at least robot_radius inside its rim; forest: no obstacle within free_distance "

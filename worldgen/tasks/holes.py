@@ -1,7 +1,7 @@
 """Hole outlines for the gap task: simple polygons in the wall plane, metres, centred on the origin.
 
-Every outline is a counter-clockwise simple polygon (shapely-valid) scaled so its longest extent is
-``size``. The clearance of a hole is the radius of its largest inscribed circle
+Every outline is a counter-clockwise simple polygon (shapely-valid), rotated in the wall plane and
+scaled so the longer side of its axis-aligned box on the wall is ``size``. The clearance of a hole is the radius of its largest inscribed circle
 (:func:`inscribed_circle`, shapely's polylabel-based maximum inscribed circle to 1e-6 m).
 """
 
@@ -99,11 +99,12 @@ def outline(hole, rng: np.random.Generator) -> np.ndarray:
         pts = np.asarray(hole.points, dtype=np.float64)
     else:
         pts = from_mask(hole.mask)
-    pts = pts - (pts.max(axis=0) + pts.min(axis=0)) / 2
-    pts *= float(draw(hole.size, rng)) / float(np.max(np.ptp(pts, axis=0)))
+    size = float(draw(hole.size, rng))
     a = math.radians(float(draw(hole.rotation, rng)))
     R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
-    pts = pts @ R.T
+    pts = pts @ R.T  # rotated first: size is the longest side of the box the hole occupies on the wall
+    pts = pts - (pts.max(axis=0) + pts.min(axis=0)) / 2
+    pts *= size / float(np.max(np.ptp(pts, axis=0)))
     poly = Polygon(pts)
     if not poly.is_valid or poly.area <= 0:
         raise HoleError(f"{shape} hole: outline is not a simple polygon ({shapely.is_valid_reason(poly)})")

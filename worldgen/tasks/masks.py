@@ -4,8 +4,9 @@ Renderer-independent: the same code runs on the exact ray-cast frames and on Cyc
 A pixel's ray is the camera model's ray through its centre (worldgen.camera_models.unproject), and
 its surface point is ``origin + depth·direction`` (the ray parameter is the depth modality).
 
-- ``gap_mask`` (gap): the ray crosses the foreground wall's front plane inside the wall's outline,
-  in front of the camera, and the pixel does not see the foreground wall there: it looks through a hole.
+- ``gap_mask`` (gap): the ray crosses the foreground wall's front plane inside the wall's outline, in
+  front of the camera, and its surface lies behind that plane: the pixel looks into a hole (through it,
+  or at the hole's 2 cm inner rim), i.e. the hole polygon's image.
 - ``free_mask``: gap: a ``gap_mask`` pixel whose crossing lies at least ``robot_radius`` inside a hole
   (a robot centred on that ray clears the hole's rim); forest: no obstacle (the ground does not count)
   within ``free_distance`` metres along the ray.
@@ -33,6 +34,7 @@ from ..scene import Camera, Scene
 TASK_MODALITIES = {"gap": ("gap_mask", "free_mask", "safe_point"), "forest": ("free_mask", "safe_point"),
                    "dodge": ("imo_mask",)}
 NEEDS = ("depth", "instance")
+DEPTH_TOLERANCE = 1e-4  # relative: a surface this far behind the wall's face plane is not the face itself
 
 
 def world_rays(cam: Camera, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -59,9 +61,9 @@ def _wall_crossing(task, cam: Camera, frame: int):
 def gap_masks(task, cam: Camera, frame: int, depth: np.ndarray, instance: np.ndarray) -> dict[str, np.ndarray]:
     ab, t, cross = _wall_crossing(task, cam, frame)
     shape = (cam.height, cam.width)
-    d, ids = depth.reshape(-1), instance.reshape(-1)
-    beyond = ~np.isfinite(d) | (d > t * (1 - 1e-9))
-    gap = cross & (ids != task.wall_id) & beyond
+    d = depth.reshape(-1)
+    beyond = ~np.isfinite(d) | (d > t * (1 + DEPTH_TOLERANCE))  # surface behind the front face (float32 depth)
+    gap = cross & beyond
     eroded = shapely.union_all([Polygon(p).buffer(-task.robot_radius) for p in task.outlines])
     free = gap.copy()
     free[gap] = shapely.contains_xy(eroded, ab[gap, 0], ab[gap, 1]) if not eroded.is_empty else False
