@@ -77,9 +77,9 @@ def builtin_mesh(name: str) -> trimesh.Trimesh:
         for sx in (1, -1):
             for sy in (1, -1):
                 disc = trimesh.creation.cylinder(radius=0.035, height=0.008, sections=24)
-                disc.apply_translation((sx * 0.185, sy * 0.15, 0.115))
+                disc.apply_translation((sx * 0.185, sy * 0.15, 0.116))
                 parts.append(disc)
-        parts += [_box((0.01, 0.01, 0.06), (sx * 0.05, sy * 0.04, 0.03)) for sx in (1, -1) for sy in (1, -1)]
+        parts += [_box((0.01, 0.01, 0.1), (sx * 0.05, sy * 0.04, 0.01)) for sx in (1, -1) for sy in (1, -1)]
         m = trimesh.util.concatenate(parts)
     m.apply_translation(-(m.bounds[0] + m.bounds[1]) / 2)
     return m
