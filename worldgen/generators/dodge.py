@@ -8,7 +8,7 @@ whose target is out of reach from the drawn elevation is launched from the lowes
 it (plus 0.5°). Launch times are rounded to a frame; before its launch a body waits at its launch point.
 
 The flights are simulated by Bullet (one world per throw, with the ground: a body that falls past the
-camera lands and tumbles). Bullet integrates semi-implicitly, x_{n+1} = x_n + (v_n + g·dt)·dt, which is
+camera lands and tumbles; throws do not collide with each other). Bullet integrates semi-implicitly, x_{n+1} = x_n + (v_n + g·dt)·dt, which is
 the parabola shifted by ½·g·dt·t; the velocity handed to Bullet is therefore v₀ − ½·g·dt, so the
 simulated centre lies on the closed-form parabola that the ground truth reports.
 Instance ids: 1 ground, 2 backdrop (if any), then the throws in order.

@@ -115,7 +115,6 @@ def generate(spec: Spec, index: int) -> Scene:
     fg_mat, bg_mat = _materials(g, rng)
 
     frames = ds.frames
-    static = lambda P: np.repeat(P[None], frames, axis=0)  # noqa: E731
     wall_pose = _wall_pose(fg, g.wall_thickness, height)
     back_w, back_h = 4.0 * w + 2.0 * bg, 2.0 * h + bg
     back_mesh = planar_uv(trimesh.creation.box(extents=(back_w, 0.1, back_h)), (0, 2), float(draw(g.texture_tile, rng)))
@@ -124,10 +123,11 @@ def generate(spec: Spec, index: int) -> Scene:
     floor_mesh = trimesh.creation.box(extents=(back_w, bg + 4.0, 0.2))
     floor_pose = np.eye(4)
     floor_pose[:3, 3] = (0.0, (bg + 4.0) / 2 - 3.0, -0.1)
+    still = lambda P: np.repeat(P[None], frames, axis=0)  # noqa: E731  (a static pose for every frame)
     objects = [
-        SceneObject("floor", floor_mesh, static(floor_pose), FLOOR, 1, Material("floor", (0.35, 0.33, 0.3), 0.9)),
-        SceneObject("foreground_wall", wall_mesh, static(wall_pose), WALL, 2, fg_mat),
-        SceneObject("background_wall", back_mesh, static(back_pose), BACK, 3, bg_mat),
+        SceneObject("floor", floor_mesh, still(floor_pose), FLOOR, 1, Material("floor", (0.35, 0.33, 0.3), 0.9)),
+        SceneObject("foreground_wall", wall_mesh, still(wall_pose), WALL, 2, fg_mat),
+        SceneObject("background_wall", back_mesh, still(back_pose), BACK, 3, bg_mat),
     ]
 
     origin = np.array([0.0, fg, height])

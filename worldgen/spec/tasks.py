@@ -13,6 +13,11 @@ from pydantic import Field, model_validator
 from ..randomness import IntNum, Num
 from .base import Strict, Vec3
 
+def _bounds(value) -> tuple[float, float]:
+    """(lowest, highest) value a number or distribution can take."""
+    return value.support() if hasattr(value, "support") else (value, value)
+
+
 HoleShape = Literal["random", "star", "superellipse", "egg", "infinity", "rectangle", "cartoon", "polygon", "mask"]
 # Offline photos the walls can wear: scikit-image's bundled images, the Cycles renderer's photo source.
 WallTexture = Literal["brick", "grass", "gravel", "coffee", "chelsea", "astronaut", "rocket", "hubble_deep_field"]
@@ -91,14 +96,7 @@ class GapSpec(Strict):
 
     @model_validator(mode="after")
     def _check(self):
-        for what, v in (("foreground_distance", self.foreground_distance),
-                        ("background_distance", self.background_distance)):
-            if hasattr(v, "support") and v.support()[0] <= 0:
-                raise ValueError(f"{what} must be > 0 for every draw")
-        fg = self.foreground_distance.support()[1] if hasattr(self.foreground_distance, "support") \
-            else self.foreground_distance
-        bg = self.background_distance.support()[0] if hasattr(self.background_distance, "support") \
-            else self.background_distance
+        fg, bg = _bounds(self.foreground_distance)[1], _bounds(self.background_distance)[0]
         if bg <= fg + self.wall_thickness:
             raise ValueError(f"background_distance ({bg}) must exceed foreground_distance ({fg}) + wall_thickness")
         return self
