@@ -7,8 +7,12 @@ the sphere of ``robot_radius`` at ``p`` to the nearest surface of the scene at t
 - forest cylinders and boxes use their analytic signed distance (the rendered cylinder is a
   64-sided prism, within r·(1 − cos(π/64)) ≈ 0.12 % of r of the analytic one);
 - every other object (walls with holes, trees, ground, thrown objects at their frame pose) uses its
-  triangles: the exact closest point (trimesh, an R-tree over the triangles) and, for the sign,
-  whether the point is inside the closed component (one watertight part at a time).
+  triangles: the exact closest point (trimesh's point-triangle routine, against every triangle of a
+  small mesh or the R-tree's candidates of a large one) and, for the sign, whether the point is inside
+  the closed component (one watertight part at a time). A component's bounding sphere skips the
+  points it cannot be nearest to, which leaves the answer unchanged.
+
+``python bench/bench_tasks.py`` times 10,000 queries per shipped task scene.
 """
 
 from __future__ import annotations
@@ -19,6 +23,9 @@ import numpy as np
 import trimesh
 
 from .scene import Scene
+
+SMALL_MESH = 4096  # triangles; larger meshes are queried through trimesh's R-tree
+PAIRS = 1 << 20  # point-triangle pairs per vectorised batch
 
 
 @dataclass(frozen=True)
@@ -58,8 +65,24 @@ class MeshShape:
     instance_id: int
     mesh: trimesh.Trimesh
 
+    def lower_bound(self, p: np.ndarray) -> np.ndarray:
+        """A bound below the signed distance: the distance to the bounding sphere (-inf inside it)."""
+        centre = (self.mesh.bounds[0] + self.mesh.bounds[1]) / 2
+        radius = float(np.max(np.linalg.norm(self.mesh.vertices - centre, axis=1)))
+        gap = np.linalg.norm(p - centre, axis=1) - radius
+        return np.where(gap > 0, gap, -np.inf)
+
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
-        _, dist, _ = trimesh.proximity.closest_point(self.mesh, p)
+        faces = len(self.mesh.faces)
+        if faces <= SMALL_MESH:  # every point against every triangle, vectorised: faster than the R-tree here
+            tri = self.mesh.triangles
+            step = max(1, PAIRS // faces)
+            dist = np.concatenate([
+                np.linalg.norm(trimesh.triangles.closest_point(np.tile(tri, (len(q), 1, 1)), np.repeat(q, faces, 0))
+                               - np.repeat(q, faces, 0), axis=1).reshape(len(q), faces).min(axis=1)
+                for q in (p[i:i + step] for i in range(0, len(p), step))])
+        else:
+            _, dist, _ = trimesh.proximity.closest_point(self.mesh, p)
         if self.mesh.is_watertight:
             dist = np.where(self.mesh.contains(p), -dist, dist)
         return dist
@@ -99,15 +122,27 @@ class CollisionWorld:
             world.apply_transform(obj.poses[frame])
             parts = world.split(only_watertight=False) if world.body_count > 1 else [world]
             shapes += [MeshShape(obj.instance_id, part) for part in parts]
-        return cls(shapes)
+        # analytic shapes first, then meshes from the cheapest: early exact answers prune later bounds
+        return cls(sorted(shapes, key=lambda s: len(s.mesh.faces) if isinstance(s, MeshShape) else -1))
 
     def nearest(self, position, robot_radius: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """(distance, instance id of the nearest obstacle) for (N, 3) or (3,) positions."""
+        """(distance, instance id of the nearest obstacle) for (N, 3) or (3,) positions.
+
+        Exact: a mesh is evaluated only at the points whose bound (its bounding sphere) could beat the
+        nearest surface found so far; ties go to the earlier shape.
+        """
         p = np.atleast_2d(np.asarray(position, dtype=np.float64))
-        d = np.stack([s.signed_distance(p) for s in self.shapes])  # (shapes, N)
-        k = np.argmin(d, axis=0)
-        ids = np.array([self.shapes[i].instance_id for i in k], dtype=np.uint32)
-        return d[k, np.arange(len(p))] - robot_radius, ids
+        best = np.full(len(p), np.inf)
+        ids = np.zeros(len(p), dtype=np.uint32)
+        for s in self.shapes:
+            todo = np.nonzero(s.lower_bound(p) < best)[0] if isinstance(s, MeshShape) else np.arange(len(p))
+            if len(todo) == 0:
+                continue
+            d = s.signed_distance(p[todo])
+            better = d < best[todo]
+            best[todo[better]] = d[better]
+            ids[todo[better]] = s.instance_id
+        return best - robot_radius, ids
 
     def distance(self, position, robot_radius: float = 0.0):
         """Signed distance from the robot sphere's surface to the nearest obstacle surface (metres)."""

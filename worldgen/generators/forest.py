@@ -125,7 +125,8 @@ def generate(spec: Spec, index: int) -> Scene:
     cls = {n: i for i, n in enumerate(CLASSES)}
     frames = ds.frames
     margin = 6.0
-    objects = [SceneObject("ground", _ground_mesh(ground, -margin, ax + margin, -ay / 2 - margin, ay / 2 + margin),
+    step = 0.25 if ground.relief > 0 else ax + ay + 2 * margin  # flat: one quad
+    objects = [SceneObject("ground", _ground_mesh(ground, -margin, ax + margin, -ay / 2 - margin, ay / 2 + margin, step),
                            np.repeat(np.eye(4)[None], frames, 0), 1, cls["ground"],
                            Material("ground", tuple(f.ground_color), 0.95))]
     obstacles: list[Obstacle] = []
