@@ -115,7 +115,7 @@ def generate(spec: Spec, index: int) -> Scene:
     ground_mesh = _box((d.ground_size, d.ground_size, 0.2), (0, 0, -0.1))
     static = lambda P: np.repeat(P[None], frames, axis=0)  # noqa: E731
     objects = [SceneObject("ground", ground_mesh, static(np.eye(4)), 1, cls["ground"],
-                           Material("ground", tuple(d.ground_color), 0.9))]
+                           Material("ground", tuple(draw(list(d.ground_color), rng)), 0.9))]
     if d.backdrop:
         path, mean = photo_texture("brick")
         wall = planar_uv(_box((16.0, 0.1, 6.0), (0, 0, 3.0)), (0, 2), 2.0)

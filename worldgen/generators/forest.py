@@ -128,7 +128,7 @@ def generate(spec: Spec, index: int) -> Scene:
     step = 0.25 if ground.relief > 0 else ax + ay + 2 * margin  # flat: one quad
     objects = [SceneObject("ground", _ground_mesh(ground, -margin, ax + margin, -ay / 2 - margin, ay / 2 + margin, step),
                            np.repeat(np.eye(4)[None], frames, 0), 1, cls["ground"],
-                           Material("ground", tuple(f.ground_color), 0.95))]
+                           Material("ground", tuple(draw(list(f.ground_color), rng)), 0.95))]
     obstacles: list[Obstacle] = []
     for _ in range(50 * count):
         if len(obstacles) >= count:

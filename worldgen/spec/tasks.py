@@ -11,7 +11,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from ..randomness import IntNum, Num
-from .base import Strict, Vec3
+from .base import Strict, Unit, Vec3
 
 def _bounds(value) -> tuple[float, float]:
     """(lowest, highest) value a number or distribution can take."""
@@ -125,7 +125,7 @@ class ForestSpec(Strict):
     camera: Literal["corridor", "spec"] = Field("corridor", description="fly along the guaranteed corridor "
                                                 "(needs solvable) or use [camera]")
     speed: Num(gt=0.0) = 3.2  # corridor camera, m/s (thesis: 3.2 m/s average)
-    ground_color: tuple[float, float, float] = (0.35, 0.32, 0.25)
+    ground_color: tuple[Unit, Unit, Unit] = (0.35, 0.32, 0.25)
 
     @model_validator(mode="after")
     def _check(self):
@@ -164,5 +164,5 @@ class DodgeSpec(Strict):
     gravity: float = Field(9.81, ge=0)
     timestep: float = Field(1 / 480, gt=0, description="longest Bullet step, seconds (shortened to divide 1/fps)")
     ground_size: float = Field(30.0, gt=0)
-    ground_color: tuple[float, float, float] = (0.4, 0.42, 0.38)
+    ground_color: tuple[Unit, Unit, Unit] = (0.4, 0.42, 0.38)
     backdrop: bool = Field(True, description="a textured wall behind the launch points")
