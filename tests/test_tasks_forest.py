@@ -109,3 +109,14 @@ def test_free_mask_and_safe_point():
         assert np.array_equal(free, ~near_obstacle)
         u, v = arrays["safe_point"]
         assert 0 <= u < cam.width and 0 <= v < cam.height and free[int(v), int(u)] or np.isnan(u)
+
+
+def test_spec_errors_name_the_key():
+    from worldgen.spec import SpecError
+
+    with pytest.raises(SpecError, match=r"generator.forest: .*camera = 'corridor' needs solvable = true"):
+        _spec("generator.forest.solvable=false")
+    with pytest.raises(SpecError, match=r"\[generator.forest\] is given but generator.kind is 'gap'"):
+        load_spec(SPECS / "gap.toml", ["generator.forest={}"])
+    with pytest.raises(SpecError, match=r"generator.forest.obstacles"):
+        _spec('generator.forest.obstacles="rocks"')
