@@ -155,14 +155,18 @@ class CyclesRenderer:
         s = self.settings
         b = bpy.context.scene
         c = b.cycles
-        select_device(bpy, s.device)
+        # Cycles probes its GPU libraries when a device or denoiser is first chosen and prints
+        # "CUEW initialization failed" on machines without CUDA: noise, since select_device
+        # raises its own error when a requested GPU is missing.
+        with process.quiet():
+            select_device(bpy, s.device)
+            c.use_denoising = s.denoiser != "none"
+            if s.denoiser != "none":
+                c.denoiser = s.denoiser.upper()
         c.samples = s.samples
         c.use_adaptive_sampling = s.adaptive_threshold > 0
         if s.adaptive_threshold > 0:
             c.adaptive_threshold = s.adaptive_threshold
-        c.use_denoising = s.denoiser != "none"
-        if s.denoiser != "none":
-            c.denoiser = s.denoiser.upper()
         c.use_fast_gi = s.fast_gi
         c.max_bounces = s.max_bounces
         c.pixel_filter_type = "BLACKMAN_HARRIS"  # not BOX: Cycles' box ignores filter_width (see above)

@@ -13,7 +13,7 @@ from .physics import PhysicsSpec
 
 
 class PileSpec(Strict):
-    count: IntNum(ge=1, le=500) = {"int": [4, 8]}
+    count: IntNum(ge=0, le=500) = {"int": [4, 8]}  # 0: only the explicit [[objects]]
     assets: list[str] = Field(
         default=["primitive:cube", "primitive:sphere", "primitive:cylinder", "pyvista:ant"],
         min_length=1,

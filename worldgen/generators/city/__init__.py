@@ -91,6 +91,7 @@ class CityMap:
     blockers: Blockers  # building footprints
     paved: STRtree  # street buffers: trees are not planted on them
     paved_polys: list
+    surfaces: list = field(default_factory=list)  # drawn surface of each of ``areas`` (areas.drawn_surfaces)
 
 
 def crop_and_frame(city: CitySpec, osm: OsmData) -> tuple[LocalFrame, Polygon]:
@@ -146,8 +147,9 @@ def _city_map(source: str, bbox, center, radius, lane_width: float) -> CityMap:
     if bcounts.invalid:
         log.warning("city %s: %d building footprints dropped as invalid even after repair: %s", source,
                     bcounts.invalid, [f"{k}{i}" for k, i, why in bcounts.dropped_ids if why == "invalid"][:20])
+    drawn = area_mod.drawn_surfaces([a[3] for a in found], [a[4].cls for a in found])
     return CityMap(osm, frame, crop, near, junctions, footprints, found, bcounts, acounts, placements, sign_counts,
-                   blockers, STRtree(paved) if paved else None, paved)
+                   blockers, STRtree(paved) if paved else None, paved, drawn)
 
 
 @dataclass
@@ -217,9 +219,9 @@ def build_city(spec: Spec, index: int) -> tuple[Scene, CityReport]:
                     _pose(xy, rng.uniform(0, 2 * math.pi), shape.eaves))
 
     # ground areas and the trees of forests and parks
-    for kind, osm_id, tags, poly, akind in m.areas:
+    for (kind, osm_id, tags, poly, akind), surface in zip(m.areas, m.surfaces):
         rng = feature_rng(ds.seed, index, STREAM_AREAS, osm_key(kind, osm_id))
-        seen = poly.intersection(region)
+        seen = surface.intersection(region)
         if parts(seen):
             o = np.asarray(seen.centroid.coords[0])
             add(f"{akind.material}_{kind}{osm_id}", flat_mesh(seen, area_mod.LAYER[akind.cls], o), akind.cls,

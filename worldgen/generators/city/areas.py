@@ -6,11 +6,19 @@ plane, in LAYER order so a pond in a park shows. The open sea is not drawn: OSM 
 ``natural=coastline`` ways, which a crop cuts into open lines (the ground covers it).
 Forests and parks get trees at the spec's densities (Poisson count, uniform positions), never in
 buildings, on roads or in water.
+
+Areas of one layer often overlap (a lawn mapped inside a park): drawn at the same height, their
+coincident faces make Cycles' rays start on one and hit the other at distance ~0, so every
+light path is blocked and the overlap renders black. :func:`drawn_surfaces` therefore cuts each
+area's surface where a smaller area of its layer lies on it (the smaller one is what shows).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from shapely import STRtree
+from shapely.ops import unary_union
 
 # (key, value or None for any) -> (semantic class, material name); first match wins.
 AREA_RULES = [
@@ -54,3 +62,15 @@ def area_kind(tags: dict) -> AreaKind | None:
         if tags.get(key) == value:
             return AreaKind(cls, material)
     return None
+
+
+def drawn_surfaces(polygons: list, classes: list[str]) -> list:
+    """The surface to draw of each area: its polygon minus the smaller areas of its layer on it."""
+    out = list(polygons)
+    tree = STRtree(polygons) if polygons else None
+    for i, (poly, cls) in enumerate(zip(polygons, classes)):
+        on_top = [polygons[j] for j in tree.query(poly, predicate="intersects")
+                  if j != i and classes[j] == cls and (polygons[j].area, j) < (poly.area, i)]
+        if on_top:
+            out[i] = poly.difference(unary_union(on_top))
+    return out
