@@ -54,7 +54,7 @@ class LightingOptions:
     sky: str = "color"  # color | sky_texture | hdri
     hdri: str | None = None
     hdri_strength: float = 1.0
-    fog_density: float = 0.08  # 1/m, scattering density of the fog volume
+    fog_density: float | None = None  # 1/m, extinction of the fog; None: FOG_OPTICAL_DEPTH / scene_scale
     rain_drops: int = 300
     sun_keyframes: tuple[SunKey, ...] = ()
 
@@ -196,30 +196,73 @@ def setup_world(bpy, scene: Scene, options: LightingOptions, sun_angles: tuple[f
     return world
 
 
+FOG_OPTICAL_DEPTH = 1.0  # default fog: the scene's median object is seen through exp(-1) = 37 % transmittance
+
+
+def scene_scale(scene: Scene, camera_index: int) -> float:
+    """Median distance (m) from the camera at frame 0 to the centres of the objects in front of it.
+
+    The length that makes a weather preset look alike on a 1 m pile and a 600 m city.
+    """
+    cam = scene.cameras[camera_index].poses[0]
+    to_cam = np.linalg.inv(cam)
+    dists = []
+    for o in scene.objects:
+        if not len(o.mesh.vertices):
+            continue
+        c = o.poses[0] @ np.append(np.asarray(o.mesh.bounds, dtype=np.float64).mean(axis=0), 1.0)
+        if (to_cam @ c)[2] > 0:
+            dists.append(float(np.linalg.norm(c[:3] - cam[:3, 3])))
+    return float(np.median(dists)) if dists else 10.0
+
+
+def fog_sigma(scene: Scene, camera_index: int, options: LightingOptions) -> float:
+    """Extinction coefficient of the fog (1/m): the spec's ``fog_density``, else scaled to the scene."""
+    if options.fog_density is not None:
+        return float(options.fog_density)
+    return FOG_OPTICAL_DEPTH / scene_scale(scene, camera_index)
+
+
+def scene_bounds(scene: Scene, camera_index: int) -> tuple[np.ndarray, np.ndarray]:
+    """World-space (lo, hi) corners around every object (frame 0) and the camera's whole path."""
+    points = [scene.cameras[camera_index].poses[:, :3, 3]]
+    for o in scene.objects:
+        if len(o.mesh.vertices):
+            lo, hi = np.asarray(o.mesh.bounds, dtype=np.float64)
+            corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            points.append((corners @ o.poses[0].T)[:, :3])
+    points = np.concatenate(points)
+    return points.min(axis=0), points.max(axis=0)
+
+
 def add_fog(bpy, scene: Scene, camera_index: int, options: LightingOptions) -> list:
-    """A box of scattering volume around camera and scene (a world volume would swallow the sun)."""
+    """A homogeneous scattering volume around camera and scene, extinction ``fog_sigma`` per metre.
+
+    A box, not a world volume (that would swallow the sun): it spans the scene and the camera's
+    path with a margin of a tenth of the scene's scale, so sunlight crosses only the scene's own
+    height of fog. Volume Scatter with a white colour has extinction = scattering = its density,
+    so the transmittance to a surface at distance d is exactly exp(-sigma d) (tests/test_pictures.py).
+    """
     if options.weather != "fog":
         return []
-    points = [cam.poses[:, :3, 3] for cam in scene.cameras[camera_index:camera_index + 1]]
-    points += [o.poses[:, :3, 3] for o in scene.objects if len(o.mesh.vertices) and
-               float(np.ptp(o.mesh.vertices, axis=0).max()) < 50.0]  # skip huge ground planes
-    points = np.concatenate(points)
-    centre = (points.max(axis=0) + points.min(axis=0)) / 2
-    size = float(np.ptp(points, axis=0).max()) * 2 + 10.0
+    sigma = fog_sigma(scene, camera_index, options)
+    lo, hi = scene_bounds(scene, camera_index)
+    pad = 0.1 * scene_scale(scene, camera_index) + 0.05
+    lo, hi = lo - pad, hi + pad
     mesh = bpy.data.meshes.new("fog")
-    h = size / 2
-    v = [(x, y, z) for x in (-h, h) for y in (-h, h) for z in (-h, h)]
+    v = [(x, y, z) for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
     mesh.from_pydata(v, [], [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)])
     mat = bpy.data.materials.new("fog")
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     nodes.remove(nodes.get("Principled BSDF"))
-    vol = nodes.new("ShaderNodeVolumePrincipled")
-    vol.inputs["Density"].default_value = options.fog_density
-    vol.inputs["Color"].default_value = (0.9, 0.92, 0.95, 1.0)
+    vol = nodes.new("ShaderNodeVolumeScatter")
+    vol.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    vol.inputs["Density"].default_value = sigma
+    vol.inputs["Anisotropy"].default_value = 0.3  # water droplets scatter forwards
     links.new(vol.outputs["Volume"], nodes.get("Material Output").inputs["Volume"])
     mesh.materials.append(mat)
     obj = bpy.data.objects.new("fog", mesh)
-    obj.location = centre
+    obj["worldgen_fog_sigma"] = sigma  # recorded on the object: tests read it back
     bpy.context.scene.collection.objects.link(obj)
     return [obj]
 

@@ -32,7 +32,8 @@ class CyclesLightingSpec(Strict):
     sky: Literal["color", "sky_texture", "hdri"] = Field("color", description="color: render.background")
     hdri: str | None = Field(None, description="equirectangular HDR/EXR image file (sky = 'hdri')")
     hdri_strength: float = Field(1.0, ge=0)
-    fog_density: float = Field(0.08, gt=0, description="fog volume scattering density, 1/m")
+    fog_density: float | None = Field(None, gt=0, description="fog extinction, 1/m; default: 1 / the median "
+                                      "camera-to-object distance, so fog looks alike at every scene scale")
     rain_drops: int = Field(300, ge=1, le=100000)
     sun_keyframes: list[SunKeyframe] = []
 

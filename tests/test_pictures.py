@@ -1,0 +1,76 @@
+"""What a new user sees: weather that scales with the scene, no black surfaces, a pile that settles.
+
+Cycles tests run at tiny resolutions with a few samples (the CPU is shared); they check physics
+of light (fog transmittance), not looks.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+pytest.importorskip("bpy")
+
+from worldgen.renderers.cycles import CyclesRenderer, CyclesSettings, passes, process  # noqa: E402
+from worldgen.renderers.cycles.lighting import LightingOptions, fog_sigma  # noqa: E402
+from worldgen.scene import Camera, Light, Material, Scene, SceneObject  # noqa: E402
+from worldgen.transforms import look_at, pose_matrix  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _wall_scene(distance: float) -> Scene:
+    """A camera 1.5 distance-units up, looking level at a wall ``distance`` metres away (+y)."""
+    h = 1.5 * distance / 10
+    cam_pose = look_at((0.0, 0.0, h), (0.0, distance, h))
+    W, H = 24, 18
+    K = np.array([[20.0, 0, W / 2], [0, 20.0, H / 2], [0, 0, 1.0]])
+    wall = trimesh.creation.box(extents=(distance * 2, distance * 0.01, distance * 2))
+    obj = SceneObject("wall", wall, pose_matrix((0.0, distance * 1.005, h))[None], 1, 1, Material("wall", (0, 0, 0)))
+    return Scene(index=0, seed=1, fps=10.0, frames=1, objects=[obj], cameras=[Camera("cam", W, H, K, cam_pose[None])],
+                 lights=[Light("sun", direction=(0.2, 0.3, -1.0))], class_names=["background", "wall"],
+                 background_color=(0.0, 0.0, 0.0))
+
+
+def _emission_seen(scene: Scene, settings: CyclesSettings) -> np.ndarray:
+    """Cycles' Emit pass of frame 0 with the wall made a unit emitter: the transmittance to it."""
+    bpy = process.import_bpy()
+    renderer = CyclesRenderer(settings)
+    renderer.build(bpy, scene, 0)
+    bsdf = bpy.data.objects["wall"].material_slots[0].material.node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Emission Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    bsdf.inputs["Emission Strength"].default_value = 1.0
+    bpy.context.scene.view_layers[0].use_pass_emit = True
+    with process.private_folder() as tmp:
+        layer = passes.read_layers(process.render_animation(bpy, tmp, 1)[0])
+    return layer["Emission"][..., :3]
+
+
+@pytest.mark.parametrize("distance", [2.0, 200.0])  # pile scale, city scale
+def test_fog_attenuates_as_exp_minus_sigma_d_at_every_scale(distance):
+    settings = CyclesSettings(samples=64, denoiser="none", lighting=LightingOptions(weather="fog"))
+    scene = _wall_scene(distance)
+    sigma = fog_sigma(scene, 0, settings.lighting)
+    assert 0.2 < math.exp(-sigma * distance) < 0.8  # visible fog, not a black frame or a faint haze
+    cam = scene.cameras[0]
+    u, v = np.meshgrid(np.arange(cam.width) + 0.5, np.arange(cam.height) + 0.5)
+    K = cam.K
+    path = distance * np.sqrt(((u - K[0, 2]) / K[0, 0]) ** 2 + ((v - K[1, 2]) / K[1, 1]) ** 2 + 1.0)  # to the wall
+    clear = _emission_seen(scene, CyclesSettings(samples=1, denoiser="none")).mean(axis=-1)
+    foggy = _emission_seen(scene, settings).mean(axis=-1)
+    np.testing.assert_allclose(clear, 1.0, rtol=1e-3)
+    assert foggy.mean() == pytest.approx(np.exp(-sigma * path).mean(), rel=0.1)
+    near, far = path < np.median(path), path >= np.median(path)  # and it falls with distance, as exp(-sigma d)
+    assert foggy[far].mean() / foggy[near].mean() == pytest.approx(
+        np.exp(-sigma * path[far]).mean() / np.exp(-sigma * path[near]).mean(), rel=0.1)
+
+
+def test_fog_density_from_the_spec_is_absolute():
+    scene = _wall_scene(20.0)
+    assert fog_sigma(scene, 0, LightingOptions(weather="fog", fog_density=0.3)) == 0.3
+    assert fog_sigma(_wall_scene(200.0), 0, LightingOptions()) == pytest.approx(
+        fog_sigma(_wall_scene(2.0), 0, LightingOptions()) / 100, rel=1e-6)
