@@ -74,3 +74,36 @@ def test_fog_density_from_the_spec_is_absolute():
     assert fog_sigma(scene, 0, LightingOptions(weather="fog", fog_density=0.3)) == 0.3
     assert fog_sigma(_wall_scene(200.0), 0, LightingOptions()) == pytest.approx(
         fog_sigma(_wall_scene(2.0), 0, LightingOptions()) / 100, rel=1e-6)
+
+
+def _black_surfaces(spec_path: Path, weather: str) -> list[str]:
+    """Objects of scene 0 (frame 0) whose visible pixels are mostly black under the midday preset."""
+    from worldgen.generators import generate_scene
+    from worldgen.renderers import make_renderer
+    from worldgen.spec import load_spec
+
+    spec = load_spec(spec_path, ['render.renderer="cycles"', "dataset.frames=1", "camera.resolution=[64,48]",
+                                 "render.cycles.samples=4", 'render.cycles.denoiser="none"',
+                                 'render.cycles.lighting.preset="midday"',
+                                 f'render.cycles.lighting.weather="{weather}"'])
+    scene = generate_scene(spec, 0)
+    out = make_renderer(spec).render(scene, 0, {"rgb", "instance"})[0]
+    black = out["rgb"].max(axis=-1) < 0.01
+    names = {o.instance_id: o.name for o in scene.objects}
+    ids, counts = np.unique(out["instance"], return_counts=True)
+    return [f"{names[i]}: {black[out['instance'] == i].mean():.0%} of {n} px"
+            for i, n in zip(ids, counts) if i and n >= 4 and black[out["instance"] == i].mean() > 0.5]
+
+
+SHIPPED = sorted((ROOT / "scenespecs").glob("*.toml"))
+
+
+@pytest.mark.parametrize("spec", SHIPPED, ids=lambda p: p.stem)
+def test_no_visible_surface_renders_black_at_midday(spec):
+    assert _black_surfaces(spec, "clear") == []
+
+
+@pytest.mark.parametrize("weather", ["cloudy", "fog", "rain"])
+@pytest.mark.parametrize("spec", ["pile.toml", "city.toml"])
+def test_no_visible_surface_renders_black_whatever_the_weather(spec, weather):
+    assert _black_surfaces(ROOT / "scenespecs" / spec, weather) == []
