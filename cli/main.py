@@ -1,4 +1,4 @@
-"""The ``worldgen`` command: render, validate, schema, inspect, preview.
+"""The ``worldgen`` command: render, validate, schema, inspect, preview, view.
 
 User errors print one line ``worldgen: error: ...`` and exit 1, having written nothing.
 """
@@ -92,38 +92,32 @@ def cmd_inspect(args) -> int:
 
 
 def cmd_preview(args) -> int:
-    import numpy as np
-
-    from worldgen.preview import write_contact_sheet
+    from worldgen.preview import dataset_frames, spec_frames, write_contact_sheet
 
     source = Path(args.source)
-    frames: list[dict[str, np.ndarray]] = []
-    if source.is_dir():
-        from worldgen.data import WorldGenDataset
-        from worldgen.format import load_dataset_json
-
-        names = [m["name"] for m in load_dataset_json(source)["modalities"]]
-        wanted = [m for m in ("rgb", "depth", "flow_fw", "flow_fw_valid", "normals", "instance") if m in names]
-        ds = WorldGenDataset(source, wanted)
-        for i in range(min(args.frames, len(ds))):
-            s = ds[i]
-            frames.append({k: _chw_to_hwc(s[k].numpy()) for k in wanted})
-    else:
-        from worldgen.generators import generate_scene
-        from worldgen.renderers import make_renderer
-
-        args.spec = source
-        spec = _spec(args)
-        scene = generate_scene(spec, 0)
-        outs = make_renderer(spec).render(scene, 0, {"rgb", "depth", "flow_fw", "normals", "instance"})
-        frames = outs[: args.frames]
-    write_contact_sheet(frames, args.out)
-    print(f"{args.out}: {len(frames)} frames")
+    try:
+        if source.is_dir():
+            frames, labels = dataset_frames(source, args.scene, args.camera, args.frames)
+        else:
+            args.spec = source
+            frames, labels = spec_frames(_spec(args), args.scene or 0, args.camera, args.frames)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    write_contact_sheet(frames, args.out, labels=labels)
+    print(f"{args.out}: {len(frames)} frames ({labels[0]} ...)")
     return 0
 
 
-def _chw_to_hwc(a):
-    return a[0] if a.shape[0] == 1 else a.transpose(1, 2, 0)
+def cmd_view(args) -> int:
+    from worldgen.view import view
+
+    try:
+        result = view(args.source, scene=args.scene, out=args.out, html=args.html, overrides=args.set or [],
+                      interactive=not args.out and not args.html)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    print(result)
+    return 0
 
 
 class UsageError(ValueError):
@@ -163,12 +157,23 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--verify", action="store_true")
     i.set_defaults(func=cmd_inspect)
 
-    pv = sub.add_parser("preview", help="contact sheet PNG of a spec (scene 0) or a dataset folder")
+    pv = sub.add_parser("preview", help="contact sheet PNG of a spec or a dataset folder, with sensor outputs")
     pv.add_argument("source", help="spec (TOML) or dataset folder")
     pv.add_argument("--out", required=True, help="PNG path")
-    pv.add_argument("--frames", type=int, default=4)
+    pv.add_argument("--scene", type=int, help="scene index (default: 0, or a dataset's first finished scene)")
+    pv.add_argument("--camera", help="camera name or index (default: the first)")
+    pv.add_argument("--frames", default="4", help="N (the first N frames), a:b or i,j,k (default 4)")
     pv.add_argument("--set", action="append", metavar="KEY=VALUE")
+    pv.add_argument("--renderer", help="shorthand for --set render.renderer=NAME (specs)")
     pv.set_defaults(func=cmd_preview)
+
+    vw = sub.add_parser("view", help="3-D view of a spec's or dataset's scene: meshes, camera frustums, ToF fields, paths")
+    vw.add_argument("source", help="spec (TOML) or dataset folder")
+    vw.add_argument("--scene", type=int, default=0)
+    vw.add_argument("--out", help="write an off-screen PNG instead of opening a window")
+    vw.add_argument("--html", help="write an interactive HTML page (needs pyvista's trame backend)")
+    vw.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a spec value (specs)")
+    vw.set_defaults(func=cmd_view)
     return p
 
 
@@ -177,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     from worldgen.spec import SpecError
 
     args = build_parser().parse_args(argv)
-    for flag, low in (("workers", 1), ("retries", 0), ("frames", 1)):
+    for flag, low in (("workers", 1), ("retries", 0), ("scene", 0)):
         value = getattr(args, flag, None)
         if value is not None and value < low:
             print(f"worldgen: error: --{flag} must be >= {low}, got {value}", file=sys.stderr)

@@ -337,7 +337,7 @@ def test_photo_folder_textures(tmp_path):
         materials.photo_pool(str(tmp_path / "empty"))
 
 
-def test_sun_keyframes_and_night_street_lights():
+def test_sun_keyframes():  # night street lights: tests/test_pictures.py
     from worldgen.renderers.cycles.lighting import SunKey
 
     cam = _cam(W=24, H=18, f=20.0)
@@ -347,13 +347,6 @@ def test_sun_keyframes_and_night_street_lights():
     f0, f1 = (o["rgb"] for o in CyclesRenderer(s).render(scene, 0, {"rgb"}))
     assert f1.mean() < 0.6 * f0.mean()
     assert f1[..., 0].mean() / f1[..., 2].mean() > f0[..., 0].mean() / f0[..., 2].mean()  # warmer at 3000 K
-    lamp = _box("lamp", 3, (0.6, 0.4, 0.25), size=0.2, cls=1)
-    night = Scene(index=0, seed=1, fps=10.0, frames=2, objects=[_ground(), lamp], cameras=[cam],
-                  lights=[Light("sun")], class_names=["background", "street_light", "ground"])
-    s = CyclesSettings(samples=2, denoiser="none", lighting=LightingOptions(preset="night"))
-    out = CyclesRenderer(s).render(night, 0, {"rgb", "instance"})[0]
-    lit = out["rgb"][out["instance"] == 3].mean()
-    assert lit > 1.0 and lit > 50 * out["rgb"][out["instance"] == 1].mean()  # the street light glows
 
 
 @pytest.mark.parametrize("override, message", [

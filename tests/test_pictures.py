@@ -107,3 +107,34 @@ def test_no_visible_surface_renders_black_at_midday(spec):
 @pytest.mark.parametrize("spec", ["pile.toml", "city.toml"])
 def test_no_visible_surface_renders_black_whatever_the_weather(spec, weather):
     assert _black_surfaces(ROOT / "scenespecs" / spec, weather) == []
+
+
+def test_night_street_light_is_a_lamp_on_a_pole():
+    """Only the lamp's glass glows (not the pole) and the spot under it lights a pool of street."""
+    from worldgen.generators.city.furniture import street_light_mesh
+
+    W, H = 64, 48
+    K = np.array([[40.0, 0, W / 2], [0, 40.0, H / 2], [0, 0, 1.0]])
+    below = Camera("below", W, H, K, look_at((1.1, -2.5, 1.5), (1.1, 0.0, 5.8))[None])
+    above = Camera("above", W, H, K, look_at((8.0, -8.0, 9.0), (1.1, 0.0, 0.0))[None])
+    ground = SceneObject("ground", trimesh.creation.box(extents=(40, 40, 0.1)), pose_matrix((0, 0, -0.05))[None],
+                         1, 2, Material("ground", (0.5, 0.5, 0.5)))
+    lamp = SceneObject("lamp", street_light_mesh(), pose_matrix((0.0, 0.0, 0.0))[None], 2, 1,
+                       Material("lamp", (0.35, 0.36, 0.38)))
+    scene = Scene(index=0, seed=1, fps=10.0, frames=1, objects=[ground, lamp], cameras=[below, above],
+                  lights=[Light("sun")], class_names=["background", "street_light", "ground"])
+    s = CyclesSettings(samples=16, lighting=LightingOptions(preset="night"))
+    out = CyclesRenderer(s).render(scene, 0, {"rgb", "instance"})[0]
+    lum, mask = out["rgb"].mean(axis=-1), out["instance"] == 2
+    assert lum[mask].max() > 5.0  # the glass shines ...
+    assert (lum[mask] > 1.0).mean() < 0.3  # ... and the pole and arm do not
+    out = CyclesRenderer(s).render(scene, 1, {"rgb", "instance", "depth"})[0]
+    lum = out["rgb"].mean(axis=-1)
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+    world = (rays * out["depth"][..., None]) @ above.poses[0][:3, :3].T + above.poses[0][:3, 3]
+    r = np.hypot(world[..., 0] - 1.1, world[..., 1])  # distance from the point under the lamp
+    street = out["instance"] == 1
+    pool, dark = street & (r < 2.5), street & (r > 8.0)
+    assert pool.sum() > 20 and dark.sum() > 20
+    assert lum[pool].mean() > 5 * lum[dark].mean()

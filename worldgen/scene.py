@@ -35,6 +35,7 @@ class Material:
     roughness: float = 0.5
     metallic: float = 0.0
     texture: str | None = None  # path to an image file, UV-mapped
+    storey_height: float | None = None  # facades: metres per storey (photoreal renderers draw a window row each)
 
 
 @dataclass

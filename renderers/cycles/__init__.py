@@ -4,7 +4,7 @@
 (same keys, dtypes and conventions, docs/FORMAT.md): it resets Blender, builds the Blender scene
 from the scene model (:mod:`.build`, :mod:`.materials`, :mod:`.lighting`), renders every frame with
 Cycles into a private temp folder that is always removed (:mod:`.process`) and converts the
-passes (:mod:`.passes`): Depth → depth, Normal → camera-frame normals, Vector → flow with our signs,
+passes (:mod:`.passes`): Depth → depth, the normal AOV → camera-frame normals, Vector → flow with our signs,
 Object/Material Index → uint32 instance ids; semantic ids come from the scene's object classes and
 the boundary from the same function as the ray-cast path.
 
@@ -30,7 +30,7 @@ from worldgen.renderers.flow import motion_transforms
 from worldgen.renderers.raycast import MODALITIES, occlusion_boundary
 from worldgen.scene import Scene
 
-from . import build, lighting, materials, passes, process
+from . import build, city_looks, lighting, materials, passes, process
 from .lighting import LightingOptions
 from .materials import MaterialOptions
 
@@ -132,22 +132,29 @@ class CyclesRenderer:
             if self._photos is None:
                 self._photos = materials.photo_pool(m.photo_folder)
             photos = self._photos
-        lamps = lighting.street_light_ids(scene) if s.lighting.preset == "night" else set()
+        night = s.lighting.preset == "night"
+        lamps = lighting.street_light_ids(scene) if night else set()
+        street_lamps, photo_cache = [], {}
 
         def material_of(obj):
             mat = materials.make_material(bpy, obj, m, mat_rng, photos)
+            if obj.material.texture is None:
+                city_looks.apply(bpy, mat, obj, scene.class_names[obj.semantic_class], mat_rng, night, photo_cache)
             if obj.instance_id in lamps:
-                lighting.make_emissive(mat)
+                street_lamps.extend(lighting.make_lamp(bpy, mat, obj))
+            if s.lighting.weather == "rain":
+                lighting.make_wet(mat)
+            materials.write_normal_aov(mat)
             return mat
 
         built = build.build_scene(bpy, scene, camera, material_of)
         lights = lighting.add_lights(bpy, scene, s.lighting)
+        lights["street_lamps"] = street_lamps
         sun = lights["suns"][0][1:] if lights["suns"] else None
         lighting.setup_world(bpy, scene, s.lighting, sun)
         built["weather"] = (lighting.add_rain(bpy, scene, camera, s.lighting, weather_rng)
                             + lighting.add_fog(bpy, scene, camera, s.lighting))
-        for obj in built["weather"]:
-            build.linear_interpolation(obj)
+        built["lights"] = lights
         self._quality(bpy, scene)
         return built
 
@@ -194,7 +201,8 @@ class CyclesRenderer:
         vl = bpy.context.scene.view_layers[0]
         vl.use_pass_combined = True
         vl.use_pass_z = bool(gt & {"depth", "boundary", "flow_fw", "flow_bw", "normals"})
-        vl.use_pass_normal = "normals" in gt
+        if "normals" in gt and passes.NORMAL_AOV not in vl.aovs:
+            vl.aovs.add().name = passes.NORMAL_AOV  # a COLOR AOV: the materials write the normal there
         vl.use_pass_vector = bool(gt & {"flow_fw", "flow_bw"})
         vl.use_pass_object_index = bool(gt & {"instance", "semantic", "boundary", "flow_fw", "flow_bw"})
         vl.use_pass_material_index = vl.use_pass_object_index and high_ids
@@ -275,7 +283,7 @@ class CyclesRenderer:
             if "normals" in modalities:
                 _, rays, _ = unproject(cam.model, cam.intrinsics(f), pixel_centres(W, H), cam.max_angle)
                 hit = np.isfinite(depths[f])
-                result["normals"] = passes.camera_normals(layer["Normal"], cam.poses[f], rays, hit)
+                result["normals"] = passes.camera_normals(layer[passes.NORMAL_AOV], cam.poses[f], rays, hit)
             if {"flow_fw", "flow_bw"} & modalities:
                 fw, bw = passes.flows(layer["Vector"])
                 for key, flow, g in (("flow_fw", fw, f + 1), ("flow_bw", bw, f - 1)):

@@ -103,6 +103,13 @@ def linear_interpolation(bid) -> None:
             k.interpolation = "LINEAR"
 
 
+def constant_interpolation(bid) -> None:
+    """Hold each key until the next (things that jump between frames and must not smear)."""
+    for fc in _fcurves(bid):
+        for k in fc.keyframe_points:
+            k.interpolation = "CONSTANT"
+
+
 def add_object(bpy, collection, obj: SceneObject, material):
     me = make_mesh(bpy, obj)
     me.materials.append(material)

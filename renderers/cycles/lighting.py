@@ -20,6 +20,8 @@ import numpy as np
 
 from worldgen.scene import Light, Scene
 
+from .build import constant_interpolation
+
 @dataclass(frozen=True)
 class Preset:
     elevation: float  # degrees (night: the moon)
@@ -36,6 +38,10 @@ PRESETS = {
 }
 SKY_TEXTURE_STRENGTH = 1.0  # Hosek-Wilkie sky, next to a sun of a few W/m^2
 STREET_LIGHT_CLASSES = ("street_light", "streetlight", "street_lamp", "lamp_post", "lamp")
+OVERCAST = ("cloudy", "fog", "rain")  # weathers under a grey, even sky
+LAMP_POWER = 1000.0  # W, the spot under each street-light head at night
+RAIN_SPEED = 7.0  # m/s, terminal velocity of a 2 mm drop
+RAIN_SHUTTER = 1 / 60  # s: a streak is the drop's fall over one exposure
 
 
 @dataclass(frozen=True)
@@ -98,7 +104,7 @@ def add_lights(bpy, scene: Scene, options: LightingOptions) -> dict:
             if preset is not None:
                 el, data.energy = preset.elevation, preset.power
                 data.use_temperature, data.temperature = True, preset.temperature
-            if options.weather == "cloudy":
+            if options.weather in ("cloudy", "rain"):
                 data.energy *= 0.15
                 data.angle = math.radians(35.0)
             obj = bpy.data.objects.new(f"sun{k}", data)
@@ -140,11 +146,83 @@ def street_light_ids(scene: Scene) -> set[int]:
     return {o.instance_id for o in scene.objects if o.semantic_class in classes}
 
 
-def make_emissive(material, strength: float = 30.0, temperature_rgb=(1.0, 0.75, 0.45)) -> None:
-    nodes = material.node_tree.nodes
+def lamp_head(obj) -> tuple[np.ndarray, float] | None:
+    """Where a street light's lamp is, in the object's frame: (centre of its glass, height of the glass).
+
+    The glass is the lowest downward-facing surface in the top 5 % of the mesh (the bottom of
+    the head, not the arm above it); None if the mesh has no downward face up there.
+    """
+    mesh = obj.mesh
+    z = np.asarray(mesh.triangles_center)[:, 2]
+    top = float(mesh.bounds[1][2])
+    height = top - float(mesh.bounds[0][2])
+    down = (np.asarray(mesh.face_normals)[:, 2] < -0.9) & (z > top - 0.05 * height)
+    if not down.any():
+        return None
+    glass = down & (z < z[down].min() + 0.02)
+    return np.asarray(mesh.triangles_center)[glass].mean(axis=0), float(z[glass].mean())
+
+
+def make_lamp(bpy, material, obj, strength: float = 40.0, colour=(1.0, 0.75, 0.45)) -> list:
+    """Night street light: its glass glows (only the glass: the pole stays a pole) and a spot under it
+    lights the street. Returns the Blender lights added."""
+    head = lamp_head(obj)
+    if head is None:
+        return []
+    centre, z = head
+    tree = material.node_tree
+    nodes, links = tree.nodes, tree.links
     bsdf = nodes.get("Principled BSDF")
-    bsdf.inputs["Emission Color"].default_value = (*temperature_rgb, 1.0)
-    bsdf.inputs["Emission Strength"].default_value = strength
+    coord, geometry = nodes.new("ShaderNodeTexCoord"), nodes.new("ShaderNodeNewGeometry")
+    sep_p, sep_n = nodes.new("ShaderNodeSeparateXYZ"), nodes.new("ShaderNodeSeparateXYZ")
+    links.new(coord.outputs["Object"], sep_p.inputs[0])
+    links.new(geometry.outputs["Normal"], sep_n.inputs[0])
+    near = nodes.new("ShaderNodeMath")
+    near.operation = "COMPARE"
+    links.new(sep_p.outputs[2], near.inputs[0])
+    near.inputs[1].default_value, near.inputs[2].default_value = z, 0.02
+    facing = nodes.new("ShaderNodeMath")
+    facing.operation = "LESS_THAN"
+    links.new(sep_n.outputs[2], facing.inputs[0])
+    facing.inputs[1].default_value = -0.5
+    glow = nodes.new("ShaderNodeMath")
+    glow.operation = "MULTIPLY"
+    links.new(near.outputs[0], glow.inputs[0])
+    links.new(facing.outputs[0], glow.inputs[1])
+    power = nodes.new("ShaderNodeMath")
+    power.operation = "MULTIPLY"
+    links.new(glow.outputs[0], power.inputs[0])
+    power.inputs[1].default_value = strength
+    bsdf.inputs["Emission Color"].default_value = (*colour, 1.0)
+    links.new(power.outputs[0], bsdf.inputs["Emission Strength"])
+    data = bpy.data.lights.new(f"{obj.name}.lamp", "SPOT")
+    data.energy, data.color = LAMP_POWER, colour
+    data.spot_size, data.spot_blend = math.radians(130.0), 0.4
+    data.shadow_soft_size = 0.15
+    lamp = bpy.data.objects.new(f"{obj.name}.lamp", data)  # a spot shines along its local -z: down
+    bpy.context.scene.collection.objects.link(lamp)
+    pose = obj.poses[0]
+    lamp.location = pose[:3, :3] @ (centre - [0.0, 0.0, 0.03]) + pose[:3, 3]  # just under the glass
+    return [lamp]
+
+
+def make_wet(material) -> None:
+    """Rain: surfaces darken (water fills the pores) and gain a glossy water film."""
+    tree = material.node_tree
+    bsdf = tree.nodes.get("Principled BSDF")
+    colour = bsdf.inputs["Base Color"]
+    darken = tree.nodes.new("ShaderNodeMix")
+    darken.data_type = "RGBA"
+    darken.blend_type = "MULTIPLY"
+    darken.inputs["Factor"].default_value = 1.0
+    darken.inputs["B"].default_value = (0.55, 0.55, 0.58, 1.0)
+    if colour.links:
+        tree.links.new(colour.links[0].from_socket, darken.inputs["A"])
+    else:
+        darken.inputs["A"].default_value = colour.default_value
+    tree.links.new(darken.outputs["Result"], colour)
+    bsdf.inputs["Coat Weight"].default_value = 0.8
+    bsdf.inputs["Coat Roughness"].default_value = 0.05
 
 
 def setup_world(bpy, scene: Scene, options: LightingOptions, sun_angles: tuple[float, float] | None):
@@ -181,7 +259,7 @@ def setup_world(bpy, scene: Scene, options: LightingOptions, sun_angles: tuple[f
     else:
         colour = preset.background if preset is not None else scene.background_color
         background.inputs["Color"].default_value = (*colour, 1.0)
-    if options.weather in ("cloudy", "fog") and options.sky != "hdri":  # overcast: a grey, even sky
+    if options.weather in OVERCAST and options.sky != "hdri":  # overcast: a grey, even sky
         grey = 0.35 * (preset.power / 3.0 if preset is not None else 1.0)
         background.inputs["Color"].default_value = (grey, grey, grey * 1.05, 1.0)
         for link in list(background.inputs["Color"].links):
@@ -268,33 +346,48 @@ def add_fog(bpy, scene: Scene, camera_index: int, options: LightingOptions) -> l
 
 
 def add_rain(bpy, scene: Scene, camera_index: int, options: LightingOptions, rng: np.random.Generator) -> list:
-    """Thin glassy streaks falling through the view of the camera (hidden from ground truth)."""
+    """Rain: thin, translucent, motion-blurred streaks in the camera's near field (hidden from ground truth).
+
+    Each drop is a ribbon 2 mm wide and as long as its fall over one exposure (RAIN_SPEED x
+    RAIN_SHUTTER ~ 12 cm), seen at 0.4 to 8 m: beyond that drops are far below a pixel. The
+    drops ride with the camera (their positions are keyed per frame in its frame) and fall at
+    RAIN_SPEED, wrapping round a box 4 m high, so every frame of a moving camera has rain. The
+    material is mostly transparent with a faint refraction, the way streaks look on film.
+    """
     if options.weather != "rain":
         return []
     cam = scene.cameras[camera_index]
-    centre = cam.poses[0][:3, 3]
-    forward = cam.poses[0][:3, 2]
     mat = bpy.data.materials.new("rain")
-    bsdf = mat.node_tree.nodes.get("Principled BSDF")
-    bsdf.inputs["Transmission Weight"].default_value = 1.0
-    bsdf.inputs["Roughness"].default_value = 0.05
-    bsdf.inputs["IOR"].default_value = 1.33
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    out = nodes.get("Material Output")
+    nodes.remove(nodes.get("Principled BSDF"))
+    glass, clear, mix = nodes.new("ShaderNodeBsdfGlass"), nodes.new("ShaderNodeBsdfTransparent"), nodes.new("ShaderNodeMixShader")
+    glass.inputs["IOR"].default_value = 1.33
+    glass.inputs["Roughness"].default_value = 0.1
+    mix.inputs["Fac"].default_value = 0.4  # 40 % of the light that meets a streak is refracted
+    links.new(clear.outputs[0], mix.inputs[1])
+    links.new(glass.outputs[0], mix.inputs[2])
+    links.new(mix.outputs[0], out.inputs["Surface"])
+    w, h = 0.001, RAIN_SPEED * RAIN_SHUTTER / 2
     mesh = bpy.data.meshes.new("raindrop")
-    # a thin vertical streak (a drop smeared over the exposure): a ribbon 6 mm wide, 12 cm long, plus the same rotated 90°
-    w, h = 0.003, 0.06
     v = [(-w, 0, -h), (w, 0, -h), (w, 0, h), (-w, 0, h), (0, -w, -h), (0, w, -h), (0, w, h), (0, -w, h)]
     mesh.from_pydata(v, [], [(0, 1, 2, 3), (4, 5, 6, 7)])
     mesh.materials.append(mat)
-    drops = []
     col = bpy.context.scene.collection
-    fall = 6.0 / scene.fps  # metres per frame (terminal velocity of rain ~ 6-9 m/s)
+    fall = RAIN_SPEED / scene.fps  # metres per frame
+    tan_x = cam.width / 2 / cam.K[0, 0]
+    drops = []
     for k in range(options.rain_drops):
-        dist = rng.uniform(0.3, 4.0)
-        p = centre + forward * dist + rng.uniform(-1.5, 1.5, 3) * [dist * 0.8, dist * 0.8, dist * 0.6]
+        depth = 0.4 * (8.0 / 0.4) ** rng.uniform()  # log-uniform: as many drops near as far, per pixel area
+        local = np.array([rng.uniform(-1.2, 1.2) * tan_x * depth, 0.0, depth])  # OpenCV camera frame
+        height = rng.uniform(-2.0, 2.0)  # world metres about the camera's line of sight
         obj = bpy.data.objects.new(f"rain{k}", mesh)
         col.objects.link(obj)
-        for f in (0, scene.frames - 1):
-            obj.location = (p[0], p[1], p[2] - fall * f)
+        obj.rotation_euler = (0.0, 0.0, float(rng.uniform(0, math.pi)))
+        for f in range(scene.frames):
+            p = cam.poses[f][:3, :3] @ local + cam.poses[f][:3, 3]
+            obj.location = (p[0], p[1], p[2] + (height - fall * f + 2.0) % 4.0 - 2.0)
             obj.keyframe_insert("location", frame=f)
+        constant_interpolation(obj)  # the streak is the blur: no smear across a wrap
         drops.append(obj)
     return drops

@@ -159,3 +159,14 @@ def _variational_relief(bpy, mat, nodes, links, bsdf, uv, options: MaterialOptio
     links.new(tex.outputs["Color"], bump.inputs["Height"])
     links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
     mat["worldgen_relief"] = (strength, distance)  # recorded on the material: tests read it back
+
+
+def write_normal_aov(material) -> None:
+    """Route the interpolated geometric normal (no bump) to the ground-truth AOV (passes.NORMAL_AOV)."""
+    from .passes import NORMAL_AOV
+
+    nodes, links = material.node_tree.nodes, material.node_tree.links
+    geometry = nodes.new("ShaderNodeNewGeometry")
+    aov = nodes.new("ShaderNodeOutputAOV")
+    aov.aov_name = NORMAL_AOV
+    links.new(geometry.outputs["Normal"], aov.inputs["Color"])

@@ -5,8 +5,10 @@ Blender conventions converted (measured in tests/test_cycles.py against the exac
 - ``Depth.Z`` is camera-frame z for perspective and orthographic cameras and the distance from the
   camera for panoramic ones (the same rule as :func:`worldgen.camera_models.depth_of`); background
   is written as 1e10 and becomes +inf.
-- ``Normal`` is the world-space shading normal; it is rotated into the OpenCV camera frame and
-  flipped to face the camera.
+- Normals come from the ``worldgen_normal`` AOV (NORMAL_AOV): every material writes its
+  interpolated geometric normal there, world space, before any bump or relief (Cycles' own
+  Normal pass is the BSDF normal, so a bumped brick wall would corrupt the ground truth). It is
+  rotated into the OpenCV camera frame and flipped to face the camera.
 - ``Vector`` holds (pre − current) in X, Y and (current − post) in Z, W, in raster pixels with y
   up. So ``flow_bw = (X, −Y)`` and ``flow_fw = (−Z, W)`` in our convention (x right, y down).
 - Orthographic cameras: Cycles 5.0's Vector pass is wrong for them (tens of pixels where the exact
@@ -24,6 +26,7 @@ import OpenEXR
 from worldgen.camera_models import depth_of, pixel_centres, points_at_depth, project
 from worldgen.transforms import invert
 
+NORMAL_AOV = "worldgen_normal"  # the shader AOV that carries the ground-truth normal
 BACKGROUND_DEPTH = 1e9  # Cycles writes 1e10 where a ray escapes
 INDEX_RADIX = 32768  # Blender's pass_index is 0..32767
 OCCLUSION_REL_TOL = 1e-2  # flow validity from sampled depth: 1 % (float32 passes, nearest pixel)
@@ -38,7 +41,7 @@ def read_layers(path) -> dict[str, np.ndarray]:
                 _view_layer, layer, component = name.rsplit(".", 2) if name.count(".") >= 2 else ("", *name.split("."))
                 layers.setdefault(layer, {})[component] = np.array(channel.pixels, dtype=np.float32)
     order = {"Combined": "RGBA", "Noisy Image": "RGBA", "Depth": "Z", "Normal": "XYZ", "Vector": "XYZW",
-             "Object Index": "X", "Material Index": "X"}
+             "Object Index": "X", "Material Index": "X", NORMAL_AOV: "RGB"}
     out = {}
     for layer, comps in layers.items():
         keys = order.get(layer, "".join(sorted(comps)))

@@ -35,7 +35,7 @@ from .furniture import (Blockers, SignCounts, along, bench_mesh, signs, stop_sig
 from .osm import OsmData, read_osm
 from .polygons import AreaCounts, collect_areas, flat_mesh, parts, slab_mesh
 from .projection import LocalFrame
-from .roads import PEDESTRIAN, intersections, streets, surfaces
+from .roads import PEDESTRIAN, intersections, lane_markings, streets, surfaces
 from .vehicles import vehicles
 
 log = logging.getLogger("worldgen.city")
@@ -185,13 +185,13 @@ def build_city(spec: Spec, index: int) -> tuple[Scene, CityReport]:
     report = CityReport(buildings=m.building_counts, areas=m.area_counts, signs=m.sign_counts)
     entries: list[dict] = []
 
-    def add(name, mesh, cls, colour, pose=None, poses=None, dynamic=False, roughness=0.8):
+    def add(name, mesh, cls, colour, pose=None, poses=None, dynamic=False, roughness=0.8, storey=None):
         if mesh is None or len(mesh.faces) == 0:
             return
         if poses is None:
             poses = np.repeat((pose if pose is not None else np.eye(4))[None], frames, axis=0)
         entries.append(dict(name=name, mesh=mesh, poses=poses, cls=cls, dynamic=dynamic,
-                            material=Material(cls, tuple(float(c) for c in colour), roughness)))
+                            material=Material(cls, tuple(float(c) for c in colour), roughness, storey_height=storey)))
         report.objects[cls] = report.objects.get(cls, 0) + 1
 
     origin = np.asarray(region.centroid.coords[0])
@@ -207,7 +207,8 @@ def build_city(spec: Spec, index: int) -> tuple[Scene, CityReport]:
         o = np.asarray(poly.centroid.coords[0])
         walls, roof = building_meshes(poly, shape, o)
         tag = f"{kind}{osm_id}"
-        add(f"building_{tag}", walls, "building", WALL_COLOURS[int(rng.integers(len(WALL_COLOURS)))], _pose(o))
+        add(f"building_{tag}", walls, "building", WALL_COLOURS[int(rng.integers(len(WALL_COLOURS)))], _pose(o),
+            storey=shape.storey)
         palette = ROOF_COLOURS["flat" if shape.roof_shape == "flat" else "pitched"]
         add(f"roof_{tag}", roof, "roof", palette[int(rng.integers(len(palette)))], _pose(o))
         if shape.roof_shape == "flat":
@@ -244,6 +245,13 @@ def build_city(spec: Spec, index: int) -> tuple[Scene, CityReport]:
             z = SURFACE_Z[cls]
             mesh = slab_mesh(piece, 0.0, z, o) if cls in ("sidewalk", "rails") else flat_mesh(piece, z, o)
             add(f"{cls}_{k}", mesh, "railway" if cls == "rails" else cls, SURFACE_COLOURS[cls], _pose(o))
+
+    # painted lane markings, a few millimetres above the asphalt (one object: its pieces never overlap)
+    paint = lane_markings(m.streets, region, m.junctions)
+    if paint is not None and parts(paint):
+        o = np.asarray(region.centroid.coords[0])
+        add("road_markings", flat_mesh(paint, SURFACE_Z["road"] + 0.004, o), "road", (0.8, 0.8, 0.75), _pose(o),
+            roughness=0.5)
 
     # traffic lights and stop signs (placed on the map), street furniture and trees along paths
     shared = {kind: make() for kind, (make, _) in FURNITURE.items()}

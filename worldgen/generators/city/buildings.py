@@ -64,6 +64,7 @@ class BuildingShape:
     ridge: float  # rise of a pitched roof above the eaves, m (0 for flat)
     across: bool
     source: str  # "height", "levels" or "spec": where the height came from
+    storey: float = 3.0  # metres per storey: eaves / building:levels where tagged (window rows of the facade)
 
     @property
     def top(self) -> float:
@@ -88,10 +89,11 @@ def building_shape(poly, tags: dict, city: CitySpec, rng: np.random.Generator) -
     levels = parse_number(tags.get("building:levels"))
     if height is not None and height > 0:
         ridge = min(ridge, 0.5 * height)  # never more roof than half the building
-        return BuildingShape(height - ridge, shape, ridge, across, "height")
+        storey = (height - ridge) / max(round(levels), 1) if levels is not None and levels > 0 else level_height
+        return BuildingShape(height - ridge, shape, ridge, across, "height", storey)
     if levels is not None and levels > 0:
-        return BuildingShape(levels * level_height, shape, ridge, across, "levels")
-    return BuildingShape(max(spec_height, MIN_WALL), shape, ridge, across, "spec")
+        return BuildingShape(levels * level_height, shape, ridge, across, "levels", level_height)
+    return BuildingShape(max(spec_height, MIN_WALL), shape, ridge, across, "spec", level_height)
 
 
 def building_meshes(poly, shape: BuildingShape, origin) -> tuple[trimesh.Trimesh, trimesh.Trimesh]:

@@ -201,3 +201,36 @@ def intersections(items: list[Street]) -> list[Intersection]:
                 approaches.append(Approach(d / length, street))
         out.append(Intersection(node, p, tuple(approaches)))
     return out
+
+
+DASH, GAP, MARKING_WIDTH = 3.0, 6.0, 0.15  # m: a dashed centre line (3 m paint, 6 m gap), 15 cm wide
+MARKED = ("motorway", "trunk", "primary", "secondary", "tertiary", "unclassified", "residential",
+          "motorway_link", "trunk_link", "primary_link", "secondary_link", "tertiary_link")
+
+
+def lane_markings(items: list[Street], region, junctions) -> object:
+    """Dashed centre lines of two-way marked roads (and lane lines of one-way roads of 2+ lanes),
+    clipped to ``region``, stopping short of intersections; one polygon (union: no overlaps)."""
+    from shapely.geometry import Point
+    from shapely.ops import substring, unary_union
+
+    keep_out = unary_union([Point(j.xy).buffer(max(a.street.width for a in j.approaches) / 2 + 2.0)
+                            for j in junctions]) if junctions else None
+    dashes = []
+    for s in items:
+        if s.kind != "road" or s.cls not in MARKED or s.width < 5.0 or not s.line.intersects(region):
+            continue
+        lines = [s.line]
+        if s.oneway:  # lane lines between the lanes of a one-way road
+            lanes = max(int(round(s.width / 3.0)), 1)
+            lines = [s.line.offset_curve((k / lanes - 0.5) * s.width) for k in range(1, lanes)]
+        for line in lines:
+            d = 0.0
+            while d < line.length:
+                dashes.append(substring(line, d, min(d + DASH, line.length)))
+                d += DASH + GAP
+    if not dashes:
+        return None
+    paint = unary_union([d.buffer(MARKING_WIDTH / 2, cap_style="flat") for d in dashes if d.length > 0.1])
+    paint = paint.intersection(region)
+    return paint.difference(keep_out) if keep_out is not None else paint
