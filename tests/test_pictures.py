@@ -138,3 +138,17 @@ def test_night_street_light_is_a_lamp_on_a_pole():
     pool, dark = street & (r < 2.5), street & (r > 8.0)
     assert pool.sum() > 20 and dark.sum() > 20
     assert lum[pool].mean() > 5 * lum[dark].mean()
+
+
+def test_quiet_cycles_render_prints_nothing(tiny_spec_path, tmp_path):
+    """--quiet: not even Cycles' "CUEW initialization failed" probe on machines without CUDA."""
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "worldgen.cli.main", "render", str(tiny_spec_path), "--out", str(tmp_path / "o"),
+           "--quiet", "--workers", "1", "--renderer", "cycles", "--set", "render.cycles.samples=1",
+           "--set", "dataset.scenes=1", "--set", "dataset.frames=1", "--set", "camera.resolution=[16,12]"]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert "CUEW" not in run.stdout + run.stderr
+    assert run.stdout == ""
