@@ -152,3 +152,38 @@ def test_quiet_cycles_render_prints_nothing(tiny_spec_path, tmp_path):
     assert run.returncode == 0, run.stderr
     assert "CUEW" not in run.stdout + run.stderr
     assert run.stdout == ""
+
+
+def _facade_profile(storey: float, preset: str) -> np.ndarray:
+    """Mean luminance per image row over a 12 m facade seen head-on (20 m wide, 25 m away)."""
+    W, H = 64, 48
+    K = np.array([[80.0, 0, W / 2], [0, 80.0, H / 2], [0, 0, 1.0]])
+    cam = Camera("cam", W, H, K, look_at((0.0, -30.0, 6.0), (0.0, 0.0, 6.0))[None])
+    walls = trimesh.creation.box(extents=(20, 10, 12))
+    walls.apply_translation((0, 0, 6))
+    building = SceneObject("b", walls, pose_matrix((0, 0, 0))[None], 1, 1,
+                           Material("building", (0.7, 0.6, 0.5), storey_height=storey))
+    ground = SceneObject("g", trimesh.creation.box(extents=(100, 100, 0.1)), pose_matrix((0, 0, -0.05))[None], 2, 2,
+                         Material("g"))
+    scene = Scene(index=0, seed=0, fps=10.0, frames=1, objects=[building, ground], cameras=[cam],
+                  lights=[Light("sun", direction=(0.3, 0.8, -0.6))], class_names=["background", "building", "ground"])
+    out = CyclesRenderer(CyclesSettings(samples=8, lighting=LightingOptions(preset=preset))).render(
+        scene, 0, {"rgb", "instance"})[0]
+    rows = np.nonzero((out["instance"] == 1)[:, W // 2])[0]
+    return out["rgb"].mean(axis=-1)[rows.min():rows.max() + 1, 8:56].mean(axis=1)
+
+
+def _dark_bands(profile: np.ndarray) -> int:
+    dark = profile < (profile.min() + profile.max()) / 2
+    return int(np.count_nonzero(dark[1:] & ~dark[:-1]) + dark[0])
+
+
+@pytest.mark.parametrize("storey, rows", [(3.0, 4), (4.0, 3)])
+def test_facades_have_a_row_of_windows_per_storey(storey, rows):
+    assert _dark_bands(_facade_profile(storey, "midday")) == rows  # glass is darker than the wall by day
+
+
+def test_windows_light_up_at_night():
+    day, night = _facade_profile(3.0, "midday"), _facade_profile(3.0, "night")
+    assert night.max() > 0.5 * day.max()  # lit windows shine as bright as the sunlit wall ...
+    assert np.median(night) < 0.1 * np.median(day)  # ... in a dark facade
