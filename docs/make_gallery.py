@@ -5,7 +5,9 @@
     python docs/make_gallery.py --size 160 120 --samples 8 --out /tmp/gallery   # a quick look
 
 Each picture is scene 0, frame 0 of its spec with the overrides listed in ``PICTURES``; the PNGs
-are small sRGB images written next to gallery.md, and the page lists the command that made each.
+are sRGB images quantised to a 256-colour palette (Pillow, installed with scikit-image) to keep
+the repository small, written to gallery/ next to gallery.md; the page lists the overrides that
+made each.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "scenespecs"
 
+IMAGES = "gallery"  # folder of the PNGs, next to gallery.md
 CITY = "city.toml"
 PICTURES = {  # name -> (spec, overrides, caption)
     "pile": ("pile.toml", ['render.cycles.lighting.preset="midday"'], "the settled pile (flagship spec)"),
@@ -55,15 +58,27 @@ def render_picture(name: str, size: tuple[int, int], samples: int):
     return rgb_to_display(make_renderer(spec).render(scene, 0, {"rgb"})[0]["rgb"])
 
 
+def small_png(rgb) -> bytes:
+    """PNG bytes of an (H, W, 3) uint8 image with an adaptive 256-colour palette (dithered)."""
+    import io
+
+    from PIL import Image
+
+    image = Image.fromarray(rgb).quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.FLOYDSTEINBERG)
+    buf = io.BytesIO()
+    image.save(buf, format="PNG", optimize=True)
+    return buf.getvalue()
+
+
 def write_page(out: Path, size, samples) -> None:
     lines = ["# Gallery", "",
              "One Cycles frame (scene 0, frame 0) of every shipped spec, and the city under every lighting",
              f"preset and weather; {size[0]}x{size[1]} pixels, {samples} samples, denoised. Made by",
              "`python docs/make_gallery.py` (rerun it to refresh every picture; `--only NAME` for one).", ""]
     for name, (spec, overrides, caption) in PICTURES.items():
-        if (out / f"{name}.png").is_file():
+        if (out / IMAGES / f"{name}.png").is_file():
             sets = " ".join(f"--set '{o}'" for o in overrides)
-            lines += [f"### {name}: {caption}", "", f"![{name}]({name}.png)", "",
+            lines += [f"### {name}: {caption}", "", f"![{name}]({IMAGES}/{name}.png)", "",
                       f"`scenespecs/{spec}` {sets}".rstrip(), ""]
     (out / "gallery.md").write_text("\n".join(lines))
 
@@ -75,18 +90,13 @@ def main(argv=None) -> int:
     p.add_argument("--samples", type=int, default=24)
     p.add_argument("--out", type=Path, default=ROOT / "docs")
     args = p.parse_args(argv)
-    import cv2
-
     from worldgen.format import atomic_write_bytes
 
-    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / IMAGES).mkdir(parents=True, exist_ok=True)
     for name in args.only or list(PICTURES):
         t = time.perf_counter()
-        img = render_picture(name, tuple(args.size), args.samples)
-        ok, png = cv2.imencode(".png", img[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
-        if not ok:
-            raise OSError(f"{name}: PNG encoding failed")
-        atomic_write_bytes(args.out / f"{name}.png", png.tobytes())
+        png = small_png(render_picture(name, tuple(args.size), args.samples))
+        atomic_write_bytes(args.out / IMAGES / f"{name}.png", png)
         print(f"{name}: {time.perf_counter() - t:.1f} s, {len(png) // 1024} KiB", flush=True)
     write_page(args.out, args.size, args.samples)
     return 0
