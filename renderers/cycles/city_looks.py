@@ -107,30 +107,32 @@ def facade_coords(n: Nodes, scale_s: float = 1.0, scale_z: float = 1.0):
 
 
 def photo_image(bpy, name: str, cache: dict):
-    """A Blender image of a bundled grayscale photo (linear), built once per render."""
+    """(Blender image, mean linear value) of a bundled grayscale photo, built once per render."""
     if name not in cache:
         from skimage import data
 
         from .materials import _photo_array, image_from_array
 
-        cache[name] = image_from_array(bpy, f"photo.{name}", _photo_array(getattr(data, name)(), size=512))
+        rgba = _photo_array(getattr(data, name)(), size=512)
+        cache[name] = (image_from_array(bpy, f"photo.{name}", rgba), float(rgba[..., :3].mean()))
     return cache[name]
 
 
 def photo_factor(bpy, n: Nodes, name: str, tile: float, rng: np.random.Generator, cache: dict):
-    """The photo's luminance (mean ~0.5), box-projected in tiles of ``tile`` metres with a random placement."""
+    """The photo's value over its mean (averages 1), box-projected in tiles of ``tile`` metres, placed at random."""
     mapping = n.nodes.new("ShaderNodeMapping")
     n.links.new(n.coord.outputs["Object"], mapping.inputs["Vector"])
     mapping.inputs["Location"].default_value = tuple(rng.uniform(0, tile, 3))
     mapping.inputs["Rotation"].default_value = (0.0, 0.0, float(rng.uniform(0, 2 * np.pi)))
     k = 1.0 / (tile * float(rng.uniform(0.8, 1.25)))
     mapping.inputs["Scale"].default_value = (k, k, k)
+    image, mean = photo_image(bpy, name, cache)
     tex = n.nodes.new("ShaderNodeTexImage")
-    tex.image = photo_image(bpy, name, cache)
+    tex.image = image
     tex.projection = "BOX"
     tex.projection_blend = 0.3
     n.links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
-    return n.math("MULTIPLY", tex.outputs["Color"], 2.0 ** 0.5)  # the linearised photo averages ~0.35
+    return n.math("MULTIPLY", tex.outputs["Color"], 1.0 / max(mean, 1e-3))
 
 
 def _tint(n: Nodes, colour, factor):
@@ -222,8 +224,9 @@ def apply(bpy, mat, obj: SceneObject, class_name: str, rng: np.random.Generator,
 
 
 def _is_flat(obj: SceneObject) -> bool:
-    normals = np.asarray(obj.mesh.face_normals)
-    return bool(len(normals) == 0 or np.abs(normals[:, 2]).max() > 0.999 and np.mean(np.abs(normals[:, 2]) > 0.999) > 0.3)
+    """No sloped face: a flat roof slab (horizontal deck, vertical edges)."""
+    nz = np.abs(np.asarray(obj.mesh.face_normals)[:, 2])
+    return not bool(np.any((nz > 0.05) & (nz < 0.999)))
 
 
 def _facade(bpy, n: Nodes, bsdf, colour, storey: float, rng: np.random.Generator, night: bool, cache: dict):
