@@ -20,6 +20,9 @@ import numpy as np
 from worldgen.scene import SceneObject
 
 PHOTOS = ("grass", "gravel", "brick")  # scikit-image's bundled grayscale photos (no download)
+# Photo-textured surfaces average PHOTO_ALBEDO x their base colour: the generators' colours are
+# tuned for the Lambert preview (grass 0.58 green); real grass and gravel have albedos of 0.1-0.3.
+PHOTO_ALBEDO = 0.4
 LOOKS = ("building", "roof", "road", "sidewalk", "path", "ground", "vegetation", "water", "railway", "tree")
 
 
@@ -119,7 +122,7 @@ def photo_image(bpy, name: str, cache: dict):
 
 
 def photo_factor(bpy, n: Nodes, name: str, tile: float, rng: np.random.Generator, cache: dict):
-    """The photo's value over its mean (averages 1), box-projected in tiles of ``tile`` metres, placed at random."""
+    """The photo as a factor averaging PHOTO_ALBEDO, box-projected in tiles of ``tile`` metres, placed at random."""
     mapping = n.nodes.new("ShaderNodeMapping")
     n.links.new(n.coord.outputs["Object"], mapping.inputs["Vector"])
     mapping.inputs["Location"].default_value = tuple(rng.uniform(0, tile, 3))
@@ -132,7 +135,7 @@ def photo_factor(bpy, n: Nodes, name: str, tile: float, rng: np.random.Generator
     tex.projection = "BOX"
     tex.projection_blend = 0.3
     n.links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
-    return n.math("MULTIPLY", tex.outputs["Color"], 1.0 / max(mean, 1e-3))
+    return n.math("MULTIPLY", tex.outputs["Color"], PHOTO_ALBEDO / max(mean, 1e-3))
 
 
 def _tint(n: Nodes, colour, factor):
