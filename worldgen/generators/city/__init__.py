@@ -35,7 +35,7 @@ from .furniture import (Blockers, SignCounts, along, bench_mesh, signs, stop_sig
 from .osm import OsmData, read_osm
 from .polygons import AreaCounts, collect_areas, flat_mesh, parts, slab_mesh
 from .projection import LocalFrame
-from .roads import PEDESTRIAN, intersections, streets, surfaces
+from .roads import PEDESTRIAN, intersections, lane_markings, streets, surfaces
 from .vehicles import vehicles
 
 log = logging.getLogger("worldgen.city")
@@ -91,6 +91,7 @@ class CityMap:
     blockers: Blockers  # building footprints
     paved: STRtree  # street buffers: trees are not planted on them
     paved_polys: list
+    surfaces: list = field(default_factory=list)  # drawn surface of each of ``areas`` (areas.drawn_surfaces)
 
 
 def crop_and_frame(city: CitySpec, osm: OsmData) -> tuple[LocalFrame, Polygon]:
@@ -146,8 +147,9 @@ def _city_map(source: str, bbox, center, radius, lane_width: float) -> CityMap:
     if bcounts.invalid:
         log.warning("city %s: %d building footprints dropped as invalid even after repair: %s", source,
                     bcounts.invalid, [f"{k}{i}" for k, i, why in bcounts.dropped_ids if why == "invalid"][:20])
+    drawn = area_mod.drawn_surfaces([a[3] for a in found], [a[4].cls for a in found])
     return CityMap(osm, frame, crop, near, junctions, footprints, found, bcounts, acounts, placements, sign_counts,
-                   blockers, STRtree(paved) if paved else None, paved)
+                   blockers, STRtree(paved) if paved else None, paved, drawn)
 
 
 @dataclass
@@ -183,13 +185,13 @@ def build_city(spec: Spec, index: int) -> tuple[Scene, CityReport]:
     report = CityReport(buildings=m.building_counts, areas=m.area_counts, signs=m.sign_counts)
     entries: list[dict] = []
 
-    def add(name, mesh, cls, colour, pose=None, poses=None, dynamic=False, roughness=0.8):
+    def add(name, mesh, cls, colour, pose=None, poses=None, dynamic=False, roughness=0.8, storey=None):
         if mesh is None or len(mesh.faces) == 0:
             return
         if poses is None:
             poses = np.repeat((pose if pose is not None else np.eye(4))[None], frames, axis=0)
         entries.append(dict(name=name, mesh=mesh, poses=poses, cls=cls, dynamic=dynamic,
-                            material=Material(cls, tuple(float(c) for c in colour), roughness)))
+                            material=Material(cls, tuple(float(c) for c in colour), roughness, storey_height=storey)))
         report.objects[cls] = report.objects.get(cls, 0) + 1
 
     origin = np.asarray(region.centroid.coords[0])
@@ -205,7 +207,8 @@ def build_city(spec: Spec, index: int) -> tuple[Scene, CityReport]:
         o = np.asarray(poly.centroid.coords[0])
         walls, roof = building_meshes(poly, shape, o)
         tag = f"{kind}{osm_id}"
-        add(f"building_{tag}", walls, "building", WALL_COLOURS[int(rng.integers(len(WALL_COLOURS)))], _pose(o))
+        add(f"building_{tag}", walls, "building", WALL_COLOURS[int(rng.integers(len(WALL_COLOURS)))], _pose(o),
+            storey=shape.storey)
         palette = ROOF_COLOURS["flat" if shape.roof_shape == "flat" else "pitched"]
         add(f"roof_{tag}", roof, "roof", palette[int(rng.integers(len(palette)))], _pose(o))
         if shape.roof_shape == "flat":
@@ -217,9 +220,9 @@ def build_city(spec: Spec, index: int) -> tuple[Scene, CityReport]:
                     _pose(xy, rng.uniform(0, 2 * math.pi), shape.eaves))
 
     # ground areas and the trees of forests and parks
-    for kind, osm_id, tags, poly, akind in m.areas:
+    for (kind, osm_id, tags, poly, akind), surface in zip(m.areas, m.surfaces):
         rng = feature_rng(ds.seed, index, STREAM_AREAS, osm_key(kind, osm_id))
-        seen = poly.intersection(region)
+        seen = surface.intersection(region)
         if parts(seen):
             o = np.asarray(seen.centroid.coords[0])
             add(f"{akind.material}_{kind}{osm_id}", flat_mesh(seen, area_mod.LAYER[akind.cls], o), akind.cls,
@@ -242,6 +245,13 @@ def build_city(spec: Spec, index: int) -> tuple[Scene, CityReport]:
             z = SURFACE_Z[cls]
             mesh = slab_mesh(piece, 0.0, z, o) if cls in ("sidewalk", "rails") else flat_mesh(piece, z, o)
             add(f"{cls}_{k}", mesh, "railway" if cls == "rails" else cls, SURFACE_COLOURS[cls], _pose(o))
+
+    # painted lane markings, a few millimetres above the asphalt (one object: its pieces never overlap)
+    paint = lane_markings(m.streets, region, m.junctions)
+    if paint is not None and parts(paint):
+        o = np.asarray(region.centroid.coords[0])
+        add("road_markings", flat_mesh(paint, SURFACE_Z["road"] + 0.004, o), "road", (0.8, 0.8, 0.75), _pose(o),
+            roughness=0.5)
 
     # traffic lights and stop signs (placed on the map), street furniture and trees along paths
     shared = {kind: make() for kind, (make, _) in FURNITURE.items()}
