@@ -1,0 +1,139 @@
+"""The ``ajna`` command: ``train``, ``eval``, ``predict``, ``apply``.
+
+Errors (bad flags, files, datasets) print one line naming what is wrong and exit 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from worldgen.format import FormatError
+
+from .model import CONFIGS
+from .uncertainty import DEFAULT, PRESETS
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected W,H, got {text!r}") from None
+    if w < 1 or h < 1:
+        raise argparse.ArgumentTypeError(f"expected positive W,H, got {text!r}")
+    return w, h
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ajna", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("train", help="train on the forward flow of a WorldGen dataset")
+    t.add_argument("data", help="WorldGen dataset folder with rgb, flow_fw (and its flow_fw_valid)")
+    t.add_argument("--out", required=True, help="run folder: config, checkpoints, logs")
+    t.add_argument("--val", help="dataset folder evaluated after every epoch (no augmentation)")
+    t.add_argument("--model", default="ajna", choices=sorted(CONFIGS))
+    t.add_argument("--crop", type=_size, help="random training crop W,H (default: whole images)")
+    t.add_argument("--epochs", type=int, default=10)
+    t.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate of the first phase (thesis: 1e-4)")
+    t.add_argument("--lr-drop-epoch", type=int, help="first epoch of the second phase at lr / 10")
+    t.add_argument("--batch-size", type=int, default=8)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--max-pairs", type=int, help="use only the first N training pairs")
+    t.add_argument("--loss", default=DEFAULT, choices=sorted(PRESETS), help="uncertainty loss preset (Table 2.1)")
+    t.add_argument("--lam", type=float, help="lambda of the preset (default: the table's)")
+    t.add_argument("--threads", type=int, help="torch.set_num_threads (the recipe uses 1)")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
+
+    e = sub.add_parser("eval", help="EPE, Fl-all, uncertainty quality and the OpenCV baselines on a dataset")
+    e.add_argument("data", help="WorldGen dataset folder (held out; ideally another generator too)")
+    e.add_argument("--checkpoint", help="model.pt from train (default: the shipped checkpoint)")
+    e.add_argument("--torchscript", help="an exported (e.g. int8) TorchScript model instead of --checkpoint")
+    e.add_argument("--no-baselines", action="store_true", help="skip OpenCV DIS and Farneback")
+    e.add_argument("--max-pairs", type=int, help="evaluate only the first N pairs")
+    e.add_argument("--threads", type=int)
+    e.add_argument("--json", help="also write the metrics to this file")
+
+    r = sub.add_parser("predict", help="flow + uncertainty of two images: PREFIX.npz, PREFIX_flow.png, "
+                                       "PREFIX_uncertainty.png")
+    r.add_argument("image1")
+    r.add_argument("image2")
+    r.add_argument("--out", required=True, help="output prefix")
+    r.add_argument("--checkpoint", help="model.pt from train (default: the shipped checkpoint)")
+
+    a = sub.add_parser("apply", help="score an uncertainty-driven application on a WorldGen task dataset")
+    a.add_argument("task", choices=("dodge", "navigate", "gap", "pile"))
+    a.add_argument("data", help="WorldGen dataset folder (the task generator's scenes; pile: any pile dataset)")
+    a.add_argument("--checkpoint", help="model.pt from train (default: the shipped checkpoint)")
+    a.add_argument("--no-baselines", action="store_true", help="skip the OpenCV and ground-truth rows")
+    a.add_argument("--max-scenes", type=int)
+    a.add_argument("--json", help="also write the table to this file")
+    return p
+
+
+def _train(args) -> None:
+    from .train import TrainConfig, train
+
+    cfg = TrainConfig(data=args.data, out=args.out, val_data=args.val, model=args.model, crop=args.crop,
+                      epochs=args.epochs, lr_drop_epoch=args.lr_drop_epoch, batch_size=args.batch_size, lr=args.lr,
+                      seed=args.seed, max_pairs=args.max_pairs, loss=args.loss, lam=args.lam, threads=args.threads)
+    print(f"wrote {train(cfg, resume=args.resume)}")
+
+
+def _predictor(args):
+    """A :class:`ajna.predict.Predictor` from --checkpoint / --torchscript, else the shipped checkpoint."""
+    from .predict import Predictor
+
+    torchscript = getattr(args, "torchscript", None)
+    if args.checkpoint and torchscript:
+        raise ValueError("give only one of --checkpoint and --torchscript")
+    if torchscript:
+        return Predictor.from_torchscript(torchscript)
+    return Predictor.from_checkpoint(args.checkpoint)
+
+
+def _eval(args) -> None:
+    import torch
+
+    from .evaluate import evaluate_dataset, format_table
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    results = evaluate_dataset(args.data, _predictor(args), baselines=not args.no_baselines,
+                               max_pairs=args.max_pairs)
+    print(format_table(results))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+
+
+def _predict(args) -> None:
+    from .predict import predict_files
+
+    paths = predict_files(_predictor(args), args.image1, args.image2, args.out)
+    print("wrote " + ", ".join(str(p) for p in paths))
+
+
+def _apply(args) -> None:
+    from .apply import format_apply_table, run_task
+
+    table = run_task(args.task, args.data, _predictor(args), baselines=not args.no_baselines,
+                     max_scenes=args.max_scenes)
+    print(format_apply_table(args.task, table))
+    if args.json:
+        Path(args.json).write_text(json.dumps(table, indent=2) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        {"train": _train, "eval": _eval, "predict": _predict, "apply": _apply}[args.command](args)
+    except (ValueError, FileNotFoundError, FormatError, FloatingPointError) as e:
+        print(f"ajna {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,181 @@
+"""Training loop: the thesis's schedule shape (Adam at ``lr``, then a phase at ``lr / 10``), sized for a CPU.
+
+Determinism: the pair order comes from a ``torch.Generator`` seeded with (seed, epoch), the augmentation
+from ``default_rng([seed, epoch, index])`` (:mod:`ajna.data`), the initial weights from ``seed``; weights and
+optimiser state are checkpointed after every epoch, so a run stopped after any epoch and resumed gives the
+same weights as an uninterrupted one (same device and thread count; tests/test_train.py).
+
+The run folder holds ``config.json``, ``last.pt`` (model, optimiser, epoch), ``model.pt`` (weights, model
+config and loss preset: what ``eval``/``predict``/``apply`` load), ``log.csv`` and ``log.json`` (one row per
+epoch: mean training loss parts, validation loss and EPE, learning rate, seconds).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from torch.utils.data import DataLoader
+
+from .data import AjnaPairs
+from .model import CONFIGS, Ajna, ModelConfig, parameter_count, predict_padded
+from .uncertainty import DEFAULT, GeneralizedLoss, make_loss
+
+# settings that must match for --resume to continue the same run
+RESUME_KEYS = ("data", "model", "crop", "seed", "batch_size", "max_pairs", "loss", "lam", "epochs", "lr",
+               "lr_drop_epoch")
+
+
+@dataclass
+class TrainConfig:
+    data: str
+    out: str
+    val_data: str | None = None
+    model: str = "ajna"
+    crop: tuple[int, int] | None = None  # random crop (W, H); None: whole images
+    epochs: int = 10
+    lr_drop_epoch: int | None = None     # first epoch of the low-rate phase (lr / 10); None: no drop
+    batch_size: int = 8
+    lr: float = 1e-4
+    seed: int = 0
+    max_pairs: int | None = None
+    loss: str = DEFAULT
+    lam: float | None = None
+    threads: int | None = None           # torch.set_num_threads; None leaves torch's default
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["crop"] = None if self.crop is None else list(self.crop)
+        return d
+
+
+def lr_at(cfg: TrainConfig, epoch: int) -> float:
+    return cfg.lr * (0.1 if cfg.lr_drop_epoch is not None and epoch >= cfg.lr_drop_epoch else 1.0)
+
+
+def save_model(path: Path, model: Ajna, loss: GeneralizedLoss, extra: dict | None = None) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save({"model_config": model.config.to_dict(), "loss": loss.name, "lam": loss.lam,
+                "state_dict": model.state_dict(), **(extra or {})}, tmp)
+    tmp.replace(path)
+
+
+def load_model(path: str | Path, device: torch.device | str = "cpu") -> tuple[Ajna, GeneralizedLoss]:
+    """The model and its loss preset (which says what Υ means) from ``model.pt`` or ``last.pt``."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such checkpoint")
+    ck = torch.load(path, map_location=device, weights_only=False)
+    if not isinstance(ck, dict) or "model_config" not in ck or "loss" not in ck:
+        raise ValueError(f"{path}: not an Ajna checkpoint (no model_config/loss)")
+    cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in ck["model_config"].items()}
+    model = Ajna(ModelConfig(**cfg))
+    model.load_state_dict(ck["state_dict"])
+    return model.to(device).eval(), make_loss(ck["loss"], ck["lam"])
+
+
+@torch.no_grad()
+def validate(model: Ajna, loader: DataLoader, loss: GeneralizedLoss) -> dict[str, float]:
+    """Loss and EPE over the valid pixels of a dataset, pixel-weighted."""
+    model.eval()
+    tot = {"loss": 0.0, "epe": 0.0}
+    n = 0.0
+    for batch in loader:
+        out = predict_padded(model, batch["input"], model.config.multiple)
+        value, parts = loss(out[:, :2], batch["flow"], out[:, 2:], batch["valid"])
+        k = float(batch["valid"].sum())
+        tot["loss"] += parts["total"] * k
+        tot["epe"] += parts["epe"] * k
+        n += k
+    return {k: v / max(n, 1.0) for k, v in tot.items()}
+
+
+def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
+    """Train per ``cfg``; with ``resume`` continue from ``out/last.pt``. Returns the path of model.pt."""
+    if cfg.model not in CONFIGS:
+        raise ValueError(f"model: unknown {cfg.model!r} (choose from {sorted(CONFIGS)})")
+    if cfg.epochs < 1 or cfg.batch_size < 1 or not cfg.lr > 0:
+        raise ValueError("epochs and batch_size must be >= 1 and lr > 0")
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    loss = make_loss(cfg.loss, cfg.lam)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    out = Path(cfg.out)
+    train_set = AjnaPairs(cfg.data, augment=True, crop=cfg.crop, seed=cfg.seed)
+    indices = list(range(len(train_set)))[: cfg.max_pairs] if cfg.max_pairs else list(range(len(train_set)))
+    subset = torch.utils.data.Subset(train_set, indices)
+    val_loader = DataLoader(AjnaPairs(cfg.val_data), batch_size=cfg.batch_size) if cfg.val_data else None
+
+    torch.manual_seed(cfg.seed)
+    model = Ajna(CONFIGS[cfg.model])
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    start_epoch, history = 0, []
+    if resume and (out / "last.pt").is_file():
+        saved = json.loads((out / "config.json").read_text())
+        for key in RESUME_KEYS:
+            if saved.get(key) != cfg.to_dict().get(key):
+                raise ValueError(f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now "
+                                 f"{cfg.to_dict().get(key)!r}")
+        ck = torch.load(out / "last.pt", weights_only=False)
+        model.load_state_dict(ck["state_dict"])
+        opt.load_state_dict(ck["optimizer"])
+        start_epoch = ck["epoch"] + 1
+        history = [h for h in json.loads((out / "log.json").read_text()) if h["epoch"] < start_epoch]
+        log(f"resumed from {out / 'last.pt'} after epoch {ck['epoch']}")
+    elif (out / "last.pt").is_file():
+        raise ValueError(f"{out}: holds a run already (last.pt); pass --resume to continue it or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    log(f"{cfg.model}: {parameter_count(model):,} parameters, loss {loss.name} (lambda {loss.lam}); "
+        f"{len(subset)} training pairs, crop {cfg.crop}, {torch.get_num_threads()} threads")
+
+    for epoch in range(start_epoch, cfg.epochs):
+        t0 = time.perf_counter()
+        for group in opt.param_groups:
+            group["lr"] = lr_at(cfg, epoch)
+        train_set.set_epoch(epoch)
+        order = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
+        loader = DataLoader(subset, batch_size=cfg.batch_size, shuffle=True, generator=order,
+                            drop_last=len(subset) >= 2 * cfg.batch_size)
+        model.train()
+        rows = []
+        for batch in loader:
+            pred = predict_padded(model, batch["input"], model.config.multiple)
+            value, parts = loss(pred[:, :2], batch["flow"], pred[:, 2:], batch["valid"])
+            if not math.isfinite(parts["total"]):
+                raise FloatingPointError(f"epoch {epoch}: non-finite loss {parts}")
+            opt.zero_grad(set_to_none=True)
+            value.backward()
+            opt.step()
+            rows.append(parts)
+        row = {"epoch": epoch, "lr": lr_at(cfg, epoch)}
+        row |= {f"train_{k}": sum(r[k] for r in rows) / len(rows) for k in rows[0]}
+        if val_loader is not None:
+            row |= {f"val_{k}": v for k, v in validate(model, val_loader, loss).items()}
+        row["seconds"] = time.perf_counter() - t0
+        history.append(row)
+        torch.save({"model_config": model.config.to_dict(), "loss": loss.name, "lam": loss.lam,
+                    "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch},
+                   out / "last.pt.tmp")
+        (out / "last.pt.tmp").replace(out / "last.pt")
+        _write_logs(out, history)
+        log(" ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
+    save_model(out / "model.pt", model, loss, {"train_config": cfg.to_dict()})
+    return out / "model.pt"
+
+
+def _write_logs(out: Path, history: list[dict]) -> None:
+    tmp = out / "log.json.tmp"
+    tmp.write_text(json.dumps(history, indent=1) + "\n")
+    tmp.replace(out / "log.json")
+    keys = list(dict.fromkeys(k for row in history for k in row))
+    with open(out / "log.csv.tmp", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(history)
+    (out / "log.csv.tmp").replace(out / "log.csv")
