@@ -98,12 +98,13 @@ def parameter_count(model: nn.Module) -> int:
 
 
 def flops(model: nn.Module, width: int = 320, height: int = 240) -> int:
-    """Floating-point operations of one forward pass (batch 1) by torch.utils.flop_counter (2 per MAC)."""
+    """Floating-point operations of one forward pass (batch 1) by torch.utils.flop_counter (2 per MAC),
+    counted on a copy on the meta device (shapes only, no arithmetic)."""
+    import copy
+
     from torch.utils.flop_counter import FlopCounterMode
 
-    was = model.training
-    model.eval()
+    meta = copy.deepcopy(model).to("meta").eval()
     with torch.no_grad(), FlopCounterMode(display=False) as counter:
-        model(torch.zeros(1, IN_CHANNELS, height, width))
-    model.train(was)
+        meta(torch.zeros(1, IN_CHANNELS, height, width, device="meta"))
     return counter.get_total_flops()

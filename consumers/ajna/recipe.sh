@@ -12,6 +12,13 @@ worldgen render scenespecs/pile.toml --out "$OUT/pile_heldout" --workers 1 --set
     --set dataset.scenes=6 --set dataset.frames=8 --set dataset.seed=9001
 worldgen render scenespecs/fragmentation.toml --out "$OUT/frag_ood" --workers 1 --set "$RES" --set "$LEAN" \
     --set dataset.scenes=6 --set outputs.flow_fw=true --set outputs.boundary=true
+# Task scenes of the applications (ajna apply), small and held out from training:
+if [ "${AJNA_TASKS:-0}" = 1 ]; then
+  for t in gap forest dodge; do
+    worldgen render scenespecs/$t.toml --out "$OUT/task_$t" --workers 1 --set "$RES" --set outputs.flow_fw=true \
+        --set outputs.instance=true --set outputs.depth=true --set dataset.scenes=6
+  done
+fi
 if [ "${AJNA_RENDER_ONLY:-0}" = 1 ]; then exit 0; fi
-OMP_NUM_THREADS=1 ajna train "$OUT/pile_train" --out "$OUT/run" --val "$OUT/pile_heldout" --model ajna \
-    --crop 128,96 --epochs 14 --lr 1e-3 --lr-drop-epoch 11 --batch-size 8 --threads 1 --seed 0
+OMP_NUM_THREADS=1 ajna train "$OUT/pile_train" --out "$OUT/run" --val "$OUT/pile_heldout" --model ajna-s \
+    --crop 96,64 --epochs 16 --lr 1e-3 --lr-drop-epoch 13 --batch-size 8 --threads 1 --seed 0

@@ -1,0 +1,311 @@
+"""The thesis's uncertainty-driven robot tasks (ch. 2.3.3-2.3.6) as library functions, scored on WorldGen task scenes.
+
+Every policy reads one *score map* per frame pair (higher = more likely an obstacle / occlusion) and
+never the images: Ajna's vector standard deviation (σ_u² + σ_v²)^½, or, to show what the uncertainty
+buys, the same policy on the OpenCV baselines' forward-backward inconsistency and on ground truth
+(dodge: |flow| of the hovering camera, gap: depth, navigation: inverse depth, pile: the occlusion mask
+``~flow_fw_valid``). A score map is binarised at Otsu's threshold of its logarithm (no tuned constant),
+then cleaned with morphology whose kernel scales with the image (``W / 80``, odd, >= 3).
+
+- dodge (2.3.3): :func:`imo_mask` (open, close, largest component) on each of three consecutive pairs,
+  :func:`track` of the centroids -> predicted position and a safe direction away from it; DR (eq. 2.21) =
+  share of windows whose detection has IoU >= 0.5 with ``imo_mask`` (windows whose last frame shows >= 20
+  ``imo_mask`` pixels).
+- navigation (2.3.4): :func:`navigation_command` in the neighbourhood N: v_free = centre of the largest
+  low-score region, Z_close, Z_o (second most unsafe of eight sectors, Z = 1/score), w (eq. 2.25), the blended
+  direction (eq. 2.22) and a :class:`PID` (eq. 2.23-2.24). Scored: safe-point error (pixels) of v_free
+  against the centre of the largest ``free_mask`` region in the same N. N is centred on the image centre:
+  the loader does not expose the scene's ``goal`` (see the README), so the dataset's ``safe_point`` (whose N
+  is centred on the goal direction) is not the reference.
+- gap (2.3.5): :func:`gap_mask` from the score averaged over a scene's exploratory pairs (close, fill holes,
+  open, largest component) and :func:`safe_point` by the thesis's eq. 5.12 rule (docs/FORMAT.md); DR = share
+  of scenes with IoU >= 0.5 against ``gap_mask``, and the safe-point error against ``safe_point``.
+- pile (2.3.6): :func:`pile_mask` (close, fill holes, open) from one pair; IoU with the union of the object
+  instance masks (``instance`` > 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import torch
+from scipy import ndimage
+from skimage.filters import threshold_otsu
+
+from worldgen.data import WorldGenDataset
+
+from .baselines import BASELINES, run_baseline
+from .data import linear_to_srgb, stack_frames
+
+THESIS_TABLE_2_2 = {"dodge": ("DR %", 89.2), "gap": ("DR %", 91.0), "navigate": ("safe pt. err px", 4.1),
+                    "pile": ("IoU", None)}
+MIN_IMO_PIXELS = 20
+
+
+def kernel(width: int) -> np.ndarray:
+    k = max(3, int(round(width / 80)) | 1)
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+
+
+def binarize(score: np.ndarray) -> np.ndarray:
+    """score > Otsu's threshold of log(score) (all False for a constant map)."""
+    s = np.log(np.maximum(score.astype(np.float64), 1e-6))
+    if np.ptp(s) < 1e-9:
+        return np.zeros(score.shape, bool)
+    return s > threshold_otsu(s)
+
+
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros_like(mask, bool)
+    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
+def _open(m, k):
+    return cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool)
+
+
+def _close(m, k):
+    return cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, k).astype(bool)
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / union) if union else float("nan")
+
+
+# ---- dodging (2.3.3) ----
+
+def imo_mask(score: np.ndarray) -> np.ndarray:
+    """Independently moving object: the largest high-score component after opening then closing."""
+    k = kernel(score.shape[1])
+    return largest_component(_close(_open(binarize(score), k), k))
+
+
+@dataclass
+class Track:
+    centroids: list[tuple[float, float]]     # (u, v) of the detection in each of the three pairs
+    predicted: tuple[float, float]           # extrapolated one pair ahead
+    safe_direction: tuple[float, float]      # unit image-plane direction to move in
+
+
+def track(masks: list[np.ndarray]) -> Track | None:
+    """Track a detection over three pairs by its centroid; None if any of them is empty."""
+    if len(masks) != 3 or any(not m.any() for m in masks):
+        return None
+    cs = [tuple(float(x) + 0.5 for x in np.argwhere(m)[:, ::-1].mean(0)) for m in masks]
+    vel = ((cs[2][0] - cs[0][0]) / 2, (cs[2][1] - cs[0][1]) / 2)
+    pred = (cs[2][0] + vel[0], cs[2][1] + vel[1])
+    h, w = masks[0].shape
+    away = (w / 2 - pred[0], h / 2 - pred[1])          # from the obstacle's predicted image position to the centre
+    n = math.hypot(*away)
+    if n < 1e-6:                                        # head-on: sideways to the motion
+        away, n = (-vel[1], vel[0]), math.hypot(vel[0], vel[1])
+    safe = (away[0] / n, away[1] / n) if n > 1e-6 else (1.0, 0.0)
+    return Track(cs, pred, safe)
+
+
+# ---- navigation (2.3.4) ----
+
+@dataclass
+class NavigationCommand:
+    v_free: tuple[float, float] | None  # centre of the largest free region in N (the method's safe point), pixels
+    z_close: float
+    z_o: float
+    w: float
+    direction: tuple[float, float]      # eq. 2.22: (1 - w) v_g + w v_free, pixels
+
+
+def navigation_command(score: np.ndarray, goal: tuple[float, float], neighbourhood: float = 0.25,
+                       delta: float = 0.1) -> NavigationCommand:
+    """Eq. 2.22 and 2.25 with Z = 1 / score (higher score = closer) over N, half-size ``neighbourhood * W``."""
+    h, w = score.shape
+    r = max(1, int(round(neighbourhood * w)))
+    u0, v0 = int(goal[0]), int(goal[1])
+    j0, j1, i0, i1 = max(0, u0 - r), min(w, u0 + r), max(0, v0 - r), min(h, v0 + r)
+    window = score[i0:i1, j0:j1]
+    free = largest_component(~binarize(score)[i0:i1, j0:j1])
+    v_free = None
+    if free.any():
+        c = np.argwhere(free).mean(0)
+        v_free = (float(c[1]) + j0 + 0.5, float(c[0]) + i0 + 0.5)
+    z = 1.0 / np.maximum(window.astype(np.float64), 1e-6)
+    z_close = float(z.min())
+    ii, jj = np.mgrid[i0:i1, j0:j1]
+    sector = ((np.arctan2(ii + 0.5 - goal[1], jj + 0.5 - goal[0]) + math.pi) / (2 * math.pi) * 8).astype(int) % 8
+    z_sectors = [float(z[sector == s].min()) for s in range(8) if (sector == s).any()]
+    farther = [x for x in z_sectors if x > z_close + delta * z_close]
+    z_o = min(farther) if farther else z_close
+    wt = 1.0 / (1.0 + math.exp(-z_o / z_close))
+    target = v_free if v_free is not None else goal
+    direction = ((1 - wt) * goal[0] + wt * target[0], (1 - wt) * goal[1] + wt * target[1])
+    return NavigationCommand(v_free, z_close, z_o, wt, direction)
+
+
+@dataclass
+class PID:
+    """Eq. 2.24 on the heading error e(t) = ṽ_g(t) - ṽ_curr(t) (eq. 2.23), any vector size."""
+
+    kp: float
+    ki: float
+    kd: float
+    integral: np.ndarray | None = None
+    previous: np.ndarray | None = field(default=None)
+
+    def step(self, error, dt: float) -> np.ndarray:
+        e = np.asarray(error, dtype=np.float64)
+        self.integral = e * dt if self.integral is None else self.integral + e * dt
+        derivative = np.zeros_like(e) if self.previous is None else (e - self.previous) / dt
+        self.previous = e
+        return self.kp * e + self.ki * self.integral + self.kd * derivative
+
+
+def free_region_centre(free: np.ndarray, centre: tuple[float, float], neighbourhood: float = 0.25):
+    """Centre of the largest free region of a mask inside the same N (the reference for v_free)."""
+    h, w = free.shape
+    r = max(1, int(round(neighbourhood * w)))
+    u0, v0 = int(centre[0]), int(centre[1])
+    j0, i0 = max(0, u0 - r), max(0, v0 - r)
+    comp = largest_component(free[i0:min(h, v0 + r), j0:min(w, u0 + r)])
+    if not comp.any():
+        return None
+    c = np.argwhere(comp).mean(0)
+    return float(c[1]) + j0 + 0.5, float(c[0]) + i0 + 0.5
+
+
+# ---- gap (2.3.5) ----
+
+def gap_mask(scores: list[np.ndarray]) -> np.ndarray:
+    """The gap from the mean score over the exploratory pairs: close, fill holes, open, largest component."""
+    k = kernel(scores[0].shape[1])
+    m = _close(binarize(np.mean(scores, axis=0)), k)
+    return largest_component(_open(ndimage.binary_fill_holes(m), k))
+
+
+def safe_point(gap: np.ndarray) -> tuple[float, float] | None:
+    """Eq. 5.12 as docs/FORMAT.md states it: F = the band around B's box (grown by half its size) outside B;
+    x_s = median(F) if |F| >= |B| else median(B), per coordinate."""
+    if not gap.any():
+        return None
+    ii, jj = np.nonzero(gap)
+    h, w = gap.shape
+    bh, bw = ii.max() - ii.min() + 1, jj.max() - jj.min() + 1
+    i0, i1 = max(0, ii.min() - bh // 2), min(h, ii.max() + 1 + bh // 2)
+    j0, j1 = max(0, jj.min() - bw // 2), min(w, jj.max() + 1 + bw // 2)
+    band = np.zeros_like(gap)
+    band[i0:i1, j0:j1] = True
+    f = band & ~gap
+    pts = np.argwhere(f) if f.sum() >= gap.sum() else np.argwhere(gap)
+    med = np.median(pts, 0)
+    return float(med[1]) + 0.5, float(med[0]) + 0.5
+
+
+# ---- pile (2.3.6) ----
+
+def pile_mask(score: np.ndarray) -> np.ndarray:
+    """Foreground (the pile) from two views: close, fill holes, open."""
+    k = kernel(score.shape[1])
+    return _open(ndimage.binary_fill_holes(_close(binarize(score), k)), k)
+
+
+# ---- scoring on WorldGen datasets ----
+
+TASK_MODALITIES = {"dodge": ["imo_mask"], "gap": ["gap_mask", "safe_point"], "navigate": ["free_mask"],
+                   "pile": []}
+BASE_MODALITIES = ["rgb", "flow_fw", "flow_fw_valid", "depth", "instance"]
+
+
+def _scores(sample: dict, predictor, baselines: bool, task: str) -> dict[str, np.ndarray]:
+    f0, f1 = sample["frame0"], sample["frame1"]
+    x = stack_frames(linear_to_srgb(f0["rgb"]), linear_to_srgb(f1["rgb"]))
+    _, _, std = predictor(x[None])
+    out = {"ajna": std[0].norm(dim=0).numpy()}
+    if baselines:
+        for name in BASELINES:
+            out[name] = run_baseline(name, x)[1][0].numpy()
+        depth = f0["depth"][0].numpy().astype(np.float64)
+        depth = np.where(np.isfinite(depth), depth, np.nanmax(np.where(np.isfinite(depth), depth, 0)) * 2 + 1)
+        gt = {"dodge": f0["flow_fw"].norm(dim=0).numpy() + 1e-3, "gap": depth, "navigate": 1.0 / depth,
+              "pile": (~f0["flow_fw_valid"][0]).numpy().astype(np.float64) + 1e-3}[task]
+        out["ground_truth"] = gt
+    return out
+
+
+def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int | None = None) -> dict:
+    """Score ``task`` on every scene of ``root``; returns {method: {metric: value}} plus the counts."""
+    try:
+        ds = WorldGenDataset(root, BASE_MODALITIES + TASK_MODALITIES[task], pairs=True)
+    except ValueError as e:
+        raise ValueError(f"{e} (ajna apply {task} needs a {task if task != 'navigate' else 'forest'} "
+                         "task dataset with flow_fw, depth and instance)") from None
+    by_scene: dict[int, list[int]] = {}
+    for k, (a, _) in enumerate(ds.items):
+        by_scene.setdefault(a.scene, []).append(k)
+    scenes = sorted(by_scene)[:max_scenes] if max_scenes else sorted(by_scene)
+    per: dict[str, list[float]] = {}
+    extra: dict[str, list[float]] = {}
+    for sc in scenes:
+        samples = [ds[k] for k in by_scene[sc]]
+        scores = [_scores(s, predictor, baselines, task) for s in samples]
+        methods = list(scores[0])
+        if task == "dodge":
+            for t in range(2, len(samples)):
+                truth = samples[t]["frame0"]["imo_mask"][0].numpy()
+                if truth.sum() < MIN_IMO_PIXELS:
+                    continue
+                for m in methods:
+                    masks = [imo_mask(scores[k][m]) for k in (t - 2, t - 1, t)]
+                    per.setdefault(m, []).append(100.0 * (iou(masks[2], truth) >= 0.5))
+                    extra.setdefault(m, []).append(float(np.nan_to_num(iou(masks[2], truth))))
+        elif task == "gap":
+            truth = samples[len(samples) // 2]["frame0"]
+            for m in methods:
+                g = gap_mask([s[m] for s in scores])
+                per.setdefault(m, []).append(100.0 * (iou(g, truth["gap_mask"][0].numpy()) >= 0.5))
+                sp, ref = safe_point(g), truth["safe_point"].numpy()
+                if sp is not None and np.all(np.isfinite(ref)):
+                    extra.setdefault(m, []).append(math.hypot(sp[0] - ref[0], sp[1] - ref[1]))
+        elif task == "navigate":
+            for s, sm in zip(samples, scores):
+                free = s["frame0"]["free_mask"][0].numpy()
+                h, w = free.shape
+                ref = free_region_centre(free, (w / 2, h / 2))
+                if ref is None:
+                    continue
+                for m in methods:
+                    cmd = navigation_command(sm[m], (w / 2, h / 2))
+                    if cmd.v_free is not None:
+                        per.setdefault(m, []).append(math.hypot(cmd.v_free[0] - ref[0], cmd.v_free[1] - ref[1]))
+                    extra.setdefault(m, []).append(100.0 * (cmd.v_free is not None))
+        else:  # pile
+            for s, sm in zip(samples, scores):
+                truth = (s["frame0"]["instance"][0] > 0).numpy()
+                for m in methods:
+                    per.setdefault(m, []).append(iou(pile_mask(sm[m]), truth))
+    label, extra_label = {"dodge": ("DR %", "mean IoU"), "gap": ("DR %", "safe pt. err px"),
+                          "navigate": ("safe pt. err px", "found %"), "pile": ("IoU", None)}[task]
+    table = {"task": task, "data": str(root), "scenes": len(scenes), "metric": label, "extra_metric": extra_label,
+             "thesis": THESIS_TABLE_2_2[task][1], "methods": {}}
+    for m, values in per.items():
+        row = {"value": float(np.nanmean(values)) if values else float("nan"), "trials": len(values)}
+        if extra_label:
+            ex = extra.get(m, [])
+            row["extra"] = float(np.nanmean(ex)) if ex else float("nan")
+        table["methods"][m] = row
+    return table
+
+
+def format_apply_table(task: str, table: dict) -> str:
+    thesis = table["thesis"]
+    lines = [f"{table['data']}: {task}, {table['scenes']} scenes; thesis Table 2.2 (Ajna): "
+             f"{table['metric']} = {thesis if thesis is not None else 'qualitative only'}",
+             f"{'method':<14}{table['metric']:>18}{'trials':>8}" + (f"{table['extra_metric']:>18}"
+                                                                     if table["extra_metric"] else "")]
+    for m, row in table["methods"].items():
+        cell = f"{row['extra']:>18.2f}" if table["extra_metric"] else ""
+        lines.append(f"{m:<14}{row['value']:>18.2f}{row['trials']:>8}{cell}")
+    return "\n".join(lines)

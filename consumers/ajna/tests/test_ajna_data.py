@@ -1,0 +1,50 @@
+"""The loader adapter: reprojected flow reproduces flow_fw; augmentation keeps the label consistent and is
+deterministic; datasets without flow fail with one line naming the missing modality."""
+
+import numpy as np
+import pytest
+import torch
+
+from ajna.data import AjnaPairs, augment
+
+
+def test_reprojection_reproduces_flow_fw_and_covers_occlusions(pile):
+    ds = AjnaPairs(pile, full=True)
+    assert len(ds) == 4  # 2 scenes x (3 frames - 1)
+    occluded = 0
+    for i in range(len(ds)):
+        it = ds[i]
+        v = it["valid"]
+        assert v.any() and (it["full_valid"] | ~v).all()  # every valid pixel has a reprojected flow
+        err = (it["flow_full"] - it["flow"]).norm(dim=0)[v]
+        assert float(err.max()) < 1e-3
+        occluded += int((it["full_valid"] & ~v).sum())
+        assert it["boundary"].any()
+    assert occluded > 0
+
+
+def test_augment_flip_negates_u_and_is_deterministic(pile):
+    ds = AjnaPairs(pile, augment=True, crop=(48, 32), seed=3)
+    a, b = ds[1], ds[1]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert a["input"].shape == (6, 32, 48) and a["flow"].shape == (2, 32, 48)
+    ds.set_epoch(1)
+    assert not torch.equal(ds[1]["input"], a["input"])
+
+    x = torch.rand(6, 4, 5)
+    flow = torch.randn(2, 4, 5)
+    item = {"input": x, "flow": flow, "valid": torch.ones(4, 5, dtype=torch.bool)}
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        flipped = rng.random() < 0.5
+        out = augment(item, None, np.random.default_rng(seed))
+        expect = flow.flip(-1) * torch.tensor([-1.0, 1.0])[:, None, None] if flipped else flow
+        assert torch.equal(out["flow"], expect)
+    with pytest.raises(ValueError, match="crop"):
+        augment(item, (6, 4), np.random.default_rng(0))
+
+
+def test_missing_flow_is_one_line(tmp_path, render_pile):
+    out = render_pile(tmp_path / "noflow", ["outputs.flow_fw=false", "dataset.scenes=1", "dataset.frames=2"])
+    with pytest.raises(ValueError, match=r"needs the modalities \['flow_fw', 'flow_fw_valid'\]"):
+        AjnaPairs(out)

@@ -1,0 +1,52 @@
+"""Training: a run interrupted after an epoch and resumed ends with the same weights as an uninterrupted one;
+logs and the lr schedule; refusing to overwrite a run."""
+
+import json
+
+import pytest
+import torch
+
+from ajna.train import TrainConfig, load_model, lr_at, train
+
+
+class Stop(Exception):
+    pass
+
+
+def _cfg(pile, out):
+    return TrainConfig(data=str(pile), out=str(out), val_data=str(pile), model="ajna-s", crop=(48, 32), epochs=2,
+                       lr_drop_epoch=1, batch_size=2, lr=1e-3, seed=1, max_pairs=4, threads=1)
+
+
+def test_resume_is_exact(pile, tmp_path):
+    whole = train(_cfg(pile, tmp_path / "a"), log=lambda s: None)
+
+    def stop_after_first_epoch(line):
+        if line.startswith("epoch 0"):
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(_cfg(pile, tmp_path / "b"), log=stop_after_first_epoch)
+    assert not (tmp_path / "b" / "model.pt").exists()
+    with pytest.raises(ValueError, match="pass --resume"):
+        train(_cfg(pile, tmp_path / "b"), log=lambda s: None)
+    resumed = train(_cfg(pile, tmp_path / "b"), resume=True, log=lambda s: None)
+    a, b = load_model(whole)[0].state_dict(), load_model(resumed)[0].state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+    log = json.loads((tmp_path / "b" / "log.json").read_text())
+    assert [r["epoch"] for r in log] == [0, 1] and [r["lr"] for r in log] == [1e-3, 1e-4]
+    assert {"train_total", "train_epe", "val_epe", "val_loss", "seconds"} <= set(log[0])
+    assert (tmp_path / "b" / "log.csv").read_text().startswith("epoch,lr,train_total")
+    cfg = _cfg(pile, tmp_path / "b")
+    cfg.seed = 2
+    with pytest.raises(ValueError, match="cannot resume, seed was 1"):
+        train(cfg, resume=True, log=lambda s: None)
+
+
+def test_schedule_and_bad_config(pile, tmp_path):
+    cfg = _cfg(pile, tmp_path / "c")
+    assert [lr_at(cfg, e) for e in range(3)] == [1e-3, 1e-4, 1e-4]
+    cfg.model = "nope"
+    with pytest.raises(ValueError, match="unknown 'nope'"):
+        train(cfg)
