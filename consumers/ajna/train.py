@@ -26,9 +26,9 @@ from .data import AjnaPairs
 from .model import CONFIGS, Ajna, ModelConfig, parameter_count, predict_padded
 from .uncertainty import DEFAULT, GeneralizedLoss, make_loss
 
-# settings that must match for --resume to continue the same run
-RESUME_KEYS = ("data", "model", "crop", "seed", "batch_size", "max_pairs", "loss", "lam", "epochs", "lr",
-               "lr_drop_epoch")
+# settings that must match for --resume to continue the same run; epochs and lr_drop_epoch may change
+# (lengthen or shorten a run): the continued epochs follow the new schedule, which lr_at reads per epoch
+RESUME_KEYS = ("data", "model", "crop", "seed", "batch_size", "max_pairs", "loss", "lam", "lr")
 
 
 @dataclass

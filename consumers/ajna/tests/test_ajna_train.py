@@ -1,4 +1,5 @@
-"""Training: a run interrupted after an epoch and resumed ends with the same weights as an uninterrupted one;
+"""Training: a run interrupted after an epoch and resumed (here also shortened) ends with the same weights as an
+uninterrupted one;
 logs and the lr schedule; refusing to overwrite a run."""
 
 import json
@@ -25,8 +26,10 @@ def test_resume_is_exact(pile, tmp_path):
         if line.startswith("epoch 0"):
             raise Stop
 
+    longer = _cfg(pile, tmp_path / "b")
+    longer.epochs = 3  # planned longer, cut short on resume: the schedule of epochs 0-1 is the same
     with pytest.raises(Stop):
-        train(_cfg(pile, tmp_path / "b"), log=stop_after_first_epoch)
+        train(longer, log=stop_after_first_epoch)
     assert not (tmp_path / "b" / "model.pt").exists()
     with pytest.raises(ValueError, match="pass --resume"):
         train(_cfg(pile, tmp_path / "b"), log=lambda s: None)

@@ -1,0 +1,63 @@
+"""The ``ajna`` command end to end on the tiny pile: predict's files, eval's JSON, apply pile, one-line errors."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from ajna.cli import main
+from ajna.model import CONFIGS, Ajna
+from ajna.train import save_model
+from ajna.uncertainty import make_loss
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    torch.manual_seed(0)
+    model = Ajna(CONFIGS["ajna-s"])
+    with torch.no_grad():
+        model.head.weight.normal_(0, 0.05)
+    path = tmp_path_factory.mktemp("ck") / "model.pt"
+    save_model(path, model.eval(), make_loss("ajna"))
+    return path
+
+
+def test_predict_writes_npz_and_pngs(tmp_path, checkpoint):
+    rng = np.random.default_rng(0)
+    a = (rng.random((30, 41, 3)) * 255).astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "a.png"), a)
+    cv2.imwrite(str(tmp_path / "b.png"), np.roll(a, 2, axis=1))
+    assert main(["predict", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "--out", str(tmp_path / "p"),
+                 "--checkpoint", str(checkpoint)]) == 0
+    npz = np.load(tmp_path / "p.npz")
+    assert npz["flow"].shape == (30, 41, 2) and npz["flow"].dtype == np.float32
+    assert npz["uncertainty"].shape == (30, 41, 2) and (npz["uncertainty"] > 0).all()
+    for name in ("p_flow.png", "p_uncertainty.png"):
+        assert cv2.imread(str(tmp_path / name)).shape == (30, 41, 3)
+
+
+def test_errors_are_one_line(tmp_path, checkpoint, pile, capsys):
+    assert main(["predict", str(tmp_path / "nope.png"), str(tmp_path / "nope.png"), "--out", str(tmp_path / "x"),
+                 "--checkpoint", str(checkpoint)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ajna predict: error:") and "nope.png" in err and "\n" not in err
+    assert not list(tmp_path.glob("x*"))
+    assert main(["apply", "dodge", str(pile), "--checkpoint", str(checkpoint)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "imo_mask" in err and "\n" not in err
+    assert main(["eval", str(tmp_path), "--checkpoint", str(checkpoint)]) == 1
+    assert capsys.readouterr().err.startswith("ajna eval: error:")
+
+
+def test_eval_and_apply_pile(tmp_path, checkpoint, pile, capsys):
+    assert main(["eval", str(pile), "--checkpoint", str(checkpoint), "--json", str(tmp_path / "m.json")]) == 0
+    out = capsys.readouterr().out
+    assert "dis_medium" in out and "farneback" in out
+    res = json.loads((tmp_path / "m.json").read_text())
+    assert res["pairs"] == 4 and {"ajna", "dis_medium", "farneback", "zero_flow"} == set(res["methods"])
+    assert main(["apply", "pile", str(pile), "--checkpoint", str(checkpoint), "--json", str(tmp_path / "a.json")]) == 0
+    table = json.loads((tmp_path / "a.json").read_text())
+    assert set(table["methods"]) == {"ajna", "dis_medium", "farneback", "ground_truth"}
+    assert all(0.0 <= r["value"] <= 1.0 and r["trials"] == 4 for r in table["methods"].values())
