@@ -3,7 +3,8 @@
 Every policy reads one *score map* per frame pair (higher = more likely an obstacle / occlusion) and
 never the images: Ajna's vector standard deviation (σ_u² + σ_v²)^½, or, to show what the uncertainty
 buys, the same policy on the OpenCV baselines' forward-backward inconsistency and on ground truth
-(dodge: |flow| of the hovering camera, gap: depth, navigation: inverse depth, pile: the occlusion mask
+(dodge: |flow - median flow| of the hovering camera, the flow reprojected everywhere as in
+:mod:`ajna.data`, so the jitter's ego-motion cancels and occluded object pixels count; gap: depth, navigation: inverse depth, pile: the occlusion mask
 ``~flow_fw_valid``). A score map is binarised at Otsu's threshold of its logarithm (no tuned constant),
 then cleaned with morphology whose kernel scales with the image (``W / 80``, odd, >= 3).
 
@@ -35,10 +36,10 @@ import torch
 from scipy import ndimage
 from skimage.filters import threshold_otsu
 
-from worldgen.data import WorldGenDataset
+from worldgen.data import DEFAULT_METADATA, OBJECT_METADATA, WorldGenDataset
 
 from .baselines import BASELINES, run_baseline
-from .data import linear_to_srgb, stack_frames
+from .data import full_flow, linear_to_srgb, stack_frames
 
 THESIS_TABLE_2_2 = {"dodge": ("DR %", 89.2), "gap": ("DR %", 91.0), "navigate": ("safe pt. err px", 4.1),
                     "pile": ("IoU", None)}
@@ -229,16 +230,21 @@ def _scores(sample: dict, predictor, baselines: bool, task: str) -> dict[str, np
             out[name] = run_baseline(name, x)[1][0].numpy()
         depth = f0["depth"][0].numpy().astype(np.float64)
         depth = np.where(np.isfinite(depth), depth, np.nanmax(np.where(np.isfinite(depth), depth, 0)) * 2 + 1)
-        gt = {"dodge": f0["flow_fw"].norm(dim=0).numpy() + 1e-3, "gap": depth, "navigate": 1.0 / depth,
-              "pile": (~f0["flow_fw_valid"][0]).numpy().astype(np.float64) + 1e-3}[task]
-        out["ground_truth"] = gt
+        if task == "dodge":
+            flow, surface = full_flow(sample)
+            ego = flow[:, surface].median(dim=1).values[:, None, None] if surface.any() else torch.zeros(2, 1, 1)
+            out["ground_truth"] = (flow - ego).norm(dim=0).numpy() + 1e-3
+        else:
+            out["ground_truth"] = {"gap": depth, "navigate": 1.0 / depth,
+                                   "pile": (~f0["flow_fw_valid"][0]).numpy().astype(np.float64) + 1e-3}[task]
     return out
 
 
 def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int | None = None) -> dict:
     """Score ``task`` on every scene of ``root``; returns {method: {metric: value}} plus the counts."""
     try:
-        ds = WorldGenDataset(root, BASE_MODALITIES + TASK_MODALITIES[task], pairs=True)
+        ds = WorldGenDataset(root, BASE_MODALITIES + TASK_MODALITIES[task], pairs=True,
+                             metadata=DEFAULT_METADATA + OBJECT_METADATA)
     except ValueError as e:
         raise ValueError(f"{e} (ajna apply {task} needs a {task if task != 'navigate' else 'forest'} "
                          "task dataset with flow_fw, depth and instance)") from None

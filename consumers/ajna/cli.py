@@ -1,4 +1,4 @@
-"""The ``ajna`` command: ``train``, ``eval``, ``predict``, ``apply``.
+"""The ``ajna`` command: ``train``, ``eval``, ``predict``, ``apply``, ``export``.
 
 Errors (bad flags, files, datasets) print one line naming what is wrong and exit 1.
 """
@@ -70,7 +70,32 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--no-baselines", action="store_true", help="skip the OpenCV and ground-truth rows")
     a.add_argument("--max-scenes", type=int)
     a.add_argument("--json", help="also write the table to this file")
+
+    x = sub.add_parser("export", help="int8 TorchScript of a checkpoint, calibrated on a dataset (for eval --torchscript)")
+    x.add_argument("data", help="WorldGen dataset folder whose first pairs calibrate the int8 ranges")
+    x.add_argument("--out", required=True, help="TorchScript file to write")
+    x.add_argument("--checkpoint", help="model.pt from train (default: the shipped checkpoint)")
+    x.add_argument("--calibration", type=int, default=8, help="number of calibration pairs")
     return p
+
+
+def _export(args) -> None:
+    import torch.nn.functional as F
+
+    from .data import AjnaPairs
+    from .predict import Predictor, export_torchscript
+    from .quantize import int8
+
+    p = Predictor.from_checkpoint(args.checkpoint)
+    ds = AjnaPairs(args.data)
+    m = p.multiple
+
+    def padded(x):
+        return F.pad(x[None], (0, (-x.shape[-1]) % m, 0, (-x.shape[-2]) % m), mode="replicate")
+
+    calib = [padded(ds[i]["input"]) for i in range(min(args.calibration, len(ds)))]
+    export_torchscript(int8(p.model, calib), p.loss, m, calib[0], args.out)
+    print(f"wrote {args.out} (int8, calibrated on {len(calib)} pairs of {args.data})")
 
 
 def _train(args) -> None:
@@ -128,7 +153,7 @@ def _apply(args) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        {"train": _train, "eval": _eval, "predict": _predict, "apply": _apply}[args.command](args)
+        {"train": _train, "eval": _eval, "predict": _predict, "apply": _apply, "export": _export}[args.command](args)
     except (ValueError, FileNotFoundError, FormatError, FloatingPointError) as e:
         print(f"ajna {args.command}: error: {e}", file=sys.stderr)
         return 1

@@ -62,7 +62,9 @@ def reproject_flow(depth: np.ndarray, instance: np.ndarray, K0: np.ndarray, K1: 
     return flow.astype(np.float32), ok
 
 
-def _full_flow(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
+def full_flow(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`reproject_flow` of a ``pairs=True`` loader sample read with the object metadata:
+    (2 x H x W flow, H x W defined)."""
     f0, f1 = sample["frame0"], sample["frame1"]
     ids = f0["object_ids"].numpy().astype(np.int64)
     index1 = {int(i): k for k, i in enumerate(f1["object_ids"].numpy().astype(np.int64))}
@@ -140,7 +142,7 @@ class AjnaPairs(Dataset):
         if self.augment:
             return augment(item, self.crop, np.random.default_rng([self.seed, self.epoch, i]))
         if self.full:
-            item["flow_full"], item["full_valid"] = _full_flow(s)
+            item["flow_full"], item["full_valid"] = full_flow(s)
             item["boundary"] = f0[BOUNDARY][0] if BOUNDARY in f0 else torch.zeros_like(item["valid"])
         return item
 

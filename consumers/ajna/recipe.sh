@@ -21,4 +21,4 @@ if [ "${AJNA_TASKS:-0}" = 1 ]; then
 fi
 if [ "${AJNA_RENDER_ONLY:-0}" = 1 ]; then exit 0; fi
 OMP_NUM_THREADS=1 ajna train "$OUT/pile_train" --out "$OUT/run" --val "$OUT/pile_heldout" --model ajna-s \
-    --crop 96,64 --epochs 16 --lr 1e-3 --lr-drop-epoch 13 --batch-size 8 --threads 1 --seed 0
+    --crop 96,64 --epochs 8 --lr 1e-3 --lr-drop-epoch 7 --batch-size 8 --threads 1 --seed 0

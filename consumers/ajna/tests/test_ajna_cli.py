@@ -61,3 +61,13 @@ def test_eval_and_apply_pile(tmp_path, checkpoint, pile, capsys):
     table = json.loads((tmp_path / "a.json").read_text())
     assert set(table["methods"]) == {"ajna", "dis_medium", "farneback", "ground_truth"}
     assert all(0.0 <= r["value"] <= 1.0 and r["trials"] == 4 for r in table["methods"].values())
+
+
+@pytest.mark.slow  # torch.ao FX quantisation and tracing
+def test_export_then_eval_torchscript(tmp_path, checkpoint, pile, capsys):
+    assert main(["export", str(pile), "--checkpoint", str(checkpoint), "--out", str(tmp_path / "q.pt"),
+                 "--calibration", "2"]) == 0
+    assert main(["eval", str(pile), "--torchscript", str(tmp_path / "q.pt"), "--no-baselines",
+                 "--json", str(tmp_path / "m.json")]) == 0
+    res = json.loads((tmp_path / "m.json").read_text())
+    assert set(res["methods"]) == {"ajna-torchscript", "zero_flow"}
