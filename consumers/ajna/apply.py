@@ -22,7 +22,7 @@ then cleaned with morphology whose kernel scales with the image (``W / 80``, odd
   open, largest component) and :func:`safe_point` by the thesis's eq. 5.12 rule (docs/FORMAT.md); DR = share
   of scenes with IoU >= 0.5 against ``gap_mask``, and the safe-point error against ``safe_point``.
 - pile (2.3.6): :func:`pile_mask` (close, fill holes, open) from one pair; IoU with the union of the object
-  instance masks (``instance`` > 0).
+  instance masks (:func:`pile_truth`: every instance but the background and the ground).
 """
 
 from __future__ import annotations
@@ -215,6 +215,16 @@ def pile_mask(score: np.ndarray) -> np.ndarray:
 
 # ---- scoring on WorldGen datasets ----
 
+GROUND_CLASS = 1  # the pile generator's class table: 0 background, 1 ground (worldgen/generators/pile.py)
+
+
+def pile_truth(frame: dict) -> np.ndarray:
+    """The union of the objects' instance masks: every instance but the background (0) and the ground."""
+    ids = frame["object_ids"].numpy().astype(np.int64)
+    ground = ids[frame["object_classes"].numpy().astype(np.int64) == GROUND_CLASS]
+    inst = frame["instance"][0].numpy()
+    return (inst > 0) & ~np.isin(inst, ground)
+
 TASK_MODALITIES = {"dodge": ["imo_mask"], "gap": ["gap_mask", "safe_point"], "navigate": ["free_mask"],
                    "pile": []}
 BASE_MODALITIES = ["rgb", "flow_fw", "flow_fw_valid", "depth", "instance"]
@@ -289,7 +299,7 @@ def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int
                     extra.setdefault(m, []).append(100.0 * (cmd.v_free is not None))
         else:  # pile
             for s, sm in zip(samples, scores):
-                truth = (s["frame0"]["instance"][0] > 0).numpy()
+                truth = pile_truth(s["frame0"])
                 for m in methods:
                     per.setdefault(m, []).append(iou(pile_mask(sm[m]), truth))
     label, extra_label = {"dodge": ("DR %", "mean IoU"), "gap": ("DR %", "safe pt. err px"),
