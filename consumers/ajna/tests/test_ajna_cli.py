@@ -71,3 +71,13 @@ def test_export_then_eval_torchscript(tmp_path, checkpoint, pile, capsys):
                  "--json", str(tmp_path / "m.json")]) == 0
     res = json.loads((tmp_path / "m.json").read_text())
     assert set(res["methods"]) == {"ajna-torchscript", "zero_flow"}
+
+
+def test_shipped_checkpoint():
+    from ajna.predict import DEFAULT_CHECKPOINT, Predictor
+
+    assert DEFAULT_CHECKPOINT.stat().st_size <= 12_000_000
+    p = Predictor.from_checkpoint()
+    assert p.loss.name == "ajna" and p.model.config == CONFIGS["ajna-s"]
+    flow, ups, std = p(torch.rand(1, 6, 24, 40))
+    assert flow.shape == ups.shape == std.shape == (1, 2, 24, 40) and torch.isfinite(flow).all()
