@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The recipe of the shipped default checkpoint (consumers/ajna/weights/ajna_default.pt), on one CPU thread.
-# Usage: bash consumers/ajna/recipe.sh OUT   (renders OUT/pile_train, OUT/pile_heldout, OUT/frag_ood, trains OUT/run)
+# Usage: bash consumers/ajna/recipe.sh OUT   (renders OUT/pile_train, OUT/pile_heldout, OUT/frag_ood, trains OUT/run;
+#        AJNA_TASKS=1 also renders OUT/task_{gap,forest,dodge} for ajna apply; AJNA_RENDER_ONLY=1 stops before training)
+# The shipped file is OUT/run/model.pt copied to consumers/ajna/weights/ajna_default.pt (its log.csv beside it).
 set -euo pipefail
 OUT=${1:?usage: recipe.sh OUT}
 RES='camera.resolution=[160,120]'
