@@ -6,8 +6,8 @@ in the OpenCV camera frame (x right, y down, z forward). Each camera sensor is m
 a ToF is mounted on the camera it is ``attach``-ed to (extrinsics relative to that camera).
 Without camera sensors the scene keeps its single camera ``cam0`` (the rig itself).
 
-Kept free of other worldgen imports except :mod:`worldgen.randomness`, so :mod:`worldgen.spec` can
-import it without a cycle.
+Kept free of other worldgen imports except :mod:`worldgen.randomness` and :mod:`worldgen.strict`, so
+:mod:`worldgen.spec` can import it without a cycle.
 """
 
 from __future__ import annotations
@@ -15,16 +15,13 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal, Union
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, Field, model_validator
 
 from ..randomness import Num
+from ..strict import Strict as _Strict  # spec.Strict itself (worldgen.strict has no cycle)
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_]*$"  # appears in file names {scene}-{camera}-{frame}: no '-'
 DEFAULT_CAMERA = "cam0"
-
-
-class _Strict(BaseModel):  # same rules as spec.Strict (not imported: spec imports this module)
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
 
 Vec3f = tuple[float, float, float]

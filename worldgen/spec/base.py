@@ -5,22 +5,18 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict
-
 from ..randomness import Num
+from ..strict import Strict
+
+__all__ = ["SpecError", "Strict", "Vec3", "Unit", "canonical_json"]
 
 
 class SpecError(ValueError):
     """A spec problem the user can fix; ``str()`` is a single line."""
 
 
-class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
-
-
 Vec3 = tuple[Num(), Num(), Num()]
 Unit = Num(ge=0.0, le=1.0)
-
 
 
 def canonical_json(obj: Any) -> str:
