@@ -25,6 +25,17 @@ DEFAULT_CAMERA = "cam0"
 
 
 Vec3f = tuple[float, float, float]
+MAX_SIDE, MAX_PIXELS = 16384, 1 << 25  # 32 Mpx: one frame's ground truth (float64 rays, hits, flow) fits in ~10 GB
+
+
+def check_resolution(resolution) -> None:
+    """One camera image's size: each side in [1, MAX_SIDE] and at most MAX_PIXELS pixels (fits in memory)."""
+    w, h = resolution
+    if not (1 <= w <= MAX_SIDE and 1 <= h <= MAX_SIDE):
+        raise ValueError(f"resolution must be [W, H] with 1 <= W, H <= {MAX_SIDE}, got {list(resolution)}")
+    if w * h > MAX_PIXELS:
+        raise ValueError(f"resolution {w}x{h} is {w * h / 1e6:.0f} Mpx, more than one frame may have "
+                         f"({MAX_PIXELS / 1e6:.1f} Mpx: its ground truth must fit in a worker's memory)")
 
 
 class LensSpec(_Strict):
@@ -109,8 +120,8 @@ class CameraSensor(_Strict):
 
     @model_validator(mode="after")
     def _check_resolution(self):
-        if self.resolution is not None and not all(1 <= x <= 16384 for x in self.resolution):
-            raise ValueError(f"resolution must be [W, H] with 1 <= W, H <= 16384, got {list(self.resolution)}")
+        if self.resolution is not None:
+            check_resolution(self.resolution)
         return self
 
     def camera_names(self) -> list[str]:
@@ -127,6 +138,9 @@ class StereoSensor(CameraSensor):
 
     def camera_names(self) -> list[str]:
         return [f"{self.name}_left", f"{self.name}_right"]
+
+
+MAX_TOF_BINS = 1 << 16  # a zone's histogram; 8x8 zones x 65536 float32 bins = 16 MB per reading
 
 
 class TofSensor(_Strict):
@@ -154,6 +168,8 @@ class TofSensor(_Strict):
     @model_validator(mode="after")
     def _check(self):
         bins = self.max_range / self.bin_width
+        if not bins <= MAX_TOF_BINS:  # also catches an overflow to inf
+            raise ValueError(f"max_range / bin_width = {bins:.3g} histogram bins, more than {MAX_TOF_BINS}")
         if abs(bins - round(bins)) > 1e-9 * bins or round(bins) < 1:
             raise ValueError(f"max_range {self.max_range} is not a whole number of bin_width {self.bin_width}")
         return self

@@ -8,6 +8,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from ..randomness import Num
+from ..sensors.config import check_resolution
 from .base import Strict, Vec3
 
 
@@ -90,9 +91,7 @@ class CameraSpec(Strict):
 
     @model_validator(mode="after")
     def _check(self):
-        w, h = self.resolution
-        if not (1 <= w <= 16384 and 1 <= h <= 16384):
-            raise ValueError(f"resolution must be [W, H] with 1 <= W, H <= 16384, got {list(self.resolution)}")
+        check_resolution(self.resolution)
         if self.metres_per_pixel is not None and self.model != "orthographic":
             raise ValueError(f"metres_per_pixel is for model = 'orthographic', not {self.model!r}")
         if self.fisheye_fov is not None and not self.model.startswith("fisheye"):

@@ -13,6 +13,7 @@ from .base import SpecError
 from .generators import FragmentationSpec
 from .model import Spec
 
+MAX_SPEC_BYTES = 2 << 20  # shipped specs are a few kB; bounds the time and memory spent rejecting a bad one
 
 # --- loading -------------------------------------------------------------------------------------
 
@@ -24,23 +25,42 @@ def _loc(loc: tuple) -> str:
     return out
 
 
+def _key_path(loc: tuple, data: Any) -> tuple:
+    """``loc`` as the user wrote it: without pydantic's union and discriminator tags, which are not keys."""
+    out, node = [], data
+    for i, part in enumerate(loc):
+        if isinstance(part, int) and isinstance(node, list) and 0 <= part < len(node):
+            node = node[part]
+        elif isinstance(part, str) and isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(part, str) and isinstance(node, dict) and i == len(loc) - 1:
+            pass  # a required key that is missing: the error is about it
+        else:
+            continue  # a tag ('camera' of a discriminated union, 'int' of int | str)
+        out.append(part)
+    return tuple(out)
+
+
 def _message(err: dict) -> str:
     kind, msg = err["type"], err["msg"]
     if kind == "extra_forbidden":
         return "unknown key"
     if kind == "missing":
         return "required key is missing"
+    if isinstance(err.get("input"), bool) and kind in ("int_type", "float_type", "int_parsing", "float_parsing"):
+        return f"expected a number, got a boolean ({str(err['input']).lower()})"
     msg = re.sub(r"^(Value error|Assertion failed), ", "", msg)
     if kind not in ("value_error", "assertion_error") and "input" in err and not isinstance(err["input"], dict):
         msg += f" (got {err['input']!r})"
     return msg
 
 
-def format_validation_error(exc: ValidationError, source: str) -> str:
-    errors = exc.errors()
-    err = errors[0]
-    where = _loc(err["loc"]) or "spec"
-    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+def format_validation_error(exc: ValidationError, source: str, data: Any = None) -> str:
+    err = exc.errors(include_url=False)[0]
+    loc = err["loc"] if data is None else _key_path(err["loc"], data)
+    where = _loc(loc) or "spec"
+    n = exc.error_count()
+    more = f" (and {n - 1} more)" if n > 1 else ""
     return f"{source}: {where}: {_message(err)}{more}"
 
 
@@ -63,7 +83,9 @@ def parse_override(item: str) -> tuple[list[str | int], Any]:
         if re.fullmatch(r"[A-Za-z0-9_.:/+-]+", raw.strip()):
             value = raw.strip()
         else:
-            raise SpecError(f"--set {key}: value {raw!r} is not valid TOML") from None
+            raise SpecError(f"--set {key}: value {raw[:40]!r} is not valid TOML") from None
+    except RecursionError:
+        raise SpecError(f"--set {key}: value is nested too deeply") from None
     return path, value
 
 
@@ -91,18 +113,32 @@ def apply_override(data: dict, path: list[str | int], value: Any) -> None:
 
 
 def read_toml(path: Path) -> dict:
+    """The spec file as data; a UTF-8 byte-order mark is accepted (as editors on Windows write one)."""
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_SPEC_BYTES + 1)
+        if len(raw) > MAX_SPEC_BYTES:
+            raise SpecError(f"{path}: larger than {MAX_SPEC_BYTES >> 20} MiB; a spec describes a dataset, put bulk "
+                            f"data in the files it names")
+        text = raw.decode("utf-8-sig")
     except FileNotFoundError:
         raise SpecError(f"{path}: no such spec file") from None
+    except IsADirectoryError:
+        raise SpecError(f"{path}: is a folder, not a spec file") from None
     except (OSError, UnicodeDecodeError) as e:
         raise SpecError(f"{path}: cannot read spec: {e}") from None
+    return _parse_toml(text, str(path))
+
+
+def _parse_toml(text: str, where: str) -> dict:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         m = re.search(r"^(.*) \(at line (\d+), column (\d+)\)$", str(e))
-        where, msg = (f"{m.group(2)}:{m.group(3)}", m.group(1)) if m else ("", str(e))
-        raise SpecError(f"{path}:{where}: invalid TOML: {msg}") from None
+        at, msg = (f"{m.group(2)}:{m.group(3)}", m.group(1)) if m else ("", str(e))
+        raise SpecError(f"{where}:{at}: invalid TOML: {msg}") from None
+    except RecursionError:
+        raise SpecError(f"{where}: invalid TOML: arrays or tables nested too deeply") from None
 
 
 def _absolutise(data: dict, base: Path) -> None:
@@ -146,7 +182,7 @@ def validate_data(data: dict, source: str) -> Spec:
     try:
         return Spec.model_validate(data)
     except ValidationError as e:
-        raise SpecError(format_validation_error(e, source)) from None
+        raise SpecError(format_validation_error(e, source, data)) from None
 
 
 def load_spec(path: str | Path, overrides: list[str] = (), check_files: bool = True) -> Spec:

@@ -14,14 +14,31 @@ from .objects import ObjectSpec
 from .render import LightSpec, OutputsSpec, RenderSpec
 
 
-class DatasetSpec(Strict):
-    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", description="dataset name (letters, digits, _ . -)")
-    seed: int = Field(ge=0, lt=2**63, description="master seed; scene i draws from (seed, i) alone")
-    scenes: int = Field(ge=1, description="number of scenes")
-    frames: int = Field(ge=1, description="frames per scene")
-    fps: float = Field(24.0, gt=0, description="frames per second of the recorded sequence")
-    scenes_per_shard: int = Field(1, ge=1, description="scenes written into one shard (the unit of resume)")
+# Bounds on the plan (docs/FORMAT.md "Limits"): dataset.json lists every shard and its scenes, a manifest
+# every sample, and file names carry 6-digit scene and 4-digit frame numbers.
+MAX_SCENES = 1_000_000
+MAX_FRAMES = 10_000
+MAX_SHARDS = 100_000
+MAX_SHARD_SAMPLES = 100_000
 
+
+class DatasetSpec(Strict):
+    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=200,
+                      description="dataset name (letters, digits, _ . -)")
+    seed: int = Field(ge=0, lt=2**63, description="master seed; scene i draws from (seed, i) alone")
+    scenes: int = Field(ge=1, le=MAX_SCENES, description="number of scenes")
+    frames: int = Field(ge=1, le=MAX_FRAMES, description="frames per scene")
+    fps: float = Field(24.0, gt=0, le=1e6, description="frames per second of the recorded sequence")
+    scenes_per_shard: int = Field(1, ge=1, le=MAX_SCENES, description="scenes written into one shard (the unit of "
+                                                                      "resume)")
+
+    @model_validator(mode="after")
+    def _check_plan(self):
+        shards = -(-self.scenes // self.scenes_per_shard)
+        if shards > MAX_SHARDS:
+            raise ValueError(f"{self.scenes} scenes at scenes_per_shard = {self.scenes_per_shard} make {shards} shards, "
+                             f"more than {MAX_SHARDS}: raise scenes_per_shard")
+        return self
 
 
 
@@ -39,6 +56,12 @@ class Spec(Strict):
     def _check(self):
         if not self.outputs.modalities():
             raise ValueError("outputs: every modality is switched off")
+        cameras = max(1, sum(len(s.camera_names()) for s in self.sensors if s.kind != "tof"))
+        samples = min(self.dataset.scenes_per_shard, self.dataset.scenes) * self.dataset.frames * cameras
+        if samples > MAX_SHARD_SAMPLES:
+            raise ValueError(f"dataset: a shard of {min(self.dataset.scenes_per_shard, self.dataset.scenes)} scenes x "
+                             f"{self.dataset.frames} frames x {cameras} cameras holds {samples} samples, more than "
+                             f"{MAX_SHARD_SAMPLES}: lower scenes_per_shard")
         if self.sensors:
             from ..sensors.rig import check_rig
 
