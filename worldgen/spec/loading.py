@@ -25,7 +25,7 @@ def _loc(loc: tuple) -> str:
     return out
 
 
-def _key_path(loc: tuple, data: Any) -> tuple:
+def _key_path(loc: tuple, data: Any, missing: bool) -> tuple:
     """``loc`` as the user wrote it: without pydantic's union and discriminator tags, which are not keys."""
     out, node = [], data
     for i, part in enumerate(loc):
@@ -33,7 +33,7 @@ def _key_path(loc: tuple, data: Any) -> tuple:
             node = node[part]
         elif isinstance(part, str) and isinstance(node, dict) and part in node:
             node = node[part]
-        elif isinstance(part, str) and isinstance(node, dict) and i == len(loc) - 1:
+        elif missing and isinstance(part, str) and isinstance(node, dict) and i == len(loc) - 1:
             pass  # a required key that is missing: the error is about it
         else:
             continue  # a tag ('camera' of a discriminated union, 'int' of int | str)
@@ -57,7 +57,7 @@ def _message(err: dict) -> str:
 
 def format_validation_error(exc: ValidationError, source: str, data: Any = None) -> str:
     err = exc.errors(include_url=False)[0]
-    loc = err["loc"] if data is None else _key_path(err["loc"], data)
+    loc = err["loc"] if data is None else _key_path(err["loc"], data, err["type"] == "missing")
     where = _loc(loc) or "spec"
     n = exc.error_count()
     more = f" (and {n - 1} more)" if n > 1 else ""
