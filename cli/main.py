@@ -1,12 +1,16 @@
 """The ``worldgen`` command: render, validate, schema, inspect, preview.
 
-User errors print one line ``worldgen: error: ...`` and exit 1, having written nothing.
+User errors print one line ``worldgen: error: ...`` and exit 1, having written nothing; so do
+environmental ones (a full disk, a read-only or missing folder: the file and the reason). Ctrl-C
+(SIGINT) and SIGTERM (a batch scheduler's wall-time limit) stop the workers, leave only resumable
+state and print one line; the exit status is 128 + the signal number.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -48,26 +52,33 @@ def cmd_render(args) -> int:
             print(cluster.job_script())
         return 0
     report = render_dataset(spec, args.out, workers=args.workers, scheduler=args.scheduler, cluster=args.cluster,
-                            retries=args.retries, progress=not args.quiet)
+                            retries=args.retries, progress=not args.quiet, repair=args.repair)
+    for shard, problems in sorted(report.repaired.items()):
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        print(f"worldgen: re-rendering damaged shard {shard}: {problems[0]}{more}", file=sys.stderr)
     for f in report.failed:
-        print(f"worldgen: shard {f.shard} (scenes {', '.join(map(str, f.scenes))}) failed after "
-              f"{args.retries} retries: {f.error}", file=sys.stderr)
+        print(f"worldgen: shard {f.shard} (scenes {', '.join(map(str, f.scenes))}) failed: {f.error}", file=sys.stderr)
         if not args.quiet:
             print(f.traceback, file=sys.stderr)
     if not args.quiet:
-        print(f"{args.out}: {len(report.rendered)} shards rendered, {len(report.skipped)} already finished, "
+        repaired = f" ({len(report.repaired)} repaired)" if args.repair else ""
+        print(f"{args.out}: {len(report.rendered)} shards rendered{repaired}, {len(report.skipped)} already finished, "
               f"{len(report.failed)} failed")
     return 1 if report.failed else 0
 
 
 def cmd_inspect(args) -> int:
-    from worldgen.format import SHARDS_DIR, load_dataset_json, load_manifest, verify_shard
+    from worldgen.format import SHARDS_DIR, FormatError, load_dataset_json, load_manifest, verify_shard
 
     root = Path(args.dir)
     meta = load_dataset_json(root)
-    finished, unfinished, samples = [], [], 0
+    finished, unfinished, damaged, samples = [], [], {}, 0
     for entry in meta["shards"]:
-        manifest = load_manifest(root / SHARDS_DIR / entry["id"])
+        try:
+            manifest = load_manifest(root / SHARDS_DIR / entry["id"])
+        except FormatError as e:
+            damaged[entry["id"]] = [str(e)]
+            continue
         if manifest is None:
             unfinished.append(entry["id"])
         else:
@@ -82,13 +93,21 @@ def cmd_inspect(args) -> int:
     print(f"  classes: {', '.join(meta['class_names'])}")
     if unfinished:
         print(f"  unfinished shards: {', '.join(unfinished)} (rerun the render command to finish them)")
-    if not args.verify:
-        return 0
-    problems = [p for sid in finished for p in verify_shard(root / SHARDS_DIR / sid)]
-    for p in problems:
+    if args.verify:
+        for sid in finished:
+            problems = verify_shard(root / SHARDS_DIR / sid)
+            if problems:
+                damaged[sid] = problems
+    for p in (p for sid in sorted(damaged) for p in damaged[sid]):
         print(f"worldgen: bad file: {p}", file=sys.stderr)
-    print(f"  verify: {len(finished)} shards checked, {len(problems)} bad files")
-    return 1 if problems else 0
+    if args.verify:
+        bad = sum(len(p) for p in damaged.values())
+        print(f"  verify: {len(finished) + len(set(damaged) - set(finished))} shards checked, "
+              f"{bad} bad files")
+    if damaged:
+        print(f"  damaged shards: {', '.join(sorted(damaged))} (`worldgen render SPEC --out {root} --repair` "
+              f"re-renders exactly these, byte-identical to the originals)")
+    return 1 if damaged else 0
 
 
 def cmd_preview(args) -> int:
@@ -148,6 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--cluster", choices=["slurm", "pbs", "sge", "lsf"], help="batch scheduler via dask-jobqueue")
     r.add_argument("--print-job-script", action="store_true", help="print the batch script --cluster would submit")
     r.add_argument("--retries", type=int, default=2, help="retries of a failed shard before it is reported")
+    r.add_argument("--repair", action="store_true", help="hash every finished shard and re-render the damaged ones "
+                   "(and rewrite an edited dataset.json) from this spec")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     r.set_defaults(func=cmd_render)
 
@@ -182,14 +203,32 @@ def main(argv: list[str] | None = None) -> int:
         if value is not None and value < low:
             print(f"worldgen: error: --{flag} must be >= {low}, got {value}", file=sys.stderr)
             return 1
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.func(args)
     except (SpecError, FormatError, JobError, UsageError, FileExistsError) as e:
         print(f"worldgen: error: {e}", file=sys.stderr)
         return 1
+    except OSError as e:  # the environment: a full disk, a read-only or missing folder, a file where a folder goes
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"worldgen: error: {where}{e.strerror or e}", file=sys.stderr)
+        return 1
+    except Terminated:
+        print("worldgen: terminated (SIGTERM); rerun the same command to resume", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print("worldgen: interrupted; rerun the same command to resume", file=sys.stderr)
-        return 130
+        return 128 + signal.SIGINT
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so it unwinds (and cleans up) exactly like Ctrl-C."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
 
 
 if __name__ == "__main__":

@@ -42,7 +42,9 @@ def test_local_cluster_matches_in_process(tiny_spec_path, tmp_path):
     assert again.skipped == [0, 1, 2] and again.rendered == []
 
 
-def test_failed_scene_is_retried_then_reported(tiny_spec_path, tmp_path, monkeypatch):
+@pytest.mark.parametrize("error,tries", [(ValueError, 1), (OSError, 3)], ids=["deterministic", "transient"])
+def test_failed_scene_is_reported_after_the_retries_that_can_help(tiny_spec_path, tmp_path, monkeypatch, error, tries):
+    """A shard is a pure function of (spec, shard): its own exception fails once; an OSError is retried."""
     from distributed import Client, LocalCluster
 
     spec = load_spec(tiny_spec_path)
@@ -52,7 +54,7 @@ def test_failed_scene_is_retried_then_reported(tiny_spec_path, tmp_path, monkeyp
     def flaky(spec, index):
         if index == 1:
             attempts.append(index)
-            raise ValueError("scene 1 is cursed")
+            raise error("scene 1 is cursed")
         return real(spec, index)
 
     monkeypatch.setattr(writer, "generate_scene", flaky)
@@ -61,10 +63,11 @@ def test_failed_scene_is_retried_then_reported(tiny_spec_path, tmp_path, monkeyp
         report = render_dataset(spec, tmp_path, retries=2, progress=False, client=client)
     assert report.rendered == [0, 2]
     assert [f.shard for f in report.failed] == [1] and report.failed[0].scenes == [1]
-    assert "ValueError: scene 1 is cursed" in report.failed[0].error
+    assert f"{error.__name__}: scene 1 is cursed" in report.failed[0].error
     assert "in flaky" in report.failed[0].traceback
-    assert len(attempts) == 3  # first try + 2 retries
+    assert len(attempts) == tries
     assert writer.pending_shards(tmp_path, spec) == [1]
+    assert not list((tmp_path / SHARDS_DIR).glob(".tmp-*"))
 
 
 def test_cli_exit_status_on_failure(tmp_path):

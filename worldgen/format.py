@@ -123,15 +123,53 @@ def sha256_file(path: Path) -> str:
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write via a temp file in the same folder + fsync + rename: readers see all or nothing."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk or a signal: leave no partial temp file behind
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def write_json(path: Path, obj) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+# --- sealed JSON: dataset.json and manifest.json carry the sha256 of their own content --------------
+
+CHECKSUM_KEY = "checksum"
+
+
+def json_checksum(obj: dict) -> str:
+    """``sha256:`` + hex digest of the canonical JSON (keys sorted, no spaces, ASCII) of ``obj`` minus its checksum."""
+    body = {k: v for k, v in obj.items() if k != CHECKSUM_KEY}
+    return "sha256:" + sha256_bytes(json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
+                                               allow_nan=False).encode())
+
+
+def seal(obj: dict) -> dict:
+    """``obj`` with its checksum: any later edit of the file is detected by :func:`check_seal`."""
+    return {**obj, CHECKSUM_KEY: json_checksum(obj)}
+
+
+def check_seal(obj, path: Path, hint: str) -> None:
+    """Raise FormatError naming ``path`` unless ``obj`` is a JSON object whose checksum matches its content."""
+    if not isinstance(obj, dict):
+        raise FormatError(f"{path}: not a JSON object; {hint}")
+    if obj.get(CHECKSUM_KEY) != json_checksum(obj):
+        what = "has no checksum" if CHECKSUM_KEY not in obj else "was edited or damaged (its checksum does not match)"
+        raise FormatError(f"{path}: {what}; {hint}")
+
+
+def _read_json(path: Path, what: str):
+    """Parsed JSON of ``path``; any read or parse problem is a FormatError naming the file."""
+    try:
+        return json.loads(path.read_bytes())
+    except (OSError, ValueError, RecursionError) as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise FormatError(f"{path}: unreadable {what}: {e}") from None
 
 
 def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
@@ -207,33 +245,44 @@ class FormatError(ValueError):
     """A dataset file is missing, corrupt or not of this format; the message names the file."""
 
 
+REPAIR_HINT = "`worldgen render SPEC --out DIR --repair` restores it"
+
+
 def load_dataset_json(root: Path) -> dict:
     path = Path(root) / DATASET_FILE
-    try:
-        meta = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file (not a WorldGen dataset)") from None
-    except (OSError, json.JSONDecodeError) as e:
-        raise FormatError(f"{path}: unreadable: {e}") from None
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise FormatError(f"{path}: format version {meta.get('format_version')!r}, this reader knows {FORMAT_VERSION}")
+    if not path.is_file():
+        raise FormatError(f"{path}: no such file (not a WorldGen dataset)")
+    meta = _read_json(path, "dataset.json")
+    if not isinstance(meta, dict) or meta.get("format_version") != FORMAT_VERSION:
+        version = meta.get("format_version") if isinstance(meta, dict) else None
+        raise FormatError(f"{path}: format version {version!r}, this reader knows {FORMAT_VERSION}")
+    check_seal(meta, path, REPAIR_HINT + " from the spec")
     return meta
 
 
 def load_manifest(shard_dir: Path) -> dict | None:
-    """The shard's manifest, or None when the shard does not exist (no manifest = unfinished)."""
+    """The shard's manifest, or None when the shard does not exist (no manifest = unfinished).
+
+    A manifest that is unreadable, edited or lacks its tables raises FormatError naming it.
+    """
     path = shard_dir / MANIFEST_FILE
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
+    if not path.exists():
         return None
-    except (OSError, json.JSONDecodeError) as e:
-        raise FormatError(f"{path}: unreadable manifest: {e}") from None
+    manifest = _read_json(path, "manifest")
+    check_seal(manifest, path, REPAIR_HINT + " (re-renders the shard)")
+    ok = isinstance(manifest.get("files"), dict) and isinstance(manifest.get("samples"), list) and all(
+        isinstance(s, dict) and isinstance(s.get("files"), list) for s in manifest["samples"])
+    if not ok:
+        raise FormatError(f"{path}: manifest without its files/samples tables; {REPAIR_HINT}")
+    return manifest
 
 
 def verify_shard(shard_dir: Path) -> list[str]:
     """Problems found in a finished shard, one line each naming the file; empty when it is intact."""
-    manifest = load_manifest(shard_dir)
+    try:
+        manifest = load_manifest(shard_dir)
+    except FormatError as e:
+        return [str(e)]
     if manifest is None:
         return [f"{shard_dir / MANIFEST_FILE}: missing (shard unfinished)"]
     problems = []

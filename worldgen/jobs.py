@@ -1,26 +1,36 @@
 """Running a render on a Dask worker pool: one task per shard, each a pure function of (spec, shard).
 
 The pool is an embedded ``LocalCluster`` by default, an existing cluster with ``scheduler=``,
-or a batch-scheduler cluster built by dask-jobqueue from Dask's configuration. Failed tasks are
-retried a bounded number of times; whatever still fails is reported with its scenes and
-traceback while every other shard finishes.
+or a batch-scheduler cluster built by dask-jobqueue from Dask's configuration.
+
+Because a shard is a pure function of (spec, shard), an exception it raises would recur: it fails
+once and is reported with its scenes and traceback while every other shard finishes. Only
+environmental failures (``OSError``, ``MemoryError``: a full disk, a network file system) are
+retried, a bounded number of times; a worker that dies is rescheduled by Dask itself. At most
+``WINDOW`` shards are in flight, so planning and scheduling stay lazy for any dataset size. Every
+run ends by removing the temp folders of shards that were interrupted.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import itertools
 import logging
 import os
+import shutil
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .spec import Spec
-from .writer import check_target, dataset_metadata, pending_shards, prepare, shard_scenes, write_shard
+from .writer import (check_target, clean_debris, damaged_shards, dataset_metadata, discard_shard, pending_shards,
+                     prepare, scenes_of, shard_count, write_shard)
 
 JOBQUEUE_CLUSTERS = {"slurm": "SLURMCluster", "pbs": "PBSCluster", "sge": "SGECluster", "lsf": "LSFCluster"}
 LOCK_FILE = ".worldgen.lock"
+WINDOW = 256  # shards submitted ahead of the finished ones
+TRANSIENT = (OSError, MemoryError)  # what a retry can fix; anything else a shard raises is deterministic
 
 
 class JobError(RuntimeError):
@@ -40,6 +50,7 @@ class RunReport:
     rendered: list[int] = field(default_factory=list)
     skipped: list[int] = field(default_factory=list)
     failed: list[Failure] = field(default_factory=list)
+    repaired: dict[int, list[str]] = field(default_factory=dict)  # damaged shard -> its problems (--repair)
 
 
 @contextlib.contextmanager
@@ -94,39 +105,83 @@ def dask_client(workers: int | None, scheduler: str | None, cluster: str | None,
 
 
 def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
-                   cluster: str | None = None, retries: int = 2, progress: bool = True, client=None) -> RunReport:
+                   cluster: str | None = None, retries: int = 2, progress: bool = True, client=None,
+                   repair: bool = False) -> RunReport:
     """Render every unfinished shard of ``spec`` into ``out``; finished shards are kept (resume).
 
+    ``repair`` first hashes every finished shard and re-renders those whose manifest or files do
+    not match (byte-identical to the originals), and rewrites an edited or damaged dataset.json.
     ``client`` lets a caller supply an already connected ``distributed.Client``.
     """
-    from distributed import as_completed
     from tqdm import tqdm
 
     out = Path(out).resolve()
     report = RunReport()
     meta = dataset_metadata(spec)
-    check_target(out, meta)
+    check_target(out, meta, repair)
+    created = not out.exists()
     with output_lock(out):
-        prepare(out, meta)
-        todo = pending_shards(out, spec)
-        report.skipped = sorted(set(range(len(shard_scenes(spec)))) - set(todo))
-        if not todo:
-            return report
-        pool = contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler, cluster,
-                                                                                     len(todo))
-        with pool as c, tqdm(total=len(todo), unit="shard", disable=not progress, desc=spec.dataset.name) as bar:
-            key = spec.sha256()[:12]
-            futures = {c.submit(write_shard, spec, s, str(out), key=f"worldgen-{key}-shard-{s}", retries=retries,
-                                pure=False): s for s in todo}
-            for fut in as_completed(futures):
-                s = futures[fut]
-                if fut.status == "finished":
-                    report.rendered.append(s)
-                else:
-                    exc = fut.exception()
-                    trace = "".join(traceback.format_exception(type(exc), exc, fut.traceback()))
-                    report.failed.append(Failure(s, shard_scenes(spec)[s], f"{type(exc).__name__}: {exc}", trace))
-                bar.update(1)
+        try:
+            prepare(out, meta, repair)
+        except BaseException:
+            if created:  # nothing of this run may stay behind (e.g. a full disk before dataset.json)
+                shutil.rmtree(out, ignore_errors=True)
+            raise
+        try:
+            if repair:
+                report.repaired = damaged_shards(out, spec)
+                for s in report.repaired:
+                    discard_shard(out, s)
+            todo = pending_shards(out, spec)
+            report.skipped = sorted(set(range(shard_count(spec))) - set(todo))
+            if not todo:
+                return report
+            pool = contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler, cluster,
+                                                                                         len(todo))
+            with pool as c, tqdm(total=len(todo), unit="shard", disable=not progress, desc=spec.dataset.name) as bar:
+                _run(c, spec, out, todo, retries, bar, report)
+        finally:
+            clean_debris(out)
     report.rendered.sort()
     report.failed.sort(key=lambda f: f.shard)
     return report
+
+
+def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: RunReport) -> None:
+    """Keep up to WINDOW shard tasks in flight; retry only TRANSIENT errors, up to ``retries`` times."""
+    from distributed import as_completed
+
+    key = spec.sha256()[:12]
+    queue = iter(todo)
+    attempts: dict[int, int] = {}
+    futures = {}
+    done = as_completed()
+
+    def submit(s: int) -> None:
+        attempts[s] = attempts.get(s, 0) + 1
+        fut = c.submit(write_shard, spec, s, str(out), key=f"worldgen-{key}-shard-{s}-try-{attempts[s]}", pure=False)
+        futures[fut] = s
+        done.add(fut)
+
+    try:
+        for s in itertools.islice(queue, WINDOW):
+            submit(s)
+        for fut in done:
+            s = futures.pop(fut)
+            if fut.status == "finished":
+                report.rendered.append(s)
+            else:
+                exc = fut.exception()
+                if isinstance(exc, TRANSIENT) and attempts[s] <= retries:
+                    submit(s)
+                    continue
+                trace = "".join(traceback.format_exception(type(exc), exc, fut.traceback()))
+                report.failed.append(Failure(s, scenes_of(spec, s), f"{type(exc).__name__}: {exc}", trace))
+            bar.update(1)
+            fut.release()
+            nxt = next(queue, None)
+            if nxt is not None:
+                submit(nxt)
+    except BaseException:
+        c.cancel(list(futures))  # an interrupted run leaves nothing queued on a shared scheduler
+        raise

@@ -3,7 +3,12 @@
 A shard is rendered into a private folder ``shards/.tmp-<id>-<token>``; its manifest (sha256
 of every file) is written last, atomically, and only then is the folder renamed to
 ``shards/<id>``. A shard folder without a manifest therefore never appears, and a crash
-leaves only a temp folder that the next run removes.
+leaves only a temp folder that the end of the run (or the next run) removes.
+
+The plan is lazy: a shard's scenes are computed from its index (:func:`scenes_of`), never from a
+list of every scene. ``dataset.json`` and every manifest are sealed with the checksum of their
+own content (:func:`worldgen.format.seal`); :func:`damaged_shards` and ``--repair`` find and
+re-render shards whose files no longer match.
 """
 
 from __future__ import annotations
@@ -17,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, SHARDS_DIR,
-                     load_manifest, sample_stem, sha256_file, shard_name, write_frame, write_json)
+from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, SHARDS_DIR, FormatError, load_dataset_json,
+                     load_manifest, sample_stem, seal, sha256_file, shard_name, verify_shard, write_frame, write_json)
 from .generators import class_names, generate_scene
 from .renderers import make_renderer
 from .scene import Scene
@@ -27,10 +32,19 @@ from .spec import Spec
 from .transforms import invert
 
 
+def shard_count(spec: Spec) -> int:
+    return -(-spec.dataset.scenes // spec.dataset.scenes_per_shard)
+
+
+def scenes_of(spec: Spec, shard: int) -> list[int]:
+    """Scene indices of one shard: ``k*S ... min((k+1)*S, scenes) - 1``."""
+    k = spec.dataset.scenes_per_shard
+    return list(range(shard * k, min((shard + 1) * k, spec.dataset.scenes)))
+
+
 def shard_scenes(spec: Spec) -> list[list[int]]:
-    """Scene indices of each shard, in order."""
-    n, k = spec.dataset.scenes, spec.dataset.scenes_per_shard
-    return [list(range(s, min(s + k, n))) for s in range(0, n, k)]
+    """Scene indices of each shard, in order (bounded by the spec's plan limits)."""
+    return [scenes_of(spec, i) for i in range(shard_count(spec))]
 
 
 def dataset_metadata(spec: Spec) -> dict:
@@ -53,7 +67,7 @@ def dataset_metadata(spec: Spec) -> dict:
         "class_names": class_names(spec),
         "modalities": list(union.values()),
         "shards": [{"id": shard_name(i), "scenes": scenes, "samples": len(scenes) * frames * len(cameras)}
-                   for i, scenes in enumerate(shard_scenes(spec))],
+                   for i, scenes in ((i, scenes_of(spec, i)) for i in range(shard_count(spec)))],
     }
 
 
@@ -80,34 +94,82 @@ def frame_metadata(scene: Scene, cam_index: int, frame: int) -> dict[str, np.nda
     }
 
 
-def check_target(out: Path, meta: dict) -> None:
-    """Refuse to write into a folder that holds a dataset of another spec (checked before anything is written)."""
+def check_target(out: Path, meta: dict, repair: bool = False) -> None:
+    """Refuse to write into a folder that holds a dataset of another spec (checked before anything is written).
+
+    A damaged or edited dataset.json is refused too, unless ``repair`` (then :func:`prepare` rewrites it).
+    """
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out}: exists and is not a folder; choose a new --out")
     path = out / DATASET_FILE
     if not path.exists():
         return
     try:
-        old = json.loads(path.read_text()).get("spec_sha256", "?")
-    except (OSError, json.JSONDecodeError, AttributeError):
-        raise FileExistsError(f"{path}: exists but is not a readable dataset.json; choose a new --out") from None
+        old = load_dataset_json(out)["spec_sha256"]
+    except FormatError as e:
+        if repair:
+            return
+        raise FileExistsError(f"{e}; or choose a new --out") from None
     if old != meta["spec_sha256"]:
         raise FileExistsError(f"{out}: holds a dataset of another spec (sha256 {str(old)[:12]}, this spec "
                               f"{meta['spec_sha256'][:12]}); choose a new --out")
 
 
-def prepare(out: Path, meta: dict) -> None:
-    """Create or reopen ``out``: write dataset.json on first use and clear a crashed run's temp folders."""
-    check_target(out, meta)
+def prepare(out: Path, meta: dict, repair: bool = False) -> None:
+    """Create or reopen ``out``: write dataset.json on first use (or repair) and clear crashed runs' temp folders."""
+    check_target(out, meta, repair)
     (out / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
+    clean_debris(out)
+    sealed = seal(meta)
+    if not (out / DATASET_FILE).exists() or (repair and _read_or_none(out) != sealed):
+        write_json(out / DATASET_FILE, sealed)
+
+
+def _read_or_none(out: Path) -> dict | None:
+    try:
+        return load_dataset_json(out)
+    except FormatError:
+        return None
+
+
+def clean_debris(out: Path) -> None:
+    """Remove ``shards/.tmp-*``: shards a crashed or killed worker left half-written (never a finished shard)."""
     for debris in (out / SHARDS_DIR).glob(".tmp-*"):
         shutil.rmtree(debris, ignore_errors=True)
-    if not (out / DATASET_FILE).exists():
-        write_json(out / DATASET_FILE, meta)
 
 
 def pending_shards(out: Path, spec: Spec) -> list[int]:
     """Shards with no manifest yet: the work a (re)run still has to do."""
-    return [i for i in range(len(shard_scenes(spec)))
+    return [i for i in range(shard_count(spec))
             if load_manifest(out / SHARDS_DIR / shard_name(i)) is None]
+
+
+def damaged_shards(out: Path, spec: Spec) -> dict[int, list[str]]:
+    """Finished shards whose manifest or files do not check out (every file is hashed), with their problems."""
+    bad = {}
+    for i in range(shard_count(spec)):
+        folder = out / SHARDS_DIR / shard_name(i)
+        if (folder / MANIFEST_FILE).exists():
+            problems = verify_shard(folder)
+            if problems:
+                bad[i] = problems
+    return bad
+
+
+def discard_shard(out: Path, shard: int) -> None:
+    """Take a damaged shard out of the dataset: renamed to a temp folder first, so a crash leaves only debris."""
+    folder = out / SHARDS_DIR / shard_name(shard)
+    trash = out / SHARDS_DIR / f".tmp-{shard_name(shard)}-damaged-{uuid.uuid4().hex[:8]}"
+    os.rename(folder, trash)
+    shutil.rmtree(trash, ignore_errors=True)
+
+
+def check_finite(meta: dict[str, np.ndarray], scene: int, camera: str, frame: int) -> None:
+    """Poses and intrinsics must be finite: a spec whose magnitudes overflow fails here, before any shard exists."""
+    for key in ("K", "camera_to_world", "world_to_camera", "object_poses", "timestamp"):
+        if not np.all(np.isfinite(meta[key])):
+            raise FloatingPointError(f"scene {scene} camera {camera} frame {frame}: {key} is not finite (a spec "
+                                     f"value too large for float64 arithmetic?)")
 
 
 def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
@@ -117,7 +179,7 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
     existing = load_manifest(final)
     if existing is not None:
         return existing
-    scenes = shard_scenes(spec)[shard]
+    scenes = scenes_of(spec, shard)
     modalities = set(spec.outputs.modalities())
     renderer = make_renderer(spec)
     tmp = out / SHARDS_DIR / f".tmp-{shard_name(shard)}-{uuid.uuid4().hex[:8]}"
@@ -129,12 +191,14 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
             for c, cam in enumerate(scene.cameras):
                 for frame, arrays in enumerate(render_camera(spec, scene, c, renderer, modalities)):
                     stem = sample_stem(index, cam.name, frame)
-                    names = write_frame(tmp, stem, arrays, frame_metadata(scene, c, frame))
+                    meta = frame_metadata(scene, c, frame)
+                    check_finite(meta, index, cam.name, frame)
+                    names = write_frame(tmp, stem, arrays, meta)
                     samples.append({"scene": index, "camera": cam.name, "frame": frame, "files": names})
         files = {name: {"sha256": sha256_file(tmp / name), "bytes": (tmp / name).stat().st_size}
                  for s in samples for name in s["files"]}
-        manifest = {"format_version": FORMAT_VERSION, "shard": shard_name(shard), "scenes": scenes,
-                    "samples": samples, "files": files}
+        manifest = seal({"format_version": FORMAT_VERSION, "shard": shard_name(shard), "scenes": scenes,
+                         "samples": samples, "files": files})
         _fsync_dir_files(tmp)
         write_json(tmp / MANIFEST_FILE, manifest)
         if final.exists() and load_manifest(final) is None:
