@@ -19,6 +19,7 @@ import itertools
 import logging
 import os
 import shutil
+import signal
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -99,9 +100,26 @@ def dask_client(workers: int | None, scheduler: str | None, cluster: str | None,
                 yield client
         return
     n = max(1, min(workers or os.cpu_count() or 1, jobs_wanted))
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.ERROR) as lc, Client(lc) as client:
+    with _sigint_ignored():  # inherited by the worker processes: Ctrl-C reaches this process alone
+        lc = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                          silence_logs=logging.ERROR)
+    with lc, Client(lc) as client:
         yield client
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Ignore SIGINT while the embedded cluster spawns its worker processes, which inherit the disposition.
+
+    A terminal's Ctrl-C goes to the whole process group; the workers must not die mid-write with
+    tracebacks of their own. This process alone handles it and closes the pool in order. (A Ctrl-C
+    in the second it takes to start the pool is ignored.)
+    """
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
