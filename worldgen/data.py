@@ -84,6 +84,8 @@ class ShardReader:
             data = path.read_bytes()
         except FileNotFoundError:
             raise FormatError(f"{path}: missing (listed in the shard manifest)") from None
+        except OSError as e:
+            raise FormatError(f"{path}: unreadable: {e.strerror or e}") from None
         key = f"{shard}/{name}"
         if self.verify and key not in self._verified:
             entry = self._files[shard].get(name)
@@ -94,18 +96,34 @@ class ShardReader:
 
     def read(self, ref: SampleRef) -> dict[str, torch.Tensor]:
         stem = f"{ref.scene:06d}-{ref.camera}-{ref.frame:04d}"
-        npz = read_npz(self._read(ref.shard, f"{stem}.npz"))
+        shard_dir = self.root / SHARDS_DIR / ref.shard
+        npz = _decoding(shard_dir / f"{stem}.npz", read_npz, self._read(ref.shard, f"{stem}.npz"))
         out: dict[str, torch.Tensor] = {k: torch.from_numpy(np.asarray(npz[k])) for k in self.metadata}
         exr_names = [m for m in self.modalities if MODALITIES[m].file == "exr"]
         if exr_names:
             self._read(ref.shard, f"{stem}.exr")  # checksum before decoding
-            arrays = decode_exr(read_exr(self.root / SHARDS_DIR / ref.shard / f"{stem}.exr"), exr_names)
+            exr = shard_dir / f"{stem}.exr"
+            arrays = _decoding(exr, lambda: decode_exr(read_exr(exr), exr_names))
         else:
             arrays = {}
         for m in self.modalities:
             arr = arrays[m] if m in arrays else npz[m]
             out[m] = _to_tensor(arr) if MODALITIES[m].layout == "image" else _array_tensor(arr)
         return out
+
+
+def _decoding(path: Path, decode, *args):
+    """``decode(*args)``; whatever a damaged file makes the decoder raise becomes a FormatError naming ``path``.
+
+    With ``verify=False`` no checksum stops a corrupt file first, and decoders raise anything
+    (``BadZipFile``, ``ValueError: Invalid part index``, ``KeyError``, ``RuntimeError``).
+    """
+    try:
+        return decode(*args)
+    except FormatError:
+        raise
+    except Exception as e:
+        raise FormatError(f"{path}: cannot decode ({type(e).__name__}: {e}); worldgen inspect --verify") from None
 
 
 def _select_cameras(root: Path, meta: dict, modalities: list[str], wanted) -> list[str]:
