@@ -101,7 +101,7 @@ def dask_client(workers: int | None, scheduler: str | None, cluster: str | None,
         return
     n = max(1, min(workers or os.cpu_count() or 1, jobs_wanted))
     with _sigint_ignored():  # inherited by the worker processes: Ctrl-C reaches this process alone
-        lc = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+        lc = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",  # any free port
                           silence_logs=logging.CRITICAL)  # failures are reported once, by render_dataset
     with lc, Client(lc) as client:
         yield client
