@@ -37,6 +37,18 @@ BAD = [
     (["camera.motion='spiral'"], "camera.motion: Input should be 'static', 'orbit'"),
     (["outputs.depht=true"], "outputs.depht: unknown key"),
     (["render.renderer='povray'"], "render.renderer: Input should be 'raycast'"),
+    (["camera.orbit.radius=nan"], "camera.orbit.radius: must be a finite number, got nan"),
+    (["camera.orbit.target=[0, inf, 0]"], "camera.orbit.target[1]: must be a finite number, got inf"),
+    (["camera.fov=true"], "camera.fov: expected a number, got a boolean (true)"),
+    (["dataset.scenes=true"], "dataset.scenes: expected a number, got a boolean (true)"),
+    (["dataset.scenes=2.0"], "dataset.scenes: Input should be a valid integer (got 2.0)"),
+    (["dataset.seed=-1"], "dataset.seed: Input should be greater than or equal to 0"),
+    (["generator.pile.count=true"], "generator.pile.count: expected a number, got a boolean (true)"),
+    (["generator.pile.size={uniform=[0.1, inf]}"], "generator.pile.size: { uniform = ... } needs a list of two finite"),
+    (["generator.pile.size={normal=[nan, 1]}"], "generator.pile.size: { normal = ... } needs a list of two finite"),
+    (["light.azimuth={normal=[0, 1e307]}"], "light.azimuth: { normal = [mu, sigma] }: draws would overflow float64"),
+    (["objects[0].material.color=[1, nan, 0]"], "objects[0].material.color[1]: must be a finite number, got nan"),
+    (["outputs.depth=1"], "outputs.depth: Input should be a valid boolean (got 1)"),
 ]
 
 
@@ -122,3 +134,39 @@ def test_json_schema_covers_sections():
     json.dumps(schema)
     assert {"dataset", "generator", "objects", "camera", "light", "render", "outputs"} <= set(schema["properties"])
     assert schema["$defs"]["DatasetSpec"]["additionalProperties"] is False
+
+
+def test_strict_rules_cover_any_new_table():
+    """A table added anywhere (another generator, a sensor) gets the number rules without annotations."""
+    from pydantic import ValidationError
+
+    from worldgen.randomness import Num
+    from worldgen.spec import Strict
+
+    class Inner(Strict):
+        pairs: list[tuple[float, float]] = []
+        flag: bool = False
+
+    class NewGenerator(Strict):
+        rate: float = 1.0
+        count: int | None = None
+        spread: Num(ge=0.0) = 0.5
+        inner: Inner = Inner()
+
+    for bad in ({"rate": float("nan")}, {"rate": float("-inf")}, {"rate": True}, {"count": True}, {"count": 2**64},
+                {"count": 3.0}, {"spread": float("inf")}, {"spread": {"uniform": [0, float("nan")]}},
+                {"inner": {"pairs": [[0, 1], [2, float("inf")]]}}, {"inner": {"flag": 1}}):
+        with pytest.raises(ValidationError):
+            NewGenerator.model_validate(bad)
+    ok = NewGenerator.model_validate({"rate": 2, "count": 5, "inner": {"pairs": [[0, 1]], "flag": True}})
+    assert ok.rate == 2.0 and ok.count == 5 and ok.inner.pairs == [(0.0, 1.0)]
+
+
+def test_bom_and_deep_nesting(tmp_path):
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + (SPECS / "pile.toml").read_bytes())
+    assert load_spec(bom, check_files=False).sha256() == load_spec(SPECS / "pile.toml", check_files=False).sha256()
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(SpecError, match=r"deep\.toml: invalid TOML: arrays or tables nested too deeply"):
+        load_spec(deep)

@@ -139,11 +139,15 @@ def _parse(value: Any, integer: bool):
             a, b = _pair(key, v, False)
             if a > b:
                 raise ValueError(f"{{ uniform = [a, b] }} needs a <= b, got {v!r}")
+            if not math.isfinite(float(b) - float(a)):
+                raise ValueError(f"{{ uniform = [a, b] }}: b - a overflows float64, got {v!r}")
             return Uniform(float(a), float(b))
         if not integer and key == "normal":
             mu, sigma = _pair(key, v, False)
             if sigma < 0:
                 raise ValueError(f"{{ normal = [mu, sigma] }} needs sigma >= 0, got {v!r}")
+            if not math.isfinite(abs(float(mu)) + 64.0 * float(sigma)):  # no draw may overflow to inf
+                raise ValueError(f"{{ normal = [mu, sigma] }}: draws would overflow float64, got {v!r}")
             return Normal(float(mu), float(sigma))
     if integer:
         raise ValueError(f"expected an integer, {{ int = [a, b] }} or {{ choice = [...] }}, got {value!r}")
