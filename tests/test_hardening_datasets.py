@@ -229,3 +229,24 @@ def test_full_disk_mid_render(tiny_spec_path, tmp_path):
     finished = [s for s in shards if not s.startswith(" ") and s.isdigit()]
     assert finished and not any(s.startswith(".tmp-") for s in shards), shards  # no debris; finished ones intact
     assert f"verify: {len(finished)} shards checked, 0 bad files" in r.stdout
+
+
+def test_repair_never_mixes_specs(dataset, reference, capsys, tmp_path):
+    """--repair trusts the spec only where the folder cannot say otherwise."""
+    spec_path, ds = dataset
+    other = tmp_path / "other.toml"
+    other.write_text(spec_path.read_text().replace("seed = 11", "seed = 12"))
+    _edit_json(ds / DATASET_FILE, EDITS["renamed"])  # damaged, but it still says which spec it holds
+    before = tree_bytes(ds)
+    assert main(["render", str(other), "--out", str(ds), "--repair", "--quiet"]) == 1
+    assert "holds a dataset of another spec" in capsys.readouterr().err
+    assert tree_bytes(ds) == before
+
+    foreign = tmp_path / "foreign"  # a shard copied in from a dataset of another spec
+    writer.prepare(foreign, writer.dataset_metadata(load_spec(other)))
+    writer.write_shard(load_spec(other), 1, foreign)
+    shutil.rmtree(ds / SHARDS_DIR / "000001")
+    shutil.copytree(foreign / SHARDS_DIR / "000001", ds / SHARDS_DIR / "000001")
+    assert main(["render", str(spec_path), "--out", str(ds), "--repair", "--workers", "1"]) == 0
+    assert "000001/manifest.json: rendered from another spec" in capsys.readouterr().err
+    assert tree_bytes(ds) == reference[2]

@@ -167,9 +167,13 @@ def check_seal(obj, path: Path, hint: str) -> None:
 def _read_json(path: Path, what: str):
     """Parsed JSON of ``path``; any read or parse problem is a FormatError naming the file."""
     try:
-        return json.loads(path.read_bytes())
+        return json.loads(path.read_bytes(), parse_constant=_no_constant)
     except (OSError, ValueError, RecursionError) as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         raise FormatError(f"{path}: unreadable {what}: {e}") from None
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not JSON (worldgen never writes it)")
 
 
 def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:

@@ -107,12 +107,21 @@ def check_target(out: Path, meta: dict, repair: bool = False) -> None:
     try:
         old = load_dataset_json(out)["spec_sha256"]
     except FormatError as e:
-        if repair:
-            return
-        raise FileExistsError(f"{e}; or choose a new --out") from None
+        if not repair:
+            raise FileExistsError(f"{e}; or choose a new --out") from None
+        old = _claimed_spec(path) or meta["spec_sha256"]  # unreadable: the user vouches for the spec
     if old != meta["spec_sha256"]:
         raise FileExistsError(f"{out}: holds a dataset of another spec (sha256 {str(old)[:12]}, this spec "
                               f"{meta['spec_sha256'][:12]}); choose a new --out")
+
+
+def _claimed_spec(path: Path) -> str | None:
+    """The spec_sha256 a damaged dataset.json still states, if it can be read at all."""
+    try:
+        value = json.loads(path.read_bytes()).get("spec_sha256")
+    except (OSError, ValueError, RecursionError, AttributeError):
+        return None
+    return value if isinstance(value, str) else None
 
 
 def prepare(out: Path, meta: dict, repair: bool = False) -> None:
@@ -151,6 +160,8 @@ def damaged_shards(out: Path, spec: Spec) -> dict[int, list[str]]:
         folder = out / SHARDS_DIR / shard_name(i)
         if (folder / MANIFEST_FILE).exists():
             problems = verify_shard(folder)
+            if not problems and load_manifest(folder).get("spec_sha256") != spec.sha256():
+                problems = [f"{folder / MANIFEST_FILE}: rendered from another spec"]
             if problems:
                 bad[i] = problems
     return bad
@@ -198,7 +209,7 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
         files = {name: {"sha256": sha256_file(tmp / name), "bytes": (tmp / name).stat().st_size}
                  for s in samples for name in s["files"]}
         manifest = seal({"format_version": FORMAT_VERSION, "shard": shard_name(shard), "scenes": scenes,
-                         "samples": samples, "files": files})
+                         "spec_sha256": spec.sha256(), "samples": samples, "files": files})
         _fsync_dir_files(tmp)
         write_json(tmp / MANIFEST_FILE, manifest)
         if final.exists() and load_manifest(final) is None:
