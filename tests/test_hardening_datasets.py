@@ -170,7 +170,7 @@ def test_temp_folders_are_removed_at_the_end_of_every_run(tiny_spec_path, tmp_pa
         return real(spec, index)
 
     monkeypatch.setattr(writer, "generate_scene", leave_debris)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as lc, \
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
             Client(lc) as client:
         report = render_dataset(spec, out, progress=False, client=client)
     assert report.rendered == [0, 1, 2]
@@ -182,7 +182,7 @@ def test_non_finite_pose_never_reaches_a_shard(tiny_spec_path, tmp_path):
     from distributed import Client, LocalCluster
 
     spec = load_spec(tiny_spec_path, ["camera.orbit.radius=1e300", "camera.orbit.height=1e300", "dataset.scenes=1"])
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as lc, \
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
             Client(lc) as client:
         report = render_dataset(spec, tmp_path / "ds", progress=False, client=client)
     assert [f.shard for f in report.failed] == [0]

@@ -58,7 +58,7 @@ def test_failed_scene_is_reported_after_the_retries_that_can_help(tiny_spec_path
         return real(spec, index)
 
     monkeypatch.setattr(writer, "generate_scene", flaky)
-    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as lc, \
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as lc, \
             Client(lc) as client:
         report = render_dataset(spec, tmp_path, retries=2, progress=False, client=client)
     assert report.rendered == [0, 2]
