@@ -105,13 +105,13 @@ def test_manifest_without_files(dataset, capsys):
 
 def test_sealed_manifest_without_files_is_refused(dataset):
     """Even a manifest whose checksum was recomputed after the edit must have its tables."""
-    from worldgen.format import seal
+    from worldgen.format import seal_json
 
     _, ds = dataset
     manifest = ds / SHARDS_DIR / "000000" / MANIFEST_FILE
     m = json.loads(manifest.read_text())
     del m["files"]
-    write_json(manifest, seal(m))
+    write_json(manifest, seal_json(m))
     with pytest.raises(FormatError, match=f"{manifest}: manifest without its files/samples tables"):
         WorldGenDataset(ds, ["depth"])
 

@@ -204,7 +204,8 @@ def test_tof_range_overflow(capsys):
     rig = SPECS / "rig.toml"
     assert main(["validate", str(rig), "--set", "sensors[4].max_range=inf"]) == 1
     assert "sensors[4].max_range: Input should be a finite number (got inf)" in capsys.readouterr().err
-    assert main(["validate", str(rig), "--set", "sensors[4].max_range=1e300", "--set", "sensors[4].bin_width=1e-300"]) == 1
+    assert main(["validate", str(rig), "--set", "sensors[4].max_range=1e300",
+                 "--set", "sensors[4].bin_width=1e-300"]) == 1
     assert "sensors[4]: max_range / bin_width = inf histogram bins, more than 65536" in capsys.readouterr().err
 
 
@@ -236,7 +237,8 @@ def test_50_mb_of_unknown_keys_is_refused_at_once(tiny, tmp_path, capsys):
 
 def test_unknown_keys_below_the_size_limit(tiny, tmp_path, capsys):
     junk = tmp_path / "junk.toml"
-    junk.write_text(tiny.read_text().replace("[camera]\n", "[camera]\n" + "".join(f"k{i} = 1\n" for i in range(50_000))))
+    keys = "".join(f"k{i} = 1\n" for i in range(50_000))
+    junk.write_text(tiny.read_text().replace("[camera]\n", "[camera]\n" + keys))
     assert main(["validate", str(junk)]) == 1
     assert "camera.k0: unknown key (and 49999 more)" in capsys.readouterr().err
 

@@ -150,12 +150,12 @@ def json_checksum(obj: dict) -> str:
                                                allow_nan=False).encode())
 
 
-def seal(obj: dict) -> dict:
-    """``obj`` with its checksum: any later edit of the file is detected by :func:`check_seal`."""
+def seal_json(obj: dict) -> dict:
+    """``obj`` with its checksum: any later edit of the file is detected by :func:`check_json_seal`."""
     return {**obj, CHECKSUM_KEY: json_checksum(obj)}
 
 
-def check_seal(obj, path: Path, hint: str) -> None:
+def check_json_seal(obj, path: Path, hint: str) -> None:
     """Raise FormatError naming ``path`` unless ``obj`` is a JSON object whose checksum matches its content."""
     if not isinstance(obj, dict):
         raise FormatError(f"{path}: not a JSON object; {hint}")
@@ -260,7 +260,7 @@ def load_dataset_json(root: Path) -> dict:
     if not isinstance(meta, dict) or meta.get("format_version") != FORMAT_VERSION:
         version = meta.get("format_version") if isinstance(meta, dict) else None
         raise FormatError(f"{path}: format version {version!r}, this reader knows {FORMAT_VERSION}")
-    check_seal(meta, path, REPAIR_HINT + " from the spec")
+    check_json_seal(meta, path, REPAIR_HINT + " from the spec")
     return meta
 
 
@@ -273,7 +273,7 @@ def load_manifest(shard_dir: Path) -> dict | None:
     if not path.exists():
         return None
     manifest = _read_json(path, "manifest")
-    check_seal(manifest, path, REPAIR_HINT + " (re-renders the shard)")
+    check_json_seal(manifest, path, REPAIR_HINT + " (re-renders the shard)")
     ok = isinstance(manifest.get("files"), dict) and isinstance(manifest.get("samples"), list) and all(
         isinstance(s, dict) and isinstance(s.get("files"), list) for s in manifest["samples"])
     if not ok:

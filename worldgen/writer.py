@@ -7,7 +7,7 @@ leaves only a temp folder that the end of the run (or the next run) removes.
 
 The plan is lazy: a shard's scenes are computed from its index (:func:`scenes_of`), never from a
 list of every scene. ``dataset.json`` and every manifest are sealed with the checksum of their
-own content (:func:`worldgen.format.seal`); :func:`damaged_shards` and ``--repair`` find and
+own content (:func:`worldgen.format.seal_json`); :func:`damaged_shards` and ``--repair`` find and
 re-render shards whose files no longer match.
 """
 
@@ -23,7 +23,8 @@ import numpy as np
 
 from . import __version__
 from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, SHARDS_DIR, FormatError, load_dataset_json,
-                     load_manifest, sample_stem, seal, sha256_file, shard_name, verify_shard, write_frame, write_json)
+                     load_manifest, sample_stem, seal_json, sha256_file, shard_name, verify_shard, write_frame,
+                     write_json)
 from .generators import class_names, generate_scene
 from .renderers import make_renderer
 from .scene import Scene
@@ -129,7 +130,7 @@ def prepare(out: Path, meta: dict, repair: bool = False) -> None:
     check_target(out, meta, repair)
     (out / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
     clean_debris(out)
-    sealed = seal(meta)
+    sealed = seal_json(meta)
     if not (out / DATASET_FILE).exists() or (repair and _read_or_none(out) != sealed):
         write_json(out / DATASET_FILE, sealed)
 
@@ -208,8 +209,8 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
                     samples.append({"scene": index, "camera": cam.name, "frame": frame, "files": names})
         files = {name: {"sha256": sha256_file(tmp / name), "bytes": (tmp / name).stat().st_size}
                  for s in samples for name in s["files"]}
-        manifest = seal({"format_version": FORMAT_VERSION, "shard": shard_name(shard), "scenes": scenes,
-                         "spec_sha256": spec.sha256(), "samples": samples, "files": files})
+        manifest = seal_json({"format_version": FORMAT_VERSION, "shard": shard_name(shard), "scenes": scenes,
+                              "spec_sha256": spec.sha256(), "samples": samples, "files": files})
         _fsync_dir_files(tmp)
         write_json(tmp / MANIFEST_FILE, manifest)
         if final.exists() and load_manifest(final) is None:

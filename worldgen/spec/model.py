@@ -36,8 +36,8 @@ class DatasetSpec(Strict):
     def _check_plan(self):
         shards = -(-self.scenes // self.scenes_per_shard)
         if shards > MAX_SHARDS:
-            raise ValueError(f"{self.scenes} scenes at scenes_per_shard = {self.scenes_per_shard} make {shards} shards, "
-                             f"more than {MAX_SHARDS}: raise scenes_per_shard")
+            raise ValueError(f"{self.scenes} scenes at scenes_per_shard = {self.scenes_per_shard} make {shards} "
+                             f"shards, more than {MAX_SHARDS}: raise scenes_per_shard")
         return self
 
 
