@@ -12,6 +12,7 @@ import argparse
 import json
 import signal
 import sys
+import threading
 from pathlib import Path
 
 from worldgen.format import FormatError
@@ -203,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
         if value is not None and value < low:
             print(f"worldgen: error: --{flag} must be >= {low}, got {value}", file=sys.stderr)
             return 1
-    previous = signal.signal(signal.SIGTERM, _terminate)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
         return args.func(args)
     except (SpecError, FormatError, JobError, UsageError, FileExistsError) as e:
@@ -220,7 +222,8 @@ def main(argv: list[str] | None = None) -> int:
         print("worldgen: interrupted; rerun the same command to resume", file=sys.stderr)
         return 128 + signal.SIGINT
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 class Terminated(KeyboardInterrupt):

@@ -20,6 +20,7 @@ import logging
 import os
 import shutil
 import signal
+import threading
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -115,6 +116,9 @@ def _sigint_ignored():
     tracebacks of their own. This process alone handles it and closes the pool in order. (A Ctrl-C
     in the second it takes to start the pool is ignored.)
     """
+    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
+        yield
+        return
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         yield
