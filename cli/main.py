@@ -167,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--scheduler", help="address (tcp://host:port) or scheduler file of an existing Dask cluster")
     r.add_argument("--cluster", choices=["slurm", "pbs", "sge", "lsf"], help="batch scheduler via dask-jobqueue")
     r.add_argument("--print-job-script", action="store_true", help="print the batch script --cluster would submit")
-    r.add_argument("--retries", type=int, default=2, help="retries of a failed shard before it is reported")
+    r.add_argument("--retries", type=int, default=2, help="retries of a shard that failed with an OSError or MemoryError (a disk, a network file "
+                   "system); any other error is deterministic and reported at once")
     r.add_argument("--repair", action="store_true", help="hash every finished shard and re-render the damaged ones "
                    "(and rewrite an edited dataset.json) from this spec")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
