@@ -103,7 +103,11 @@ def generated_cases():
     """One case per (spec model field, hostile value), each tried in the first shipped spec that has the field."""
     seen: dict[str, tuple] = {}
     for spec_file in SPEC_FILES:
-        for key, kind, value, field in numeric_leaves(load_spec(spec_file, check_files=False)):
+        spec = load_spec(spec_file, check_files=False)
+        for key, kind, value, field in numeric_leaves(spec):
+            parts = key.split(".")
+            if parts[0] == "generator" and len(parts) > 2 and parts[1].split("[")[0] != spec.generator.kind:
+                continue  # another generator's table: tried in a spec of that kind, where it is live
             seen.setdefault(field, (spec_file, key, kind, value))
     cases = []
     for field, (spec_file, key, kind, value) in sorted(seen.items()):
