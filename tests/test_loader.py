@@ -35,11 +35,16 @@ def test_random_access_matches_files(dataset_dir):
     assert s["rgb"].shape == (3, 36, 48) and s["rgb"].dtype == torch.float32
     assert s["depth"].shape == (1, 36, 48) and s["instance"].dtype == torch.int64
     assert s["flow_fw"].shape == (2, 36, 48) and s["flow_fw_valid"].dtype == torch.bool
-    exr = read_exr(dataset_dir / SHARDS_DIR / "000001" / "000001-cam0-0001.exr")
-    assert np.array_equal(s["depth"][0].numpy(), exr["depth.Z"])
-    assert np.array_equal(s["flow_fw"][1].numpy(), exr["flow_fw.V"])
+    shard = dataset_dir / SHARDS_DIR / "000001"
+    assert np.array_equal(s["depth"][0].numpy(), read_exr(shard / "000001-cam0-0001.depth.exr")["depth.Z"])
+    assert np.array_equal(s["flow_fw"][1].numpy(), read_exr(shard / "000001-cam0-0001.flow_fw.exr")["flow_fw.V"])
+    assert np.array_equal(s["rgb"][0].numpy(), read_exr(shard / "000001-cam0-0001.rgb.exr")["R"])
+    assert np.array_equal(s["instance"][0].numpy(), read_exr(shard / "000001-cam0-0001.instance.exr")["instance.ID"])
     npz = read_npz((dataset_dir / SHARDS_DIR / "000001" / "000001-cam0-0001.npz").read_bytes())
     assert np.array_equal(s["K"].numpy(), npz["K"])
+    for key in ("scene", "frame", "timestamp", "K", "camera_to_world", "world_to_camera"):  # from the manifest
+        assert s[key].dtype == torch.from_numpy(np.asarray(npz[key])).dtype
+        assert np.array_equal(s[key].numpy(), npz[key]), key
 
 
 def test_pairs_and_relative_pose(dataset_dir):
@@ -78,17 +83,20 @@ def test_corrupt_file_raises_naming_it(dataset_dir, tmp_path):
 
     copy = tmp_path / "copy"
     shutil.copytree(dataset_dir, copy)
-    victim = copy / SHARDS_DIR / "000002" / "000002-cam0-0000.exr"
+    victim = copy / SHARDS_DIR / "000002" / "000002-cam0-0000.depth.exr"
     data = bytearray(victim.read_bytes())
     data[-10] ^= 0x55
     victim.write_bytes(bytes(data))
     ds = WorldGenDataset(copy, ["depth"])
     ds[0]  # other shards read fine
-    with pytest.raises(FormatError, match=r"000002-cam0-0000\.exr: checksum mismatch"):
+    with pytest.raises(FormatError, match=r"000002-cam0-0000\.depth\.exr: checksum mismatch"):
         ds[8]
-    (copy / SHARDS_DIR / "000003" / "000003-cam0-0001.npz").unlink()
-    with pytest.raises(FormatError, match=r"000003-cam0-0001\.npz: missing"):
+    (copy / SHARDS_DIR / "000003" / "000003-cam0-0001.depth.exr").unlink()
+    with pytest.raises(FormatError, match=r"000003-cam0-0001\.depth\.exr: missing"):
         ds[13]
+    (copy / SHARDS_DIR / "000003" / "000003-cam0-0002.npz").unlink()
+    with pytest.raises(FormatError, match=r"000003-cam0-0002\.npz: missing"):
+        WorldGenDataset(copy, ["depth", "flow_fw_valid"])[14]
     with pytest.raises(FormatError, match="checksum mismatch"):
         next(iter(DataLoader(WorldGenStream(copy, ["depth"], shuffle=False), num_workers=0, batch_size=16)))
 

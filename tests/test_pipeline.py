@@ -24,7 +24,7 @@ def test_two_runs_identical_bytes(tiny_spec_path, tmp_path):
     render_all(spec, tmp_path / "a")
     render_all(spec, tmp_path / "b")
     a, b = tree_bytes(tmp_path / "a"), tree_bytes(tmp_path / "b")
-    assert a.keys() == b.keys() and len(a) == 1 + 3 * (1 + 2 * 3)
+    assert a.keys() == b.keys() and len(a) == 1 + 3 * (1 + 3 * 8)  # dataset.json; manifest + 3 x (npz + 7 exr)
     assert a == b
 
 
@@ -113,11 +113,12 @@ def test_frame_round_trip_is_lossless(tmp_path):
         "flow_fw_valid": rng.random((5, 7)) > 0.5,
     }
     names = write_frame(tmp_path, "s", arrays, {"frame": np.int64(3)})
-    assert names == ["s.npz", "s.exr"]
-    exr = read_exr(tmp_path / "s.exr")
-    assert set(exr) == {"rgb.R", "rgb.G", "rgb.B", "depth.Z", "instance.ID", "flow_fw.U", "flow_fw.V"}
-    assert exr["instance.ID"].dtype == np.uint32 and np.array_equal(exr["instance.ID"], arrays["instance"])
-    assert np.array_equal(exr["depth.Z"], arrays["depth"])
-    assert np.array_equal(np.stack([exr["rgb.R"], exr["rgb.G"], exr["rgb.B"]], -1), arrays["rgb"])
+    assert names == ["s.npz", "s.depth.exr", "s.flow_fw.exr", "s.instance.exr", "s.rgb.exr"]
+    rgb, depth = read_exr(tmp_path / "s.rgb.exr"), read_exr(tmp_path / "s.depth.exr")
+    ids, flow = read_exr(tmp_path / "s.instance.exr"), read_exr(tmp_path / "s.flow_fw.exr")
+    assert set(rgb) == {"R", "G", "B"} and set(depth) == {"depth.Z"} and set(flow) == {"flow_fw.U", "flow_fw.V"}
+    assert ids["instance.ID"].dtype == np.uint32 and np.array_equal(ids["instance.ID"], arrays["instance"])
+    assert np.array_equal(depth["depth.Z"], arrays["depth"])
+    assert np.array_equal(np.stack([rgb["R"], rgb["G"], rgb["B"]], -1), arrays["rgb"])
     npz = read_npz((tmp_path / "s.npz").read_bytes())
     assert np.array_equal(npz["flow_fw_valid"], arrays["flow_fw_valid"]) and npz["frame"] == 3

@@ -1,9 +1,12 @@
 """PyTorch access to WorldGen shards: random access and shard-shuffled streaming.
 
-Both datasets read only the shard format (docs/FORMAT.md). Each file is hashed against its
-shard manifest the first time a process reads it (the bytes are in memory anyway, so the
+Both datasets read only the shard format (docs/FORMAT.md), v2 or v1. Each file is hashed against
+its shard manifest the first time a process reads it (the bytes are in memory anyway, so the
 check costs one sha256 per file per process); a corrupt or missing file raises
-:class:`~worldgen.format.FormatError` naming it.
+:class:`~worldgen.format.FormatError` naming it. A v2 sample is read file by file: only the EXRs
+of the requested modalities, the NPZ only when a mask, sensor array or object metadata is asked
+for (the fixed-size metadata is in the manifest), and uncompressed EXRs are used in place
+(worldgen.exr), so each image costs one read and one copy into its tensor.
 
 Samples are dicts of tensors: images channel-first (``rgb`` 3xHxW float32, ``depth`` 1xHxW,
 ``normals`` 3xHxW, ``flow_fw``/``flow_bw`` 2xHxW, ids 1xHxW int64, masks 1xHxW bool) plus the
@@ -23,6 +26,8 @@ the variable-length ``events_*`` arrays too (batching them needs a custom collat
 
 from __future__ import annotations
 
+import hashlib
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,8 +35,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
-from .format import (MODALITIES, SHARDS_DIR, FormatError, decode_exr, load_dataset_json, load_manifest, read_exr,
-                     read_npz, sha256_bytes)
+from .exr import read_channels
+from .format import (MODALITIES, SHARDS_DIR, FormatError, decode_exr, exr_name, load_dataset_json, load_manifest,
+                     read_exr, sample_stem)
 
 # Fixed-size metadata, batched by the default collate; per-object arrays (variable length) on request.
 DEFAULT_METADATA = ("scene", "frame", "timestamp", "K", "camera_to_world", "world_to_camera")
@@ -67,45 +73,71 @@ class ShardReader:
         self.verify = verify
         self.shards: dict[str, list[SampleRef]] = {}
         self._files: dict[str, dict] = {}
+        self._versions: dict[str, int] = {}
+        self._frame_meta: dict[tuple, dict] = {}  # (shard, scene, camera, frame) -> manifest metadata (v2)
         for entry in self.meta["shards"]:
             manifest = load_manifest(self.root / SHARDS_DIR / entry["id"])
             if manifest is None:
                 continue  # unfinished: does not exist for readers
             self._files[entry["id"]] = manifest["files"]
+            self._versions[entry["id"]] = manifest.get("format_version", 1)
+            for s in manifest["samples"]:
+                if "metadata" in s:
+                    self._frame_meta[(entry["id"], s["scene"], s["camera"], s["frame"])] = s["metadata"]
             self.shards[entry["id"]] = [SampleRef(entry["id"], s["scene"], s["camera"], s["frame"], tuple(s["files"]))
                                         for s in manifest["samples"] if s["camera"] in self.cameras]
         if not self.shards:
             raise FormatError(f"{self.root}: no finished shards")
         self._verified: set[str] = set()
 
-    def _read(self, shard: str, name: str) -> bytes:
+    def _read(self, shard: str, name: str) -> np.ndarray:
+        """The file's bytes (a writable uint8 array), checked against the manifest once per process."""
         path = self.root / SHARDS_DIR / shard / name
         try:
-            data = path.read_bytes()
+            with open(path, "rb") as f:
+                data = np.empty(f.seek(0, 2), np.uint8)
+                f.seek(0)
+                f.readinto(data)
         except FileNotFoundError:
             raise FormatError(f"{path}: missing (listed in the shard manifest)") from None
         key = f"{shard}/{name}"
         if self.verify and key not in self._verified:
             entry = self._files[shard].get(name)
-            if entry is None or sha256_bytes(data) != entry["sha256"]:
+            if entry is None or hashlib.sha256(data).hexdigest() != entry["sha256"]:
                 raise FormatError(f"{path}: checksum mismatch, the shard is corrupt (worldgen inspect --verify)")
             self._verified.add(key)
         return data
 
     def read(self, ref: SampleRef) -> dict[str, torch.Tensor]:
-        stem = f"{ref.scene:06d}-{ref.camera}-{ref.frame:04d}"
-        npz = read_npz(self._read(ref.shard, f"{stem}.npz"))
-        out: dict[str, torch.Tensor] = {k: torch.from_numpy(np.asarray(npz[k])) for k in self.metadata}
+        stem = sample_stem(ref.scene, ref.camera, ref.frame)
+        version = self._versions[ref.shard]
+        frame_meta = self._frame_meta.get((ref.shard, ref.scene, ref.camera, ref.frame))
+        npz_keys = [m for m in self.modalities if MODALITIES[m].file == "npz"]
+        npz_keys += [k for k in self.metadata if frame_meta is None or k in OBJECT_METADATA]
+        out: dict[str, torch.Tensor] = {}
+        if npz_keys:
+            with np.load(io.BytesIO(self._read(ref.shard, f"{stem}.npz")), allow_pickle=False) as z:
+                npz = {k: z[k] for k in npz_keys}
+        for k in self.metadata:
+            if k in npz_keys:
+                out[k] = torch.from_numpy(np.asarray(npz[k]))
+            else:
+                out[k] = torch.tensor(ref.scene if k == "scene" else ref.frame if k == "frame" else frame_meta[k],
+                                      dtype=torch.int64 if k in ("scene", "frame") else torch.float64)
         exr_names = [m for m in self.modalities if MODALITIES[m].file == "exr"]
-        if exr_names:
+        if version == 1 and exr_names:
             self._read(ref.shard, f"{stem}.exr")  # checksum before decoding
-            arrays = decode_exr(read_exr(self.root / SHARDS_DIR / ref.shard / f"{stem}.exr"), exr_names)
-        else:
-            arrays = {}
+            arrays = decode_exr(read_exr(self.root / SHARDS_DIR / ref.shard / f"{stem}.exr"), exr_names, 1)
+            out.update({m: _to_tensor(arrays[m]) for m in exr_names})
+        elif exr_names:
+            for m in exr_names:
+                name = exr_name(stem, m, version)
+                channels = read_channels(self.root / SHARDS_DIR / ref.shard / name, self._read(ref.shard, name))
+                out[m] = _planes_tensor([channels[c] for c in MODALITIES[m].exr_channels(version)], MODALITIES[m])
         for m in self.modalities:
-            arr = arrays[m] if m in arrays else npz[m]
-            out[m] = _to_tensor(arr) if MODALITIES[m].layout == "image" else _array_tensor(arr)
-        return out
+            if MODALITIES[m].file == "npz":
+                out[m] = _to_tensor(npz[m]) if MODALITIES[m].layout == "image" else _array_tensor(npz[m])
+        return {k: out[k] for k in (*self.metadata, *self.modalities)}
 
 
 def _select_cameras(root: Path, meta: dict, modalities: list[str], wanted) -> list[str]:
@@ -139,6 +171,15 @@ def _array_tensor(arr: np.ndarray) -> torch.Tensor:
     elif arr.dtype == np.uint16:
         arr = arr.astype(np.int32)
     return torch.from_numpy(np.ascontiguousarray(arr))
+
+
+def _planes_tensor(planes: list[np.ndarray], mod) -> torch.Tensor:
+    """C x H x W tensor of the modality's dtype (ids int64) from (H, W) planes: one copy, straight from the file."""
+    dtype = np.int64 if mod.dtype == "uint32" else np.dtype(mod.dtype)
+    out = np.empty((len(planes),) + planes[0].shape, dtype)
+    for k, plane in enumerate(planes):
+        out[k] = plane
+    return torch.from_numpy(out)
 
 
 def _to_tensor(arr: np.ndarray) -> torch.Tensor:

@@ -1,8 +1,13 @@
-"""Shard format v1: the contract every consumer reads (written down in docs/FORMAT.md).
+"""Shard format v2: the contract every consumer reads (written down in docs/FORMAT.md).
 
 This module is the only place that knows file names, channel names and dtypes. It writes
 deterministic bytes (same arrays -> same files), writes every file atomically, and reads
 files back with their checksums verified.
+
+v2 writes one EXR per image modality (``<stem>.<modality>.exr``), so a reader decodes only
+what it asks for and every EXR reader opens the picture (``<stem>.rgb.exr`` holds plain
+``R G B`` channels and nothing else). v1 (one ``<stem>.exr`` with ``<modality>.<c>`` channels)
+stays readable; ``worldgen upgrade`` rewrites it as v2.
 """
 
 from __future__ import annotations
@@ -16,9 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import OpenEXR
 
-FORMAT_VERSION = 1
+from .exr import COMPRESSIONS, read_exr, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
+
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+HALF_MODALITIES = ("rgb", "normals")  # stored as 16-bit floats with `[outputs] half_float = true`
 DATASET_FILE = "dataset.json"
 MANIFEST_FILE = "manifest.json"
 SHARDS_DIR = "shards"
@@ -37,11 +45,18 @@ class Modality:
     def shape(self, width: int, height: int) -> list[int]:
         return [height, width] + ([len(self.channels)] if len(self.channels) > 1 else [])
 
+    def exr_channels(self, version: int = FORMAT_VERSION) -> list[str]:
+        """EXR channel names, in component order: v2's rgb is the default layer (R, G, B) every viewer shows."""
+        if self.file != "exr":
+            return []
+        if version >= 2 and self.name == "rgb":
+            return list(self.channels)
+        return [f"{self.name}.{c}" for c in self.channels]
+
     def describe(self, width: int, height: int, shape: list[int] | None = None) -> dict:
         shape = self.shape(width, height) if shape is None else list(shape)
         return {"name": self.name, "file": self.file, "dtype": self.dtype, "shape": shape,
-                "channels": [f"{self.name}.{c}" for c in self.channels] if self.file == "exr" else [],
-                "units": self.units, "convention": self.convention}
+                "channels": self.exr_channels(), "units": self.units, "convention": self.convention}
 
 
 MODALITIES: dict[str, Modality] = {m.name: m for m in [
@@ -105,6 +120,11 @@ def shard_name(shard: int) -> str:
     return f"{shard:06d}"
 
 
+def exr_name(stem: str, modality: str, version: int = FORMAT_VERSION) -> str:
+    """The EXR file holding ``modality`` of sample ``stem``: v2 one file per modality, v1 one per sample."""
+    return f"{stem}.{modality}.exr" if version >= 2 else f"{stem}.exr"
+
+
 # --- byte-level I/O -------------------------------------------------------------------------------
 
 
@@ -134,20 +154,6 @@ def write_json(path: Path, obj) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
-def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
-    """A ZIP-compressed scanline EXR of float32 (FLOAT) and uint32 (UINT) channels; deterministic bytes."""
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    for name, arr in channels.items():
-        if arr.dtype not in (np.float32, np.uint32):
-            raise TypeError(f"EXR channel {name}: dtype {arr.dtype} (expected float32 or uint32)")
-    OpenEXR.File(header, {k: np.ascontiguousarray(v) for k, v in channels.items()}).write(str(path))
-
-
-def read_exr(path: Path) -> dict[str, np.ndarray]:
-    with OpenEXR.File(str(path), separate_channels=True) as f:
-        return {name: ch.pixels.copy() for name, ch in f.channels().items()}
-
-
 def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     """An .npz (zip of .npy, deflated) with fixed timestamps, so equal arrays give equal bytes."""
     buf = io.BytesIO()
@@ -168,38 +174,43 @@ def read_npz(data: bytes) -> dict[str, np.ndarray]:
 # --- frame encoding -------------------------------------------------------------------------------
 
 
-def write_frame(folder: Path, stem: str, arrays: dict[str, np.ndarray], meta: dict[str, np.ndarray]) -> list[str]:
-    """Write one sample as ``stem.exr`` (image modalities) and ``stem.npz`` (masks, metadata); returns the names.
+def exr_planes(name: str, arr: np.ndarray, version: int = FORMAT_VERSION, half: bool = False) -> dict[str, np.ndarray]:
+    """The EXR channels of one modality's array (H, W[, C]), in the stored dtype."""
+    mod = MODALITIES[name]
+    arr = np.asarray(arr, dtype=mod.dtype)
+    if half and name in HALF_MODALITIES:
+        arr = arr.astype(np.float16)
+    names = mod.exr_channels(version)
+    return {names[0]: arr} if len(names) == 1 else {c: arr[..., k] for k, c in enumerate(names)}
 
-    The caller writes into a private folder that becomes visible only as a whole (see writer.py),
-    so these files need no atomic rename of their own.
+
+def write_frame(folder: Path, stem: str, arrays: dict[str, np.ndarray], meta: dict[str, np.ndarray],
+                compression: str = "none", half: bool = False) -> list[str]:
+    """Write one sample as ``stem.npz`` (masks, metadata) and one ``stem.<modality>.exr`` per image modality.
+
+    Returns the file names. The caller writes into a private folder that becomes visible only as
+    a whole (see writer.py), so these files need no atomic rename of their own.
     """
-    channels: dict[str, np.ndarray] = {}
     npz = dict(meta)
-    for name, arr in arrays.items():
-        mod = MODALITIES[name]
-        arr = np.asarray(arr, dtype=mod.dtype)
-        if mod.file == "npz":
-            npz[name] = arr
-        elif len(mod.channels) == 1:
-            channels[f"{name}.{mod.channels[0]}"] = arr
-        else:
-            for k, c in enumerate(mod.channels):
-                channels[f"{name}.{c}"] = arr[..., k]
     names = [f"{stem}.npz"]
+    for name in sorted(arrays):
+        if MODALITIES[name].file == "npz":
+            npz[name] = np.asarray(arrays[name], dtype=MODALITIES[name].dtype)
+            continue
+        names.append(exr_name(stem, name))
+        write_exr(folder / names[-1], exr_planes(name, arrays[name], half=half), compression)
     (folder / names[0]).write_bytes(npz_bytes(npz))
-    if channels:
-        names.append(f"{stem}.exr")
-        write_exr(folder / names[1], channels)
     return names
 
 
-def decode_exr(channels: dict[str, np.ndarray], names: list[str]) -> dict[str, np.ndarray]:
+def decode_exr(channels: dict[str, np.ndarray], names: list[str], version: int = FORMAT_VERSION) -> dict[str, np.ndarray]:
+    """Modality arrays (H, W[, C], the modality's dtype) from decoded EXR channels (as written by ``version``)."""
     out = {}
     for name in names:
         mod = MODALITIES[name]
-        planes = [channels[f"{name}.{c}"] for c in mod.channels]
-        out[name] = planes[0] if len(planes) == 1 else np.stack(planes, axis=-1)
+        planes = [channels[c] for c in mod.exr_channels(version)]
+        arr = planes[0] if len(planes) == 1 else np.stack(planes, axis=-1)
+        out[name] = arr if arr.dtype == mod.dtype else arr.astype(mod.dtype)
     return out
 
 
@@ -215,8 +226,9 @@ def load_dataset_json(root: Path) -> dict:
         raise FormatError(f"{path}: no such file (not a WorldGen dataset)") from None
     except (OSError, json.JSONDecodeError) as e:
         raise FormatError(f"{path}: unreadable: {e}") from None
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise FormatError(f"{path}: format version {meta.get('format_version')!r}, this reader knows {FORMAT_VERSION}")
+    if meta.get("format_version") not in READABLE_VERSIONS:
+        raise FormatError(f"{path}: format version {meta.get('format_version')!r}, this reader knows "
+                          f"{', '.join(map(str, READABLE_VERSIONS))}")
     return meta
 
 

@@ -8,6 +8,7 @@ leaves only a temp folder that the next run removes.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -18,7 +19,7 @@ import numpy as np
 
 from . import __version__
 from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, SHARDS_DIR,
-                     load_manifest, sample_stem, sha256_file, shard_name, write_frame, write_json)
+                     load_manifest, sample_stem, shard_name, write_frame, write_json)
 from .generators import class_names, generate_scene
 from .renderers import make_renderer
 from .scene import Scene
@@ -80,6 +81,27 @@ def frame_metadata(scene: Scene, cam_index: int, frame: int) -> dict[str, np.nda
     }
 
 
+def sample_entry(meta: dict[str, np.ndarray], files: list[str]) -> dict:
+    """A manifest ``samples`` entry: the sample's files plus its fixed-size metadata, so a loader need not
+    open the NPZ for it (exact: JSON floats round-trip float64)."""
+    return {"scene": int(meta["scene"]), "camera": str(meta["camera"]), "frame": int(meta["frame"]), "files": files,
+            "metadata": {k: np.asarray(meta[k]).tolist() for k in ("timestamp", "K", "camera_to_world",
+                                                                    "world_to_camera")}}
+
+
+def seal_files(folder: Path, names: list[str]) -> dict[str, dict]:
+    """fsync every file and return its manifest entry ``{sha256, bytes}`` (one read of each, from the page cache)."""
+    files = {}
+    for name in names:
+        with open(folder / name, "rb") as f:
+            h = hashlib.sha256()
+            for block in iter(lambda: f.read(1 << 22), b""):
+                h.update(block)
+            os.fsync(f.fileno())
+            files[name] = {"sha256": h.hexdigest(), "bytes": f.tell()}
+    return files
+
+
 def check_target(out: Path, meta: dict) -> None:
     """Refuse to write into a folder that holds a dataset of another spec (checked before anything is written)."""
     path = out / DATASET_FILE
@@ -119,6 +141,7 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
         return existing
     scenes = shard_scenes(spec)[shard]
     modalities = set(spec.outputs.modalities())
+    codec, half = spec.outputs.compression, spec.outputs.half_float
     renderer = make_renderer(spec)
     tmp = out / SHARDS_DIR / f".tmp-{shard_name(shard)}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir(parents=True)
@@ -128,30 +151,27 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
             scene = generate_scene(spec, index)
             for c, cam in enumerate(scene.cameras):
                 for frame, arrays in enumerate(render_camera(spec, scene, c, renderer, modalities)):
-                    stem = sample_stem(index, cam.name, frame)
-                    names = write_frame(tmp, stem, arrays, frame_metadata(scene, c, frame))
-                    samples.append({"scene": index, "camera": cam.name, "frame": frame, "files": names})
-        files = {name: {"sha256": sha256_file(tmp / name), "bytes": (tmp / name).stat().st_size}
-                 for s in samples for name in s["files"]}
+                    meta = frame_metadata(scene, c, frame)
+                    names = write_frame(tmp, sample_stem(index, cam.name, frame), arrays, meta, codec, half)
+                    samples.append(sample_entry(meta, names))
+        files = seal_files(tmp, [name for s in samples for name in s["files"]])
         manifest = {"format_version": FORMAT_VERSION, "shard": shard_name(shard), "scenes": scenes,
                     "samples": samples, "files": files}
-        _fsync_dir_files(tmp)
         write_json(tmp / MANIFEST_FILE, manifest)
-        if final.exists() and load_manifest(final) is None:
-            shutil.rmtree(final)  # a folder without a manifest is not a shard (e.g. damaged by hand)
-        try:
-            os.rename(tmp, final)
-        except OSError:
-            if load_manifest(final) is None:  # not a concurrent duplicate that finished first
-                raise
-            shutil.rmtree(tmp, ignore_errors=True)
+        publish(tmp, final)
         return manifest
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
-def _fsync_dir_files(folder: Path) -> None:
-    for path in folder.iterdir():
-        with open(path, "rb") as f:
-            os.fsync(f.fileno())
+def publish(tmp: Path, final: Path) -> None:
+    """Rename a sealed shard folder (manifest written) to its final name, atomically."""
+    if final.exists() and load_manifest(final) is None:
+        shutil.rmtree(final)  # a folder without a manifest is not a shard (e.g. damaged by hand)
+    try:
+        os.rename(tmp, final)
+    except OSError:
+        if load_manifest(final) is None:  # not a concurrent duplicate that finished first
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)

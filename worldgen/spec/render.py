@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from ..randomness import Num
 from .base import Strict, Unit
@@ -105,6 +105,19 @@ class OutputsSpec(Strict):
     flow_bw: bool = True
     boundary: bool = True
     boundary_depth_jump: float = Field(0.05, gt=0, description="relative depth step that marks a boundary")
+    compression: Literal["none", "rle", "zips", "zip", "piz", "zstd"] = Field(
+        "none", description="EXR codec, all lossless: none reads fastest; zip is ~7x smaller; zstd needs OpenEXR >= 3.4 "
+                            "readers (not OpenCV or Blender 5); docs/FORMAT.md 'Compression'")
+    half_float: bool = Field(False, description="store rgb and normals as 16-bit half floats (lossy: 11-bit mantissa)")
+
+    @field_validator("compression")
+    @classmethod
+    def _codec_available(cls, value: str) -> str:
+        from ..exr import COMPRESSIONS
+
+        if value not in COMPRESSIONS:
+            raise ValueError(f"{value!r} is not in this OpenEXR (it has {', '.join(sorted(COMPRESSIONS))})")
+        return value
 
     def modalities(self) -> list[str]:
         names = ("rgb", "depth", "normals", "instance", "semantic", "flow_fw", "flow_bw", "boundary")

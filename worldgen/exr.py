@@ -1,0 +1,109 @@
+"""EXR files: written with OpenEXR, read with OpenEXR or, when uncompressed, as a NumPy view.
+
+OpenEXR's Python module decodes every channel of a file into fresh arrays; for the
+uncompressed scanline files this project writes that costs several times a plain read of the
+bytes. An uncompressed scanline EXR is a header, an offset table and one chunk per row
+(``int32 y, int32 size`` then each channel's row, channels in name order), so its pixels can be
+used in place. :func:`read_channels` takes that view only after checking every structural field
+(magic, single-part scanline, channel list, compression, line order, offset table, each chunk's
+y and size); anything else (compressed, tiled, multi-part, unexpected) is decoded by OpenEXR.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+
+# `[outputs] compression` names -> OpenEXR codecs (all lossless; ZSTD needs OpenEXR >= 3.4).
+COMPRESSIONS = {name: getattr(OpenEXR, attr) for name, attr in [
+    ("none", "NO_COMPRESSION"), ("rle", "RLE_COMPRESSION"), ("zips", "ZIPS_COMPRESSION"),
+    ("zip", "ZIP_COMPRESSION"), ("piz", "PIZ_COMPRESSION"), ("zstd", "ZSTD_COMPRESSION")] if hasattr(OpenEXR, attr)}
+
+_MAGIC = 20000630
+_PIXEL_TYPES = {0: np.dtype("<u4"), 1: np.dtype("<f2"), 2: np.dtype("<f4")}  # EXR UINT, HALF, FLOAT
+_WRITABLE = (np.float16, np.float32, np.uint32)
+
+
+def write_exr(path: Path, channels: dict[str, np.ndarray], compression: str = "zip") -> None:
+    """A single-part scanline EXR of HALF/FLOAT/UINT channels (float16/float32/uint32); deterministic bytes."""
+    if compression not in COMPRESSIONS:
+        raise ValueError(f"EXR compression {compression!r}: this OpenEXR knows {sorted(COMPRESSIONS)}")
+    for name, arr in channels.items():
+        if arr.dtype not in _WRITABLE:
+            raise TypeError(f"EXR channel {name}: dtype {arr.dtype} (expected float16, float32 or uint32)")
+    header = {"compression": COMPRESSIONS[compression], "type": OpenEXR.scanlineimage}
+    OpenEXR.File(header, {k: np.ascontiguousarray(v) for k, v in channels.items()}, num_threads=0).write(str(path))
+
+
+def read_exr(path: Path) -> dict[str, np.ndarray]:
+    """Every channel of an EXR file, decoded by OpenEXR (any codec, any layout)."""
+    with OpenEXR.File(str(path), separate_channels=True, num_threads=0) as f:
+        return {name: ch.pixels for name, ch in f.channels().items()}
+
+
+def read_channels(path: Path, data: np.ndarray) -> dict[str, np.ndarray]:
+    """The channels of the EXR whose bytes are ``data`` (read from ``path``): views into ``data`` when it is
+    an uncompressed scanline file, else OpenEXR's decode of ``path``."""
+    view = uncompressed_view(data)
+    return view if view is not None else read_exr(path)
+
+
+def uncompressed_view(data: np.ndarray) -> dict[str, np.ndarray] | None:
+    """Channel name -> (H, W) view into ``data`` (uint8) for an uncompressed single-part scanline EXR, else None."""
+    raw = data.data.cast("B") if isinstance(data, np.ndarray) else memoryview(data)
+    try:
+        header = _header(raw)
+    except (struct.error, ValueError, IndexError, UnicodeDecodeError):
+        return None
+    if header is None:
+        return None
+    end, channels, (x0, y0, x1, y1) = header
+    width, height = x1 - x0 + 1, y1 - y0 + 1
+    if width <= 0 or height <= 0 or len({dt for _, dt in channels}) != 1:
+        return None
+    dtype = channels[0][1]
+    row = len(channels) * width * dtype.itemsize
+    chunk = 8 + row
+    start = end + 8 * height
+    if len(raw) != start + height * chunk:
+        return None
+    offsets = np.frombuffer(raw, "<u8", height, end)
+    if not np.array_equal(offsets, start + chunk * np.arange(height, dtype=np.uint64)):
+        return None
+    rows = np.frombuffer(raw, np.uint8, height * chunk, start).reshape(height, chunk)
+    heads = rows[:, :8].copy().view("<i4")  # (H, 2): y, data size
+    if not (np.array_equal(heads[:, 0], np.arange(y0, y1 + 1)) and np.all(heads[:, 1] == row)):
+        return None
+    pixels = data[start:].reshape(height, chunk)[:, 8:].view(dtype).reshape(height, len(channels), width)
+    return {name: pixels[:, k] for k, (name, _) in enumerate(channels)}
+
+
+def _header(raw: memoryview):
+    """(end of header, [(channel, dtype)], data window) of an uncompressed single-part scanline EXR, else None."""
+    magic, version = struct.unpack_from("<iI", raw, 0)
+    if magic != _MAGIC or version & 0xFF != 2 or version & ~0xFF & ~0x400:  # only the long-names flag allowed
+        return None
+    pos, attrs = 8, {}
+    while raw[pos] != 0:
+        name_end = bytes(raw[pos:pos + 256]).index(b"\0")
+        name = bytes(raw[pos:pos + name_end]).decode()
+        type_end = bytes(raw[pos + name_end + 1:pos + name_end + 257]).index(b"\0")
+        pos += name_end + 1 + type_end + 1
+        (size,) = struct.unpack_from("<i", raw, pos)
+        attrs[name] = bytes(raw[pos + 4:pos + 4 + size])
+        pos += 4 + size
+    if attrs.get("compression") != b"\0" or attrs.get("lineOrder") != b"\0" or \
+            attrs.get("type", b"scanlineimage") != b"scanlineimage":
+        return None
+    channels, chlist, k = [], attrs["channels"], 0
+    while chlist[k] != 0:
+        name_end = chlist.index(b"\0", k)
+        ptype, _, xs, ys = struct.unpack_from("<iB3xii", chlist, name_end + 1)
+        if ptype not in _PIXEL_TYPES or xs != 1 or ys != 1:
+            return None
+        channels.append((chlist[k:name_end].decode(), _PIXEL_TYPES[ptype]))
+        k = name_end + 17
+    return pos + 1, channels, struct.unpack("<4i", attrs["dataWindow"])
