@@ -1,4 +1,4 @@
-"""The ``worldgen`` command: render, validate, schema, inspect, preview.
+"""The ``worldgen`` command: render, validate, schema, inspect, preview, upgrade.
 
 User errors print one line ``worldgen: error: ...`` and exit 1, having written nothing.
 """
@@ -122,6 +122,14 @@ def cmd_preview(args) -> int:
     return 0
 
 
+def cmd_upgrade(args) -> int:
+    from worldgen.upgrade import describe, upgrade_dataset
+
+    report = upgrade_dataset(args.dir, args.compression)
+    print(describe(report, Path(args.dir)))
+    return 0
+
+
 def _chw_to_hwc(a):
     return a[0] if a.shape[0] == 1 else a.transpose(1, 2, 0)
 
@@ -169,6 +177,12 @@ def build_parser() -> argparse.ArgumentParser:
     pv.add_argument("--frames", type=int, default=4)
     pv.add_argument("--set", action="append", metavar="KEY=VALUE")
     pv.set_defaults(func=cmd_preview)
+
+    u = sub.add_parser("upgrade", help="rewrite a shard-format v1 dataset as v2 in place (resumable, verified)")
+    u.add_argument("dir")
+    u.add_argument("--compression", default="none", choices=["none", "rle", "zips", "zip", "piz", "zstd"],
+                   help="EXR codec of the v2 files (default none: fastest to read; docs/FORMAT.md 'Compression')")
+    u.set_defaults(func=cmd_upgrade)
     return p
 
 
