@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import pytest
@@ -87,6 +88,41 @@ def test_shipped_specs_render(spec, tmp_path, capsys):
     assert main(["render", str(spec), "--out", str(out), "--quiet", "--workers", "1", "--set", "dataset.scenes=1",
                  "--set", "dataset.frames=2", "--set", "camera.resolution=[32,24]"]) == 0
     assert main(["inspect", str(out), "--verify"]) == 0
+    check_other_readers(out, tmp_path)
+
+
+def check_other_readers(root, tmp_path):
+    """Issue 21: each camera's rgb opens in OpenCV and Blender as the picture; ids read back exactly with OpenEXR."""
+
+    import numpy as np
+
+    from worldgen.data import WorldGenDataset
+    from worldgen.format import MODALITIES, SHARDS_DIR, exr_name, load_dataset_json, read_exr
+
+    meta = load_dataset_json(root)
+    pictures, ours = [], []
+    for cam in meta["cameras"]:
+        held = [m["name"] for m in cam["modalities"]]
+        ids = [m for m in held if MODALITIES[m].file == "exr" and MODALITIES[m].dtype == "uint32"]
+        sample = WorldGenDataset(root, ["rgb", *ids], cameras=[cam["name"]])[0]
+        stem = f"000000-{cam['name']}-0000"
+        for m in ids:  # every id channel, exactly
+            channels = read_exr(root / SHARDS_DIR / "000000" / exr_name(stem, m))
+            for k, c in enumerate(MODALITIES[m].exr_channels()):
+                assert channels[c].dtype == np.uint32 and np.array_equal(channels[c], sample[m][k].numpy()), c
+        pictures.append(str(root / SHARDS_DIR / "000000" / exr_name(stem, "rgb")))
+        ours.append(sample["rgb"].numpy().transpose(1, 2, 0))
+    out = tmp_path / "other_readers.npz"
+    subprocess.run([sys.executable, str(Path(__file__).with_name("other_readers.py")), str(out), *pictures],
+                   check=True, capture_output=True)
+    read = np.load(out)
+    for k, rgb in enumerate(ours):
+        h, w = rgb.shape[:2]
+        assert f"cv2_{k}" in read, f"OpenCV cannot open {pictures[k]}"
+        assert np.array_equal(read[f"cv2_{k}"][..., ::-1], rgb)  # BGR, float32, bit-exact
+        assert tuple(read[f"bpy_size_{k}"]) == (w, h), f"Blender opens {pictures[k]} as {read[f'bpy_size_{k}']}"
+        pixels = read[f"bpy_pixels_{k}"].reshape(h, w, 4)[::-1]  # Blender: bottom row first, RGBA
+        assert np.allclose(pixels[..., :3], rgb, rtol=1e-6, atol=1e-7)
 
 
 @pytest.mark.parametrize("spec", sorted(p for p in SPECS.glob("*.toml") if p.name != "pile_cycles.toml"),
