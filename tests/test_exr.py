@@ -1,0 +1,71 @@
+"""EXR I/O: every codec round-trips exactly; the in-place view of uncompressed files equals OpenEXR's decode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from worldgen import writer
+from worldgen.data import WorldGenDataset
+from worldgen.exr import COMPRESSIONS, read_channels, read_exr, uncompressed_view, write_exr
+from worldgen.spec import load_spec
+
+RNG = np.random.default_rng(0)
+PLANES = {
+    "float32": {"B": RNG.random((5, 7), np.float32), "G": np.full((5, 7), np.inf, np.float32),
+                "R": RNG.normal(size=(5, 7)).astype(np.float32)},
+    "float16": {"normals.X": RNG.random((5, 7)).astype(np.float16), "normals.Y": np.zeros((5, 7), np.float16)},
+    "uint32": {"instance.ID": np.array([[0, 1, 255, 256, 65536, 2**31, 2**32 - 1]] * 5, np.uint32)},
+}
+
+
+@pytest.mark.parametrize("codec", sorted(COMPRESSIONS))
+@pytest.mark.parametrize("kind", sorted(PLANES))
+def test_every_codec_round_trips_exactly(codec, kind, tmp_path):
+    path = tmp_path / "x.exr"
+    write_exr(path, PLANES[kind], codec)
+    data = np.fromfile(path, np.uint8)
+    assert (uncompressed_view(data) is not None) == (codec == "none")  # the fast path is taken exactly there
+    decoded, reference = read_channels(path, data), read_exr(path)
+    assert decoded.keys() == reference.keys() == PLANES[kind].keys()
+    for name, plane in PLANES[kind].items():
+        assert decoded[name].dtype == reference[name].dtype == plane.dtype
+        assert np.array_equal(decoded[name], plane) and np.array_equal(reference[name], plane)
+
+
+def test_view_refuses_anything_unexpected(tmp_path):
+    path = tmp_path / "x.exr"
+    write_exr(path, PLANES["float32"], "none")
+    data = np.fromfile(path, np.uint8)
+    assert uncompressed_view(data) is not None
+    rows = 5 * (8 + 3 * 7 * 4)
+    for cut in (data[:-1], data[:-rows], np.concatenate([data, np.zeros(4, np.uint8)])):
+        assert uncompressed_view(cut) is None  # truncated or padded: OpenEXR decides
+    bad = data.copy()
+    bad[len(data) - rows] ^= 1  # the first chunk's y
+    assert uncompressed_view(bad) is None
+    assert uncompressed_view(np.frombuffer(b"not an exr at all", np.uint8)) is None
+
+
+def test_loader_reads_every_codec_and_half_floats(tiny_spec_path, tmp_path):
+    """Depth (float), ids (uint) and masks are identical across codecs; half rgb/normals are within 2^-11."""
+    reads = {}
+    for codec, half in (("none", False), ("zip", False), ("piz", True)):
+        spec = load_spec(tiny_spec_path, ["dataset.scenes=1", "dataset.frames=2", f'outputs.compression="{codec}"',
+                                          f"outputs.half_float={str(half).lower()}"])
+        out = tmp_path / f"{codec}-{half}"
+        writer.prepare(out, writer.dataset_metadata(spec))
+        writer.write_shard(spec, 0, out)
+        ds = WorldGenDataset(out, ["rgb", "normals", "depth", "instance", "flow_fw", "flow_fw_valid"])
+        reads[(codec, half)] = [ds[i] for i in range(len(ds))]
+    base = reads[("none", False)]
+    for key, samples in reads.items():
+        for a, b in zip(base, samples):
+            assert b["rgb"].dtype == torch.float32 and b["normals"].dtype == torch.float32
+            for m in ("depth", "instance", "flow_fw", "flow_fw_valid", "K"):
+                assert torch.equal(a[m].nan_to_num(), b[m].nan_to_num()), (key, m)
+            tol = 2.0 ** -11 if key[1] else 0.0
+            for m in ("rgb", "normals"):
+                assert torch.allclose(a[m], b[m], rtol=tol, atol=tol * 1e-3), (key, m)
+    assert not torch.equal(base[0]["rgb"], reads[("piz", True)][0]["rgb"])  # half really is stored
