@@ -6,7 +6,7 @@ check costs one sha256 per file per process); a corrupt or missing file raises
 :class:`~worldgen.format.FormatError` naming it. A v2 sample is read file by file: only the EXRs
 of the requested modalities, the NPZ only when a mask, sensor array or object metadata is asked
 for (the fixed-size metadata is in the manifest), and uncompressed EXRs are used in place
-(worldgen.exr), so each image costs one read and one copy into its tensor.
+(worldgen.exr) straight from the memory-mapped file, so each image costs one copy, into its tensor.
 
 Samples are dicts of tensors: images channel-first (``rgb`` 3xHxW float32, ``depth`` 1xHxW,
 ``normals`` 3xHxW, ``flow_fw``/``flow_bw`` 2xHxW, ids 1xHxW int64, masks 1xHxW bool) plus the
@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import hashlib
 import io
+import mmap
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -74,6 +76,7 @@ class ShardReader:
         self.shards: dict[str, list[SampleRef]] = {}
         self._files: dict[str, dict] = {}
         self._versions: dict[str, int] = {}
+        self._dirs = {entry["id"]: str(self.root / SHARDS_DIR / entry["id"]) for entry in self.meta["shards"]}
         self._frame_meta: dict[tuple, dict] = {}  # (shard, scene, camera, frame) -> manifest metadata (v2)
         for entry in self.meta["shards"]:
             manifest = load_manifest(self.root / SHARDS_DIR / entry["id"])
@@ -91,19 +94,23 @@ class ShardReader:
         self._verified: set[str] = set()
 
     def _read(self, shard: str, name: str) -> np.ndarray:
-        """The file's bytes (a writable uint8 array), checked against the manifest once per process."""
-        path = self.root / SHARDS_DIR / shard / name
+        """The file's bytes, memory-mapped (read-only uint8), checked against the manifest once per process.
+
+        The size is compared with the manifest before mapping, so a truncated file is an error, not a crash.
+        """
+        path = os.path.join(self._dirs[shard], name)
+        entry = self._files[shard].get(name)
         try:
             with open(path, "rb") as f:
-                data = np.empty(f.seek(0, 2), np.uint8)
-                f.seek(0)
-                f.readinto(data)
+                size = os.fstat(f.fileno()).st_size
+                if entry is None or size != entry["bytes"] or size == 0:
+                    raise FormatError(f"{path}: checksum mismatch, the shard is corrupt (worldgen inspect --verify)")
+                data = np.frombuffer(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ), np.uint8)
         except FileNotFoundError:
             raise FormatError(f"{path}: missing (listed in the shard manifest)") from None
         key = f"{shard}/{name}"
         if self.verify and key not in self._verified:
-            entry = self._files[shard].get(name)
-            if entry is None or hashlib.sha256(data).hexdigest() != entry["sha256"]:
+            if hashlib.sha256(data).hexdigest() != entry["sha256"]:
                 raise FormatError(f"{path}: checksum mismatch, the shard is corrupt (worldgen inspect --verify)")
             self._verified.add(key)
         return data
@@ -132,7 +139,7 @@ class ShardReader:
         elif exr_names:
             for m in exr_names:
                 name = exr_name(stem, m, version)
-                channels = read_channels(self.root / SHARDS_DIR / ref.shard / name, self._read(ref.shard, name))
+                channels = read_channels(os.path.join(self._dirs[ref.shard], name), self._read(ref.shard, name))
                 out[m] = _planes_tensor([channels[c] for c in MODALITIES[m].exr_channels(version)], MODALITIES[m])
         for m in self.modalities:
             if MODALITIES[m].file == "npz":

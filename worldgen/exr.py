@@ -53,9 +53,8 @@ def read_channels(path: Path, data: np.ndarray) -> dict[str, np.ndarray]:
 
 def uncompressed_view(data: np.ndarray) -> dict[str, np.ndarray] | None:
     """Channel name -> (H, W) view into ``data`` (uint8) for an uncompressed single-part scanline EXR, else None."""
-    raw = data.data.cast("B") if isinstance(data, np.ndarray) else memoryview(data)
     try:
-        header = _header(raw)
+        header = _header(bytes(data[:_HEADER_MAX]))
     except (struct.error, ValueError, IndexError, UnicodeDecodeError):
         return None
     if header is None:
@@ -68,37 +67,38 @@ def uncompressed_view(data: np.ndarray) -> dict[str, np.ndarray] | None:
     row = len(channels) * width * dtype.itemsize
     chunk = 8 + row
     start = end + 8 * height
-    if len(raw) != start + height * chunk:
+    if len(data) != start + height * chunk:
         return None
-    offsets = np.frombuffer(raw, "<u8", height, end)
+    offsets = data[end:start].view("<u8")
     if not np.array_equal(offsets, start + chunk * np.arange(height, dtype=np.uint64)):
         return None
-    rows = np.frombuffer(raw, np.uint8, height * chunk, start).reshape(height, chunk)
+    rows = data[start:].reshape(height, chunk)
     heads = rows[:, :8].copy().view("<i4")  # (H, 2): y, data size
     if not (np.array_equal(heads[:, 0], np.arange(y0, y1 + 1)) and np.all(heads[:, 1] == row)):
         return None
-    pixels = data[start:].reshape(height, chunk)[:, 8:].view(dtype).reshape(height, len(channels), width)
+    pixels = rows[:, 8:].view(dtype).reshape(height, len(channels), width)
     return {name: pixels[:, k] for k, (name, _) in enumerate(channels)}
 
 
-def _header(raw: memoryview):
+_HEADER_MAX = 1 << 14  # far more than any header this project writes; longer ones go to OpenEXR
+
+
+def _header(raw: bytes):
     """(end of header, [(channel, dtype)], data window) of an uncompressed single-part scanline EXR, else None."""
     magic, version = struct.unpack_from("<iI", raw, 0)
     if magic != _MAGIC or version & 0xFF != 2 or version & ~0xFF & ~0x400:  # only the long-names flag allowed
         return None
     pos, attrs = 8, {}
     while raw[pos] != 0:
-        name_end = bytes(raw[pos:pos + 256]).index(b"\0")
-        name = bytes(raw[pos:pos + name_end]).decode()
-        type_end = bytes(raw[pos + name_end + 1:pos + name_end + 257]).index(b"\0")
-        pos += name_end + 1 + type_end + 1
-        (size,) = struct.unpack_from("<i", raw, pos)
-        attrs[name] = bytes(raw[pos + 4:pos + 4 + size])
-        pos += 4 + size
-    if attrs.get("compression") != b"\0" or attrs.get("lineOrder") != b"\0" or \
-            attrs.get("type", b"scanlineimage") != b"scanlineimage":
+        name_end = raw.index(b"\0", pos)
+        type_end = raw.index(b"\0", name_end + 1)
+        (size,) = struct.unpack_from("<i", raw, type_end + 1)
+        attrs[raw[pos:name_end]] = raw[type_end + 5:type_end + 5 + size]
+        pos = type_end + 5 + size
+    if attrs.get(b"compression") != b"\0" or attrs.get(b"lineOrder") != b"\0" or \
+            attrs.get(b"type", b"scanlineimage") != b"scanlineimage":
         return None
-    channels, chlist, k = [], attrs["channels"], 0
+    channels, chlist, k = [], attrs[b"channels"], 0
     while chlist[k] != 0:
         name_end = chlist.index(b"\0", k)
         ptype, _, xs, ys = struct.unpack_from("<iB3xii", chlist, name_end + 1)
@@ -106,4 +106,4 @@ def _header(raw: memoryview):
             return None
         channels.append((chlist[k:name_end].decode(), _PIXEL_TYPES[ptype]))
         k = name_end + 17
-    return pos + 1, channels, struct.unpack("<4i", attrs["dataWindow"])
+    return pos + 1, channels, struct.unpack("<4i", attrs[b"dataWindow"])
