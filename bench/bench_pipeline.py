@@ -1,24 +1,33 @@
-"""Pipeline benchmark: ground-truth frames/s through the Dask pool, 2-worker speed-up, loader samples/s.
+"""Pipeline benchmark: what writing a dataset costs on top of rendering it, and the pool's speed-up.
 
-    python bench/bench_pipeline.py [--scenes 4] [--resolution 640x480]
+    python bench/bench_pipeline.py [--scenes 4] [--resolution 640x480] [--compression none] [--repeats 2]
 
-Every figure is measured in this process against a baseline measured in the same run
-(one worker for the pool, the in-process renderer for orchestration overhead); cluster
-start-up is excluded, since it is paid once per render command.
+Every figure is a ratio against a baseline measured in the same process, medians over
+``--repeats`` alternating runs (cluster start-up excluded: it is paid once per render command):
+
+- in-process: generation + rendering only, no files, no Dask (the baseline);
+- in-process + files: ``write_shard`` for every shard in this process (render, encode, hash,
+  fsync, publish), without Dask: its ratio to the baseline is the cost of writing;
+- pool, 1 worker / 2 workers: ``render_dataset`` on a LocalCluster: pool 1 / in-process + files is
+  the cost of Dask (task and result transfer), pool 1 / pool 2 the speed-up;
+- a per-frame breakdown of the writing: EXR encoding, NPZ, sha256 + fsync (seal), as shares of
+  one frame's render time.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
 
 from distributed import Client, LocalCluster
-from torch.utils.data import DataLoader
 
-from worldgen.data import WorldGenDataset
+from worldgen import writer
+from worldgen.format import MODALITIES, exr_name, exr_planes, npz_bytes, write_exr
 from worldgen.generators import generate_scene
 from worldgen.jobs import render_dataset
 from worldgen.renderers import make_renderer
@@ -27,15 +36,57 @@ from worldgen.spec import load_spec
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def timed_render(spec, out: Path, workers: int) -> float:
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.ERROR) as lc, Client(lc) as client:
-        client.run(lambda: __import__("worldgen.writer"))  # imports are start-up, not rendering
-        t0 = time.perf_counter()
-        report = render_dataset(spec, out, progress=False, client=client)
-        elapsed = time.perf_counter() - t0
+def in_process(spec) -> tuple[float, list]:
+    renderer = make_renderer(spec)
+    t0 = time.perf_counter()
+    frames = []
+    for i in range(spec.dataset.scenes):
+        scene = generate_scene(spec, i)
+        outs = renderer.render(scene, 0, set(spec.outputs.modalities()))
+        if i == 0:
+            frames = [(scene, f, o) for f, o in enumerate(outs)]
+    return time.perf_counter() - t0, frames
+
+
+def in_process_files(spec, out: Path) -> float:
+    t0 = time.perf_counter()
+    writer.prepare(out, writer.dataset_metadata(spec))
+    for s in range(len(writer.shard_scenes(spec))):
+        writer.write_shard(spec, s, out)
+    return time.perf_counter() - t0
+
+
+def pool(spec, out: Path, client) -> float:
+    t0 = time.perf_counter()
+    report = render_dataset(spec, out, progress=False, client=client)
+    elapsed = time.perf_counter() - t0
     assert not report.failed, report.failed
     return elapsed
+
+
+def breakdown(spec, frames, folder: Path) -> dict[str, float]:
+    """Seconds per frame of each writing step, for scene 0's frames."""
+    codec, half = spec.outputs.compression, spec.outputs.half_float
+    t = {"EXR encode": 0.0, "NPZ": 0.0, "sha256 + fsync": 0.0}
+    for scene, f, arrays in frames:
+        names = []
+        t0 = time.perf_counter()
+        stem = f"bench-{f:04d}"
+        for m in sorted(arrays):
+            if MODALITIES[m].file == "exr":
+                names.append(exr_name(stem, m))
+                write_exr(folder / names[-1], exr_planes(m, arrays[m], half=half), codec)
+        t1 = time.perf_counter()
+        npz = {**writer.frame_metadata(scene, 0, f), **{m: a for m, a in arrays.items() if MODALITIES[m].file == "npz"}}
+        (folder / f"{stem}.npz").write_bytes(npz_bytes(npz))
+        names.append(f"{stem}.npz")
+        t2 = time.perf_counter()
+        writer.seal_files(folder, names)
+        t3 = time.perf_counter()
+        t["EXR encode"] += t1 - t0
+        t["NPZ"] += t2 - t1
+        t["sha256 + fsync"] += t3 - t2
+    return {k: v / len(frames) for k, v in t.items()}
 
 
 def main() -> None:
@@ -43,39 +94,48 @@ def main() -> None:
     ap.add_argument("--spec", default=str(ROOT / "scenespecs" / "pile.toml"))
     ap.add_argument("--scenes", type=int, default=4)
     ap.add_argument("--resolution", default="640x480")
+    ap.add_argument("--compression", default=None, help="[outputs] compression (default: the spec's)")
+    ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args()
     w, h = map(int, args.resolution.split("x"))
-    spec = load_spec(args.spec, [f"dataset.scenes={args.scenes}", f"camera.resolution=[{w},{h}]"])
-    frames = spec.dataset.scenes * spec.dataset.frames
+    overrides = [f"dataset.scenes={args.scenes}", f"camera.resolution=[{w},{h}]"]
+    if args.compression:
+        overrides.append(f'outputs.compression="{args.compression}"')
+    spec = load_spec(args.spec, overrides)
+    n = spec.dataset.scenes * spec.dataset.frames
     print(f"spec {Path(args.spec).name}: {spec.dataset.scenes} scenes x {spec.dataset.frames} frames at {w}x{h}, "
-          f"modalities {', '.join(spec.outputs.modalities())}")
-
-    # In-process: generation + rendering only, no files, no Dask.
-    renderer = make_renderer(spec)
-    t0 = time.perf_counter()
-    gen_time = 0.0
-    for i in range(spec.dataset.scenes):
-        g0 = time.perf_counter()
-        scene = generate_scene(spec, i)
-        gen_time += time.perf_counter() - g0
-        renderer.render(scene, 0, set(spec.outputs.modalities()))
-    bare = time.perf_counter() - t0
-    print(f"in-process   : {frames / bare:6.2f} frames/s  ({gen_time / bare:.0%} of it scene generation + physics)")
-
-    with tempfile.TemporaryDirectory(prefix="worldgen-bench-") as tmp:
-        t1 = timed_render(spec, Path(tmp) / "one", 1)
-        t2 = timed_render(spec, Path(tmp) / "two", 2)
-        print(f"pool, 1 worker : {frames / t1:6.2f} frames/s per worker  (pool+writing cost x{t1 / bare:.2f} "
-              f"of in-process)")
-        print(f"pool, 2 workers: {frames / t2 / 2:6.2f} frames/s per worker  speed-up over 1 worker x{t1 / t2:.2f}")
-
-        for workers in (0, 2):
-            ds = WorldGenDataset(Path(tmp) / "one", ["rgb", "depth", "flow_fw", "flow_fw_valid", "instance"])
-            loader = DataLoader(ds, batch_size=4, num_workers=workers, shuffle=True)
-            t0 = time.perf_counter()
-            n = sum(len(b["frame"]) for b in loader)
-            dt = time.perf_counter() - t0
-            print(f"loader, num_workers={workers}: {n / dt:7.1f} samples/s (first epoch, checksums verified)")
+          f"compression {spec.outputs.compression}{' + half' if spec.outputs.half_float else ''}, "
+          f"modalities {', '.join(spec.outputs.modalities())}; medians of {args.repeats} alternating repeats "
+          f"(shared machine: ratios are the figure)")
+    runs: dict[str, list[float]] = {"bare": [], "files": [], "pool1": [], "pool2": []}
+    with tempfile.TemporaryDirectory(prefix="worldgen-bench-") as tmp, \
+            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                         silence_logs=logging.ERROR) as lc1, Client(lc1) as c1, \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                         silence_logs=logging.ERROR) as lc2, Client(lc2) as c2:
+        tmp = Path(tmp)
+        warm = load_spec(args.spec, overrides + ["dataset.scenes=2", "dataset.frames=1"])
+        for c in (c1, c2):  # imports, asset loading and caches are start-up, not rendering
+            pool(warm, tmp / "warm", c)
+            shutil.rmtree(tmp / "warm")
+        for r in range(args.repeats):
+            bare, frames = in_process(spec)
+            runs["bare"].append(bare)
+            for key, fn in (("files", lambda o: in_process_files(spec, o)), ("pool1", lambda o: pool(spec, o, c1)),
+                            ("pool2", lambda o: pool(spec, o, c2))):
+                out = tmp / f"{key}-{r}"
+                runs[key].append(fn(out))
+                shutil.rmtree(out)
+        parts = breakdown(spec, frames, tmp)
+    med = {k: statistics.median(v) for k, v in runs.items()}
+    print(f"in-process          : {n / med['bare']:6.2f} frames/s (baseline)")
+    print(f"in-process + files  : x{med['files'] / med['bare']:.3f} of in-process (cost of writing)")
+    print(f"pool, 1 worker      : x{med['pool1'] / med['bare']:.3f} of in-process "
+          f"(x{med['pool1'] / med['files']:.3f} of in-process + files: cost of Dask)")
+    print(f"pool, 2 workers     : speed-up over 1 worker x{med['pool1'] / med['pool2']:.2f}")
+    frame = med["bare"] / n
+    print("writing, per frame  : " + ", ".join(f"{k} {v * 1e3:.1f} ms ({v / frame:.1%})" for k, v in parts.items())
+          + f" of a {frame * 1e3:.0f} ms frame")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import json
 import os
 import shutil
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -146,15 +147,19 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
     tmp = out / SHARDS_DIR / f".tmp-{shard_name(shard)}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir(parents=True)
     try:
-        samples = []
-        for index in scenes:
-            scene = generate_scene(spec, index)
-            for c, cam in enumerate(scene.cameras):
-                for frame, arrays in enumerate(render_camera(spec, scene, c, renderer, modalities)):
-                    meta = frame_metadata(scene, c, frame)
-                    names = write_frame(tmp, sample_stem(index, cam.name, frame), arrays, meta, codec, half)
-                    samples.append(sample_entry(meta, names))
-        files = seal_files(tmp, [name for s in samples for name in s["files"]])
+        samples, sealed = [], []
+        # Hashing and fsync of each sample run on a thread while the next frames render: fsync mostly waits
+        # for the disk, and that wait is hidden behind rendering instead of paid at the end of the shard.
+        with ThreadPoolExecutor(1, thread_name_prefix="worldgen-seal") as sealer:
+            for index in scenes:
+                scene = generate_scene(spec, index)
+                for c, cam in enumerate(scene.cameras):
+                    for frame, arrays in enumerate(render_camera(spec, scene, c, renderer, modalities)):
+                        meta = frame_metadata(scene, c, frame)
+                        names = write_frame(tmp, sample_stem(index, cam.name, frame), arrays, meta, codec, half)
+                        samples.append(sample_entry(meta, names))
+                        sealed.append(sealer.submit(seal_files, tmp, names))
+            files = {name: entry for fut in sealed for name, entry in fut.result().items()}
         manifest = {"format_version": FORMAT_VERSION, "shard": shard_name(shard), "scenes": scenes,
                     "samples": samples, "files": files}
         write_json(tmp / MANIFEST_FILE, manifest)
