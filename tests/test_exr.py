@@ -69,3 +69,27 @@ def test_loader_reads_every_codec_and_half_floats(tiny_spec_path, tmp_path):
             for m in ("rgb", "normals"):
                 assert torch.allclose(a[m], b[m], rtol=tol, atol=tol * 1e-3), (key, m)
     assert not torch.equal(base[0]["rgb"], reads[("piz", True)][0]["rgb"])  # half really is stored
+
+
+def test_codecs_the_docs_call_portable_open_in_opencv_and_blender(tmp_path):
+    """docs/FORMAT.md "Compression": every codec but zstd (and half floats) opens in OpenCV and Blender."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    rgb = np.random.default_rng(1).random((6, 8, 3), np.float32)
+    cases = [(c, half) for c in ("none", "rle", "zips", "zip", "piz") for half in (False, True)]
+    paths = []
+    for codec, half in cases:
+        paths.append(tmp_path / f"{codec}-{half}.exr")
+        planes = {c: rgb[..., k].astype(np.float16 if half else np.float32) for k, c in enumerate("RGB")}
+        write_exr(paths[-1], planes, codec)
+    script = Path(__file__).with_name("other_readers.py")
+    subprocess.run([sys.executable, str(script), str(tmp_path / "r.npz"), *map(str, paths)], check=True,
+                   capture_output=True)
+    read = np.load(tmp_path / "r.npz")
+    for k, (codec, half) in enumerate(cases):
+        expected = rgb.astype(np.float16).astype(np.float32) if half else rgb
+        assert f"cv2_{k}" in read and np.array_equal(read[f"cv2_{k}"][..., ::-1], expected), (codec, half)
+        assert tuple(read[f"bpy_size_{k}"]) == (8, 6), (codec, half)
+        assert np.allclose(read[f"bpy_pixels_{k}"].reshape(6, 8, 4)[::-1, :, :3], expected, atol=1e-7), (codec, half)
