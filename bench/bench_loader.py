@@ -8,8 +8,9 @@ in every repeat so machine load hits both sides, one epoch of ``WorldGenDataset(
 "depth", "flow_fw"])[i]`` and one epoch of ``np.load`` of those arrays saved as plain ``.npy``
 (the uncompressed-read limit) are timed. Prints per codec: bytes per sample (all modalities),
 first-epoch samples/s (every file's sha256 checked), later-epoch samples/s (checked once per
-process already) and its ratio to the np.load limit (medians over the repeats). The files are
-in the page cache in both cases: this measures decoding, not the disk.
+process already) and its ratio to the np.load limit (medians over the repeats), and the time to
+encode one sample's EXRs (every image modality) with the codec. The files are in the page cache
+in both cases: this measures decoding, not the disk.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ import torch
 
 from worldgen import writer
 from worldgen.data import WorldGenDataset
-from worldgen.exr import COMPRESSIONS
+from worldgen.exr import COMPRESSIONS, write_exr
+from worldgen.format import MODALITIES, exr_planes
 from worldgen.spec import load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,7 +81,19 @@ def main() -> None:
         def baseline(i):
             return [np.load(npy / f"{i}-{m}.npy") for m in WANTED]
 
-        print(f"{'codec':10s} {'kB/sample':>9s} {'1st epoch/s':>11s} {'later/s':>9s} {'np.load/s':>9s} {'ratio':>6s}")
+        every = [m["name"] for m in ref.reader.meta["modalities"] if MODALITIES[m["name"]].file == "exr"]
+        arrays = {m: t.numpy().transpose(1, 2, 0).squeeze(-1) if t.shape[0] == 1 else t.numpy().transpose(1, 2, 0)
+                  for m, t in WorldGenDataset(roots[next(iter(roots))], every)[0].items() if m in every}
+        arrays = {m: a.astype(MODALITIES[m].dtype) for m, a in arrays.items()}
+
+        def encode(codec: str, half: bool) -> float:
+            t = time.perf_counter()
+            for m, a in arrays.items():
+                write_exr(tmp / f"enc-{m}.exr", exr_planes(m, a, half=half), codec)
+            return time.perf_counter() - t
+
+        print(f"{'codec':10s} {'kB/sample':>9s} {'1st epoch/s':>11s} {'later/s':>9s} {'np.load/s':>9s} {'ratio':>6s} "
+              f"{'encode ms':>9s}")
         for name, root in roots.items():
             size = sum(p.stat().st_size for p in root.rglob("*") if p.is_file() and p.suffix in (".exr", ".npz"))
             first = epoch(WorldGenDataset(root, WANTED).__getitem__, n)
@@ -90,7 +104,9 @@ def main() -> None:
                 base.append(epoch(baseline, n))
                 later.append(epoch(ds.__getitem__, n))
             lt, bt = statistics.median(later), statistics.median(base)
-            print(f"{name:10s} {size / n / 1e3:9.0f} {1 / first:11.0f} {1 / lt:9.0f} {1 / bt:9.0f} {bt / lt:6.2f}")
+            enc = statistics.median(encode(name.split("+")[0], name.endswith("+half")) for _ in range(args.repeats))
+            print(f"{name:10s} {size / n / 1e3:9.0f} {1 / first:11.0f} {1 / lt:9.0f} {1 / bt:9.0f} {bt / lt:6.2f} "
+                  f"{enc * 1e3:9.1f}")
 
 
 if __name__ == "__main__":
