@@ -16,22 +16,30 @@ Every figure is a ratio against a baseline measured in the same process, medians
 
 from __future__ import annotations
 
-import argparse
-import logging
-import shutil
-import statistics
-import tempfile
-import time
-from pathlib import Path
+import os
 
-from distributed import Client, LocalCluster
+# The in-process baseline runs under the environment Dask gives its worker processes (one thread
+# per BLAS/OpenMP pool, glibc trimming), so that the ratios compare the same single-core work.
+for _key, _value in {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                     "MALLOC_TRIM_THRESHOLD_": "65536"}.items():
+    os.environ.setdefault(_key, _value)
 
-from worldgen import writer
-from worldgen.format import MODALITIES, exr_name, exr_planes, npz_bytes, write_exr
-from worldgen.generators import generate_scene
-from worldgen.jobs import render_dataset
-from worldgen.renderers import make_renderer
-from worldgen.spec import load_spec
+import argparse  # noqa: E402
+import logging  # noqa: E402
+import shutil  # noqa: E402
+import statistics  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from distributed import Client, LocalCluster  # noqa: E402
+
+from worldgen import writer  # noqa: E402
+from worldgen.format import MODALITIES, exr_name, exr_planes, npz_bytes, write_exr  # noqa: E402
+from worldgen.generators import generate_scene  # noqa: E402
+from worldgen.jobs import render_dataset  # noqa: E402
+from worldgen.renderers import make_renderer  # noqa: E402
+from worldgen.spec import load_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

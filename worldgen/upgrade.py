@@ -20,9 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, MODALITIES, SHARDS_DIR, FormatError,
-                     decode_exr, load_dataset_json, load_manifest, read_exr, read_npz, sample_stem, verify_shard,
+from . import writer
+from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, MODALITIES, SHARDS_DIR, FormatError, decode_exr,
+                     exr_name, load_dataset_json, load_manifest, read_exr, read_npz, sample_stem, verify_shard,
                      write_frame, write_json)
+from .jobs import output_lock
+from .spec import Spec
 
 
 PROGRESS_FILE = ".worldgen-upgrade.json"
@@ -51,10 +54,6 @@ def read_v1_sample(shard_dir: Path, stem: str) -> tuple[dict[str, np.ndarray], d
 
 def upgrade_dataset(root: str | Path, compression: str = "none") -> UpgradeReport:
     """Rewrite every finished v1 shard of ``root`` as v2 with EXR ``compression``; see the module docstring."""
-    from .jobs import output_lock
-    from .spec import Spec
-    from .writer import dataset_metadata, publish, sample_entry, seal_files
-
     root = Path(root)
     meta = load_dataset_json(root)
     shards = root / SHARDS_DIR
@@ -65,7 +64,7 @@ def upgrade_dataset(root: str | Path, compression: str = "none") -> UpgradeRepor
         first = str(e).splitlines()
         raise FormatError(f"{root / DATASET_FILE}: its spec does not validate any more, cannot upgrade: "
                           f"{' '.join(first[:3])}") from None
-    new_meta = dataset_metadata(spec)
+    new_meta = writer.dataset_metadata(spec)
     if [s["id"] for s in new_meta["shards"]] != [s["id"] for s in meta["shards"]]:
         raise FormatError(f"{root / DATASET_FILE}: its shard plan differs from the spec's; cannot upgrade")
     report = UpgradeReport()
@@ -86,7 +85,7 @@ def upgrade_dataset(root: str | Path, compression: str = "none") -> UpgradeRepor
                               f"worldgen inspect {root} --verify)")
         _claim(root, compression)
         for sid in todo:
-            _upgrade_shard(shards / sid, compression, spec.outputs.half_float, sample_entry, seal_files, publish)
+            _upgrade_shard(shards / sid, compression)
             report.upgraded.append(sid)
         if meta != new_meta:
             write_json(root / DATASET_FILE, new_meta)
@@ -120,7 +119,7 @@ def _recover(shards: Path) -> None:
         shutil.rmtree(debris, ignore_errors=True)
 
 
-def _upgrade_shard(shard_dir: Path, compression: str, half: bool, sample_entry, seal_files, publish) -> None:
+def _upgrade_shard(shard_dir: Path, compression: str) -> None:
     manifest = load_manifest(shard_dir)
     tmp = shard_dir.with_name(f".tmp-{shard_dir.name}-{uuid.uuid4().hex[:8]}")
     tmp.mkdir()
@@ -129,18 +128,18 @@ def _upgrade_shard(shard_dir: Path, compression: str, half: bool, sample_entry, 
         for s in manifest["samples"]:
             stem = sample_stem(s["scene"], s["camera"], s["frame"])
             arrays, meta = read_v1_sample(shard_dir, stem)
-            names = write_frame(tmp, stem, arrays, meta, compression, half)
+            names = write_frame(tmp, stem, arrays, meta, compression)
             again, again_meta = _read_v2_sample(tmp, stem, arrays)
             if not _identical(arrays, again) or not _identical(meta, again_meta):
                 raise FormatError(f"{shard_dir / stem}: the v2 files do not read back as the v1 arrays; "
                                   f"upgrade stopped, shard {shard_dir.name} left at v1")
-            samples.append(sample_entry(meta, names))
+            samples.append(writer.sample_entry(meta, names))
         new = {"format_version": FORMAT_VERSION, "shard": manifest["shard"], "scenes": manifest["scenes"],
-               "samples": samples, "files": seal_files(tmp, [n for s in samples for n in s["files"]])}
+               "samples": samples, "files": writer.seal_files(tmp, [n for s in samples for n in s["files"]])}
         write_json(tmp / MANIFEST_FILE, new)
         old = shard_dir.with_name(f".upgrade-{shard_dir.name}-old")
         shard_dir.rename(old)
-        publish(tmp, shard_dir)
+        writer.publish(tmp, shard_dir)
         shutil.rmtree(old)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -148,8 +147,6 @@ def _upgrade_shard(shard_dir: Path, compression: str, half: bool, sample_entry, 
 
 
 def _read_v2_sample(folder: Path, stem: str, like: dict) -> tuple[dict, dict]:
-    from .format import exr_name
-
     npz = read_npz((folder / f"{stem}.npz").read_bytes())
     arrays = {k: npz[k] for k in like if MODALITIES[k].file == "npz"}
     for k in like:
