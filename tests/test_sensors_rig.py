@@ -102,7 +102,7 @@ def test_dataset_json_files_and_loader_pairs(tmp_path):
     assert shapes["tof_histogram"] == [8, 8, 100] and shapes["tof_zones"] == [8, 8, 4] and shapes["rgb"] == [36, 48, 3]
     assert on_disk["shards"][0]["samples"] == 2 * 5
     files = sorted(p.name for p in (out / SHARDS_DIR / "000000").iterdir())
-    assert "000000-front_right-0001.exr" in files and "000000-left-0000.npz" in files
+    assert "000000-front_right-0001.disparity.exr" in files and "000000-left-0000.npz" in files
 
     stereo = WorldGenDataset(out, ["rgb", "depth", "disparity"], pairs="cameras")
     assert len(stereo) == 2  # one left/right pair per frame
