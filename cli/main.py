@@ -10,7 +10,7 @@ import json
 import sys
 from pathlib import Path
 
-from worldgen.format import FormatError
+from worldgen.format import COMPRESSIONS, FormatError
 
 
 def _spec(args, check_files: bool = True):
@@ -74,7 +74,8 @@ def cmd_inspect(args) -> int:
             finished.append(entry["id"])
             samples += len(manifest["samples"])
     cams = ", ".join(f"{c['name']} {c['width']}x{c['height']}" for c in meta["cameras"])
-    print(f"{meta['name']}: format v{meta['format_version']}, worldgen {meta['worldgen_version']}, "
+    codec = meta["spec"].get("outputs", {}).get("compression", "zip" if meta["format_version"] == 1 else "?")
+    print(f"{meta['name']}: format v{meta['format_version']} (EXR {codec}), worldgen {meta['worldgen_version']}, "
           f"spec sha256 {meta['spec_sha256'][:12]}")
     print(f"  shards: {len(finished)}/{len(meta['shards'])} finished, {samples} samples; cameras: {cams}; "
           f"{meta['frames_per_scene']} frames/scene at {meta['fps']} fps")
@@ -180,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     u = sub.add_parser("upgrade", help="rewrite a shard-format v1 dataset as v2 in place (resumable, verified)")
     u.add_argument("dir")
-    u.add_argument("--compression", default="none", choices=["none", "rle", "zips", "zip", "piz", "zstd"],
+    u.add_argument("--compression", default="none", choices=sorted(COMPRESSIONS),
                    help="EXR codec of the v2 files (default none: fastest to read; docs/FORMAT.md 'Compression')")
     u.set_defaults(func=cmd_upgrade)
     return p
