@@ -72,7 +72,7 @@ def test_loader_reads_every_codec_and_half_floats(tiny_spec_path, tmp_path):
 
 
 def test_codecs_the_docs_call_portable_open_in_opencv_and_blender(tmp_path):
-    """docs/FORMAT.md "Compression": every codec but zstd (and half floats) opens in OpenCV and Blender."""
+    """docs/FORMAT.md "Compression": every codec but zstd (and half floats) opens in OpenCV and Blender; zstd in neither."""
     import subprocess
     import sys
     from pathlib import Path
@@ -84,6 +84,9 @@ def test_codecs_the_docs_call_portable_open_in_opencv_and_blender(tmp_path):
         paths.append(tmp_path / f"{codec}-{half}.exr")
         planes = {c: rgb[..., k].astype(np.float16 if half else np.float32) for k, c in enumerate("RGB")}
         write_exr(paths[-1], planes, codec)
+    if "zstd" in COMPRESSIONS:  # the docs say neither opens it (yet): this fails when that changes
+        paths.append(tmp_path / "zstd.exr")
+        write_exr(paths[-1], {c: rgb[..., k] for k, c in enumerate("RGB")}, "zstd")
     script = Path(__file__).with_name("other_readers.py")
     subprocess.run([sys.executable, str(script), str(tmp_path / "r.npz"), *map(str, paths)], check=True,
                    capture_output=True)
@@ -93,3 +96,6 @@ def test_codecs_the_docs_call_portable_open_in_opencv_and_blender(tmp_path):
         assert f"cv2_{k}" in read and np.array_equal(read[f"cv2_{k}"][..., ::-1], expected), (codec, half)
         assert tuple(read[f"bpy_size_{k}"]) == (8, 6), (codec, half)
         assert np.allclose(read[f"bpy_pixels_{k}"].reshape(6, 8, 4)[::-1, :, :3], expected, atol=1e-7), (codec, half)
+    if "zstd" in COMPRESSIONS:
+        k = len(cases)
+        assert f"cv2_{k}" not in read and tuple(read[f"bpy_size_{k}"]) == (0, 0)
