@@ -106,7 +106,7 @@ class OutputsSpec(Strict):
     boundary: bool = True
     boundary_depth_jump: float = Field(0.05, gt=0, description="relative depth step that marks a boundary")
     compression: Literal["none", "rle", "zips", "zip", "piz", "zstd"] = Field(
-        "none", description="EXR codec, all lossless: none reads fastest; zip is ~7x smaller; zstd needs OpenEXR >= 3.4 "
+        "none", description="EXR codec, all lossless: none reads fastest; zip is ~4x smaller; zstd needs OpenEXR >= 3.4 "
                             "readers (not OpenCV or Blender 5); docs/FORMAT.md 'Compression'")
     half_float: bool = Field(False, description="store rgb and normals as 16-bit half floats (lossy: 11-bit mantissa)")
 
