@@ -18,26 +18,24 @@ from __future__ import annotations
 
 import os
 
-# The in-process baseline runs under the environment Dask gives its worker processes (one thread
-# per BLAS/OpenMP pool, glibc trimming), so that the ratios compare the same single-core work.
-for _key, _value in {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-                     "MALLOC_TRIM_THRESHOLD_": "65536"}.items():
-    os.environ.setdefault(_key, _value)
+# The in-process baseline runs under the thread limits Dask gives its worker processes (one thread
+# per BLAS/OpenMP pool), so that the ratios compare the same single-core work.
+for _key in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_key, "1")
 
 import argparse  # noqa: E402
-import logging  # noqa: E402
 import shutil  # noqa: E402
 import statistics  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from distributed import Client, LocalCluster  # noqa: E402
+from distributed import Client  # noqa: E402
 
 from worldgen import writer  # noqa: E402
 from worldgen.format import MODALITIES, exr_name, exr_planes, npz_bytes, write_exr  # noqa: E402
 from worldgen.generators import generate_scene  # noqa: E402
-from worldgen.jobs import render_dataset  # noqa: E402
+from worldgen.jobs import local_cluster, render_dataset  # noqa: E402
 from worldgen.renderers import make_renderer  # noqa: E402
 from worldgen.spec import load_spec  # noqa: E402
 
@@ -116,11 +114,8 @@ def main() -> None:
           f"modalities {', '.join(spec.outputs.modalities())}; medians of {args.repeats} alternating repeats "
           f"(shared machine: ratios are the figure)")
     runs: dict[str, list[float]] = {"bare": [], "files": [], "pool1": [], "pool2": []}
-    with tempfile.TemporaryDirectory(prefix="worldgen-bench-") as tmp, \
-            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
-                         silence_logs=logging.ERROR) as lc1, Client(lc1) as c1, \
-            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                         silence_logs=logging.ERROR) as lc2, Client(lc2) as c2:
+    with tempfile.TemporaryDirectory(prefix="worldgen-bench-") as tmp, local_cluster(1) as lc1, Client(lc1) as c1, \
+            local_cluster(2) as lc2, Client(lc2) as c2:
         tmp = Path(tmp)
         warm = load_spec(args.spec, overrides + ["dataset.scenes=2", "dataset.frames=1"])
         for c in (c1, c2):  # imports, asset loading and caches are start-up, not rendering

@@ -154,3 +154,18 @@ def test_job_script_needs_configuration(tiny_spec_path, tmp_path):
     assert r.returncode == 1
     assert r.stderr.strip().splitlines() == [r.stderr.strip()]
     assert "set jobqueue.pbs.cores and jobqueue.pbs.memory" in r.stderr
+
+
+def test_embedded_pool_workers_keep_glibc_dynamic_mmap_threshold(monkeypatch):
+    """Dask's default MALLOC_TRIM_THRESHOLD_ made a worker fault in every large array (+40 % CPU): not set."""
+    import os
+
+    from distributed import Client
+
+    from worldgen.jobs import local_cluster
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    with local_cluster(1) as lc, Client(lc) as client:
+        env = client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OMP_NUM_THREADS")))
+    assert list(env.values()) == [(None, "1")]  # Dask's thread limits stay
+    assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # nothing leaked into this process either

@@ -70,7 +70,7 @@ def jobqueue_cluster(kind: str):
 
 @contextlib.contextmanager
 def dask_client(workers: int | None, scheduler: str | None, cluster: str | None, jobs_wanted: int):
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler is not None:
         kwargs = {"scheduler_file": scheduler} if os.path.isfile(scheduler) else {"address": scheduler}
@@ -88,9 +88,23 @@ def dask_client(workers: int | None, scheduler: str | None, cluster: str | None,
                 yield client
         return
     n = max(1, min(workers or os.cpu_count() or 1, jobs_wanted))
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.ERROR) as lc, Client(lc) as client:
+    with local_cluster(n) as lc, Client(lc) as client:
         yield client
+
+
+def local_cluster(n: int):
+    """An embedded LocalCluster of ``n`` single-threaded worker processes, spawned without Dask's default
+    ``MALLOC_TRIM_THRESHOLD_=65536``: setting it freezes glibc's mmap threshold at 128 kB, so every large
+    NumPy temporary of the renderer is a fresh mmap, and a worker spent ~40 % more CPU time (page faults)
+    than the same shard in-process (bench/bench_pipeline.py)."""
+    import dask
+    from distributed import LocalCluster
+
+    environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+               if k != "MALLOC_TRIM_THRESHOLD_"}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                            silence_logs=logging.ERROR)
 
 
 def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
