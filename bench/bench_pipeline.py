@@ -10,6 +10,8 @@ Every figure is a ratio against a baseline measured in the same process, medians
   fsync, publish), without Dask: its ratio to the baseline is the cost of writing;
 - pool, 1 worker / 2 workers: ``render_dataset`` on a LocalCluster: pool 1 / in-process + files is
   the cost of Dask (task and result transfer), pool 1 / pool 2 the speed-up;
+- CPU time (user + system, of this process or summed over the workers) of the same runs, as
+  ratios: other jobs on a shared machine stretch wall time but not the CPU time the work needs;
 - a per-frame breakdown of the writing: EXR encoding, NPZ, sha256 + fsync (seal), as shares of
   one frame's render time.
 """
@@ -24,6 +26,7 @@ for _key in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_key, "1")
 
 import argparse  # noqa: E402
+import resource  # noqa: E402
 import shutil  # noqa: E402
 import statistics  # noqa: E402
 import tempfile  # noqa: E402
@@ -40,6 +43,21 @@ from worldgen.renderers import make_renderer  # noqa: E402
 from worldgen.spec import load_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def cpu_seconds() -> float:
+    """User + system CPU time of this process so far (all its threads)."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def timed(fn, client=None) -> tuple[float, float]:
+    """(wall, CPU) seconds of ``fn()``; CPU of this process, or summed over the client's workers."""
+    measure = (lambda: sum(client.run(cpu_seconds).values())) if client is not None else cpu_seconds
+    c0, t0 = measure(), time.perf_counter()
+    fn()
+    t1 = time.perf_counter()
+    return t1 - t0, measure() - c0
 
 
 def in_process(spec) -> tuple[float, list]:
@@ -114,6 +132,7 @@ def main() -> None:
           f"modalities {', '.join(spec.outputs.modalities())}; medians of {args.repeats} alternating repeats "
           f"(shared machine: ratios are the figure)")
     runs: dict[str, list[float]] = {"bare": [], "files": [], "pool1": [], "pool2": []}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
     with tempfile.TemporaryDirectory(prefix="worldgen-bench-") as tmp, local_cluster(1) as lc1, Client(lc1) as c1, \
             local_cluster(2) as lc2, Client(lc2) as c2:
         tmp = Path(tmp)
@@ -122,20 +141,28 @@ def main() -> None:
             pool(warm, tmp / "warm", c)
             shutil.rmtree(tmp / "warm")
         for r in range(args.repeats):
-            bare, frames = in_process(spec)
-            runs["bare"].append(bare)
-            for key, fn in (("files", lambda o: in_process_files(spec, o)), ("pool1", lambda o: pool(spec, o, c1)),
-                            ("pool2", lambda o: pool(spec, o, c2))):
+            frames = []
+            wall, used = timed(lambda: frames.extend(in_process(spec)[1]))
+            runs["bare"].append(wall)
+            cpu["bare"].append(used)
+            for key, fn, client in (("files", lambda o: in_process_files(spec, o), None),
+                                    ("pool1", lambda o: pool(spec, o, c1), c1), ("pool2", lambda o: pool(spec, o, c2), c2)):
                 out = tmp / f"{key}-{r}"
-                runs[key].append(fn(out))
+                wall, used = timed(lambda: fn(out), client)
+                runs[key].append(wall)
+                cpu[key].append(used)
                 shutil.rmtree(out)
         parts = breakdown(spec, frames, tmp)
     med = {k: statistics.median(v) for k, v in runs.items()}
+    mcpu = {k: statistics.median(v) for k, v in cpu.items()}
     print(f"in-process          : {n / med['bare']:6.2f} frames/s (baseline)")
     print(f"in-process + files  : x{med['files'] / med['bare']:.3f} of in-process (cost of writing)")
     print(f"pool, 1 worker      : x{med['pool1'] / med['bare']:.3f} of in-process "
           f"(x{med['pool1'] / med['files']:.3f} of in-process + files: cost of Dask)")
     print(f"pool, 2 workers     : speed-up over 1 worker x{med['pool1'] / med['pool2']:.2f}")
+    print(f"CPU time (user+sys) : in-process + files x{mcpu['files'] / mcpu['bare']:.3f}, pool 1 worker "
+          f"x{mcpu['pool1'] / mcpu['bare']:.3f}, pool 2 workers x{mcpu['pool2'] / mcpu['bare']:.3f} of in-process "
+          f"(robust to other jobs on the machine: their load changes wall time, not this work's CPU time)")
     frame = med["bare"] / n
     print("writing, per frame  : " + ", ".join(f"{k} {v * 1e3:.1f} ms ({v / frame:.1%})" for k, v in parts.items())
           + f" of a {frame * 1e3:.0f} ms frame")
