@@ -166,6 +166,7 @@ def test_embedded_pool_workers_keep_glibc_dynamic_mmap_threshold(monkeypatch):
 
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     with local_cluster(1) as lc, Client(lc) as client:
-        env = client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OMP_NUM_THREADS")))
-    assert list(env.values()) == [(None, "1")]  # Dask's thread limits stay
+        env = client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OMP_NUM_THREADS"),
+                                  __import__("dask").config.get("distributed.worker.profile.enabled")))
+    assert list(env.values()) == [(None, "1", False)]  # Dask's thread limits stay; no profiler
     assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # nothing leaked into this process either

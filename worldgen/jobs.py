@@ -96,13 +96,14 @@ def local_cluster(n: int):
     """An embedded LocalCluster of ``n`` single-threaded worker processes, spawned without Dask's default
     ``MALLOC_TRIM_THRESHOLD_=65536``: setting it freezes glibc's mmap threshold at 128 kB, so every large
     NumPy temporary of the renderer is a fresh mmap, and a worker spent ~40 % more CPU time (page faults)
-    than the same shard in-process (bench/bench_pipeline.py)."""
+    than the same shard in-process (bench/bench_pipeline.py). The workers' statistical profiler (a stack
+    sample every 10 ms, for the dashboard this pool does not start) is off too: ~5 % of a worker's CPU."""
     import dask
     from distributed import LocalCluster
 
     environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
                if k != "MALLOC_TRIM_THRESHOLD_"}
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ, "distributed.worker.profile.enabled": False}):
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                             silence_logs=logging.ERROR)
 
