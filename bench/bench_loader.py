@@ -35,8 +35,9 @@ WANTED = ["rgb", "depth", "flow_fw"]
 
 
 def render(spec_path: str, out: Path, width: int, height: int, frames: int, codec: str, half: bool) -> None:
-    spec = load_spec(spec_path, ["dataset.scenes=1", f"dataset.frames={frames}", f"camera.resolution=[{width},{height}]",
-                                 f'outputs.compression="{codec}"', f"outputs.half_float={str(half).lower()}"])
+    spec = load_spec(spec_path, ["dataset.scenes=1", f"dataset.frames={frames}",
+                                 f"camera.resolution=[{width},{height}]", f'outputs.compression="{codec}"',
+                                 f"outputs.half_float={str(half).lower()}"])
     writer.prepare(out, writer.dataset_metadata(spec))
     writer.write_shard(spec, 0, out)
 

@@ -146,7 +146,8 @@ def main() -> None:
             runs["bare"].append(wall)
             cpu["bare"].append(used)
             for key, fn, client in (("files", lambda o: in_process_files(spec, o), None),
-                                    ("pool1", lambda o: pool(spec, o, c1), c1), ("pool2", lambda o: pool(spec, o, c2), c2)):
+                                    ("pool1", lambda o: pool(spec, o, c1), c1),
+                                    ("pool2", lambda o: pool(spec, o, c2), c2)):
                 out = tmp / f"{key}-{r}"
                 wall, used = timed(lambda: fn(out), client)
                 runs[key].append(wall)

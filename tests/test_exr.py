@@ -72,7 +72,8 @@ def test_loader_reads_every_codec_and_half_floats(tiny_spec_path, tmp_path):
 
 
 def test_codecs_the_docs_call_portable_open_in_opencv_and_blender(tmp_path):
-    """docs/FORMAT.md "Compression": every codec but zstd (and half floats) opens in OpenCV and Blender; zstd in neither."""
+    """docs/FORMAT.md "Compression": every codec but zstd (and half floats) opens in OpenCV and Blender, zstd in
+    neither."""
     import subprocess
     import sys
     from pathlib import Path

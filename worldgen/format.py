@@ -203,7 +203,8 @@ def write_frame(folder: Path, stem: str, arrays: dict[str, np.ndarray], meta: di
     return names
 
 
-def decode_exr(channels: dict[str, np.ndarray], names: list[str], version: int = FORMAT_VERSION) -> dict[str, np.ndarray]:
+def decode_exr(channels: dict[str, np.ndarray], names: list[str],
+               version: int = FORMAT_VERSION) -> dict[str, np.ndarray]:
     """Modality arrays (H, W[, C], the modality's dtype) from decoded EXR channels (as written by ``version``)."""
     out = {}
     for name in names:
