@@ -1,4 +1,4 @@
-"""The ``worldgen`` command: render, validate, schema, inspect, preview, view, export.
+"""The ``worldgen`` command: render, validate, schema, inspect, preview, view, export, upgrade.
 
 User errors print one line ``worldgen: error: ...`` and exit 1, having written nothing; so do
 environmental ones (a full disk, a read-only or missing folder: the file and the reason). Ctrl-C
@@ -15,7 +15,7 @@ import sys
 import threading
 from pathlib import Path
 
-from worldgen.format import FormatError
+from worldgen.format import COMPRESSIONS, FormatError
 
 
 def _spec(args, check_files: bool = True):
@@ -86,7 +86,8 @@ def cmd_inspect(args) -> int:
             finished.append(entry["id"])
             samples += len(manifest["samples"])
     cams = ", ".join(f"{c['name']} {c['width']}x{c['height']}" for c in meta["cameras"])
-    print(f"{meta['name']}: format v{meta['format_version']}, worldgen {meta['worldgen_version']}, "
+    codec = meta["spec"].get("outputs", {}).get("compression", "zip" if meta["format_version"] == 1 else "?")
+    print(f"{meta['name']}: format v{meta['format_version']} (EXR {codec}), worldgen {meta['worldgen_version']}, "
           f"spec sha256 {meta['spec_sha256'][:12]}")
     print(f"  shards: {len(finished)}/{len(meta['shards'])} finished, {samples} samples; cameras: {cams}; "
           f"{meta['frames_per_scene']} frames/scene at {meta['fps']} fps")
@@ -151,6 +152,14 @@ def cmd_export(args) -> int:
         raise UsageError(str(e)) from None
     if not args.quiet:
         print(f"{args.out}: {n} {args.to} items")
+    return 0
+
+
+def cmd_upgrade(args) -> int:
+    from worldgen.upgrade import describe, upgrade_dataset
+
+    report = upgrade_dataset(args.dir, args.compression)
+    print(describe(report, Path(args.dir)))
     return 0
 
 
@@ -219,6 +228,12 @@ def build_parser() -> argparse.ArgumentParser:
     vw.add_argument("--html", help="write an interactive HTML page (needs pyvista's trame backend)")
     vw.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a spec value (specs)")
     vw.set_defaults(func=cmd_view)
+
+    u = sub.add_parser("upgrade", help="rewrite a shard-format v1 dataset as v2 in place (resumable, verified)")
+    u.add_argument("dir")
+    u.add_argument("--compression", default="none", choices=sorted(COMPRESSIONS),
+                   help="EXR codec of the v2 files (default none: fastest to read; docs/FORMAT.md 'Compression')")
+    u.set_defaults(func=cmd_upgrade)
     return p
 
 

@@ -119,7 +119,7 @@ def test_sealed_manifest_without_files_is_refused(dataset):
 def test_repair_rerenders_exactly_the_bad_shards(dataset, reference, capsys):
     spec_path, ds = dataset
     shards = ds / SHARDS_DIR
-    flipped = shards / "000001" / "000001-cam0-0002.exr"
+    flipped = shards / "000001" / "000001-cam0-0002.depth.exr"
     data = bytearray(flipped.read_bytes())
     data[len(data) // 2] ^= 0xFF
     flipped.write_bytes(bytes(data))
@@ -144,17 +144,23 @@ def test_repair_rerenders_exactly_the_bad_shards(dataset, reference, capsys):
 
 def test_loader_names_the_file_without_verify(dataset):
     _, ds = dataset
-    exr = ds / SHARDS_DIR / "000000" / "000000-cam0-0001.exr"
-    exr.write_bytes(exr.read_bytes()[:100])
+    exr = ds / SHARDS_DIR / "000000" / "000000-cam0-0001.rgb.exr"
+    damaged = bytearray(exr.read_bytes())
+    damaged[:8] = bytes(8)  # same size: only decoding can tell
+    exr.write_bytes(bytes(damaged))
     npz = ds / SHARDS_DIR / "000001" / "000001-cam0-0000.npz"
-    npz.write_bytes(b"PK\x03\x04 not a zip at all")
-    data = WorldGenDataset(ds, ["rgb", "depth"], verify=False)
+    npz.write_bytes(b"PK\x03\x04" + b"x" * (npz.stat().st_size - 4))
+    data = WorldGenDataset(ds, ["rgb", "flow_fw_valid"], verify=False)
     with pytest.raises(FormatError, match=f"^{exr}: cannot decode"):
         data[1]  # scene 0, frame 1
     with pytest.raises(FormatError, match=f"^{npz}: cannot decode"):
         data[3]  # scene 1, frame 0
     with pytest.raises(FormatError, match=f"^{exr}: checksum mismatch"):
         WorldGenDataset(ds, ["rgb"])[1]
+    truncated = ds / SHARDS_DIR / "000001" / "000001-cam0-0001.depth.exr"
+    truncated.write_bytes(truncated.read_bytes()[:100])
+    with pytest.raises(FormatError, match=f"^{truncated}: checksum mismatch"):  # the size is checked even unverified
+        WorldGenDataset(ds, ["depth"], verify=False)[4]
 
 
 def test_temp_folders_are_removed_at_the_end_of_every_run(tiny_spec_path, tmp_path, monkeypatch):
@@ -214,8 +220,8 @@ def test_full_disk_mid_render(tiny_spec_path, tmp_path):
     mnt = tmp_path / "mnt"
     mnt.mkdir()
     os.environ["MNT"] = str(mnt)
-    try:  # 128 kB: dataset.json and one shard (77 kB) fit, the second does not
-        r = _in_small_tmpfs("128k", f"{PY} -m worldgen.cli.main render {tiny_spec_path} --out $MNT/ds --quiet "
+    try:  # 512 kB: dataset.json and one shard (~310 kB, uncompressed EXR) fit, the second does not
+        r = _in_small_tmpfs("512k", f"{PY} -m worldgen.cli.main render {tiny_spec_path} --out $MNT/ds --quiet "
                                     f"--workers 1 --retries 1; echo rc=$?; ls -A $MNT/ds/shards; "
                                     f"{PY} -m worldgen.cli.main inspect $MNT/ds --verify")
     finally:

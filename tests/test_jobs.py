@@ -157,3 +157,19 @@ def test_job_script_needs_configuration(tiny_spec_path, tmp_path):
     assert r.returncode == 1
     assert r.stderr.strip().splitlines() == [r.stderr.strip()]
     assert "set jobqueue.pbs.cores and jobqueue.pbs.memory" in r.stderr
+
+
+def test_embedded_pool_workers_keep_glibc_dynamic_mmap_threshold(monkeypatch):
+    """Dask's default MALLOC_TRIM_THRESHOLD_ made a worker fault in every large array (+40 % CPU): not set."""
+    import os
+
+    from distributed import Client
+
+    from worldgen.jobs import local_cluster
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    with local_cluster(1) as lc, Client(lc) as client:
+        env = client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OMP_NUM_THREADS"),
+                                  __import__("dask").config.get("distributed.worker.profile.enabled")))
+    assert list(env.values()) == [(None, "1", False)]  # Dask's thread limits stay; no profiler
+    assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # nothing leaked into this process either
