@@ -19,7 +19,9 @@ The observation is what the robot sees: the shaded RGB image (H x W x 3 uint8) o
 ``monochrome=True`` (the thesis's M021 camera), its luma (H x W uint8). ``info`` carries the ground
 truth of the new frame and of the motion since the previous one: ``instance`` (ids; 0 background, 1
 the table, objects 2..), ``objects`` (ids of the pile's objects: a glued compound is ONE id),
-``flow`` (H x W x 2 forward flow previous -> new frame, pixels) with ``flow_valid``, ``depth``,
+``flow`` (H x W x 2 forward flow previous -> new frame, pixels) with ``flow_valid``, ``flow_all``
+(the same motion for every surface pixel, visible at the new frame or not) with ``occluded`` (lands in
+view in front of the camera but hidden), ``depth``,
 ``poses`` {id: 4x4 world pose}, ``camera_pose`` and ``K``, and for a nudge ``contact`` (pixel, id,
 world point, impulse; None when the sweep met no object).
 """
@@ -292,9 +294,40 @@ class PileEnv(gym.Env):
     def _render(self, before, after, cam0, cam1) -> dict:
         f0, f1 = self.renderer.render(self._scene(before, after, cam0, cam1), 0,
                                       {"rgb", "instance", "depth", "flow_fw"})
+        flow_all, in_view = self._reproject(f0["depth"], f0["instance"], before, after, cam0, cam1)
         return dict(rgb=f1["rgb"], instance=f1["instance"].astype(np.int32), depth=f1["depth"],
                     flow=f0["flow_fw"], flow_valid=f0["flow_fw_valid"], prev_rgb=f0["rgb"],
-                    prev_instance=f0["instance"].astype(np.int32))
+                    prev_instance=f0["instance"].astype(np.int32), flow_all=flow_all,
+                    occluded=in_view & ~f0["flow_fw_valid"])
+
+    def _reproject(self, depth, instance, before, after, cam0, cam1) -> tuple[np.ndarray, np.ndarray]:
+        """Flow of every surface pixel whether or not it stays visible, and whether it lands in view.
+
+        The rendered ``flow_fw`` is defined only where the point stays visible; the occlusion mask
+        (in view, in front, yet not visible) needs the motion of the others too.
+        """
+        h, w = depth.shape
+        ys, xs = np.mgrid[0:h, 0:w]
+        uv1 = np.stack([xs + 0.5, ys + 0.5, np.ones((h, w))], -1)
+        d = np.where(np.isfinite(depth), depth, 0.0)
+        cam_pts = (uv1 @ np.linalg.inv(self.K).T) * d[..., None]
+        world = cam_pts @ cam0[:3, :3].T + cam0[:3, 3]
+        moved = world.copy()
+        for oid, T0 in before.items():
+            sel = instance == oid
+            if sel.any():
+                M = after[oid] @ np.linalg.inv(T0)
+                moved[sel] = world[sel] @ M[:3, :3].T + M[:3, 3]
+        inv1 = np.linalg.inv(cam1)
+        c = moved @ inv1[:3, :3].T + inv1[:3, 3]
+        z = c[..., 2]
+        front = (z > 1e-9) & np.isfinite(depth) & (instance > 0)
+        zs = np.where(front, z, 1.0)
+        u = self.K[0, 0] * c[..., 0] / zs + self.K[0, 2]
+        v = self.K[1, 1] * c[..., 1] / zs + self.K[1, 2]
+        flow = np.stack([u - uv1[..., 0], v - uv1[..., 1]], -1)
+        flow[~front] = 0.0
+        return flow, front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
 
     def _observe(self, frame: dict) -> np.ndarray:
         rgb = np.clip(np.asarray(frame["rgb"], dtype=np.float64), 0, 1)
@@ -307,6 +340,7 @@ class PileEnv(gym.Env):
         return dict(instance=frame["instance"], prev_instance=frame["prev_instance"],
                     objects=[o.id for o in self.objects], parts={o.id: o.parts for o in self.objects},
                     flow=np.asarray(frame["flow"], dtype=np.float64), flow_valid=frame["flow_valid"],
+                    flow_all=frame["flow_all"], occluded=frame["occluded"],
                     depth=frame["depth"], poses={k: v.copy() for k, v in self._poses.items()},
                     camera_pose=self.camera_pose.copy(), K=self.K.copy(), contact=contact,
                     settled=self.settled, step=self.steps)
