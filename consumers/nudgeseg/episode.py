@@ -123,11 +123,13 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
         obs, _, _, _, info = env.step(nudge.action())
         ep.nudges += 1
         est = flow_source(prev, obs, info)
-        # clusters live on the previous frame's pixels (where the flow starts): move them to this frame
-        clusters = [c for c in (propagate(c, est.flow) for c in cluster_flow(est.flow, p.cluster))
-                    if c.sum() >= p.cluster.min_area]
+        # the flow starts on the previous frame's pixels: refine there (refine's docstring), then warp
+        clusters = cluster_flow(est.flow, p.cluster)
+        moving = np.hypot(est.flow[..., 0], est.flow[..., 1]) > p.cluster.tau_move
         before = len(hyps)
-        hyps = refine([propagate(h, est.flow) for h in hyps], clusters, p.tau_h, p.cluster.min_area)
+        hyps = refine(hyps, clusters, p.tau_h, p.cluster.min_area, moving)
+        split = len(hyps) > before
+        hyps = [h for h in (propagate(h, est.flow) for h in hyps) if h.sum() >= p.cluster.min_area]
         pile = propagate(pile, est.flow) | np.any(clusters, axis=0) if clusters else propagate(pile, est.flow)
         if record:
             ep.steps.append(Step(nudge.action(), nudge.reason, obs, labels(hyps, shape), est.flow))
@@ -135,9 +137,9 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
         centre = _centre(pile, centre)
         if verify is not None:  # a verification nudge: did its target split?
             target = nudge.target
-            if len(clusters) >= 2 and target is not None and len(hyps) > before:
+            if len(clusters) >= 2 and target is not None and split:
                 verify = None  # it split: back to the interactive steps
-            elif not verify:
+            elif not [k for k in verify if k < len(hyps)]:
                 ep.verified = True
                 break
         last, nudge = nudge, None
@@ -158,7 +160,8 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
                                     tau_move=p.cluster.tau_move)
             if nudge is None:
                 verify = list(range(len(hyps)))
-        if verify is not None and verify:
+        verify = None if verify is None else [k for k in verify if k < len(hyps)]  # merges shrink the list
+        if verify:
             k = verify.pop(0)
             pt = interior_point(hyps[k])
             nudge = Nudge(pt, away_from(pt, centre), p.verify_length, k, "verify")

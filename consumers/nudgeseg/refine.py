@@ -1,14 +1,18 @@
 """Mask propagation (warping a hypothesis by the flow) and refinement (Algorithm 1).
 
-Algorithm 1 is printed garbled; this is the reading implemented, for each new cluster C of frame j
-against the propagated hypotheses H^_k (frame i warped into j):
+Algorithm 1 is printed garbled; this is the reading implemented. The comparison is made on the pixels
+where the nudge's flow starts (frame i: the hypotheses before the nudge and the clusters of its flow
+share those pixels, so no warping error enters the overlap), and the refined masks are then warped to
+frame j; this equals comparing in frame j up to the warp. For each new cluster C:
 
-- if the best-overlapping H^_k has IoU(H^_k, C) > tau_H, C and H^_k are the same object: the
-  updated mask is their union (as 3.2.2.2 says) and C's pixels leave every other mask;
-- otherwise C is a new object: it becomes a new hypothesis, and its pixels leave every propagated
-  mask. This is also how a hypothesis that held two objects is split when a later nudge moves only
-  one of them: the moved part is a new cluster and the remainder, H^_k minus C, stays as its own mask
-  (the "max(H^, H) - (H^ intersection H)" of line 2).
+- a hypothesis H_k overlaps C when |H_k n C| / min(|H_k|, |C|) > tau_H (line 1; the smaller mask
+  is the reference so a cluster that caught only part of a moving object still counts);
+- an overlapping H_k is the same object as C and becomes H_k u C (line 2, "the union of H and H^",
+  3.2.2.2); several overlapping ones were pieces of one object and are merged;
+- except when the part of H_k outside C stayed still in this flow: H_k held two objects and the
+  nudge moved one, so H_k keeps only that still remainder and C is a hypothesis of its own (the
+  "max(H^, H) - (H^ n H)" of line 2);
+- a C that overlaps nothing is a new object (line 4).
 
 The most recent motion wins every conflict, so the masks stay disjoint. Masks smaller than
 ``min_area`` pixels are dropped.
@@ -40,21 +44,40 @@ def propagate(mask: np.ndarray, flow: np.ndarray, close: int = 3) -> np.ndarray:
     return out
 
 
-def refine(propagated: list[np.ndarray], clusters: list[np.ndarray], tau_h: float = 0.5,
-           min_area: int = 12) -> list[np.ndarray]:
-    """Updated hypotheses of frame j from the propagated ones and frame j's new clusters (module docstring)."""
-    out = [np.asarray(h, dtype=bool).copy() for h in propagated]
+def refine(hypotheses: list[np.ndarray], clusters: list[np.ndarray], tau_h: float = 0.5, min_area: int = 12,
+           moving: np.ndarray | None = None, still: float = 0.2) -> list[np.ndarray]:
+    """Hypotheses updated by one nudge's clusters, all on the same pixels (module docstring).
+
+    ``moving`` (bool, same pixels): where the nudge's flow moved; with it, a hypothesis whose part
+    outside the cluster stayed still (moving fraction < ``still``) is split instead of merged.
+    """
+    out = [np.asarray(h, dtype=bool).copy() for h in hypotheses]
     for c in clusters:
         c = np.asarray(c, dtype=bool)
-        scores = [iou(h, c) for h in out]
-        best = int(np.argmax(scores)) if scores else -1
+        area = int(c.sum())
+        same = []
+        for k, h in enumerate(out):
+            inter = int(np.logical_and(h, c).sum())
+            if inter and inter / min(area, int(h.sum())) > tau_h:
+                same.append(k)
         for k in range(len(out)):
             out[k] &= ~c
-        if best >= 0 and scores[best] > tau_h:
-            out[best] |= c
+        merged = [k for k in same if not _still_rest(out[k], moving, min_area, still)]
+        if merged:
+            out[merged[0]] |= c
+            for k in merged[1:]:
+                out[merged[0]] |= out[k]
+                out[k][:] = False
         else:
             out.append(c.copy())
     return [h for h in out if h.sum() >= min_area]
+
+
+def _still_rest(rest: np.ndarray, moving: np.ndarray | None, min_area: int, still: float) -> bool:
+    """Whether the part of a hypothesis the cluster did not cover is an object of its own that stayed still."""
+    if moving is None or rest.sum() < min_area:
+        return False
+    return float(moving[rest].mean()) < still
 
 
 def labels(hypotheses: list[np.ndarray], shape) -> np.ndarray:
