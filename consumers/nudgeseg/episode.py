@@ -47,6 +47,7 @@ class Step:
     obs: np.ndarray
     hypothesis: np.ndarray  # label image after this step
     flow: np.ndarray  # the policy's flow into this frame
+    instance: np.ndarray | None = None  # ground truth of this frame (scoring, recording)
 
 
 @dataclass
@@ -93,13 +94,12 @@ def _centre(mask: np.ndarray, fallback) -> tuple[float, float]:
     return (float(xs.mean() + 0.5), float(ys.mean() + 0.5)) if len(xs) else fallback
 
 
-def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool = True) -> Episode:
-    """Segment the pile of ``env.reset(seed=seed)``; the returned episode holds every step."""
-    ep = Episode()
+def active_step(env, flow_source, seed: int, p: Params, ep: Episode):
+    """Reset, move the camera, and return (obs, info, pile foreground, first nudge) in the moved view."""
     obs, info = env.reset(seed=seed)
     shape = obs.shape[:2]
     ep.steps.append(Step({"kind": "reset", "seed": seed}, "reset", obs, np.zeros(shape, np.int32),
-                         np.zeros((*shape, 2))))
+                         np.zeros((*shape, 2)), info["instance"]))
     prev = obs
     obs, _, _, _, info = env.step({"kind": "move", "move": (p.baseline, 0.0, 0.0)})
     est = flow_source(prev, obs, info)
@@ -107,12 +107,20 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
     pile = propagate(table_parallax(est.flow, p.parallax), est.flow)
     rho = warp_values(est.rho, est.flow)
     ep.steps.append(Step({"kind": "move", "move": (p.baseline, 0.0, 0.0)}, "active", obs,
-                         np.zeros(shape, np.int32), est.flow))
+                         np.zeros(shape, np.int32), est.flow, info["instance"]))
     centre = _centre(pile, (shape[1] / 2, shape[0] / 2))
     nudge = first_nudge(rho, p.length, p.first_point)
     if nudge is None:  # no uncertainty blob: push the pile's foreground from its far side
         pt = interior_point(pile) if pile.any() else centre
         nudge = Nudge(pt, away_from(pt, centre), p.length, None, "first (no rho blob)")
+    return obs, info, pile, centre, nudge
+
+
+def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool = True) -> Episode:
+    """Segment the pile of ``env.reset(seed=seed)``; the returned episode holds every step."""
+    ep = Episode()
+    obs, info, pile, centre, nudge = active_step(env, flow_source, seed, p, ep)
+    shape = obs.shape[:2]
     hyps: list[np.ndarray] = []
     tried = np.zeros(shape, bool)  # foreground where a nudge found nothing to move
     pile_part = tried
@@ -132,7 +140,7 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
         hyps = [h for h in (propagate(h, est.flow) for h in hyps) if h.sum() >= p.cluster.min_area]
         pile = propagate(pile, est.flow) | np.any(clusters, axis=0) if clusters else propagate(pile, est.flow)
         if record:
-            ep.steps.append(Step(nudge.action(), nudge.reason, obs, labels(hyps, shape), est.flow))
+            ep.steps.append(Step(nudge.action(), nudge.reason, obs, labels(hyps, shape), est.flow, info["instance"]))
         history.append(hyps)
         centre = _centre(pile, centre)
         if verify is not None:  # a verification nudge: did its target split?
