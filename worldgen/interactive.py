@@ -201,7 +201,8 @@ class PileEnv(gym.Env):
             self.camera_pose = look_at(eye, (0.0, 0.0, 0.02))
         elif kind == "nudge":
             contact = self._nudge(action)
-            self.settled = self._settle(self.settle_timeout)
+            if contact is not None:  # a sweep over empty table leaves the world as it was
+                self.settled = self._settle(self.settle_timeout)
         else:
             raise ValueError(f"action.kind: expected 'move' or 'nudge', got {kind!r}")
         self.steps += 1
