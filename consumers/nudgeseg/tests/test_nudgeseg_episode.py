@@ -32,6 +32,7 @@ def test_ground_truth_episode_segments_a_three_object_pile(episode):
     assert [st.reason for st in episode.steps[:3]] == ["reset", "active", "first"]
 
 
+@pytest.mark.slow
 def test_episode_is_seeded(episode):
     env = PileEnv("rocks", count=(3, 3))
     again = run_episode(env, GroundTruthFlow(), seed=0)
@@ -78,6 +79,7 @@ def test_record_round_trip_and_tamper_detection(episode, tmp_path):
         read_episode(path)
 
 
+@pytest.mark.slow
 def test_actions_replay_the_episode(episode):
     env = PileEnv("rocks", count=(3, 3))
     env.reset(seed=0)
@@ -95,3 +97,15 @@ def test_cli_run_writes_episode_and_sheet(tmp_path, capsys):
     assert doc["nudges"] <= 3 and (tmp_path / "sheet_000001.png").stat().st_size > 0
     assert main(["run", "rocks", "--out", str(tmp_path), "--max-nudges", "0"]) == 1
     assert "--max-nudges" in capsys.readouterr().err
+
+
+def test_ajna_flow_source_runs_on_the_observations():
+    pytest.importorskip("ajna.predict")
+    env = PileEnv("rocks", count=(3, 3), resolution=(96, 72), monochrome=True)
+    a, _ = env.reset(seed=0)
+    b, _, _, _, info = env.step({"kind": "move", "move": (0.05, 0, 0)})
+    env.close()
+    est = flow_source("ajna")(a, b, info)
+    assert est.flow.shape == (72, 96, 2) and est.rho.shape == (72, 96)
+    assert np.isfinite(est.flow).all() and (est.rho > 0).all()
+    assert flow_source("auto").name == "ajna"
