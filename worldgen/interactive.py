@@ -57,6 +57,8 @@ class Sequence:
     count: tuple[int, int]
     size: tuple[float, float]  # longest side, metres
     glue: float = 0.0  # probability that an object is glued to the next one drawn (one rigid compound)
+    # Every object collides as its convex hull (Bullet), a glued compound as the hull of both pieces, and is
+    # drawn in the first piece's colour (the ray-cast shading has one base colour per object).
 
 
 SEQUENCES = {
