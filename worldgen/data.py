@@ -8,8 +8,9 @@ check costs one sha256 per file per process); a corrupt or missing file raises
 Samples are dicts of tensors: images channel-first (``rgb`` 3xHxW float32, ``depth`` 1xHxW,
 ``normals`` 3xHxW, ``flow_fw``/``flow_bw`` 2xHxW, ids 1xHxW int64, masks 1xHxW bool) plus the
 per-frame metadata (``K``, ``camera_to_world``, ``world_to_camera``, ``scene``, ``frame``,
-``timestamp``; the variable-length ``object_ids``/``object_classes``/``object_poses`` when asked
-for with ``metadata=``, which then needs a custom collate). With ``pairs=True`` a sample is ``{"frame0": ..., "frame1": ..., "T_1_0": ...}``,
+``timestamp``; the variable-length ``object_ids``/``object_classes``/``object_poses`` and the task
+scenes' numeric keys :data:`TASK_METADATA` (``goal``, ``throw_ids``, ...) when asked for with ``metadata=``,
+which then needs a custom collate). With ``pairs=True`` a sample is ``{"frame0": ..., "frame1": ..., "T_1_0": ...}``,
 two frames ``offset`` apart of one scene and camera, where ``T_1_0`` maps points from the first
 frame's camera coordinates into the second's. With ``pairs="cameras"`` the two samples are two cameras of one
 rig at the same frame (``camera_pairs``, by default the dataset's stereo pairs), with the same keys.
@@ -36,6 +37,14 @@ from .format import (MODALITIES, SHARDS_DIR, FormatError, decode_exr, load_datas
 # Fixed-size metadata, batched by the default collate; per-object arrays (variable length) on request.
 DEFAULT_METADATA = ("scene", "frame", "timestamp", "K", "camera_to_world", "world_to_camera")
 OBJECT_METADATA = ("object_ids", "object_classes", "object_poses")
+# The numeric per-scene keys of the task generators (docs/FORMAT.md "Task scenes"), on request; a frame
+# without a requested key (another generator's dataset) raises FormatError naming the file and the key.
+TASK_METADATA = ("start", "goal", "robot_radius", "gap_polygons", "gap_polygon_offsets", "gap_circle_centres",
+                 "gap_circle_radii", "gap_clearance", "gap_wall_plane", "obstacle_ids", "obstacle_positions",
+                 "obstacle_radii", "obstacle_heights", "obstacle_extents", "obstacle_yaws", "corridor", "throw_ids",
+                 "throw_launch_times", "throw_launch_positions", "throw_launch_velocities", "throw_gravity",
+                 "throw_closest_times", "throw_closest_points", "throw_closest_distances", "throw_hit",
+                 "body_radius", "hover_position")
 
 
 @dataclass(frozen=True)
@@ -53,7 +62,7 @@ class ShardReader:
     def __init__(self, root: str | Path, modalities: list[str] | tuple[str, ...] | None = None, verify: bool = True,
                  metadata: tuple[str, ...] = DEFAULT_METADATA, cameras: list[str] | tuple[str, ...] | None = None):
         self.root = Path(root)
-        bad = sorted(set(metadata) - set(DEFAULT_METADATA) - set(OBJECT_METADATA))
+        bad = sorted(set(metadata) - set(DEFAULT_METADATA) - set(OBJECT_METADATA) - set(TASK_METADATA))
         if bad:
             raise ValueError(f"unknown metadata keys {bad}")
         self.metadata = tuple(metadata)
@@ -98,6 +107,9 @@ class ShardReader:
         stem = f"{ref.scene:06d}-{ref.camera}-{ref.frame:04d}"
         shard_dir = self.root / SHARDS_DIR / ref.shard
         npz = _decoding(shard_dir / f"{stem}.npz", read_npz, self._read(ref.shard, f"{stem}.npz"))
+        lacking = [k for k in self.metadata if k not in npz]
+        if lacking:
+            raise FormatError(f"{shard_dir / stem}.npz: no metadata {lacking} (not a task dataset of that kind?)")
         out: dict[str, torch.Tensor] = {k: torch.from_numpy(np.asarray(npz[k])) for k in self.metadata}
         exr_names = [m for m in self.modalities if MODALITIES[m].file == "exr"]
         if exr_names:
