@@ -2,25 +2,29 @@
 
 Every policy reads one *score map* per frame pair (higher = more likely an obstacle / occlusion) and
 never the images: Ajna's vector standard deviation (σ_u² + σ_v²)^½, or, to show what the uncertainty
-buys, the same policy on the OpenCV baselines' forward-backward inconsistency and on ground truth
-(dodge: |flow - median flow| of the hovering camera, the flow reprojected everywhere as in
-:mod:`ajna.data`, so the jitter's ego-motion cancels and occluded object pixels count; gap: depth, navigation: inverse depth, pile: the occlusion mask
-``~flow_fw_valid``). A score map is binarised at Otsu's threshold of its logarithm (no tuned constant),
-then cleaned with morphology whose kernel scales with the image (``W / 80``, odd, >= 3).
+buys, the same policy on the OpenCV baselines' forward-backward inconsistency and on the score a perfect
+sensor gives (:func:`ground_truth_score`; dodge: the independent motion |flow − flow of a static world|,
+both reprojected from depth as in :mod:`ajna.data`, exactly zero on the static world and on a thrown
+object before its launch; gap: depth; navigation: 1/depth on the forest's obstacles, nothing elsewhere;
+pile: the occlusion mask ``~flow_fw_valid``). A score map is binarised at Otsu's threshold of its logarithm
+(no tuned constant; dodge: the robust outliers of its logarithm, :func:`outliers`, since an IMO is a small
+minority), then cleaned with morphology whose kernel scales with the image (``W / 80``, odd, >= 3).
 
-- dodge (2.3.3): :func:`imo_mask` (open, close, largest component) on each of three consecutive pairs,
-  :func:`track` of the centroids -> predicted position and a safe direction away from it; DR (eq. 2.21) =
-  share of windows whose detection has IoU >= 0.5 with ``imo_mask`` (windows whose last frame shows >= 20
-  ``imo_mask`` pixels).
-- navigation (2.3.4): :func:`navigation_command` in the neighbourhood N: v_free = centre of the largest
-  low-score region, Z_close, Z_o (second most unsafe of eight sectors, Z = 1/score), w (eq. 2.25), the blended
-  direction (eq. 2.22) and a :class:`PID` (eq. 2.23-2.24). Scored: safe-point error (pixels) of v_free
-  against the centre of the largest ``free_mask`` region in the same N. N is centred on the image centre:
-  the loader does not expose the scene's ``goal`` (see the README), so the dataset's ``safe_point`` (whose N
-  is centred on the goal direction) is not the reference.
+- dodge (2.3.3): :func:`imo_mask` (close, largest component) on each of three consecutive pairs,
+  :func:`track` of the centroids -> predicted position and a safe direction away from it. DR (eq. 2.21)
+  per *throw* (a trial is one throw, as in the thesis's 60 trials): :func:`dodge_trial`, from the
+  per-scene keys ``throw_ids``, ``throw_launch_times`` and ``throw_closest_times`` and that throw's pixels
+  of ``imo_mask``; the extra column is the mean IoU over its in-flight pairs.
+- navigation (2.3.4): :func:`navigation_command` in the neighbourhood N (:func:`window_bounds`, centred on
+  the pixel of the goal direction, :func:`goal_pixel` of the scene's ``goal``, with the spec's
+  ``neighbourhood``): v_free = centre of the largest low-score region, Z_close, Z_o (second most unsafe of
+  eight sectors, Z = 1/score), w (eq. 2.25), the blended direction (eq. 2.22) and a :class:`PID`
+  (eq. 2.23-2.24). Scored: pixel distance of v_free to the dataset's ``safe_point`` (the same rule on
+  ``free_mask``, docs/FORMAT.md).
 - gap (2.3.5): :func:`gap_mask` from the score averaged over a scene's exploratory pairs (close, fill holes,
-  open, largest component) and :func:`safe_point` by the thesis's eq. 5.12 rule (docs/FORMAT.md); DR = share
-  of scenes with IoU >= 0.5 against ``gap_mask``, and the safe-point error against ``safe_point``.
+  open, largest component) and :func:`safe_point` by the thesis's eq. 5.12 rule (docs/FORMAT.md); DR =
+  share of scenes where :func:`gap_detected` (IoU >= 0.5 with one hole of ``gap_mask``), and the safe-point
+  error against ``safe_point`` on the scenes whose detection is that point's hole B.
 - pile (2.3.6): :func:`pile_mask` (close, fill holes, open) from one pair; IoU with the union of the object
   instance masks (:func:`pile_truth`: every instance but the background and the ground).
 """
@@ -37,9 +41,10 @@ from scipy import ndimage
 from skimage.filters import threshold_otsu
 
 from worldgen.data import DEFAULT_METADATA, OBJECT_METADATA, WorldGenDataset
+from worldgen.format import FormatError, load_dataset_json
 
 from .baselines import BASELINES, run_baseline
-from .data import full_flow, linear_to_srgb, stack_frames
+from .data import full_flow, linear_to_srgb, stack_frames, static_flow
 
 THESIS_TABLE_2_2 = {"dodge": ("DR %", 89.2), "gap": ("DR %", 91.0), "navigate": ("safe pt. err px", 4.1),
                     "pile": ("IoU", None)}
@@ -57,6 +62,15 @@ def binarize(score: np.ndarray) -> np.ndarray:
     if np.ptp(s) < 1e-9:
         return np.zeros(score.shape, bool)
     return s > threshold_otsu(s)
+
+
+def outliers(score: np.ndarray, k: float = 3.0) -> np.ndarray:
+    """log(score) > median + k·σ̂, σ̂ = 1.4826·MAD (the normal-consistent robust spread), k = 3: the pixels
+    that stand out from the map's bulk. Otsu assumes two classes of comparable size; an independently moving
+    object is a small minority of the image (often < 0.5 %), and Otsu then splits the background's spread."""
+    s = np.log(np.maximum(score.astype(np.float64), 1e-6))
+    med = np.median(s)
+    return s > med + k * 1.4826 * np.median(np.abs(s - med))
 
 
 def largest_component(mask: np.ndarray) -> np.ndarray:
@@ -82,9 +96,10 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 # ---- dodging (2.3.3) ----
 
 def imo_mask(score: np.ndarray) -> np.ndarray:
-    """Independently moving object: the largest high-score component after opening then closing."""
-    k = kernel(score.shape[1])
-    return largest_component(_close(_open(binarize(score), k), k))
+    """Independently moving object: the largest component of the :func:`outliers` after a closing. No opening: a thrown
+    object is often under 30 pixels across its flight, and an opening by the image-scaled kernel erases
+    half of it; isolated specks lose to the object in the largest-component step anyway."""
+    return largest_component(_close(outliers(score), kernel(score.shape[1])))
 
 
 @dataclass
@@ -121,13 +136,25 @@ class NavigationCommand:
     direction: tuple[float, float]      # eq. 2.22: (1 - w) v_g + w v_free, pixels
 
 
+def window_bounds(shape: tuple[int, int], centre: tuple[float, float], neighbourhood: float
+                  ) -> tuple[int, int, int, int]:
+    """N as docs/FORMAT.md defines it for the forest safe point: rows i0:i1, columns j0:j1 of the pixels within
+    ``neighbourhood * W`` of ``centre`` (floor / ceil of the box edges, clipped to the image)."""
+    h, w = shape
+    half = neighbourhood * w
+    u, v = centre
+    j0, j1 = int(np.clip(np.floor(u - half), 0, w)), int(np.clip(np.ceil(u + half), 0, w))
+    i0, i1 = int(np.clip(np.floor(v - half), 0, h)), int(np.clip(np.ceil(v + half), 0, h))
+    return i0, i1, j0, j1
+
+
 def navigation_command(score: np.ndarray, goal: tuple[float, float], neighbourhood: float = 0.25,
                        delta: float = 0.1) -> NavigationCommand:
-    """Eq. 2.22 and 2.25 with Z = 1 / score (higher score = closer) over N, half-size ``neighbourhood * W``."""
-    h, w = score.shape
-    r = max(1, int(round(neighbourhood * w)))
-    u0, v0 = int(goal[0]), int(goal[1])
-    j0, j1, i0, i1 = max(0, u0 - r), min(w, u0 + r), max(0, v0 - r), min(h, v0 + r)
+    """Eq. 2.22 and 2.25 with Z = 1 / score (higher score = closer) over N (:func:`window_bounds` around the
+    goal direction's pixel ``goal``)."""
+    i0, i1, j0, j1 = window_bounds(score.shape, goal, neighbourhood)
+    if i1 <= i0 or j1 <= j0:
+        raise ValueError(f"navigation: the goal pixel {goal} puts N outside the {score.shape[1]}x{score.shape[0]} image")
     window = score[i0:i1, j0:j1]
     free = largest_component(~binarize(score)[i0:i1, j0:j1])
     v_free = None
@@ -165,19 +192,6 @@ class PID:
         return self.kp * e + self.ki * self.integral + self.kd * derivative
 
 
-def free_region_centre(free: np.ndarray, centre: tuple[float, float], neighbourhood: float = 0.25):
-    """Centre of the largest free region of a mask inside the same N (the reference for v_free)."""
-    h, w = free.shape
-    r = max(1, int(round(neighbourhood * w)))
-    u0, v0 = int(centre[0]), int(centre[1])
-    j0, i0 = max(0, u0 - r), max(0, v0 - r)
-    comp = largest_component(free[i0:min(h, v0 + r), j0:min(w, u0 + r)])
-    if not comp.any():
-        return None
-    c = np.argwhere(comp).mean(0)
-    return float(c[1]) + j0 + 0.5, float(c[0]) + i0 + 0.5
-
-
 # ---- gap (2.3.5) ----
 
 def gap_mask(scores: list[np.ndarray]) -> np.ndarray:
@@ -187,19 +201,17 @@ def gap_mask(scores: list[np.ndarray]) -> np.ndarray:
     return largest_component(_open(ndimage.binary_fill_holes(m), k))
 
 
-def safe_point(gap: np.ndarray) -> tuple[float, float] | None:
-    """Eq. 5.12 as docs/FORMAT.md states it: F = the band around B's box (grown by half its size) outside B;
-    x_s = median(F) if |F| >= |B| else median(B), per coordinate."""
+def safe_point(gap: np.ndarray, foreground: np.ndarray | None = None) -> tuple[float, float] | None:
+    """Eq. 5.12 as docs/FORMAT.md states it: F = the ``foreground`` (wall) pixels in B's box grown by
+    (size // 2 + 1) on every side (default: every pixel outside B); x_s = median(F) if |F| >= |B| else
+    median(B), per coordinate."""
     if not gap.any():
         return None
     ii, jj = np.nonzero(gap)
-    h, w = gap.shape
-    bh, bw = ii.max() - ii.min() + 1, jj.max() - jj.min() + 1
-    i0, i1 = max(0, ii.min() - bh // 2), min(h, ii.max() + 1 + bh // 2)
-    j0, j1 = max(0, jj.min() - bw // 2), min(w, jj.max() + 1 + bw // 2)
+    hi, hj = (ii.max() - ii.min() + 1) // 2 + 1, (jj.max() - jj.min() + 1) // 2 + 1
     band = np.zeros_like(gap)
-    band[i0:i1, j0:j1] = True
-    f = band & ~gap
+    band[max(ii.min() - hi, 0):ii.max() + hi + 1, max(jj.min() - hj, 0):jj.max() + hj + 1] = True
+    f = band & (~gap if foreground is None else foreground)
     pts = np.argwhere(f) if f.sum() >= gap.sum() else np.argwhere(gap)
     med = np.median(pts, 0)
     return float(med[1]) + 0.5, float(med[0]) + 0.5
@@ -225,9 +237,62 @@ def pile_truth(frame: dict) -> np.ndarray:
     inst = frame["instance"][0].numpy()
     return (inst > 0) & ~np.isin(inst, ground)
 
-TASK_MODALITIES = {"dodge": ["imo_mask"], "gap": ["gap_mask", "safe_point"], "navigate": ["free_mask"],
+
+def gap_detected(detection: np.ndarray, gap: np.ndarray) -> bool:
+    """Eq. 2.21's success for the gap: IoU >= 0.5 with one 8-connected region of ``gap_mask`` (one visible
+    hole; every hole clears the robot, and ``gap_mask`` images them all while a policy picks one)."""
+    n, labels = cv2.connectedComponents(gap.astype(np.uint8), connectivity=8)
+    return any(iou(detection, labels == k) >= 0.5 for k in range(1, n))
+
+
+def dodge_trial(flying: list[bool], ious: list[float]) -> bool | None:
+    """Eq. 2.21 for one throw, pairs in time order: ``flying[t]`` = the throw is launched, before its closest
+    approach and visible in pair t; ``ious[t]`` = the policy's detection against its pixels. None when the
+    throw is never in flight in three consecutive pairs (no trial); else success = IoU >= 0.5 in all three
+    pairs of some such window (the three detections the tracker needs to predict where it hits)."""
+    windows = [t for t in range(2, len(flying)) if all(flying[t - 2:t + 1])]
+    if not windows:
+        return None
+    return any(all(ious[j] >= 0.5 for j in (t - 2, t - 1, t)) for t in windows)
+
+
+def goal_pixel(frame: dict) -> tuple[float, float] | None:
+    """Where the direction to the scene's ``goal`` meets the image (pinhole), None when it is behind the camera."""
+    g = frame["world_to_camera"].numpy() @ np.append(frame["goal"].numpy(), 1.0)
+    if g[2] <= 1e-9:
+        return None
+    p = frame["K"].numpy() @ g[:3]
+    return float(p[0] / p[2]), float(p[1] / p[2])
+
+
+def forest_neighbourhood(root) -> float:
+    """The forest spec's ``neighbourhood`` (fraction of the width) the dataset's safe points were made with."""
+    gen = load_dataset_json(root)["spec"]["generator"]
+    return float((gen.get("forest") or {}).get("neighbourhood", 0.25))
+
+
+TASK_MODALITIES = {"dodge": ["imo_mask"], "gap": ["gap_mask", "safe_point"], "navigate": ["safe_point"],
                    "pile": []}
+TASK_KEYS = {"dodge": ("throw_ids", "throw_launch_times", "throw_closest_times"), "gap": (),
+             "navigate": ("goal", "obstacle_ids"), "pile": ()}
 BASE_MODALITIES = ["rgb", "flow_fw", "flow_fw_valid", "depth", "instance"]
+
+
+def ground_truth_score(task: str, sample: dict) -> np.ndarray:
+    """The score a perfect sensor would hand the policy (module docstring)."""
+    f0 = sample["frame0"]
+    inst = f0["instance"][0].numpy()
+    if task == "dodge":
+        flow, surface = full_flow(sample)
+        return np.where(surface.numpy(), (flow - static_flow(sample)).norm(dim=0).numpy(), 0.0) + 1e-3
+    depth = f0["depth"][0].numpy().astype(np.float64)
+    finite = np.isfinite(depth)
+    if task == "gap":
+        return np.where(finite, depth, np.max(depth[finite], initial=1.0) * 2 + 1)
+    if task == "navigate":
+        obstacle = np.isin(inst, f0["obstacle_ids"].numpy().astype(np.int64)) & finite & (depth > 0)
+        return np.where(obstacle, 1.0 / np.where(obstacle, depth, 1.0), 1e-3)
+    return (~f0["flow_fw_valid"][0]).numpy().astype(np.float64) + 1e-3
 
 
 def _scores(sample: dict, predictor, baselines: bool, task: str) -> dict[str, np.ndarray]:
@@ -238,62 +303,70 @@ def _scores(sample: dict, predictor, baselines: bool, task: str) -> dict[str, np
     if baselines:
         for name in BASELINES:
             out[name] = run_baseline(name, x)[1][0].numpy()
-        depth = f0["depth"][0].numpy().astype(np.float64)
-        depth = np.where(np.isfinite(depth), depth, np.nanmax(np.where(np.isfinite(depth), depth, 0)) * 2 + 1)
-        if task == "dodge":
-            flow, surface = full_flow(sample)
-            ego = flow[:, surface].median(dim=1).values[:, None, None] if surface.any() else torch.zeros(2, 1, 1)
-            out["ground_truth"] = (flow - ego).norm(dim=0).numpy() + 1e-3
-        else:
-            out["ground_truth"] = {"gap": depth, "navigate": 1.0 / depth,
-                                   "pile": (~f0["flow_fw_valid"][0]).numpy().astype(np.float64) + 1e-3}[task]
+        out["ground_truth"] = ground_truth_score(task, sample)
     return out
+
+
+def _dodge_trials(samples: list[dict], scores: list[dict], methods: list[str], per: dict, extra: dict) -> None:
+    """:func:`dodge_trial` for every throw of one scene; ``extra`` collects the IoU of every in-flight pair."""
+    f = samples[0]["frame0"]
+    for tid, t0, tc in zip(f["throw_ids"].numpy().astype(np.int64), f["throw_launch_times"].numpy(),
+                           f["throw_closest_times"].numpy()):
+        flying, ious = [], {m: [] for m in methods}
+        for s, sm in zip(samples, scores):
+            fr = s["frame0"]
+            truth = fr["imo_mask"][0].numpy() & (fr["instance"][0].numpy() == tid)
+            t = float(fr["timestamp"])
+            flying.append(bool(t0 - 1e-9 <= t <= tc + 1e-9 and truth.sum() >= MIN_IMO_PIXELS))
+            for m in methods:
+                ious[m].append(iou(imo_mask(sm[m]), truth) if flying[-1] else float("nan"))
+        for m in methods:
+            ok = dodge_trial(flying, ious[m])
+            if ok is not None:
+                per.setdefault(m, []).append(100.0 * ok)
+                extra.setdefault(m, []).extend(v for v, fl in zip(ious[m], flying) if fl)
 
 
 def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int | None = None) -> dict:
     """Score ``task`` on every scene of ``root``; returns {method: {metric: value}} plus the counts."""
     try:
         ds = WorldGenDataset(root, BASE_MODALITIES + TASK_MODALITIES[task], pairs=True,
-                             metadata=DEFAULT_METADATA + OBJECT_METADATA)
-    except ValueError as e:
+                             metadata=DEFAULT_METADATA + OBJECT_METADATA + TASK_KEYS[task])
+        if len(ds):
+            ds[0]
+    except (ValueError, FormatError) as e:
         raise ValueError(f"{e} (ajna apply {task} needs a {task if task != 'navigate' else 'forest'} "
                          "task dataset with flow_fw, depth and instance)") from None
     by_scene: dict[int, list[int]] = {}
     for k, (a, _) in enumerate(ds.items):
         by_scene.setdefault(a.scene, []).append(k)
     scenes = sorted(by_scene)[:max_scenes] if max_scenes else sorted(by_scene)
+    neighbourhood = forest_neighbourhood(root) if task == "navigate" else None
     per: dict[str, list[float]] = {}
     extra: dict[str, list[float]] = {}
     for sc in scenes:
-        samples = [ds[k] for k in by_scene[sc]]
+        samples = [ds[k] for k in sorted(by_scene[sc], key=lambda k: ds.items[k][0].frame)]
         scores = [_scores(s, predictor, baselines, task) for s in samples]
         methods = list(scores[0])
         if task == "dodge":
-            for t in range(2, len(samples)):
-                truth = samples[t]["frame0"]["imo_mask"][0].numpy()
-                if truth.sum() < MIN_IMO_PIXELS:
-                    continue
-                for m in methods:
-                    masks = [imo_mask(scores[k][m]) for k in (t - 2, t - 1, t)]
-                    per.setdefault(m, []).append(100.0 * (iou(masks[2], truth) >= 0.5))
-                    extra.setdefault(m, []).append(float(np.nan_to_num(iou(masks[2], truth))))
+            _dodge_trials(samples, scores, methods, per, extra)
         elif task == "gap":
             truth = samples[len(samples) // 2]["frame0"]
+            b = largest_component(truth["gap_mask"][0].numpy())
             for m in methods:
-                g = gap_mask([s[m] for s in scores])
-                per.setdefault(m, []).append(100.0 * (iou(g, truth["gap_mask"][0].numpy()) >= 0.5))
-                sp, ref = safe_point(g), truth["safe_point"].numpy()
-                if sp is not None and np.all(np.isfinite(ref)):
+                mean = np.mean([s[m] for s in scores], axis=0)
+                g = gap_mask([mean])
+                per.setdefault(m, []).append(100.0 * gap_detected(g, truth["gap_mask"][0].numpy()))
+                sp, ref = safe_point(g, ~binarize(mean)), truth["safe_point"].numpy()
+                if sp is not None and np.all(np.isfinite(ref)) and iou(g, b) >= 0.5:
                     extra.setdefault(m, []).append(math.hypot(sp[0] - ref[0], sp[1] - ref[1]))
         elif task == "navigate":
             for s, sm in zip(samples, scores):
-                free = s["frame0"]["free_mask"][0].numpy()
-                h, w = free.shape
-                ref = free_region_centre(free, (w / 2, h / 2))
-                if ref is None:
+                ref, goal = s["frame0"]["safe_point"].numpy(), goal_pixel(s["frame0"])
+                if goal is None or not np.all(np.isfinite(ref)):
                     continue
                 for m in methods:
-                    cmd = navigation_command(sm[m], (w / 2, h / 2))
+                    cmd = navigation_command(sm[m], goal, neighbourhood)
                     if cmd.v_free is not None:
                         per.setdefault(m, []).append(math.hypot(cmd.v_free[0] - ref[0], cmd.v_free[1] - ref[1]))
                     extra.setdefault(m, []).append(100.0 * (cmd.v_free is not None))

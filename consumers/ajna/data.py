@@ -76,6 +76,17 @@ def full_flow(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.from_numpy(flow).permute(2, 0, 1).contiguous(), torch.from_numpy(ok)
 
 
+def static_flow(sample: dict) -> torch.Tensor:
+    """The flow every surface pixel would have if nothing but the camera moved (2 x H x W): :func:`full_flow`
+    minus this is zero on the static world and the independent motion of an object where it moves."""
+    f0, f1 = sample["frame0"], sample["frame1"]
+    none = np.zeros(0, np.int64)
+    flow, _ = reproject_flow(f0[DEPTH][0].numpy(), f0[INSTANCE][0].numpy(), f0["K"].numpy(), f1["K"].numpy(),
+                             f0["camera_to_world"].numpy(), f1["world_to_camera"].numpy(), none,
+                             np.zeros((0, 4, 4)), np.zeros((0, 4, 4)))
+    return torch.from_numpy(flow).permute(2, 0, 1).contiguous()
+
+
 def stack_frames(rgb0: torch.Tensor, rgb1: torch.Tensor) -> torch.Tensor:
     """The network input: two sRGB frames (3 x H x W each, [0, 1]) stacked, 6 x H x W."""
     return torch.cat([rgb0, rgb1], 0).float()
