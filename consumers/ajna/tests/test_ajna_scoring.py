@@ -19,7 +19,7 @@ from worldgen.data import DEFAULT_METADATA, TASK_METADATA, WorldGenDataset
 from worldgen.format import FormatError
 from worldgen.tasks import masks as task_masks
 
-from test_ajna_apply import disk, noisy
+from .test_ajna_apply import disk, noisy
 
 SPECS = Path(__file__).resolve().parents[3] / "scenespecs"
 
