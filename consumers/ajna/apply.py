@@ -154,7 +154,8 @@ def navigation_command(score: np.ndarray, goal: tuple[float, float], neighbourho
     goal direction's pixel ``goal``)."""
     i0, i1, j0, j1 = window_bounds(score.shape, goal, neighbourhood)
     if i1 <= i0 or j1 <= j0:
-        raise ValueError(f"navigation: the goal pixel {goal} puts N outside the {score.shape[1]}x{score.shape[0]} image")
+        h, w = score.shape
+        raise ValueError(f"navigation: the goal pixel {goal} puts N outside the {w}x{h} image")
     window = score[i0:i1, j0:j1]
     free = largest_component(~binarize(score)[i0:i1, j0:j1])
     v_free = None

@@ -102,7 +102,8 @@ def test_navigation_window_is_the_formats_and_follows_the_goal():
 @pytest.fixture(scope="module")
 def forest(tmp_path_factory):
     out = tmp_path_factory.mktemp("ajna-forest") / "forest"
-    assert main(["render", str(SPECS / "forest.toml"), "--out", str(out), "--quiet", "--workers", "1", "--set", "dataset.scenes=1",
+    assert main(["render", str(SPECS / "forest.toml"), "--out", str(out), "--quiet", "--workers", "1",
+                 "--set", "dataset.scenes=1",
                  "--set", "dataset.frames=2", "--set", "camera.resolution=[64,48]"]) == 0
     return out
 
