@@ -125,3 +125,11 @@ def test_loader_task_keys_and_the_datasets_safe_point(forest):
     with pytest.raises(ValueError, match="unknown metadata keys"):
         WorldGenDataset(forest, ["free_mask"], metadata=("task",))
     assert not binarize(np.ones((3, 3))).any()
+
+
+def test_goal_pixel_projects_the_scenes_goal():
+    frame = {"K": torch.tensor([[30.0, 0, 16], [0, 30.0, 12], [0, 0, 1]], dtype=torch.float64),
+             "world_to_camera": torch.eye(4, dtype=torch.float64), "goal": torch.tensor([1.0, 0.5, 5.0])}
+    assert goal_pixel(frame) == pytest.approx((22.0, 15.0))
+    frame["goal"] = torch.tensor([1.0, 0.5, -5.0])
+    assert goal_pixel(frame) is None                   # behind the camera: the dataset's safe point is NaN too
