@@ -11,8 +11,9 @@ for (the fixed-size metadata is in the manifest), and uncompressed EXRs are used
 Samples are dicts of tensors: images channel-first (``rgb`` 3xHxW float32, ``depth`` 1xHxW,
 ``normals`` 3xHxW, ``flow_fw``/``flow_bw`` 2xHxW, ids 1xHxW int64, masks 1xHxW bool) plus the
 per-frame metadata (``K``, ``camera_to_world``, ``world_to_camera``, ``scene``, ``frame``,
-``timestamp``; the variable-length ``object_ids``/``object_classes``/``object_poses`` when asked
-for with ``metadata=``, which then needs a custom collate). With ``pairs=True`` a sample is ``{"frame0": ..., "frame1": ..., "T_1_0": ...}``,
+``timestamp``; the variable-length ``object_ids``/``object_classes``/``object_poses`` and the task
+scenes' numeric keys :data:`TASK_METADATA` (``goal``, ``throw_ids``, ...) when asked for with ``metadata=``,
+which then needs a custom collate). With ``pairs=True`` a sample is ``{"frame0": ..., "frame1": ..., "T_1_0": ...}``,
 two frames ``offset`` apart of one scene and camera, where ``T_1_0`` maps points from the first
 frame's camera coordinates into the second's. With ``pairs="cameras"`` the two samples are two cameras of one
 rig at the same frame (``camera_pairs``, by default the dataset's stereo pairs), with the same keys.
@@ -44,6 +45,14 @@ from .format import (MODALITIES, SHARDS_DIR, FormatError, decode_exr, exr_name, 
 # Fixed-size metadata, batched by the default collate; per-object arrays (variable length) on request.
 DEFAULT_METADATA = ("scene", "frame", "timestamp", "K", "camera_to_world", "world_to_camera")
 OBJECT_METADATA = ("object_ids", "object_classes", "object_poses")
+# The numeric per-scene keys of the task generators (docs/FORMAT.md "Task scenes"), on request; a frame
+# without a requested key (another generator's dataset) raises FormatError naming the file and the key.
+TASK_METADATA = ("start", "goal", "robot_radius", "gap_polygons", "gap_polygon_offsets", "gap_circle_centres",
+                 "gap_circle_radii", "gap_clearance", "gap_wall_plane", "obstacle_ids", "obstacle_positions",
+                 "obstacle_radii", "obstacle_heights", "obstacle_extents", "obstacle_yaws", "corridor", "throw_ids",
+                 "throw_launch_times", "throw_launch_positions", "throw_launch_velocities", "throw_gravity",
+                 "throw_closest_times", "throw_closest_points", "throw_closest_distances", "throw_hit",
+                 "body_radius", "hover_position")
 
 
 @dataclass(frozen=True)
@@ -61,7 +70,7 @@ class ShardReader:
     def __init__(self, root: str | Path, modalities: list[str] | tuple[str, ...] | None = None, verify: bool = True,
                  metadata: tuple[str, ...] = DEFAULT_METADATA, cameras: list[str] | tuple[str, ...] | None = None):
         self.root = Path(root)
-        bad = sorted(set(metadata) - set(DEFAULT_METADATA) - set(OBJECT_METADATA))
+        bad = sorted(set(metadata) - set(DEFAULT_METADATA) - set(OBJECT_METADATA) - set(TASK_METADATA))
         if bad:
             raise ValueError(f"unknown metadata keys {bad}")
         self.metadata = tuple(metadata)
@@ -122,11 +131,17 @@ class ShardReader:
         version = self._versions[ref.shard]
         frame_meta = self._frame_meta.get((ref.shard, ref.scene, ref.camera, ref.frame))
         npz_keys = [m for m in self.modalities if MODALITIES[m].file == "npz"]
-        npz_keys += [k for k in self.metadata if frame_meta is None or k in OBJECT_METADATA]
+        npz_keys += [k for k in self.metadata if frame_meta is None or k in OBJECT_METADATA or k in TASK_METADATA]
         out: dict[str, torch.Tensor] = {}
         if npz_keys:
-            data = self._read(ref.shard, f"{stem}.npz")
-            npz = _decoding(os.path.join(self._dirs[ref.shard], f"{stem}.npz"), _npz_arrays, data, npz_keys)
+            path = os.path.join(self._dirs[ref.shard], f"{stem}.npz")
+            npz = _decoding(path, _npz_arrays, self._read(ref.shard, f"{stem}.npz"), npz_keys)
+            lacking = [k for k in self.metadata if k in npz_keys and k not in npz]
+            if lacking:
+                raise FormatError(f"{path}: no metadata {lacking} (not a task dataset of that kind?)")
+            lacking = [k for k in npz_keys if k not in npz]
+            if lacking:
+                raise FormatError(f"{path}: lacks the arrays {lacking} that dataset.json lists; worldgen inspect --verify")
         for k in self.metadata:
             if k in npz_keys:
                 out[k] = torch.from_numpy(np.asarray(npz[k]))
@@ -152,8 +167,9 @@ class ShardReader:
 
 
 def _npz_arrays(data, keys: list[str]) -> dict[str, np.ndarray]:
+    """The requested arrays the NPZ holds (the caller names what is lacking)."""
     with np.load(io.BytesIO(data), allow_pickle=False) as z:
-        return {k: z[k] for k in keys}
+        return {k: z[k] for k in keys if k in z.files}
 
 
 def _decoding(path, decode, *args):
