@@ -141,7 +141,8 @@ class ShardReader:
                 raise FormatError(f"{path}: no metadata {lacking} (not a task dataset of that kind?)")
             lacking = [k for k in npz_keys if k not in npz]
             if lacking:
-                raise FormatError(f"{path}: lacks the arrays {lacking} that dataset.json lists; worldgen inspect --verify")
+                raise FormatError(f"{path}: lacks the arrays {lacking} that dataset.json lists (worldgen inspect "
+                                  "--verify)")
         for k in self.metadata:
             if k in npz_keys:
                 out[k] = torch.from_numpy(np.asarray(npz[k]))
