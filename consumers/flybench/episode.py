@@ -1,0 +1,136 @@
+"""One closed-loop episode: vehicle pose -> render -> perception -> policy -> RC override over MAVLink
+-> simulated vehicle, on the simulation clock.
+
+The vehicle is mavdeploy's simulated ArduCopter on a real UDP socket on 127.0.0.1, in Loiter, in
+lock-step: every control tick (``RATE_HZ``) the Pilot sends one RC_CHANNELS_OVERRIDE, the vehicle
+waits until it has parsed it, and only then advances by one tick. Perception and the policy run
+every ``PERCEPTION_EVERY`` ticks (8 Hz); between them the Pilot repeats the latest sticks (the
+thesis's robots: perception ~8 Hz, overrides >= 10 Hz). Nothing reads the wall clock, so the
+trajectory is a function of (scene, perception, policy, seed) alone: the same bytes every run.
+
+After every tick the robot sphere (the task's radius) is checked against the scene's exact
+distance query; the episode ends on the goal (forest: past the goal plane), a collision
+(clearance <= 0) or the timeout (dodge: the end of the scene's throws). Clearance is sampled at the
+ticks (at 2 m/s, every 8.3 cm of path).
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavdeploy import ChannelMap, Pilot, PilotConfig, VehicleLink
+from mavdeploy.sim import SimVehicle
+from mavdeploy.sim.dynamics import VehicleState
+
+from .agents import make_perception, make_policy
+from .world import TaskWorld, camera_pose
+
+RATE_HZ = 24.0  # RC overrides and vehicle steps
+PERCEPTION_EVERY = 3  # ticks: 8 Hz
+TIMEOUT = 20.0  # simulated seconds (forest)
+TRAJECTORY_COLUMNS = ("t", "x", "y", "z", "yaw", "vx", "vy", "vz", "clearance")
+
+
+@dataclass
+class Episode:
+    """What one episode produced: the trajectory at every tick, the decisions at every perception step."""
+
+    scene: int
+    task: str
+    perception: str
+    policy: str
+    outcome: str  # "goal", "collision" or "timeout"
+    trajectory: np.ndarray  # (N, 9) float64, TRAJECTORY_COLUMNS, world frame
+    decisions: np.ndarray  # (M, 5) float64: t, roll, pitch, throttle, yaw sticks
+    poses: np.ndarray  # (M, 4, 4): camera-to-world at each perception step
+    depth: list = field(default_factory=list)  # (H, W) float32 per perception step
+    hit_id: int = 0  # instance id of the obstacle hit (0: none)
+    timings: dict = field(default_factory=dict)  # wall seconds: render+perception, policy, mavlink, dynamics
+
+    @property
+    def metrics(self) -> dict:
+        tr = self.trajectory
+        steps = np.linalg.norm(np.diff(tr[:, 1:4], axis=0), axis=1)
+        return {"scene": self.scene, "task": self.task, "perception": self.perception, "policy": self.policy,
+                "outcome": self.outcome, "success": self.outcome == ("timeout" if self.task == "dodge" else "goal"),
+                "time": float(tr[-1, 0]), "path_length": float(steps.sum()),
+                "min_clearance": float(tr[:, 8].min()), "hit_id": self.hit_id,
+                "perception_latency": float(np.median(self.timings.get("perception_steps", [np.nan])))}
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: float = TIMEOUT,
+        keep_depth: bool = False) -> Episode:
+    """Fly one episode in ``world``; see the module docstring."""
+    perceive, decide = make_perception(perception), make_policy(policy)
+    duration = world.duration if world.duration is not None else timeout
+    dt = 1.0 / RATE_HZ
+    sim = SimVehicle("copter", f"udpin:127.0.0.1:{_free_udp_port()}", seed=seed)
+    link = VehicleLink(sim.endpoint.replace("udpin", "udpout"))
+    wall = {"perception": 0.0, "policy": 0.0, "mavlink": 0.0, "dynamics": 0.0, "perception_steps": []}
+    try:
+        connecting = threading.Thread(target=link.connect, kwargs={"timeout": 5})
+        connecting.start()
+        if not sim.pump(lambda: sim.gcs_heartbeat_t is not None, timeout=5):
+            raise RuntimeError("flybench: the deploy link sent no heartbeat to the simulated vehicle")
+        sim.step(0.0)  # t = 0: the vehicle's first heartbeat answers the link
+        connecting.join()
+        # airborne at the start, in Loiter (the task starts in flight; take-off is not benchmarked)
+        sim.state = VehicleState(pos=(0.0, 0.0, -float(world.start[2])), landed=False, hold=(0.0, 0.0))
+        sim.mode, sim.armed = "LOITER", True
+        pilot = Pilot(link, ChannelMap.copter(max_speed=sim.params.loiter.speed), PilotConfig(rate_hz=RATE_HZ),
+                      clock=lambda: sim.time)
+        rows, decisions, poses, depths = [], [], [], []
+        outcome, hit, k = "timeout", 0, 0
+        while True:
+            s = sim.state
+            pos, yaw = world.to_world(s.pos, s.yaw)
+            clearance, nearest = world.clearance(pos, s.t)
+            rows.append((s.t, *pos, yaw, s.vel[0], -s.vel[1], -s.vel[2], clearance))
+            if clearance <= 0:
+                outcome, hit = "collision", nearest
+                break
+            if world.reached(pos):
+                outcome = "goal"
+                break
+            if s.t >= duration - 1e-9:
+                break
+            if k % PERCEPTION_EVERY == 0:
+                pose = camera_pose(pos, yaw)
+                t0 = time.perf_counter()
+                obs = perceive(world, pose, s.t)
+                t1 = time.perf_counter()
+                sticks = np.asarray(decide(obs, world.goal_pixel(pose), dt * PERCEPTION_EVERY), np.float64)
+                wall["policy"] += time.perf_counter() - t1
+                wall["perception"] += t1 - t0
+                wall["perception_steps"].append(t1 - t0)
+                pilot.command(sticks)
+                decisions.append((s.t, *sticks))
+                poses.append(pose)
+                if keep_depth:
+                    depths.append(obs["depth"].astype(np.float32))
+            t0 = time.perf_counter()
+            n = sim.overrides_received
+            if pilot.tick() is None or not sim.pump(lambda: sim.overrides_received > n, timeout=2):
+                raise RuntimeError(f"flybench: override not delivered at t={s.t:.3f} s (pilot {pilot.mode})")
+            t1 = time.perf_counter()
+            sim.step(dt)
+            wall["mavlink"] += t1 - t0
+            wall["dynamics"] += time.perf_counter() - t1
+            k += 1
+        return Episode(world.scene.index, world.kind, perception, policy, outcome,
+                       np.array(rows, np.float64), np.array(decisions, np.float64).reshape(-1, 5),
+                       np.array(poses, np.float64).reshape(-1, 4, 4), depths, hit, wall)
+    finally:
+        link.close()
+        sim.close()

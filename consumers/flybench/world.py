@@ -1,0 +1,99 @@
+"""A task scene as the closed loop sees it: render the camera at the vehicle's pose, ask the distance.
+
+Frames. The simulated vehicle flies in local NED (mavdeploy.sim), north along the scene's +x: ``world = start + (n, -e, -d)``, yaw clockwise from north in
+NED is ``-yaw`` about the scene's +z. The NED origin is the ground below the start (the simulator's
+ground is its z = 0), so the vehicle starts at ``d = -start_z``. The camera is the scene's first camera's intrinsics mounted
+level on the vehicle, looking along its heading (OpenCV frame: x right, y down, z forward).
+
+Time. Moving scenes (dodge throws) are read at the scene frame ``floor(t * fps)``, clamped to the
+last frame; static scenes (forest) are the same at every frame, so one collision world serves all.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from worldgen.collision import CollisionWorld
+from worldgen.renderers.raycast import RaycastRenderer
+from worldgen.scene import Scene
+
+
+def camera_pose(position: np.ndarray, yaw_world: float) -> np.ndarray:
+    """Camera-to-world of a level camera at ``position`` heading ``yaw_world`` (about +z from +x)."""
+    c, s = math.cos(yaw_world), math.sin(yaw_world)
+    P = np.eye(4)
+    P[:3, 0] = (s, -c, 0.0)  # right
+    P[:3, 1] = (0.0, 0.0, -1.0)  # down
+    P[:3, 2] = (c, s, 0.0)  # forward
+    P[:3, 3] = position
+    return P
+
+
+class TaskWorld:
+    """One generated task scene (forest or dodge) with its start, goal and robot radius."""
+
+    def __init__(self, scene: Scene):
+        task = scene.task
+        kind = getattr(task, "kind", None)
+        if kind not in ("forest", "dodge"):
+            raise ValueError(f"flybench: scene {scene.index} is a {kind!r} scene; the loop flies forest and dodge")
+        self.scene, self.kind = scene, kind
+        if kind == "forest":
+            self.start = np.asarray(task.start, np.float64)
+            self.goal = np.asarray(task.goal, np.float64)
+            self.robot_radius = float(task.robot_radius)
+            self.exclude = (int(task.ground_id),)  # flying at height: the ground is not an obstacle
+        else:
+            self.start = np.asarray(task.hover_position, np.float64)
+            self.goal = None  # dodge: survive until the scene ends
+            self.robot_radius = float(task.body_radius)
+            self.exclude = (1, 2)  # ground and backdrop: only the throws can hit the hovering robot
+        self.duration = (scene.frames - 1) / scene.fps if kind == "dodge" else None
+        self.renderer = RaycastRenderer()
+        self._worlds: dict[int, CollisionWorld] = {}
+
+    def frame_at(self, t: float) -> int:
+        return 0 if self.kind == "forest" else min(self.scene.frames - 1, max(0, int(math.floor(t * self.scene.fps))))
+
+    def to_world(self, pos_ned, yaw_ned: float) -> tuple[np.ndarray, float]:
+        n, e, d = pos_ned
+        return np.array([self.start[0] + n, self.start[1] - e, -d]), -yaw_ned
+
+    def view(self, pose: np.ndarray, t: float) -> Scene:
+        """The scene at time ``t`` as one frame, seen by the vehicle's camera at ``pose``."""
+        f = self.frame_at(t)
+        s, cam = self.scene, self.scene.cameras[0]
+        objects = [dataclasses.replace(o, poses=o.poses[f:f + 1],
+                                       visible=None if o.visible is None else o.visible[f:f + 1]) for o in s.objects]
+        camera = dataclasses.replace(cam, poses=pose[None], K_frames=None, K=cam.intrinsics(f))
+        return dataclasses.replace(s, frames=1, objects=objects, cameras=[camera])
+
+    def render(self, pose: np.ndarray, t: float, modalities=("depth",)) -> dict[str, np.ndarray]:
+        return self.renderer.render(self.view(pose, t), 0, set(modalities))[0]
+
+    def clearance(self, position: np.ndarray, t: float) -> tuple[float, int]:
+        """(signed distance of the robot sphere to the nearest obstacle, that obstacle's instance id)."""
+        f = self.frame_at(t)
+        if f not in self._worlds:
+            self._worlds[f] = CollisionWorld.from_scene(self.scene, f, exclude=self.exclude)
+        d, ids = self._worlds[f].nearest(position, self.robot_radius)
+        return float(d[0]), int(ids[0])
+
+    def goal_pixel(self, pose: np.ndarray) -> np.ndarray:
+        """Where the goal projects into the image (the image centre when there is no goal or it is behind)."""
+        cam = self.scene.cameras[0]
+        centre = np.array([cam.width / 2, cam.height / 2])
+        if self.goal is None:
+            return centre
+        p = np.linalg.inv(pose) @ np.append(self.goal, 1.0)
+        if p[2] <= 1e-6:
+            return centre
+        uv = (cam.K @ (p[:3] / p[2]))[:2]
+        return np.clip(uv, [0, 0], [cam.width, cam.height])
+
+    def reached(self, position: np.ndarray) -> bool:
+        """Forest: past the goal's plane (x >= goal x). Dodge has no goal."""
+        return self.goal is not None and position[0] >= self.goal[0]
