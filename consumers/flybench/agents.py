@@ -4,11 +4,14 @@ A perception is ``perceive(world, pose, t) -> dict`` of what the policy reads (`
 policy is ``decide(observation, goal_pixel, dt) -> sticks`` (roll, pitch, throttle, yaw in [-1, 1],
 mavdeploy's convention). Both are made fresh per episode, so an episode depends only on its seed.
 
-- ``gt``: the exact ray-cast depth of the scene at the vehicle's pose (the upper bound).
+- ``gt``: the exact ray-cast depth of the scene at the vehicle's pose (the upper bound) and, where
+  the scene has moving obstacles, their exact mask (``obstacle``, the dodge scene's ``imo_mask``).
 - ``hold``: neutral sticks (Loiter holds position): the reference a dodge scene must hit.
 - ``straight``: constant forward stick, no perception used: it flies into the first obstacle.
 - ``depth``: mavdeploy's ``navigate_depth`` (thesis eq. 5.9-5.10) through a ``NavigationController``
   yawing towards the direction, a constant forward stick.
+- ``dodge``: mavdeploy's ``dodge_direction`` over the obstacle mask's last centroids (thesis 2.3.3):
+  full stick across the obstacle's predicted image path, neutral while nothing is seen.
 """
 
 from __future__ import annotations
@@ -17,29 +20,59 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mavdeploy.policies import PID, NavigationController, navigate_depth
+from mavdeploy.policies import (PID, NavigationController, centroid, dodge_direction, dodge_sticks, image_velocity,
+                                largest_blob, navigate_depth)
 
 PERCEPTIONS = ("gt",)
-POLICIES = ("hold", "straight", "depth")
-FORWARD = 0.4  # forward stick: 2 m/s at ArduCopter's default LOIT_SPEED of 5 m/s
+POLICIES = ("hold", "straight", "depth", "dodge")
+DODGE_HISTORY = 3  # centroids the image velocity is fitted to (thesis 2.3.3)
+FORWARD = 0.3  # forward stick: 1.5 m/s at ArduCopter's default LOIT_SPEED of 5 m/s
+YAW_GAIN = 2.5  # yaw stick per unit of horizontal image error (tuned on forest scenes at 0.3 obstacles/m^2)
+MAX_RANGE = 20.0  # metres: what every perception reports where it sees nothing nearer
+Z_SAFE = 3.0  # metres: depth policy's safe distance (eq. 5.9)
+
+
+def ranged(depth: np.ndarray, max_range: float = MAX_RANGE) -> np.ndarray:
+    """Depth as a range sensor reports it: no surface (sky) or beyond ``max_range`` reads ``max_range``."""
+    d = np.asarray(depth, dtype=np.float32)
+    return np.where(np.isfinite(d) & (d > 0), np.minimum(d, max_range), max_range).astype(np.float32)
 
 
 def make_perception(name: str) -> Callable:
     if name == "gt":
-        return lambda world, pose, t: {"depth": world.render(pose, t, ("depth",))["depth"]}
+        def perceive(world, pose, t):
+            if not world.movers:
+                return {"depth": ranged(world.render(pose, t, ("depth",))["depth"])}
+            out = world.render(pose, t, ("depth", "instance"))
+            return {"depth": ranged(out["depth"]), "obstacle": np.isin(out["instance"], world.movers)}
+        return perceive
     raise ValueError(f"--perception: one of {', '.join(PERCEPTIONS)}, got {name!r}")
 
 
-def make_policy(name: str, z_safe: float = 1.5) -> Callable:
+def make_policy(name: str, z_safe: float | None = None) -> Callable:
     if name == "hold":
         return lambda obs, goal, dt: np.zeros(4)
     if name == "straight":
         return lambda obs, goal, dt: np.array([0.0, FORWARD, 0.0, 0.0])
     if name == "depth":
-        ctl = NavigationController(PID(1.2, 0.0, 0.1, output_limit=1.0), None, lateral="yaw", forward=FORWARD)
+        ctl = NavigationController(PID(YAW_GAIN, 0.0, 0.1, output_limit=1.0), None, lateral="yaw", forward=FORWARD)
 
         def decide(obs, goal, dt):
             depth = obs["depth"]
-            return ctl.update(navigate_depth(depth, goal, z_safe=z_safe), depth.shape, dt)
+            return ctl.update(navigate_depth(depth, goal, z_safe=Z_SAFE if z_safe is None else z_safe), depth.shape, dt)
+        return decide
+    if name == "dodge":
+        seen: list[np.ndarray] = []
+
+        def decide(obs, goal, dt):
+            blob = largest_blob(obs["obstacle"])
+            if not blob.any():
+                seen.clear()
+                return np.zeros(4)
+            seen.append(centroid(blob))
+            del seen[:-DODGE_HISTORY]
+            if len(seen) < 2 or not np.any(image_velocity(seen)):
+                return np.zeros(4)
+            return dodge_sticks(dodge_direction(seen, blob.shape))
         return decide
     raise ValueError(f"--policy: one of {', '.join(POLICIES)}, got {name!r}")

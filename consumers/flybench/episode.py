@@ -86,7 +86,8 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
         sim.step(0.0)  # t = 0: the vehicle's first heartbeat answers the link
         connecting.join()
         # airborne at the start, in Loiter (the task starts in flight; take-off is not benchmarked)
-        sim.state = VehicleState(pos=(0.0, 0.0, -float(world.start[2])), landed=False, hold=(0.0, 0.0))
+        pos0, yaw0 = world.start_ned()
+        sim.state = VehicleState(pos=pos0, yaw=yaw0, landed=False, hold=(0.0, 0.0))
         sim.mode, sim.armed = "LOITER", True
         pilot = Pilot(link, ChannelMap.copter(max_speed=sim.params.loiter.speed), PilotConfig(rate_hz=RATE_HZ),
                       clock=lambda: sim.time)

@@ -46,11 +46,16 @@ class TaskWorld:
             self.goal = np.asarray(task.goal, np.float64)
             self.robot_radius = float(task.robot_radius)
             self.exclude = (int(task.ground_id),)  # flying at height: the ground is not an obstacle
+            self.movers: tuple[int, ...] = ()
+            self.start_yaw = math.atan2(self.goal[1] - self.start[1], self.goal[0] - self.start[0])
         else:
             self.start = np.asarray(task.hover_position, np.float64)
             self.goal = None  # dodge: survive until the scene ends
             self.robot_radius = float(task.body_radius)
             self.exclude = (1, 2)  # ground and backdrop: only the throws can hit the hovering robot
+            self.movers = tuple(int(t.instance_id) for t in task.throws)
+            forward = scene.cameras[0].poses[0][:3, 2]
+            self.start_yaw = math.atan2(forward[1], forward[0])  # facing where the scene's camera looks
         self.duration = (scene.frames - 1) / scene.fps if kind == "dodge" else None
         self.renderer = RaycastRenderer()
         self._worlds: dict[int, CollisionWorld] = {}
@@ -61,6 +66,10 @@ class TaskWorld:
     def to_world(self, pos_ned, yaw_ned: float) -> tuple[np.ndarray, float]:
         n, e, d = pos_ned
         return np.array([self.start[0] + n, self.start[1] - e, -d]), -yaw_ned
+
+    def start_ned(self) -> tuple[tuple[float, float, float], float]:
+        """The vehicle's initial NED position and yaw: at the start, facing the task."""
+        return (0.0, 0.0, -float(self.start[2])), -self.start_yaw
 
     def view(self, pose: np.ndarray, t: float) -> Scene:
         """The scene at time ``t`` as one frame, seen by the vehicle's camera at ``pose``."""
