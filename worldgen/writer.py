@@ -17,6 +17,7 @@ import json
 import os
 import shutil
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -188,17 +189,11 @@ def check_finite(meta: dict[str, np.ndarray], scene: int, camera: str, frame: in
 
 def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
     """Render every scene of ``shard`` and publish the shard; a pure function of (spec, shard)."""
-    out = Path(out)
-    final = out / SHARDS_DIR / shard_name(shard)
-    existing = load_manifest(final)
-    if existing is not None:
-        return existing
     scenes = scenes_of(spec, shard)
     modalities = set(spec.outputs.modalities())
     renderer = make_renderer(spec)
-    tmp = out / SHARDS_DIR / f".tmp-{shard_name(shard)}-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir(parents=True)
-    try:
+
+    def fill(tmp: Path) -> list[dict]:
         samples = []
         for index in scenes:
             scene = generate_scene(spec, index)
@@ -209,10 +204,31 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
                     check_finite(meta, index, cam.name, frame)
                     names = write_frame(tmp, stem, arrays, meta)
                     samples.append({"scene": index, "camera": cam.name, "frame": frame, "files": names})
-        files = {name: {"sha256": sha256_file(tmp / name), "bytes": (tmp / name).stat().st_size}
-                 for s in samples for name in s["files"]}
-        manifest = seal_json({"format_version": FORMAT_VERSION, "shard": shard_name(shard), "scenes": scenes,
-                              "spec_sha256": spec.sha256(), "samples": samples, "files": files})
+        return samples
+
+    return publish_shard(Path(out), shard_name(shard), scenes, spec.sha256(), fill)
+
+
+def publish_shard(out: Path, shard_id: str, scenes: list[int], spec_sha256: str,
+                  fill: Callable[[Path], list[dict]]) -> dict:
+    """Publish ``shards/<shard_id>`` atomically: ``fill(tmp)`` writes the files into a private folder and
+    returns the samples; every file in it is checksummed into the sealed manifest, written last, and
+    the folder is renamed into place. A finished shard is returned as it is (a rerun does nothing);
+    an exception leaves nothing behind. The one way shards appear: the renderer and the closed loop use it.
+    """
+    final = out / SHARDS_DIR / shard_id
+    existing = load_manifest(final)
+    if existing is not None:
+        return existing
+    tmp = out / SHARDS_DIR / f".tmp-{shard_id}-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir(parents=True)
+    try:
+        samples = fill(tmp)
+        names = [name for s in samples for name in s["files"]]
+        names += sorted(p.name for p in tmp.iterdir() if p.name not in set(names))  # shard-level files
+        files = {name: {"sha256": sha256_file(tmp / name), "bytes": (tmp / name).stat().st_size} for name in names}
+        manifest = seal_json({"format_version": FORMAT_VERSION, "shard": shard_id, "scenes": scenes,
+                              "spec_sha256": spec_sha256, "samples": samples, "files": files})
         _fsync_dir_files(tmp)
         write_json(tmp / MANIFEST_FILE, manifest)
         if final.exists() and load_manifest(final) is None:
