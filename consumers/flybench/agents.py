@@ -1,6 +1,7 @@
 """Perception (image -> depth) and policies (depth -> sticks) the benchmark can fly.
 
-A perception is ``perceive(world, pose, t) -> dict`` of what the policy reads (``depth``); a
+A perception turns the rendered frame (the modalities it asks for) into what the policy reads
+(``depth``, ``obstacle``); a
 policy is ``decide(observation, goal_pixel, dt) -> sticks`` (roll, pitch, throttle, yaw in [-1, 1],
 mavdeploy's convention). Both are made fresh per episode, so an episode depends only on its seed.
 
@@ -38,14 +39,25 @@ def ranged(depth: np.ndarray, max_range: float = MAX_RANGE) -> np.ndarray:
     return np.where(np.isfinite(d) & (d > 0), np.minimum(d, max_range), max_range).astype(np.float32)
 
 
-def make_perception(name: str) -> Callable:
+class GroundTruth:
+    """The exact ray-cast depth (ranged), and the moving obstacles' exact mask where the scene has any."""
+
+    name = "gt"
+
+    def modalities(self, world) -> tuple[str, ...]:
+        return ("depth", "instance") if world.movers else ("depth",)
+
+    def __call__(self, frame: dict, world) -> dict:
+        obs = {"depth": ranged(frame["depth"])}
+        if world.movers:
+            obs["obstacle"] = np.isin(frame["instance"], world.movers)
+        return obs
+
+
+def make_perception(name: str):
+    """A perception: ``modalities(world)`` it needs rendered, ``(frame, world) -> observation``."""
     if name == "gt":
-        def perceive(world, pose, t):
-            if not world.movers:
-                return {"depth": ranged(world.render(pose, t, ("depth",))["depth"])}
-            out = world.render(pose, t, ("depth", "instance"))
-            return {"depth": ranged(out["depth"]), "obstacle": np.isin(out["instance"], world.movers)}
-        return perceive
+        return GroundTruth()
     raise ValueError(f"--perception: one of {', '.join(PERCEPTIONS)}, got {name!r}")
 
 

@@ -48,9 +48,9 @@ class Episode:
     trajectory: np.ndarray  # (N, 9) float64, TRAJECTORY_COLUMNS, world frame
     decisions: np.ndarray  # (M, 5) float64: t, roll, pitch, throttle, yaw sticks
     poses: np.ndarray  # (M, 4, 4): camera-to-world at each perception step
-    depth: list = field(default_factory=list)  # (H, W) float32 per perception step
+    depth: list = field(default_factory=list)  # (H, W) float32 rendered depth per perception step (keep_depth)
     hit_id: int = 0  # instance id of the obstacle hit (0: none)
-    timings: dict = field(default_factory=dict)  # wall seconds: render+perception, policy, mavlink, dynamics
+    timings: dict = field(default_factory=dict)  # wall seconds: render, perception, policy, mavlink, dynamics
 
     @property
     def metrics(self) -> dict:
@@ -60,7 +60,8 @@ class Episode:
                 "outcome": self.outcome, "success": self.outcome == ("timeout" if self.task == "dodge" else "goal"),
                 "time": float(tr[-1, 0]), "path_length": float(steps.sum()),
                 "min_clearance": float(tr[:, 8].min()), "hit_id": self.hit_id,
-                "perception_latency": float(np.median(self.timings.get("perception_steps", [np.nan])))}
+                "perception_latency": float(np.median(self.timings.get("perception_steps", [np.nan]))),
+                "render_latency": float(np.median(self.timings.get("render_steps", [np.nan])))}
 
 
 def _free_udp_port() -> int:
@@ -77,7 +78,7 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
     dt = 1.0 / RATE_HZ
     sim = SimVehicle("copter", f"udpin:127.0.0.1:{_free_udp_port()}", seed=seed)
     link = VehicleLink(sim.endpoint.replace("udpin", "udpout"))
-    wall = {"perception": 0.0, "policy": 0.0, "mavlink": 0.0, "dynamics": 0.0, "perception_steps": []}
+    wall = {"render": 0.0, "perception": 0.0, "policy": 0.0, "mavlink": 0.0, "dynamics": 0.0, "perception_steps": [], "render_steps": []}
     try:
         connecting = threading.Thread(target=link.connect, kwargs={"timeout": 5})
         connecting.start()
@@ -109,17 +110,21 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
             if k % PERCEPTION_EVERY == 0:
                 pose = camera_pose(pos, yaw)
                 t0 = time.perf_counter()
-                obs = perceive(world, pose, s.t)
+                frame = world.render(pose, s.t, perceive.modalities(world))
+                tr = time.perf_counter()
+                obs = perceive(frame, world)
                 t1 = time.perf_counter()
                 sticks = np.asarray(decide(obs, world.goal_pixel(pose), dt * PERCEPTION_EVERY), np.float64)
                 wall["policy"] += time.perf_counter() - t1
-                wall["perception"] += t1 - t0
-                wall["perception_steps"].append(t1 - t0)
+                wall["render"] += tr - t0
+                wall["render_steps"].append(tr - t0)
+                wall["perception"] += t1 - tr
+                wall["perception_steps"].append(t1 - tr)
                 pilot.command(sticks)
                 decisions.append((s.t, *sticks))
                 poses.append(pose)
                 if keep_depth:
-                    depths.append(obs["depth"].astype(np.float32))
+                    depths.append(frame["depth"])
             t0 = time.perf_counter()
             n = sim.overrides_received
             if pilot.tick() is None or not sim.pump(lambda: sim.overrides_received > n, timeout=2):

@@ -1,0 +1,89 @@
+"""The ``flybench`` command: ``run`` flies a task spec's episodes closed-loop, ``summary`` tables benchmarks.
+
+``flybench run SPEC --perception gt --policy depth --out DIR [--episodes N]`` flies episode i = scene i
+(N sets ``dataset.scenes``), writes each as a shard of DIR, resumes at the first unfinished one, and
+writes ``DIR/summary.json`` and ``DIR/paths.png``. ``flybench summary DIR... [--reference DIR]`` prints
+the table (path length increase against the reference benchmark, the ground-truth-depth run).
+Errors print one line and exit 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from worldgen.format import FormatError
+from worldgen.spec import SpecError, load_spec
+
+from .agents import PERCEPTIONS, POLICIES
+from .episode import TIMEOUT
+from .runner import SUMMARY_FILE, run_benchmark, summarise, table
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="flybench", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="fly every episode of a task spec (forest, dodge)")
+    r.add_argument("spec")
+    r.add_argument("--out", required=True)
+    r.add_argument("--perception", choices=PERCEPTIONS, default="gt")
+    r.add_argument("--policy", choices=POLICIES, required=True)
+    r.add_argument("--episodes", type=int, help="number of episodes (sets dataset.scenes)")
+    r.add_argument("--timeout", type=float, default=TIMEOUT, help="simulated seconds per forest episode")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="spec override, as worldgen")
+    r.add_argument("--quiet", action="store_true", help="no progress bar or table")
+    s = sub.add_parser("summary", help="print the table of finished benchmarks")
+    s.add_argument("dirs", nargs="+")
+    s.add_argument("--reference", help="benchmark of the same scenes with ground-truth depth (path length increase)")
+    s.add_argument("--json", help="also write the summaries here")
+    return p
+
+
+def _load_summary(d: str) -> dict:
+    path = Path(d) / SUMMARY_FILE
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no summary (run `flybench run ... --out {d}` first)") from None
+    except ValueError as e:
+        raise FormatError(f"{path}: not JSON ({e})") from None
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            if args.episodes is not None and args.episodes < 1:
+                raise ValueError(f"--episodes: must be >= 1, got {args.episodes}")
+            if not args.timeout > 0:
+                raise ValueError(f"--timeout: must be > 0 s, got {args.timeout}")
+            sets = list(args.set) + ([f"dataset.scenes={args.episodes}"] if args.episodes else [])
+            spec = load_spec(args.spec, sets)
+            summary = run_benchmark(spec, args.out, args.perception, args.policy, args.timeout,
+                                    progress=not args.quiet)
+            if not args.quiet:
+                print(table([summary]))
+            return 0
+        ref = _load_summary(args.reference)["per_episode"] if args.reference else None
+        summaries = []
+        for d in args.dirs:
+            s = _load_summary(d)
+            summaries.append({**{k: s[k] for k in ("task", "perception", "policy")},
+                              **summarise(s["per_episode"], ref), "dir": d})
+        print(table(summaries))
+        if args.json:
+            Path(args.json).write_text(json.dumps(summaries, indent=1) + "\n")
+        return 0
+    except (SpecError, FormatError, FileExistsError, FileNotFoundError, ValueError) as e:
+        print(f"flybench: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("flybench: interrupted; rerun the same command to resume at the first unfinished episode",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
