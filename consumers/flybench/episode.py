@@ -53,15 +53,19 @@ class Episode:
     timings: dict = field(default_factory=dict)  # wall seconds: render, perception, policy, mavlink, dynamics
 
     @property
+    def latencies(self) -> dict:
+        """Wall-clock medians (seconds) of one render and one perception step: measurements of this
+        machine, kept apart from ``metrics`` (which the seed determines)."""
+        return {k: float(np.median(self.timings.get(f"{k}_steps", [np.nan]))) for k in ("render", "perception")}
+
+    @property
     def metrics(self) -> dict:
         tr = self.trajectory
         steps = np.linalg.norm(np.diff(tr[:, 1:4], axis=0), axis=1)
         return {"scene": self.scene, "task": self.task, "perception": self.perception, "policy": self.policy,
                 "outcome": self.outcome, "success": self.outcome == ("timeout" if self.task == "dodge" else "goal"),
                 "time": float(tr[-1, 0]), "path_length": float(steps.sum()),
-                "min_clearance": float(tr[:, 8].min()), "hit_id": self.hit_id,
-                "perception_latency": float(np.median(self.timings.get("perception_steps", [np.nan]))),
-                "render_latency": float(np.median(self.timings.get("render_steps", [np.nan])))}
+                "min_clearance": float(tr[:, 8].min()), "hit_id": self.hit_id}
 
 
 def _free_udp_port() -> int:

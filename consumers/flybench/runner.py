@@ -20,10 +20,11 @@ from worldgen.spec import Spec
 
 from .episode import TIMEOUT, fly
 from .plot import draw_paths
-from .store import open_benchmark, read_episode, run_config, write_episode
+from .store import open_benchmark, read_episode, read_latency, run_config, write_episode
 from .world import TaskWorld
 
 STREAM_FLY = 30  # the simulated vehicle's draws (gusts); the scene keeps its own streams
+TASKS = ("forest", "dodge")
 SUMMARY_FILE, PATHS_FILE = "summary.json", "paths.png"
 
 
@@ -42,6 +43,8 @@ def run_benchmark(spec: Spec, out: str | Path, perception: str, policy: str, tim
                   progress: bool = True) -> dict:
     """Fly every unfinished episode into ``out``, then write and return the summary."""
     out = Path(out)
+    if spec.generator.kind not in TASKS:
+        raise ValueError(f"generator.kind: flybench flies {' and '.join(TASKS)} scenes, got {spec.generator.kind!r}")
     config = run_config(spec, perception, policy, timeout)
     episodes = spec.dataset.scenes
     todo = open_benchmark(out, spec, config, episodes)
@@ -67,8 +70,7 @@ def summarise(rows: list[dict], reference: list[dict] | None = None) -> dict:
          "mean_time_success": float(np.mean([r["time"] for r in ok])) if ok else None,
          "mean_path_length_success": float(np.mean([r["path_length"] for r in ok])) if ok else None,
          "mean_min_clearance": float(np.mean([r["min_clearance"] for r in rows])) if rows else None,
-         "perception_latency_ms": float(np.median([r["perception_latency"] for r in rows]) * 1e3) if rows else None,
-         "render_latency_ms": float(np.median([r["render_latency"] for r in rows]) * 1e3) if rows else None}
+         **{f"{k}_latency_ms": _median_ms([r.get(f"{k}_latency") for r in rows]) for k in ("perception", "render")}}
     if reference is not None:
         ref = {r["scene"]: r for r in reference if r["success"]}
         pairs = [(r["path_length"], ref[r["scene"]]["path_length"]) for r in ok if r["scene"] in ref]
@@ -76,9 +78,20 @@ def summarise(rows: list[dict], reference: list[dict] | None = None) -> dict:
     return s
 
 
+def _median_ms(values) -> float | None:
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    return float(np.median(v) * 1e3) if v else None
+
+
 def load_rows(out: Path, episodes: int) -> list[dict]:
-    return [read_episode(out, i)[0] for i in range(episodes)
-            if (out / SHARDS_DIR / shard_name(i) / "episode.json").exists()]
+    """Each finished episode's metrics with the latencies measured when it was flown."""
+    rows = []
+    for i in range(episodes):
+        if (out / SHARDS_DIR / shard_name(i) / "episode.json").exists():
+            lat = read_latency(out, i)
+            rows.append({**read_episode(out, i)[0], "render_latency": lat["render"],
+                         "perception_latency": lat["perception"]})
+    return rows
 
 
 def write_summary(out: Path, spec: Spec, episodes: int) -> dict:

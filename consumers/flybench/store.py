@@ -8,6 +8,8 @@ rendered and, in its NPZ, the usual per-frame metadata (the flown camera pose, t
 at that time, the task keys) plus ``sticks`` (the policy's decision) and ``vehicle`` (the state row
 at that time). Each shard also holds ``episode.npz`` (the whole ``trajectory`` at every control tick,
 ``decisions``) and ``episode.json`` (outcome and metrics); the manifest checksums all of them.
+Wall-clock latencies are measurements of the machine, not data: they go to ``latency/NNNNNN.json``
+beside the shards, so a shard is byte-identical however often it is flown.
 
 Shards are published by :func:`worldgen.writer.publish_shard` (atomic), so an episode exists
 completely or not at all, and a rerun resumes at the first episode with no shard.
@@ -22,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from worldgen.format import (MODALITIES, SHARDS_DIR, load_dataset_json, load_manifest, npz_bytes, read_npz,
+from worldgen.format import (MODALITIES, atomic_write_bytes, SHARDS_DIR, load_dataset_json, load_manifest, npz_bytes, read_npz,
                              sample_stem, sha256_file, shard_name, write_frame)
 from worldgen.scene import Scene
 from worldgen.spec import Spec, canonical_json
@@ -32,6 +34,7 @@ from .episode import PERCEPTION_EVERY, RATE_HZ, TRAJECTORY_COLUMNS, Episode
 from .world import TaskWorld
 
 CAMERA = "flybench"
+LATENCY_DIR = "latency"
 PERCEPTION_HZ = RATE_HZ / PERCEPTION_EVERY
 
 
@@ -94,7 +97,18 @@ def write_episode(out: Path, world: TaskWorld, ep: Episode, config: dict) -> dic
         (tmp / "episode.json").write_text(json.dumps(ep.metrics, indent=1, sort_keys=True) + "\n")
         return samples
 
-    return publish_shard(out, shard_name(ep.scene), [ep.scene], load_dataset_json(out)["spec_sha256"], fill)
+    manifest = publish_shard(out, shard_name(ep.scene), [ep.scene], load_dataset_json(out)["spec_sha256"], fill)
+    (out / LATENCY_DIR).mkdir(exist_ok=True)
+    atomic_write_bytes(out / LATENCY_DIR / f"{shard_name(ep.scene)}.json", json.dumps(ep.latencies).encode())
+    return manifest
+
+
+def read_latency(out: Path, episode: int) -> dict:
+    """The render / perception latencies measured when ``episode`` was flown (NaN if not recorded)."""
+    try:
+        return json.loads((Path(out) / LATENCY_DIR / f"{shard_name(episode)}.json").read_text())
+    except (FileNotFoundError, ValueError):
+        return {"render": float("nan"), "perception": float("nan")}
 
 
 def read_episode(out: Path, episode: int) -> tuple[dict, dict[str, np.ndarray]]:

@@ -1,0 +1,149 @@
+"""The closed loop end to end: determinism, the reference policies' failures, ground-truth success, resume."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import flybench.store as store
+from flybench.cli import main
+from flybench.runner import fly_episode, run_benchmark
+from worldgen.data import ShardReader
+from worldgen.format import MANIFEST_FILE, SHARDS_DIR
+from worldgen.spec import load_spec
+
+SPECS = Path(__file__).resolve().parents[3] / "scenespecs"
+SMALL = ["camera.resolution=[64,48]"]
+
+
+def _forest(*extra):
+    return load_spec(SPECS / "forest.toml", [*SMALL, *extra])
+
+
+def test_an_episode_is_deterministic_from_its_seed():
+    spec = _forest()
+    _, a = fly_episode(spec, 1, "gt", "depth")
+    _, b = fly_episode(spec, 1, "gt", "depth")
+    _, c = fly_episode(spec, 2, "gt", "depth")
+    assert len(a.trajectory) > 10
+    assert a.trajectory.tobytes() == b.trajectory.tobytes()
+    assert a.decisions.tobytes() == b.decisions.tobytes()
+    assert a.trajectory.tobytes() != c.trajectory.tobytes()
+
+
+def test_holding_still_is_hit_in_the_dodge_scene():
+    spec = load_spec(SPECS / "dodge.toml", SMALL)
+    world, ep = fly_episode(spec, 0, "gt", "hold")
+    throws = {t.instance_id: t for t in world.scene.task.throws}
+    assert ep.outcome == "collision" and ep.hit_id in throws
+    assert throws[ep.hit_id].hit  # the generator's own closed-form verdict for a robot that holds still
+    assert ep.metrics["path_length"] < 1e-3  # Loiter held the hover point
+    # hit no earlier than the throw's launch, no later than its closest approach
+    assert throws[ep.hit_id].launch_time <= ep.trajectory[-1, 0] <= throws[ep.hit_id].closest_time + 1 / 24
+
+
+def test_flying_straight_crashes_into_the_first_obstacle_on_the_line():
+    spec = _forest()
+    world, ep = fly_episode(spec, 0, "gt", "straight")
+    r = world.robot_radius
+    # independently: the first cylinder whose footprint, grown by the robot radius, crosses the line y = 0
+    on_line = [(o.position[0] - math.sqrt((o.radius + r) ** 2 - o.position[1] ** 2), o)
+               for o in world.scene.task.obstacles if abs(o.position[1]) < o.radius + r]
+    assert on_line, "the scene must have an obstacle on the straight line"
+    x_contact, first = min(on_line, key=lambda c: c[0])
+    assert ep.outcome == "collision" and ep.hit_id == first.instance_id
+    assert abs(ep.trajectory[-1, 1] - x_contact) < 0.1  # within one control tick at 1.5 m/s
+    assert np.allclose(ep.trajectory[:, 2], 0.0, atol=1e-6)  # straight: no sideways drift
+
+
+def test_ground_truth_depth_succeeds_in_a_solvable_forest():
+    spec = _forest("generator.forest.density=0.3")
+    assert spec.generator.forest.solvable
+    for index in range(2):
+        world, ep = fly_episode(spec, index, "gt", "depth")
+        assert ep.outcome == "goal", f"scene {index}: {ep.metrics}"
+        assert ep.trajectory[-1, 1] >= world.goal[0] and ep.metrics["min_clearance"] > 0
+
+
+class _Killed(Exception):
+    pass
+
+
+def test_a_killed_benchmark_resumes_at_the_first_unfinished_episode(tmp_path, monkeypatch):
+    spec = _forest("dataset.scenes=3", "generator.forest.density=0.3")
+    clean = tmp_path / "clean"
+    run_benchmark(spec, clean, "gt", "depth", timeout=4.0, progress=False)
+    out = tmp_path / "killed"
+    real, calls = store.write_frame, []
+
+    def dies_in_episode_1(folder, stem, arrays, meta):
+        if stem.startswith("000001-") and stem.endswith("-0005"):
+            raise _Killed  # mid-shard, files of the episode already on disk
+        return real(folder, stem, arrays, meta)
+    monkeypatch.setattr(store, "write_frame", dies_in_episode_1)
+    with pytest.raises(_Killed):
+        run_benchmark(spec, out, "gt", "depth", timeout=4.0, progress=False)
+    shards = sorted(p.name for p in (out / SHARDS_DIR).iterdir())
+    assert shards == ["000000"]  # nothing half-written: episode 1 left no folder
+    monkeypatch.setattr(store, "write_frame", real)
+    import flybench.runner as runner
+    flown = []
+    real_fly = runner.fly_episode
+    monkeypatch.setattr(runner, "fly_episode", lambda spec, i, *a, **k: flown.append(i) or real_fly(spec, i, *a, **k))
+    summary = run_benchmark(spec, out, "gt", "depth", timeout=4.0, progress=False)
+    assert flown == [1, 2] and summary["episodes"] == 3
+    for i in ("000000", "000001", "000002"):  # byte-identical to an uninterrupted run
+        for f in sorted((clean / SHARDS_DIR / i).iterdir()):
+            assert f.read_bytes() == (out / SHARDS_DIR / i / f.name).read_bytes(), f
+    strip = lambda rows: [{k: v for k, v in r.items() if not k.endswith("_latency")} for r in rows]  # noqa: E731
+    assert strip(summary["per_episode"]) == strip(run_benchmark(spec, clean, "gt", "depth", 4.0, False)["per_episode"])
+
+
+def test_episodes_are_shards_the_loader_and_inspect_read(tmp_path):
+    spec = _forest("dataset.scenes=1", "generator.forest.density=0.3")
+    out = tmp_path / "b"
+    run_benchmark(spec, out, "gt", "depth", timeout=2.0, progress=False)
+    reader = ShardReader(out)
+    refs = reader.shards["000000"]
+    metrics, arrays = store.read_episode(out, 0)
+    assert len(refs) == len(arrays["decisions"]) and metrics["outcome"] == "timeout"
+    s = reader.read(refs[4])
+    assert s["depth"].shape == (1, 48, 64) and float(s["timestamp"]) == pytest.approx(4 / 8)
+    # the stored camera pose is the flown one: the vehicle's position at that decision
+    tick = int(np.searchsorted(arrays["trajectory"][:, 0], arrays["decisions"][4, 0]))
+    assert np.allclose(s["camera_to_world"][:3, 3].numpy(), arrays["trajectory"][tick, 1:4])
+    assert (out / "paths.png").read_bytes()[:4] == b"\x89PNG"
+    cli = [sys.executable, "-m", "worldgen.cli.main", "inspect", str(out), "--verify"]
+    assert subprocess.run(cli, capture_output=True).returncode == 0
+    victim = out / SHARDS_DIR / "000000" / "episode.npz"
+    data = bytearray(victim.read_bytes())
+    data[len(data) // 2] ^= 1
+    victim.write_bytes(bytes(data))
+    assert subprocess.run(cli, capture_output=True).returncode == 1
+    with pytest.raises(ValueError, match="episode.npz: checksum mismatch"):
+        store.read_episode(out, 0)
+
+
+def test_cli_errors_are_one_line_and_write_nothing(tmp_path, capsys):
+    out = tmp_path / "gap"
+    assert main(["run", str(SPECS / "gap.toml"), "--policy", "depth", "--out", str(out), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == "flybench: generator.kind: flybench flies forest and dodge scenes, got 'gap'"
+    assert not out.exists()
+    assert main(["run", str(SPECS / "forest.toml"), "--policy", "depth", "--out", str(out), "--episodes", "0"]) == 1
+    assert capsys.readouterr().err.strip() == "flybench: --episodes: must be >= 1, got 0"
+    d = tmp_path / "b"
+    assert main(["run", str(SPECS / "forest.toml"), "--policy", "hold", "--out", str(d), "--episodes", "1",
+                 "--timeout", "0.5", "--set", "camera.resolution=[32,24]", "--quiet"]) == 0
+    # the same folder with another policy is refused before anything is flown
+    assert main(["run", str(SPECS / "forest.toml"), "--policy", "straight", "--out", str(d), "--episodes", "1",
+                 "--timeout", "0.5", "--set", "camera.resolution=[32,24]", "--quiet"]) == 1
+    assert "holds a dataset of another spec" in capsys.readouterr().err
+    assert main(["summary", str(d)]) == 0 and "forest" in capsys.readouterr().out
+    shutil.rmtree(d)
