@@ -50,7 +50,7 @@ class Episode:
     poses: np.ndarray  # (M, 4, 4): camera-to-world at each perception step
     depth: list = field(default_factory=list)  # (H, W) float32 rendered depth per perception step (keep_depth)
     hit_id: int = 0  # instance id of the obstacle hit (0: none)
-    timings: dict = field(default_factory=dict)  # wall seconds: render, perception, policy, mavlink, dynamics
+    timings: dict = field(default_factory=dict)  # wall seconds: clearance, render, perception, policy, mavlink, dynamics
 
     @property
     def latencies(self) -> dict:
@@ -82,7 +82,7 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
     dt = 1.0 / RATE_HZ
     sim = SimVehicle("copter", f"udpin:127.0.0.1:{_free_udp_port()}", seed=seed)
     link = VehicleLink(sim.endpoint.replace("udpin", "udpout"))
-    wall = {"render": 0.0, "perception": 0.0, "policy": 0.0, "mavlink": 0.0, "dynamics": 0.0, "perception_steps": [], "render_steps": []}
+    wall = {"clearance": 0.0, "render": 0.0, "perception": 0.0, "policy": 0.0, "mavlink": 0.0, "dynamics": 0.0, "perception_steps": [], "render_steps": []}
     try:
         connecting = threading.Thread(target=link.connect, kwargs={"timeout": 5})
         connecting.start()
@@ -101,7 +101,9 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
         while True:
             s = sim.state
             pos, yaw = world.to_world(s.pos, s.yaw)
+            tc = time.perf_counter()
             clearance, nearest = world.clearance(pos, s.t)
+            wall["clearance"] += time.perf_counter() - tc
             rows.append((s.t, *pos, yaw, s.vel[0], -s.vel[1], -s.vel[2], clearance))
             if clearance <= 0:
                 outcome, hit = "collision", nearest

@@ -1,0 +1,55 @@
+"""flybench: simulated seconds per wall second of the closed loop, and where the wall time goes.
+
+    python bench/bench_flybench.py                      # 320x240, 3 rounds x (forest gt/depth, dodge gt/dodge)
+    python bench/bench_flybench.py --resolution 160x120 --rounds 5
+
+One process; the two tasks' episodes are interleaved round by round (so a busy host affects both
+alike) and medians over rounds are printed. Per task: the loop's simulated seconds per wall second
+(1.0 = real time; the ratio to real time is what the column means) and the share of wall time in the
+exact collision query, ray-cast rendering, perception, the policy, MAVLink (Pilot tick -> UDP ->
+the simulated vehicle has parsed the override) and the vehicle dynamics; "other" is the loop itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+from flybench.runner import fly_episode
+from worldgen.spec import load_spec
+
+SPECS = Path(__file__).resolve().parents[1] / "scenespecs"
+PARTS = ("clearance", "render", "perception", "policy", "mavlink", "dynamics")
+CASES = (("forest", "depth"), ("dodge", "dodge"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--resolution", default="320x240")
+    ap.add_argument("--rounds", type=int, default=3)
+    args = ap.parse_args()
+    w, h = (int(x) for x in args.resolution.split("x"))
+    specs = {task: load_spec(SPECS / f"{task}.toml", [f"camera.resolution=[{w},{h}]", "dataset.scenes=64"])
+             for task, _ in CASES}
+    results = {task: [] for task, _ in CASES}
+    for r in range(args.rounds):
+        for task, policy in CASES:
+            t0 = time.perf_counter()
+            _, ep = fly_episode(specs[task], r, "gt", policy)
+            wall = time.perf_counter() - t0
+            shares = {k: ep.timings[k] / wall for k in PARTS}
+            results[task].append((ep.trajectory[-1, 0] / wall, shares, ep.outcome, ep.trajectory[-1, 0]))
+    print(f"closed loop at {w}x{h}, {args.rounds} rounds (medians; shared machine)")
+    print(f"{'task':7} {'sim s/wall s':>12} " + " ".join(f"{k:>10}" for k in (*PARTS, "other")))
+    for task, rows in results.items():
+        rate = statistics.median(r[0] for r in rows)
+        med = {k: statistics.median(r[1][k] for r in rows) for k in PARTS}
+        other = 1 - sum(med.values())
+        print(f"{task:7} {rate:12.2f} " + " ".join(f"{100 * v:9.1f}%" for v in (*med.values(), other)))
+        print(f"        episodes: " + ", ".join(f"{o} at {t:.2f} s" for _, _, o, t in rows))
+
+
+if __name__ == "__main__":
+    main()
