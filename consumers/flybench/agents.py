@@ -7,6 +7,8 @@ mavdeploy's convention). Both are made fresh per episode, so an episode depends 
 
 - ``gt``: the exact ray-cast depth of the scene at the vehicle's pose (the upper bound) and, where
   the scene has moving obstacles, their exact mask (``obstacle``, the dodge scene's ``imo_mask``).
+- ``ajna`` / ``dis_medium``: the ``obstacle`` mask from Ajna's flow uncertainty (the shipped CPU-trained
+  checkpoint) or OpenCV DIS's forward-backward inconsistency over consecutive ray-cast RGB frames.
 - ``hold``: neutral sticks (Loiter holds position): the reference a dodge scene must hit.
 - ``straight``: constant forward stick, no perception used: it flies into the first obstacle.
 - ``depth``: mavdeploy's ``navigate_depth`` (thesis eq. 5.9-5.10) through a ``NavigationController``
@@ -20,11 +22,16 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+import torch
 
+from ajna.apply import imo_mask
+from ajna.baselines import run_baseline
+from ajna.data import stack_frames
+from tinydepth.data import linear_to_srgb
 from mavdeploy.policies import (PID, NavigationController, centroid, dodge_direction, dodge_sticks, image_velocity,
                                 largest_blob, navigate_depth)
 
-PERCEPTIONS = ("gt",)
+PERCEPTIONS = ("gt", "ajna", "dis_medium")
 POLICIES = ("hold", "straight", "depth", "dodge")
 DODGE_HISTORY = 3  # centroids the image velocity is fitted to (thesis 2.3.3)
 FORWARD = 0.3  # forward stick: 1.5 m/s at ArduCopter's default LOIT_SPEED of 5 m/s
@@ -54,10 +61,42 @@ class GroundTruth:
         return obs
 
 
+class FlowUncertainty:
+    """Ajna's flow uncertainty (or OpenCV DIS's forward-backward inconsistency, the classical stand-in)
+    between the previous and the current ray-cast RGB frame (one perception period apart), thresholded
+    as ``ajna apply`` does for the dodge task (``ajna.apply.imo_mask``) into the ``obstacle`` mask.
+    The first frame has no pair: nothing is seen."""
+
+    def __init__(self, name: str):
+        self.name, self._previous = name, None
+        if name == "ajna":
+            from ajna.predict import Predictor
+
+            self._predictor = Predictor.from_checkpoint()  # the shipped default (consumers/ajna/recipe.sh)
+
+    def modalities(self, world) -> tuple[str, ...]:
+        return ("rgb",)
+
+    def score(self, x: torch.Tensor) -> np.ndarray:
+        if self.name == "ajna":
+            _, _, std = self._predictor(x[None])
+            return std[0].norm(dim=0).numpy()
+        return run_baseline(self.name, x)[1][0].numpy()
+
+    def __call__(self, frame: dict, world) -> dict:
+        rgb = linear_to_srgb(torch.from_numpy(np.ascontiguousarray(frame["rgb"])).permute(2, 0, 1).float())
+        previous, self._previous = self._previous, rgb
+        if previous is None:
+            return {"obstacle": np.zeros(rgb.shape[1:], dtype=bool)}
+        return {"obstacle": imo_mask(self.score(stack_frames(previous, rgb)))}
+
+
 def make_perception(name: str):
     """A perception: ``modalities(world)`` it needs rendered, ``(frame, world) -> observation``."""
     if name == "gt":
         return GroundTruth()
+    if name in ("ajna", "dis_medium"):
+        return FlowUncertainty(name)
     raise ValueError(f"--perception: one of {', '.join(PERCEPTIONS)}, got {name!r}")
 
 
