@@ -9,9 +9,9 @@ thesis's robots: perception ~8 Hz, overrides >= 10 Hz). Nothing reads the wall c
 trajectory is a function of (scene, perception, policy, seed) alone: the same bytes every run.
 
 After every tick the robot sphere (the task's radius) is checked against the scene's exact
-distance query; the episode ends on the goal (forest: past the goal plane), a collision
-(clearance <= 0) or the timeout (dodge: the end of the scene's throws). Clearance is sampled at the
-ticks (at 2 m/s, every 8.3 cm of path).
+distance query (in moving scenes also at every scene frame time since the last tick); the episode ends on the goal (forest: past the goal plane), a collision
+(clearance <= 0) or the timeout (dodge: the end of the scene's throws). A static scene's clearance is
+sampled at the ticks (at 1.5 m/s, every 6.3 cm of path).
 """
 
 from __future__ import annotations
@@ -102,7 +102,8 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
             s = sim.state
             pos, yaw = world.to_world(s.pos, s.yaw)
             tc = time.perf_counter()
-            clearance, nearest = world.clearance(pos, s.t)
+            clearance, nearest = world.clearance_over(prev[0], pos, prev[1], s.t) if rows else world.clearance(pos, s.t)
+            prev = pos, s.t
             wall["clearance"] += time.perf_counter() - tc
             rows.append((s.t, *pos, yaw, s.vel[0], -s.vel[1], -s.vel[2], clearance))
             if clearance <= 0:
@@ -116,7 +117,7 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
             if k % PERCEPTION_EVERY == 0:
                 pose = camera_pose(pos, yaw)
                 t0 = time.perf_counter()
-                frame = world.render(pose, s.t, perceive.modalities(world))
+                frame = world.render(pose, s.t, {"depth", *perceive.modalities(world)})  # depth: what the shard keeps
                 tr = time.perf_counter()
                 obs = perceive(frame, world)
                 t1 = time.perf_counter()

@@ -6,7 +6,7 @@ ground is its z = 0), so the vehicle starts at ``d = -start_z``. The camera is t
 level on the vehicle, looking along its heading (OpenCV frame: x right, y down, z forward).
 
 Time. Moving scenes (dodge throws) are read at the scene frame ``floor(t * fps)``, clamped to the
-last frame; static scenes (forest) are the same at every frame, so one collision world serves all.
+last frame (the clearance also at every frame time between two control ticks); static scenes (forest) are the same at every frame, so one collision world serves all.
 """
 
 from __future__ import annotations
@@ -90,6 +90,20 @@ class TaskWorld:
             self._worlds[f] = CollisionWorld.from_scene(self.scene, f, exclude=self.exclude)
         d, ids = self._worlds[f].nearest(position, self.robot_radius)
         return float(d[0]), int(ids[0])
+
+    def clearance_over(self, p0: np.ndarray, p1: np.ndarray, t0: float, t1: float) -> tuple[float, int]:
+        """The smallest clearance on the step from (p0, t0) to (p1, t1): at t1 and, in moving scenes, at
+        every scene frame time in between (the scene's obstacles are known at its frames; the vehicle's
+        position is interpolated linearly), so a throw cannot pass between two control ticks unseen."""
+        best = self.clearance(p1, t1)
+        if self.movers and t1 > t0:
+            fps = self.scene.fps
+            for f in range(int(math.floor(t0 * fps)) + 1, int(math.ceil(t1 * fps))):
+                a = (f / fps - t0) / (t1 - t0)
+                c = self.clearance((1 - a) * p0 + a * p1, f / fps)
+                if c[0] < best[0]:
+                    best = c
+        return best
 
     def goal_pixel(self, pose: np.ndarray) -> np.ndarray:
         """Where the goal projects into the image (the image centre when there is no goal or it is behind)."""
