@@ -147,3 +147,14 @@ def test_cli_errors_are_one_line_and_write_nothing(tmp_path, capsys):
     assert "holds a dataset of another spec" in capsys.readouterr().err
     assert main(["summary", str(d)]) == 0 and "forest" in capsys.readouterr().out
     shutil.rmtree(d)
+
+
+@pytest.mark.parametrize("perception", ["dis_medium", "ajna"])
+def test_flow_uncertainty_perceptions_fly_and_write(tmp_path, perception):
+    spec = load_spec(SPECS / "dodge.toml", ["camera.resolution=[96,72]", "dataset.scenes=1"])
+    summary = run_benchmark(spec, tmp_path / perception, perception, "dodge", progress=False)
+    (row,) = summary["per_episode"]
+    assert row["perception"] == perception and row["outcome"] in ("timeout", "collision")
+    _, arrays = store.read_episode(tmp_path / perception, 0)
+    assert len(arrays["decisions"]) == len(ShardReader(tmp_path / perception).shards["000000"])
+    assert not arrays["decisions"][0, 1:].any()  # the first frame has no pair: nothing seen, neutral sticks
