@@ -2,8 +2,9 @@
 
 A perception turns the rendered frame (the modalities it asks for) into what the policy reads
 (``depth``, ``obstacle``); a
-policy is ``decide(observation, goal_pixel, dt) -> sticks`` (roll, pitch, throttle, yaw in [-1, 1],
-mavdeploy's convention). Both are made fresh per episode, so an episode depends only on its seed.
+policy is ``decide(observation, goal_pixel, dt) -> (sticks, safe point)``: sticks are roll, pitch,
+throttle, yaw in [-1, 1] (mavdeploy's convention), the safe point the image point (u, v) the policy
+heads for as the free region's centre (NaN for policies without one), scored against the task's ideal. Both are made fresh per episode, so an episode depends only on its seed.
 
 - ``gt``: the exact ray-cast depth of the scene at the vehicle's pose (the upper bound) and, where
   the scene has moving obstacles, their exact mask (``obstacle``, the dodge scene's ``imo_mask``).
@@ -33,6 +34,7 @@ from mavdeploy.policies import (PID, NavigationController, centroid, dodge_direc
 
 PERCEPTIONS = ("gt", "ajna", "dis_medium")
 POLICIES = ("hold", "straight", "depth", "dodge")
+NO_POINT = np.full(2, np.nan)
 DODGE_HISTORY = 3  # centroids the image velocity is fitted to (thesis 2.3.3)
 FORWARD = 0.3  # forward stick: 1.5 m/s at ArduCopter's default LOIT_SPEED of 5 m/s
 YAW_GAIN = 2.5  # yaw stick per unit of horizontal image error (tuned on forest scenes at 0.3 obstacles/m^2)
@@ -102,15 +104,16 @@ def make_perception(name: str):
 
 def make_policy(name: str, z_safe: float | None = None) -> Callable:
     if name == "hold":
-        return lambda obs, goal, dt: np.zeros(4)
+        return lambda obs, goal, dt: (np.zeros(4), NO_POINT)
     if name == "straight":
-        return lambda obs, goal, dt: np.array([0.0, FORWARD, 0.0, 0.0])
+        return lambda obs, goal, dt: (np.array([0.0, FORWARD, 0.0, 0.0]), NO_POINT)
     if name == "depth":
         ctl = NavigationController(PID(YAW_GAIN, 0.0, 0.1, output_limit=1.0), None, lateral="yaw", forward=FORWARD)
 
         def decide(obs, goal, dt):
             depth = obs["depth"]
-            return ctl.update(navigate_depth(depth, goal, z_safe=Z_SAFE if z_safe is None else z_safe), depth.shape, dt)
+            direction = navigate_depth(depth, goal, z_safe=Z_SAFE if z_safe is None else z_safe)
+            return ctl.update(direction, depth.shape, dt), np.asarray(direction.local, np.float64)
         return decide
     if name == "dodge":
         seen: list[np.ndarray] = []
@@ -119,11 +122,11 @@ def make_policy(name: str, z_safe: float | None = None) -> Callable:
             blob = largest_blob(obs["obstacle"])
             if not blob.any():
                 seen.clear()
-                return np.zeros(4)
+                return np.zeros(4), NO_POINT
             seen.append(centroid(blob))
             del seen[:-DODGE_HISTORY]
             if len(seen) < 2 or not np.any(image_velocity(seen)):
-                return np.zeros(4)
-            return dodge_sticks(dodge_direction(seen, blob.shape))
+                return np.zeros(4), NO_POINT
+            return dodge_sticks(dodge_direction(seen, blob.shape)), NO_POINT
         return decide
     raise ValueError(f"--policy: one of {', '.join(POLICIES)}, got {name!r}")

@@ -48,6 +48,7 @@ class Episode:
     trajectory: np.ndarray  # (N, 9) float64, TRAJECTORY_COLUMNS, world frame
     decisions: np.ndarray  # (M, 5) float64: t, roll, pitch, throttle, yaw sticks
     poses: np.ndarray  # (M, 4, 4): camera-to-world at each perception step
+    safe_points: np.ndarray  # (M, 4): the policy's safe point (u, v), the task's ideal one (u, v); NaN: none
     depth: list = field(default_factory=list)  # (H, W) float32 rendered depth per perception step (keep_depth)
     hit_id: int = 0  # instance id of the obstacle hit (0: none)
     timings: dict = field(default_factory=dict)  # wall seconds: clearance, render, perception, policy, mavlink, dynamics
@@ -65,7 +66,15 @@ class Episode:
         return {"scene": self.scene, "task": self.task, "perception": self.perception, "policy": self.policy,
                 "outcome": self.outcome, "success": self.outcome == ("timeout" if self.task == "dodge" else "goal"),
                 "time": float(tr[-1, 0]), "path_length": float(steps.sum()),
-                "min_clearance": float(tr[:, 8].min()), "hit_id": self.hit_id}
+                "min_clearance": float(tr[:, 8].min()), "hit_id": self.hit_id,
+                "safe_point_error": self.safe_point_error}
+
+    @property
+    def safe_point_error(self) -> float | None:
+        """Mean pixel distance of the policy's safe point to the ideal one, over the steps that have both."""
+        sp = self.safe_points
+        both = np.all(np.isfinite(sp), axis=1)
+        return float(np.linalg.norm(sp[both, :2] - sp[both, 2:], axis=1).mean()) if both.any() else None
 
 
 def _free_udp_port() -> int:
@@ -96,7 +105,7 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
         sim.mode, sim.armed = "LOITER", True
         pilot = Pilot(link, ChannelMap.copter(max_speed=sim.params.loiter.speed), PilotConfig(rate_hz=RATE_HZ),
                       clock=lambda: sim.time)
-        rows, decisions, poses, depths = [], [], [], []
+        rows, decisions, poses, depths, safe_points = [], [], [], [], []
         outcome, hit, k = "timeout", 0, 0
         while True:
             s = sim.state
@@ -117,11 +126,12 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
             if k % PERCEPTION_EVERY == 0:
                 pose = camera_pose(pos, yaw)
                 t0 = time.perf_counter()
-                frame = world.render(pose, s.t, {"depth", *perceive.modalities(world)})  # depth: what the shard keeps
+                frame = world.render(pose, s.t, {*world.truth_modalities, *perceive.modalities(world)})
                 tr = time.perf_counter()
                 obs = perceive(frame, world)
                 t1 = time.perf_counter()
-                sticks = np.asarray(decide(obs, world.goal_pixel(pose), dt * PERCEPTION_EVERY), np.float64)
+                sticks, point = decide(obs, world.goal_pixel(pose), dt * PERCEPTION_EVERY)
+                sticks = np.asarray(sticks, np.float64)
                 wall["policy"] += time.perf_counter() - t1
                 wall["render"] += tr - t0
                 wall["render_steps"].append(tr - t0)
@@ -129,6 +139,7 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
                 wall["perception_steps"].append(t1 - tr)
                 pilot.command(sticks)
                 decisions.append((s.t, *sticks))
+                safe_points.append((*point, *world.ideal_safe_point(pose, s.t, frame)))
                 poses.append(pose)
                 if keep_depth:
                     depths.append(frame["depth"])
@@ -143,7 +154,8 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
             k += 1
         return Episode(world.scene.index, world.kind, perception, policy, outcome,
                        np.array(rows, np.float64), np.array(decisions, np.float64).reshape(-1, 5),
-                       np.array(poses, np.float64).reshape(-1, 4, 4), depths, hit, wall)
+                       np.array(poses, np.float64).reshape(-1, 4, 4), np.array(safe_points, np.float64).reshape(-1, 4),
+                       depths, hit, wall)
     finally:
         link.close()
         sim.close()

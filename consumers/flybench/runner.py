@@ -69,6 +69,7 @@ def summarise(rows: list[dict], reference: list[dict] | None = None) -> dict:
          "timeouts": sum(r["outcome"] == "timeout" for r in rows),
          "mean_time_success": float(np.mean([r["time"] for r in ok])) if ok else None,
          "mean_path_length_success": float(np.mean([r["path_length"] for r in ok])) if ok else None,
+         "mean_safe_point_error": _mean([r.get("safe_point_error") for r in rows]),
          "mean_min_clearance": float(np.mean([r["min_clearance"] for r in rows])) if rows else None,
          **{f"{k}_latency_ms": _median_ms([r.get(f"{k}_latency") for r in rows]) for k in ("perception", "render")}}
     if reference is not None:
@@ -76,6 +77,11 @@ def summarise(rows: list[dict], reference: list[dict] | None = None) -> dict:
         pairs = [(r["path_length"], ref[r["scene"]]["path_length"]) for r in ok if r["scene"] in ref]
         s["path_length_increase"] = float(np.mean([a / b - 1 for a, b in pairs])) if pairs else None
     return s
+
+
+def _mean(values) -> float | None:
+    v = [x for x in values if x is not None]
+    return float(np.mean(v)) if v else None
 
 
 def _median_ms(values) -> float | None:
@@ -108,7 +114,7 @@ def write_summary(out: Path, spec: Spec, episodes: int) -> dict:
 def table(summaries: list[dict]) -> str:
     """The printed table, one row per (task, perception, policy)."""
     head = f"{'task':8} {'perception':10} {'policy':8} {'n':>4} {'success':>8} {'collide':>7} {'time s':>7} " \
-           f"{'path m':>7} {'+path':>7} {'min clr':>8} {'perc ms':>7} {'rend ms':>7}"
+           f"{'path m':>7} {'+path':>7} {'sp err':>7} {'min clr':>8} {'perc ms':>7} {'rend ms':>7}"
     lines = [head, "-" * len(head)]
     fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
     for s in summaries:
@@ -116,6 +122,6 @@ def table(summaries: list[dict]) -> str:
                      f"{fmt(100 * s['success_rate'], '7.1f')}% {s['collisions']:>7} "
                      f"{fmt(s['mean_time_success'], '7.2f')} {fmt(s['mean_path_length_success'], '7.2f')} "
                      f"{fmt(s.get('path_length_increase') and 100 * s['path_length_increase'], '6.1f')}% "
-                     f"{fmt(s['mean_min_clearance'], '8.3f')} {fmt(s['perception_latency_ms'], '7.2f')} "
+                     f"{fmt(s['mean_safe_point_error'], '7.1f')} {fmt(s['mean_min_clearance'], '8.3f')} {fmt(s['perception_latency_ms'], '7.2f')} "
                      f"{fmt(s['render_latency_ms'], '7.2f')}")
     return "\n".join(lines)

@@ -88,11 +88,13 @@ def write_episode(out: Path, world: TaskWorld, ep: Episode, config: dict) -> dic
     def fill(tmp: Path) -> list[dict]:
         samples = []
         for k, depth in enumerate(ep.depth):
-            meta = {**frame_metadata(scene, 0, k), "sticks": ep.decisions[k, 1:], "vehicle": ep.trajectory[ticks[k]]}
+            meta = {**frame_metadata(scene, 0, k), "sticks": ep.decisions[k, 1:], "vehicle": ep.trajectory[ticks[k]],
+                    "policy_safe_point": ep.safe_points[k, :2], "safe_point": ep.safe_points[k, 2:]}
             stem = sample_stem(ep.scene, CAMERA, k)
             samples.append({"scene": ep.scene, "camera": CAMERA, "frame": k,
                             "files": write_frame(tmp, stem, {"depth": depth}, meta)})
         (tmp / "episode.npz").write_bytes(npz_bytes({"trajectory": ep.trajectory, "decisions": ep.decisions,
+                                                     "safe_points": ep.safe_points,
                                                      "trajectory_columns": np.array(TRAJECTORY_COLUMNS)}))
         (tmp / "episode.json").write_text(json.dumps(ep.metrics, indent=1, sort_keys=True) + "\n")
         return samples

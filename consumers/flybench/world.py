@@ -19,6 +19,7 @@ import numpy as np
 from worldgen.collision import CollisionWorld
 from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.scene import Scene
+from worldgen.tasks.masks import task_frame
 
 
 def camera_pose(position: np.ndarray, yaw_world: float) -> np.ndarray:
@@ -79,6 +80,19 @@ class TaskWorld:
                                        visible=None if o.visible is None else o.visible[f:f + 1]) for o in s.objects]
         camera = dataclasses.replace(cam, poses=pose[None], K_frames=None, K=cam.intrinsics(f))
         return dataclasses.replace(s, frames=1, objects=objects, cameras=[camera])
+
+    #: what the loop renders besides the perception's needs: depth (kept in the shard) and, for the
+    #: forest's ideal safe point, instance ids
+    @property
+    def truth_modalities(self) -> tuple[str, ...]:
+        return ("depth", "instance") if self.kind == "forest" else ("depth",)
+
+    def ideal_safe_point(self, pose: np.ndarray, t: float, frame: dict) -> np.ndarray:
+        """The task's ideal safe point (docs/FORMAT.md "Task scenes") in this view; NaN where undefined."""
+        if self.kind != "forest":
+            return np.full(2, np.nan)
+        out = task_frame(self.view(pose, t), 0, 0, frame["depth"], frame["instance"])
+        return np.asarray(out.get("safe_point", np.full(2, np.nan)), np.float64)
 
     def render(self, pose: np.ndarray, t: float, modalities=("depth",)) -> dict[str, np.ndarray]:
         return self.renderer.render(self.view(pose, t), 0, set(modalities))[0]

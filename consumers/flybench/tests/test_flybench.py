@@ -44,6 +44,7 @@ def test_holding_still_is_hit_in_the_dodge_scene():
     assert ep.outcome == "collision" and ep.hit_id in throws
     assert throws[ep.hit_id].hit  # the generator's own closed-form verdict for a robot that holds still
     assert ep.metrics["path_length"] < 1e-3  # Loiter held the hover point
+    assert ep.metrics["safe_point_error"] is None  # holding still heads for no safe point
     # hit no earlier than the throw's launch, no later than its closest approach
     assert throws[ep.hit_id].launch_time <= ep.trajectory[-1, 0] <= throws[ep.hit_id].closest_time + 1 / 24
 
@@ -69,6 +70,8 @@ def test_ground_truth_depth_succeeds_in_a_solvable_forest():
         world, ep = fly_episode(spec, index, "gt", "depth")
         assert ep.outcome == "goal", f"scene {index}: {ep.metrics}"
         assert ep.trajectory[-1, 1] >= world.goal[0] and ep.metrics["min_clearance"] > 0
+        # the policy's safe point is scored against the task's ideal one (NaN steps skipped)
+        assert 0 <= ep.metrics["safe_point_error"] < 64 and np.isfinite(ep.safe_points[:, 2:]).any()
 
 
 class _Killed(Exception):
