@@ -6,8 +6,9 @@
 One process; the two tasks' episodes are interleaved round by round (so a busy host affects both
 alike) and medians over rounds are printed. Per task: the loop's simulated seconds per wall second
 (1.0 = real time; the ratio to real time is what the column means) and the share of wall time in the
-exact collision query, ray-cast rendering, perception, the policy, MAVLink (Pilot tick -> UDP ->
-the simulated vehicle has parsed the override) and the vehicle dynamics; "other" is the loop itself.
+exact collision query, the forest's ideal safe point (scoring, not part of the robot's loop), ray-cast rendering, perception, the policy, MAVLink (Pilot tick -> UDP ->
+the simulated vehicle has parsed the override) and the vehicle dynamics; "other" is the loop itself
+and each episode's set-up (scene generation, the vehicle's socket, the link's connection).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from flybench.runner import fly_episode
 from worldgen.spec import load_spec
 
 SPECS = Path(__file__).resolve().parents[1] / "scenespecs"
-PARTS = ("clearance", "render", "perception", "policy", "mavlink", "dynamics")
+PARTS = ("clearance", "truth", "render", "perception", "policy", "mavlink", "dynamics")
 CASES = (("forest", "depth"), ("dodge", "dodge"))
 
 

@@ -36,7 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar or table")
     s = sub.add_parser("summary", help="print the table of finished benchmarks")
     s.add_argument("dirs", nargs="+")
-    s.add_argument("--reference", help="benchmark of the same scenes with ground-truth depth (path length increase)")
+    s.add_argument("--reference", help="benchmark of the same scenes with ground-truth depth: the path length "
+                                       "increase of the rows of its task")
     s.add_argument("--json", help="also write the summaries here")
     return p
 
@@ -66,12 +67,13 @@ def main(argv=None) -> int:
             if not args.quiet:
                 print(table([summary]))
             return 0
-        ref = _load_summary(args.reference)["per_episode"] if args.reference else None
+        ref = _load_summary(args.reference) if args.reference else None
         summaries = []
         for d in args.dirs:
             s = _load_summary(d)
+            same_task = ref is not None and ref["task"] == s["task"]  # episodes of the same scenes
             summaries.append({**{k: s[k] for k in ("task", "perception", "policy")},
-                              **summarise(s["per_episode"], ref), "dir": d})
+                              **summarise(s["per_episode"], ref["per_episode"] if same_task else None), "dir": d})
         print(table(summaries))
         if args.json:
             Path(args.json).write_text(json.dumps(summaries, indent=1) + "\n")

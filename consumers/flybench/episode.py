@@ -51,7 +51,8 @@ class Episode:
     safe_points: np.ndarray  # (M, 4): the policy's safe point (u, v), the task's ideal one (u, v); NaN: none
     depth: list = field(default_factory=list)  # (H, W) float32 rendered depth per perception step (keep_depth)
     hit_id: int = 0  # instance id of the obstacle hit (0: none)
-    timings: dict = field(default_factory=dict)  # wall seconds: clearance, render, perception, policy, mavlink, dynamics
+    timings: dict = field(default_factory=dict)  # wall s: clearance, truth (ideal safe point), render, perception,
+    #                                              policy, mavlink, dynamics
 
     @property
     def latencies(self) -> dict:
@@ -91,7 +92,7 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
     dt = 1.0 / RATE_HZ
     sim = SimVehicle("copter", f"udpin:127.0.0.1:{_free_udp_port()}", seed=seed)
     link = VehicleLink(sim.endpoint.replace("udpin", "udpout"))
-    wall = {"clearance": 0.0, "render": 0.0, "perception": 0.0, "policy": 0.0, "mavlink": 0.0, "dynamics": 0.0, "perception_steps": [], "render_steps": []}
+    wall = {"clearance": 0.0, "truth": 0.0, "render": 0.0, "perception": 0.0, "policy": 0.0, "mavlink": 0.0, "dynamics": 0.0, "perception_steps": [], "render_steps": []}
     try:
         connecting = threading.Thread(target=link.connect, kwargs={"timeout": 5})
         connecting.start()
@@ -139,7 +140,9 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
                 wall["perception_steps"].append(t1 - tr)
                 pilot.command(sticks)
                 decisions.append((s.t, *sticks))
+                t2 = time.perf_counter()
                 safe_points.append((*point, *world.ideal_safe_point(pose, s.t, frame)))
+                wall["truth"] += time.perf_counter() - t2
                 poses.append(pose)
                 if keep_depth:
                     depths.append(frame["depth"])
