@@ -18,6 +18,7 @@ import json
 import os
 import shutil
 import uuid
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -210,34 +211,52 @@ def check_finite(meta: dict[str, np.ndarray], scene: int, camera: str, frame: in
 
 def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
     """Render every scene of ``shard`` and publish the shard; a pure function of (spec, shard)."""
-    out = Path(out)
-    final = out / SHARDS_DIR / shard_name(shard)
-    existing = load_manifest(final)
-    if existing is not None:
-        return existing
     scenes = scenes_of(spec, shard)
     modalities = set(spec.outputs.modalities())
     codec, half = spec.outputs.compression, spec.outputs.half_float
     renderer = make_renderer(spec)
-    tmp = out / SHARDS_DIR / f".tmp-{shard_name(shard)}-{uuid.uuid4().hex[:8]}"
+
+    def fill(tmp: Path, seal: Callable[[list[str]], None]) -> list[dict]:
+        samples = []
+        for index in scenes:
+            scene = generate_scene(spec, index)
+            for c, cam in enumerate(scene.cameras):
+                for frame, arrays in enumerate(render_camera(spec, scene, c, renderer, modalities)):
+                    meta = frame_metadata(scene, c, frame)
+                    check_finite(meta, index, cam.name, frame)
+                    names = write_frame(tmp, sample_stem(index, cam.name, frame), arrays, meta, codec, half)
+                    samples.append(sample_entry(meta, names))
+                    seal(names)
+        return samples
+
+    return publish_shard(Path(out), shard_name(shard), scenes, spec.sha256(), fill)
+
+
+def publish_shard(out: Path, shard_id: str, scenes: list[int], spec_sha256: str,
+                  fill: Callable[[Path, Callable[[list[str]], None]], list[dict]]) -> dict:
+    """Publish ``shards/<shard_id>`` atomically: ``fill(tmp, seal)`` writes the files into a private folder and
+    returns the samples; every file in it is checksummed into the sealed manifest, written last, and
+    the folder is renamed into place. A finished shard is returned as it is (a rerun does nothing);
+    an exception leaves nothing behind. The one way shards appear: the renderer and the closed loop use it.
+
+    ``seal(names)`` hands finished files to a thread that hashes and fsyncs them while ``fill`` goes on
+    rendering (fsync mostly waits for the disk, and that wait is hidden behind rendering); files ``fill``
+    never hands over (shard-level files) are sealed at the end.
+    """
+    final = out / SHARDS_DIR / shard_id
+    existing = load_manifest(final)
+    if existing is not None:
+        return existing
+    tmp = out / SHARDS_DIR / f".tmp-{shard_id}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir(parents=True)
     try:
-        samples, sealed = [], []
-        # Hashing and fsync of each sample run on a thread while the next frames render: fsync mostly waits
-        # for the disk, and that wait is hidden behind rendering instead of paid at the end of the shard.
+        sealed = []
         with ThreadPoolExecutor(1, thread_name_prefix="worldgen-seal") as sealer:
-            for index in scenes:
-                scene = generate_scene(spec, index)
-                for c, cam in enumerate(scene.cameras):
-                    for frame, arrays in enumerate(render_camera(spec, scene, c, renderer, modalities)):
-                        meta = frame_metadata(scene, c, frame)
-                        check_finite(meta, index, cam.name, frame)
-                        names = write_frame(tmp, sample_stem(index, cam.name, frame), arrays, meta, codec, half)
-                        samples.append(sample_entry(meta, names))
-                        sealed.append(sealer.submit(seal_files, tmp, names))
+            samples = fill(tmp, lambda names: sealed.append(sealer.submit(seal_files, tmp, names)))
             files = {name: entry for fut in sealed for name, entry in fut.result().items()}
-        manifest = seal_json({"format_version": FORMAT_VERSION, "shard": shard_name(shard), "scenes": scenes,
-                              "spec_sha256": spec.sha256(), "samples": samples, "files": files})
+        files.update(seal_files(tmp, sorted(p.name for p in tmp.iterdir() if p.name not in files)))
+        manifest = seal_json({"format_version": FORMAT_VERSION, "shard": shard_id, "scenes": scenes,
+                              "spec_sha256": spec_sha256, "samples": samples, "files": files})
         write_json(tmp / MANIFEST_FILE, manifest)
         publish(tmp, final)
         return manifest

@@ -1,0 +1,136 @@
+"""A task scene as the closed loop sees it: render the camera at the vehicle's pose, ask the distance.
+
+Frames. The simulated vehicle flies in local NED (mavdeploy.sim), north along the scene's +x: ``world = start + (n, -e, -d)``, yaw clockwise from north in
+NED is ``-yaw`` about the scene's +z. The NED origin is the ground below the start (the simulator's
+ground is its z = 0), so the vehicle starts at ``d = -start_z``. The camera is the scene's first camera's intrinsics mounted
+level on the vehicle, looking along its heading (OpenCV frame: x right, y down, z forward).
+
+Time. Moving scenes (dodge throws) are read at the scene frame ``floor(t * fps)``, clamped to the
+last frame (the clearance also at every frame time between two control ticks); static scenes (forest) are the same at every frame, so one collision world serves all.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from worldgen.collision import CollisionWorld
+from worldgen.renderers.raycast import RaycastRenderer
+from worldgen.scene import Scene
+from worldgen.tasks.masks import task_frame
+
+
+def camera_pose(position: np.ndarray, yaw_world: float) -> np.ndarray:
+    """Camera-to-world of a level camera at ``position`` heading ``yaw_world`` (about +z from +x)."""
+    c, s = math.cos(yaw_world), math.sin(yaw_world)
+    P = np.eye(4)
+    P[:3, 0] = (s, -c, 0.0)  # right
+    P[:3, 1] = (0.0, 0.0, -1.0)  # down
+    P[:3, 2] = (c, s, 0.0)  # forward
+    P[:3, 3] = position
+    return P
+
+
+class TaskWorld:
+    """One generated task scene (forest or dodge) with its start, goal and robot radius."""
+
+    def __init__(self, scene: Scene):
+        task = scene.task
+        kind = getattr(task, "kind", None)
+        if kind not in ("forest", "dodge"):
+            raise ValueError(f"flybench: scene {scene.index} is a {kind!r} scene; the loop flies forest and dodge")
+        self.scene, self.kind = scene, kind
+        if kind == "forest":
+            self.start = np.asarray(task.start, np.float64)
+            self.goal = np.asarray(task.goal, np.float64)
+            self.robot_radius = float(task.robot_radius)
+            self.exclude = (int(task.ground_id),)  # flying at height: the ground is not an obstacle
+            self.movers: tuple[int, ...] = ()
+            self.start_yaw = math.atan2(self.goal[1] - self.start[1], self.goal[0] - self.start[0])
+        else:
+            self.start = np.asarray(task.hover_position, np.float64)
+            self.goal = None  # dodge: survive until the scene ends
+            self.robot_radius = float(task.body_radius)
+            self.exclude = (1, 2)  # ground and backdrop: only the throws can hit the hovering robot
+            self.movers = tuple(int(t.instance_id) for t in task.throws)
+            forward = scene.cameras[0].poses[0][:3, 2]
+            self.start_yaw = math.atan2(forward[1], forward[0])  # facing where the scene's camera looks
+        self.duration = (scene.frames - 1) / scene.fps if kind == "dodge" else None
+        self.renderer = RaycastRenderer()
+        self._worlds: dict[int, CollisionWorld] = {}
+
+    def frame_at(self, t: float) -> int:
+        return 0 if self.kind == "forest" else min(self.scene.frames - 1, max(0, int(math.floor(t * self.scene.fps))))
+
+    def to_world(self, pos_ned, yaw_ned: float) -> tuple[np.ndarray, float]:
+        n, e, d = pos_ned
+        return np.array([self.start[0] + n, self.start[1] - e, -d]), -yaw_ned
+
+    def start_ned(self) -> tuple[tuple[float, float, float], float]:
+        """The vehicle's initial NED position and yaw: at the start, facing the task."""
+        return (0.0, 0.0, -float(self.start[2])), -self.start_yaw
+
+    def view(self, pose: np.ndarray, t: float) -> Scene:
+        """The scene at time ``t`` as one frame, seen by the vehicle's camera at ``pose``."""
+        f = self.frame_at(t)
+        s, cam = self.scene, self.scene.cameras[0]
+        objects = [dataclasses.replace(o, poses=o.poses[f:f + 1],
+                                       visible=None if o.visible is None else o.visible[f:f + 1]) for o in s.objects]
+        camera = dataclasses.replace(cam, poses=pose[None], K_frames=None, K=cam.intrinsics(f))
+        return dataclasses.replace(s, frames=1, objects=objects, cameras=[camera])
+
+    #: what the loop renders besides the perception's needs: depth (kept in the shard) and, for the
+    #: forest's ideal safe point, instance ids
+    @property
+    def truth_modalities(self) -> tuple[str, ...]:
+        return ("depth", "instance") if self.kind == "forest" else ("depth",)
+
+    def ideal_safe_point(self, pose: np.ndarray, t: float, frame: dict) -> np.ndarray:
+        """The task's ideal safe point (docs/FORMAT.md "Task scenes") in this view; NaN where undefined."""
+        if self.kind != "forest":
+            return np.full(2, np.nan)
+        out = task_frame(self.view(pose, t), 0, 0, frame["depth"], frame["instance"])
+        return np.asarray(out.get("safe_point", np.full(2, np.nan)), np.float64)
+
+    def render(self, pose: np.ndarray, t: float, modalities=("depth",)) -> dict[str, np.ndarray]:
+        return self.renderer.render(self.view(pose, t), 0, set(modalities))[0]
+
+    def clearance(self, position: np.ndarray, t: float) -> tuple[float, int]:
+        """(signed distance of the robot sphere to the nearest obstacle, that obstacle's instance id)."""
+        f = self.frame_at(t)
+        if f not in self._worlds:
+            self._worlds[f] = CollisionWorld.from_scene(self.scene, f, exclude=self.exclude)
+        d, ids = self._worlds[f].nearest(position, self.robot_radius)
+        return float(d[0]), int(ids[0])
+
+    def clearance_over(self, p0: np.ndarray, p1: np.ndarray, t0: float, t1: float) -> tuple[float, int]:
+        """The smallest clearance on the step from (p0, t0) to (p1, t1): at t1 and, in moving scenes, at
+        every scene frame time in between (the scene's obstacles are known at its frames; the vehicle's
+        position is interpolated linearly), so a throw cannot pass between two control ticks unseen."""
+        best = self.clearance(p1, t1)
+        if self.movers and t1 > t0:
+            fps = self.scene.fps
+            for f in range(int(math.floor(t0 * fps)) + 1, int(math.ceil(t1 * fps))):
+                a = (f / fps - t0) / (t1 - t0)
+                c = self.clearance((1 - a) * p0 + a * p1, f / fps)
+                if c[0] < best[0]:
+                    best = c
+        return best
+
+    def goal_pixel(self, pose: np.ndarray) -> np.ndarray:
+        """Where the goal projects into the image (the image centre when there is no goal or it is behind)."""
+        cam = self.scene.cameras[0]
+        centre = np.array([cam.width / 2, cam.height / 2])
+        if self.goal is None:
+            return centre
+        p = np.linalg.inv(pose) @ np.append(self.goal, 1.0)
+        if p[2] <= 1e-6:
+            return centre
+        uv = (cam.K @ (p[:3] / p[2]))[:2]
+        return np.clip(uv, [0, 0], [cam.width, cam.height])
+
+    def reached(self, position: np.ndarray) -> bool:
+        """Forest: past the goal's plane (x >= goal x). Dodge has no goal."""
+        return self.goal is not None and position[0] >= self.goal[0]
