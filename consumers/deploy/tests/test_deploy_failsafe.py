@@ -96,7 +96,12 @@ def test_exception_or_ctrl_c_in_the_policy_neutral_release_and_disarm_if_configu
                 raise error
         assert pilot.events[-1 if not disarm else -2].kind == "aborted"
         assert wait_until(lambda: all(sim._override[c] is None for c in range(4)))  # released
-        after = [ch[:4] for t, ch in record if t > t_error]
+
+        def received():
+            return [ch[:4] for t, ch in record if t > t_error]
+
+        wait_until(lambda: received()[-3:] == [[0] * 4] * 3)  # the sim thread may not have logged all three yet
+        after = received()
         first = after.index([1500] * 4)  # (a tick already on its way may land before)
         assert all(ch in ([1500] * 4, [0] * 4) for ch in after[first:])  # neutral ...
         assert after[-3:] == [[0] * 4] * 3  # ... then released
