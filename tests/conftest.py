@@ -60,6 +60,16 @@ def tiny_spec_path(tmp_path: Path) -> Path:
     return path
 
 
+def render_in_process(spec, out: Path) -> Path:
+    """Every shard of ``spec`` written into ``out`` in this process (no Dask): the tests' reference datasets."""
+    from worldgen import writer
+
+    writer.prepare(out, writer.dataset_metadata(spec))
+    for s in range(writer.shard_count(spec)):
+        writer.write_shard(spec, s, out)
+    return out
+
+
 def tree_bytes(root: Path) -> dict[str, bytes]:
     """Every file under root (except the lock), keyed by relative path: compare datasets byte for byte."""
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))

@@ -18,28 +18,22 @@ import pytest
 import webdataset as wds
 from pycocotools.coco import COCO
 
-from worldgen import writer
 from worldgen.data import WorldGenDataset
 from worldgen.export import export_dataset
 from worldgen.format import FormatError
 from worldgen.spec import validate_data
 
+from conftest import TINY, render_in_process
+
 TAG = 202021.25
 
 
 def _render(root, data, name):
-    spec = validate_data(data, name)
-    out = root / name
-    writer.prepare(out, writer.dataset_metadata(spec))
-    for s in range(len(writer.shard_scenes(spec))):
-        writer.write_shard(spec, s, out)
-    return out
+    return render_in_process(validate_data(data, name), root / name)
 
 
 @pytest.fixture(scope="module")
 def pile(tmp_path_factory):
-    from conftest import TINY
-
     data = tomllib.loads(TINY)
     data["dataset"].update(scenes=2, frames=3)
     return _render(tmp_path_factory.mktemp("export"), data, "pile")
@@ -47,8 +41,6 @@ def pile(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def stereo(tmp_path_factory):
-    from conftest import TINY
-
     data = tomllib.loads(TINY)
     data["dataset"].update(scenes=1, frames=2)
     data["sensors"] = [{"kind": "stereo", "name": "s", "baseline": 0.1}]
@@ -195,7 +187,6 @@ def test_webdataset_tars_stream_exact_arrays(pile, tmp_path):
 
 def test_bad_exports_fail_with_one_line_and_write_nothing(pile, tmp_path):
     data_dir = tmp_path / "sintel-out"
-    from conftest import TINY
     data = tomllib.loads(TINY)
     data["dataset"].update(scenes=1, frames=2)
     data["outputs"] = {"depth": False}
@@ -215,7 +206,6 @@ def test_bad_exports_fail_with_one_line_and_write_nothing(pile, tmp_path):
 
 
 def test_fisheye_is_refused_for_pinhole_formats(tmp_path):
-    from conftest import TINY
     data = tomllib.loads(TINY)
     data["dataset"].update(scenes=1, frames=2)
     data["camera"] = {**data["camera"], "model": "fisheye_equidistant"}

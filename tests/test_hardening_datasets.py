@@ -19,7 +19,7 @@ from worldgen.format import DATASET_FILE, MANIFEST_FILE, SHARDS_DIR, FormatError
 from worldgen.jobs import render_dataset
 from worldgen.spec import load_spec
 
-from conftest import tree_bytes
+from conftest import render_in_process, tree_bytes
 from test_hardening_inputs import needs_unshare
 
 PY = sys.executable
@@ -36,10 +36,7 @@ def reference(tmp_path_factory):
     spec_path = root / "tiny.toml"
     spec_path.write_text(textwrap.dedent(TINY))
     spec = load_spec(spec_path)
-    out = root / "ds"
-    writer.prepare(out, writer.dataset_metadata(spec))
-    for s in range(writer.shard_count(spec)):
-        writer.write_shard(spec, s, out)
+    out = render_in_process(spec, root / "ds")
     return spec_path, out, tree_bytes(out)
 
 

@@ -15,7 +15,7 @@ from worldgen import writer
 from worldgen.format import SHARDS_DIR
 from worldgen.spec import load_spec
 
-from conftest import tree_bytes
+from conftest import render_in_process, tree_bytes
 
 PY = sys.executable
 ARGS = ["--set", "dataset.scenes=8", "--set", "camera.resolution=[64,48]"]
@@ -52,8 +52,4 @@ def test_signal_to_the_group(tiny_spec_path, tmp_path, sig):
     spec = load_spec(tiny_spec_path, [a for a in ARGS if a != "--set"])
     for s in writer.pending_shards(out, spec):  # resume
         writer.write_shard(spec, s, out)
-    ref = tmp_path / "ref"
-    writer.prepare(ref, writer.dataset_metadata(spec))
-    for s in range(writer.shard_count(spec)):
-        writer.write_shard(spec, s, ref)
-    assert tree_bytes(out) == tree_bytes(ref)
+    assert tree_bytes(out) == tree_bytes(render_in_process(spec, tmp_path / "ref"))

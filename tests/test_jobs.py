@@ -17,7 +17,7 @@ from worldgen.format import SHARDS_DIR
 from worldgen.jobs import render_dataset
 from worldgen.spec import load_spec
 
-from conftest import tree_bytes
+from conftest import render_in_process, tree_bytes
 
 PY = sys.executable
 
@@ -27,10 +27,7 @@ def worldgen_cmd(*args):
 
 
 def reference(spec, out):
-    writer.prepare(out, writer.dataset_metadata(spec))
-    for s in range(len(writer.shard_scenes(spec))):
-        writer.write_shard(spec, s, out)
-    return tree_bytes(out)
+    return tree_bytes(render_in_process(spec, out))
 
 
 def test_local_cluster_matches_in_process(tiny_spec_path, tmp_path):
