@@ -75,7 +75,7 @@ def in_process(spec) -> tuple[float, list]:
 def in_process_files(spec, out: Path) -> float:
     t0 = time.perf_counter()
     writer.prepare(out, writer.dataset_metadata(spec))
-    for s in range(len(writer.shard_scenes(spec))):
+    for s in range(writer.shard_count(spec)):
         writer.write_shard(spec, s, out)
     return time.perf_counter() - t0
 

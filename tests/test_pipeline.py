@@ -15,7 +15,7 @@ from conftest import tree_bytes
 
 def render_all(spec, out):
     writer.prepare(out, writer.dataset_metadata(spec))
-    for s in range(len(writer.shard_scenes(spec))):
+    for s in range(writer.shard_count(spec)):
         writer.write_shard(spec, s, out)
 
 

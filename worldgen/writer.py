@@ -46,11 +46,6 @@ def scenes_of(spec: Spec, shard: int) -> list[int]:
     return list(range(shard * k, min((shard + 1) * k, spec.dataset.scenes)))
 
 
-def shard_scenes(spec: Spec) -> list[list[int]]:
-    """Scene indices of each shard, in order (bounded by the spec's plan limits)."""
-    return [scenes_of(spec, i) for i in range(shard_count(spec))]
-
-
 def dataset_metadata(spec: Spec) -> dict:
     """The content of dataset.json: fully determined by the spec (no clocks, no host names)."""
     cameras = camera_entries(spec)  # the rig's cameras ([[sensors]]), or cam0
