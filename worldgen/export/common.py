@@ -10,7 +10,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..data import ShardReader, SampleRef
-from ..format import MODALITIES, FormatError
+from ..format import MODALITIES, FormatError, load_dataset_json
 from ..preview import rgb_to_display
 
 PINHOLE_METADATA = ("scene", "frame", "K", "camera_to_world", "world_to_camera")
@@ -19,8 +19,7 @@ PINHOLE_METADATA = ("scene", "frame", "K", "camera_to_world", "world_to_camera")
 def open_reader(root: Path, fmt: str, modalities: list[str], cameras: list[str] | None,
                 optional: tuple[str, ...] = ()) -> ShardReader:
     """A reader of ``modalities`` (plus whichever of ``optional`` the dataset has); one line naming what is missing."""
-    probe = ShardReader(root, [], metadata=())
-    have = [m["name"] for m in probe.meta["modalities"]]
+    have = [m["name"] for m in load_dataset_json(root)["modalities"]]
     missing = [m for m in modalities if m not in have]
     if missing:
         raise FormatError(f"{root}: {fmt} export needs {', '.join(missing)} (the dataset has {', '.join(have)}); "

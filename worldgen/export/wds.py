@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..data import ShardReader
-from ..format import MODALITIES
+from ..format import MODALITIES, load_dataset_json
 from .common import PINHOLE_METADATA, png_bytes, rgb_png, samples
 
 
@@ -33,8 +33,7 @@ def _npy(arr: np.ndarray) -> bytes:
 
 
 def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
-    probe = ShardReader(root, [], metadata=())
-    image_like = [m["name"] for m in probe.meta["modalities"] if MODALITIES[m["name"]].layout == "image"]
+    image_like = [m["name"] for m in load_dataset_json(root)["modalities"] if MODALITIES[m["name"]].layout == "image"]
     reader = ShardReader(root, image_like, metadata=PINHOLE_METADATA, cameras=cameras)
     count, tars = 0, {}
     try:
