@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 from pycocotools import mask as mask_utils
 
-from .common import open_reader, rgb_png, samples, sequence_name, write_png
+from ..preview import rgb_to_display
+from .common import open_reader, samples, sequence_name, write_png
 
 
 def annotations(instance: np.ndarray, semantic: np.ndarray, image_id: int, first_id: int) -> list[dict]:
@@ -37,7 +38,7 @@ def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
     images, anns = [], []
     for ref, s in samples(reader, progress, "coco"):
         rel = f"images/{sequence_name(ref)}/frame_{ref.frame:04d}.png"
-        write_png(out / rel, rgb_png(s["rgb"]))
+        write_png(out / rel, rgb_to_display(s["rgb"]))
         image_id = len(images) + 1
         h, w = s["instance"].shape
         images.append({"id": image_id, "file_name": rel, "width": int(w), "height": int(h),

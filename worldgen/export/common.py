@@ -11,7 +11,6 @@ from tqdm import tqdm
 
 from ..data import ShardReader, SampleRef
 from ..format import MODALITIES, FormatError, load_dataset_json
-from ..preview import rgb_to_display
 
 PINHOLE_METADATA = ("scene", "frame", "K", "camera_to_world", "world_to_camera")
 
@@ -66,7 +65,3 @@ def write_png(path: Path, image: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(png_bytes(image))
 
-
-def rgb_png(rgb: np.ndarray) -> np.ndarray:
-    """Linear RGB -> 8-bit sRGB, the convention of every exported image."""
-    return rgb_to_display(rgb)

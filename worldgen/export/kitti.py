@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import open_reader, require_pinhole, rgb_png, samples, write_png
+from ..preview import rgb_to_display
+from .common import open_reader, require_pinhole, samples, write_png
 
 FLOW_LIMIT = (65535 - 2**15) / 64.0  # largest |u|, |v| a 16-bit channel stores
 
@@ -41,13 +42,14 @@ def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
     index, previous = [], None
     for ref, s in samples(reader, progress, "kitti"):
         # pairs (f, f+1): frame f's flow and image become _10, frame f+1's image _11
+        image = rgb_to_display(s["rgb"])  # 8-bit sRGB, as every exported image
         if previous is not None and previous[0].scene == ref.scene and previous[0].camera == ref.camera:
             k = len(index) - 1
-            write_png(train / "image_2" / f"{k:06d}_11.png", rgb_png(s["rgb"]))
+            write_png(train / "image_2" / f"{k:06d}_11.png", image)
         if ref.frame < last:
             k = len(index)
             index.append({"id": f"{k:06d}", "scene": ref.scene, "camera": ref.camera, "frame": ref.frame})
-            write_png(train / "image_2" / f"{k:06d}_10.png", rgb_png(s["rgb"]))
+            write_png(train / "image_2" / f"{k:06d}_10.png", image)
             encoded = flow_png(s["flow_fw"], s["flow_fw_valid"])
             for folder in ("flow_noc", "flow_occ"):
                 write_png(train / folder / f"{k:06d}_10.png", encoded)

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import open_reader, require_pinhole, rgb_png, samples, sequence_name, write_png
+from ..preview import rgb_to_display
+from .common import open_reader, require_pinhole, samples, sequence_name, write_png
 
 TAG = np.float32(202021.25)
 UNKNOWN_FLOW = np.float32(1e10)  # Middlebury: |u| or |v| > 1e9 means unknown
@@ -44,7 +45,7 @@ def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
     count = 0
     for ref, s in samples(reader, progress, "sintel"):
         seq, name = sequence_name(ref), f"frame_{ref.frame + 1:04d}"
-        image = rgb_png(s["rgb"])
+        image = rgb_to_display(s["rgb"])
         for p in ("clean", "final"):
             write_png(train / p / seq / f"{name}.png", image)
         _write(train / "depth" / seq / f"{name}.dpt", dpt_bytes(s["depth"]))

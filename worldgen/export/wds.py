@@ -17,7 +17,8 @@ import numpy as np
 
 from ..data import ShardReader
 from ..format import MODALITIES, load_dataset_json
-from .common import PINHOLE_METADATA, png_bytes, rgb_png, samples
+from ..preview import rgb_to_display
+from .common import PINHOLE_METADATA, png_bytes, samples
 
 
 def _member(tar: tarfile.TarFile, name: str, data: bytes) -> None:
@@ -47,7 +48,7 @@ def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
             _member(tar, f"{key}.meta.json", json.dumps(meta, sort_keys=True).encode())
             for name in image_like:
                 if name == "rgb":
-                    _member(tar, f"{key}.rgb.png", png_bytes(rgb_png(s["rgb"])))
+                    _member(tar, f"{key}.rgb.png", png_bytes(rgb_to_display(s["rgb"])))
                 arr = s[name].astype(np.dtype(MODALITIES[name].dtype))  # the loader widens ids; store as written
                 _member(tar, f"{key}.{name}.npy", _npy(arr))
             count += 1
