@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from worldgen import writer
+from worldgen import pipeline, writer
 from worldgen.cli.main import main
 from worldgen.data import WorldGenDataset
 from worldgen.format import DATASET_FILE, MANIFEST_FILE, SHARDS_DIR, FormatError, write_json
@@ -166,13 +166,13 @@ def test_temp_folders_are_removed_at_the_end_of_every_run(tiny_spec_path, tmp_pa
 
     spec = load_spec(tiny_spec_path)
     out = tmp_path / "ds"
-    real = writer.generate_scene
+    real = pipeline.generate_scene
 
     def leave_debris(spec, index):
         (out / SHARDS_DIR / f".tmp-{index:06d}-killed").mkdir()  # what a SIGKILLed worker leaves
         return real(spec, index)
 
-    monkeypatch.setattr(writer, "generate_scene", leave_debris)
+    monkeypatch.setattr(pipeline, "generate_scene", leave_debris)
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
             Client(lc) as client:
         report = render_dataset(spec, out, progress=False, client=client)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from worldgen import writer
+from worldgen import pipeline, writer
 from worldgen.format import SHARDS_DIR
 from worldgen.jobs import render_dataset
 from worldgen.spec import load_spec
@@ -46,7 +46,7 @@ def test_failed_scene_is_reported_after_the_retries_that_can_help(tiny_spec_path
 
     spec = load_spec(tiny_spec_path)
     attempts = []
-    real = writer.generate_scene
+    real = pipeline.generate_scene
 
     def flaky(spec, index):
         if index == 1:
@@ -54,7 +54,7 @@ def test_failed_scene_is_reported_after_the_retries_that_can_help(tiny_spec_path
             raise error("scene 1 is cursed")
         return real(spec, index)
 
-    monkeypatch.setattr(writer, "generate_scene", flaky)
+    monkeypatch.setattr(pipeline, "generate_scene", flaky)
     with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as lc, \
             Client(lc) as client:
         report = render_dataset(spec, tmp_path, retries=2, progress=False, client=client)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from worldgen import writer
+from worldgen import pipeline, writer
 from worldgen.format import (MANIFEST_FILE, SHARDS_DIR, read_exr, read_npz, shard_name, verify_shard, write_frame)
 from worldgen.generators import generate_scene
 from worldgen.spec import load_spec
@@ -78,7 +78,7 @@ def test_failed_shard_leaves_nothing(tiny_spec_path, tmp_path, monkeypatch):
     def boom(spec, index):
         raise RuntimeError("generator exploded")
 
-    monkeypatch.setattr(writer, "generate_scene", boom)
+    monkeypatch.setattr(pipeline, "generate_scene", boom)
     with pytest.raises(RuntimeError, match="exploded"):
         writer.write_shard(spec, 0, tmp_path)
     assert list((tmp_path / SHARDS_DIR).iterdir()) == []

@@ -1,4 +1,7 @@
-"""The shard writer: the only code that writes dataset files.
+"""The shard writer: the only code that writes dataset files; it turns samples into a published shard.
+
+Samples come from :mod:`worldgen.pipeline` (generation, rendering, sensors: all in memory); this
+module only writes them, seals them and publishes the shard.
 
 A shard is rendered into a private folder ``shards/.tmp-<id>-<token>``; its manifest (sha256
 of every file) is written last, atomically, and only then is the folder renamed to
@@ -18,80 +21,22 @@ import json
 import os
 import shutil
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-from . import __version__
 from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, SHARDS_DIR, FormatError, load_dataset_json,
-                     load_manifest, sample_stem, seal_json, shard_name, verify_shard, write_frame, write_json)
-from .generators import class_names, generate_scene
-from .renderers import make_renderer
-from .scene import Scene
-from .sensors.pipeline import camera_entries, render_camera
+                     load_manifest, seal_json, shard_name, verify_shard, write_frame, write_json)
+from .pipeline import Sample, dataset_metadata, frame_metadata, scenes_of, shard_count, shard_samples
 from .spec import Spec
-from .tasks import metadata as task_metadata
-from .transforms import invert
 
-
-def shard_count(spec: Spec) -> int:
-    return -(-spec.dataset.scenes // spec.dataset.scenes_per_shard)
-
-
-def scenes_of(spec: Spec, shard: int) -> list[int]:
-    """Scene indices of one shard: ``k*S ... min((k+1)*S, scenes) - 1``."""
-    k = spec.dataset.scenes_per_shard
-    return list(range(shard * k, min((shard + 1) * k, spec.dataset.scenes)))
-
-
-def dataset_metadata(spec: Spec) -> dict:
-    """The content of dataset.json: fully determined by the spec (no clocks, no host names)."""
-    cameras = camera_entries(spec)  # the rig's cameras ([[sensors]]), or cam0
-    union: dict[str, dict] = {}
-    for cam in cameras:  # every modality once, described at the first camera that has it
-        for m in cam["modalities"]:
-            union.setdefault(m["name"], m)
-    frames = spec.dataset.frames
-    return {
-        "format_version": FORMAT_VERSION,
-        "worldgen_version": __version__,
-        "name": spec.dataset.name,
-        "spec": spec.model_dump(mode="json"),
-        "spec_sha256": spec.sha256(),
-        "fps": spec.dataset.fps,
-        "frames_per_scene": frames,
-        "cameras": cameras,
-        "class_names": class_names(spec),
-        "modalities": list(union.values()),
-        "shards": [{"id": shard_name(i), "scenes": scenes, "samples": len(scenes) * frames * len(cameras)}
-                   for i, scenes in ((i, scenes_of(spec, i)) for i in range(shard_count(spec)))],
-    }
-
-
-def frame_metadata(scene: Scene, cam_index: int, frame: int) -> dict[str, np.ndarray]:
-    cam = scene.cameras[cam_index]
-    return {
-        "scene": np.int64(scene.index),
-        "frame": np.int64(frame),
-        "timestamp": np.float64(scene.timestamp(frame)),
-        "camera": np.str_(cam.name),
-        "K": cam.intrinsics(frame),
-        "camera_model": np.str_(cam.model),
-        "camera_max_angle": np.float64(cam.max_angle),
-        "camera_to_world": cam.poses[frame],
-        "world_to_camera": invert(cam.poses[frame]),
-        "resolution": np.array([cam.width, cam.height], dtype=np.int64),
-        "object_ids": np.array([o.instance_id for o in scene.objects], dtype=np.uint32),
-        "object_names": np.array([o.name for o in scene.objects], dtype=np.str_),
-        "object_classes": np.array([o.semantic_class for o in scene.objects], dtype=np.uint32),
-        "object_poses": np.array([o.poses[frame] for o in scene.objects], dtype=np.float64).reshape(-1, 4, 4),
-        "object_parents": np.array([o.parent or "" for o in scene.objects], dtype=np.str_),
-        "object_visible": np.array([o.visible_at(frame) for o in scene.objects], dtype=bool),
-        "class_names": np.array(scene.class_names, dtype=np.str_),
-        **task_metadata(scene.task),  # gap / forest / dodge scenes (docs/FORMAT.md "Task scenes")
-    }
+# dataset_metadata, frame_metadata, scenes_of and shard_count live in worldgen.pipeline; they stay importable
+# from here because the job runner, the closed loop's store and many tests name them as writer's.
+__all__ = ["check_target", "clean_debris", "damaged_shards", "dataset_metadata", "discard_shard", "frame_metadata",
+           "pending_shards", "prepare", "publish", "publish_shard", "sample_entry", "scenes_of", "seal_files",
+           "shard_count", "write_samples", "write_shard"]
 
 
 def sample_entry(meta: dict[str, np.ndarray], files: list[str]) -> dict:
@@ -196,35 +141,29 @@ def discard_shard(out: Path, shard: int) -> None:
     shutil.rmtree(trash, ignore_errors=True)
 
 
-def check_finite(meta: dict[str, np.ndarray], scene: int, camera: str, frame: int) -> None:
-    """Poses and intrinsics must be finite: a spec whose magnitudes overflow fails here, before any shard exists."""
-    for key in ("K", "camera_to_world", "world_to_camera", "object_poses", "timestamp"):
-        if not np.all(np.isfinite(meta[key])):
-            raise FloatingPointError(f"scene {scene} camera {camera} frame {frame}: {key} is not finite (a spec "
-                                     f"value too large for float64 arithmetic?)")
-
-
 def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
-    """Render every scene of ``shard`` and publish the shard; a pure function of (spec, shard)."""
-    scenes = scenes_of(spec, shard)
-    modalities = set(spec.outputs.modalities())
-    codec, half = spec.outputs.compression, spec.outputs.half_float
-    renderer = make_renderer(spec)
+    """Render every scene of ``shard`` (:func:`worldgen.pipeline.shard_samples`) and publish the shard."""
+    return write_samples(Path(out), shard, scenes_of(spec, shard), spec.sha256(), shard_samples(spec, shard),
+                         spec.outputs.compression, spec.outputs.half_float)
+
+
+def write_samples(out: Path, shard: int, scenes: list[int], spec_sha256: str, samples: Iterable[Sample],
+                  codec: str = "none", half: bool = False) -> dict:
+    """Publish shard ``shard`` from ``samples``: one EXR + NPZ pair per sample, sealed into the manifest.
+
+    ``samples`` is consumed lazily, so each sample's files are hashed while the next one renders; a
+    finished shard is returned as it is, without consuming them.
+    """
 
     def fill(tmp: Path, seal: Callable[[list[str]], None]) -> list[dict]:
-        samples = []
-        for index in scenes:
-            scene = generate_scene(spec, index)
-            for c, cam in enumerate(scene.cameras):
-                for frame, arrays in enumerate(render_camera(spec, scene, c, renderer, modalities)):
-                    meta = frame_metadata(scene, c, frame)
-                    check_finite(meta, index, cam.name, frame)
-                    names = write_frame(tmp, sample_stem(index, cam.name, frame), arrays, meta, codec, half)
-                    samples.append(sample_entry(meta, names))
-                    seal(names)
-        return samples
+        entries = []
+        for sample in samples:
+            names = write_frame(tmp, sample.stem, sample.arrays, sample.metadata, codec, half)
+            entries.append(sample_entry(sample.metadata, names))
+            seal(names)
+        return entries
 
-    return publish_shard(Path(out), shard_name(shard), scenes, spec.sha256(), fill)
+    return publish_shard(out, shard_name(shard), scenes, spec_sha256, fill)
 
 
 def publish_shard(out: Path, shard_id: str, scenes: list[int], spec_sha256: str,

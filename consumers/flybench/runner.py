@@ -14,7 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from worldgen.format import SHARDS_DIR, atomic_write_bytes, shard_name
-from worldgen.generators import generate_scene
+from worldgen.pipeline import generate_scene
 from worldgen.randomness import scene_rng
 from worldgen.spec import Spec
 
