@@ -18,13 +18,13 @@ from pathlib import Path
 from worldgen.format import COMPRESSIONS, FormatError
 
 
-def _spec(args, check_files: bool = True):
-    from worldgen.spec import load_spec
+def _spec(args):
+    from worldgen.validate import load_checked_spec
 
     overrides = list(args.set or [])
     if getattr(args, "renderer", None):
         overrides.append(f'render.renderer="{args.renderer}"')
-    return load_spec(args.spec, overrides, check_files=check_files)
+    return load_checked_spec(args.spec, overrides)
 
 
 def cmd_validate(args) -> int:

@@ -20,6 +20,7 @@ from worldgen.generators.city import build_city, city_map, class_names
 from worldgen.generators.city.osm import read_osm
 from worldgen.generators.city.projection import LocalFrame
 from worldgen.spec import SpecError, load_spec, validate_data
+from worldgen.validate import load_checked_spec
 
 DATA = Path(__file__).parent / "data"
 SMALL = DATA / "city_small.osm"
@@ -97,11 +98,11 @@ def test_bad_osm_files_fail_in_one_line(tmp_path):
     spec.write_text('[dataset]\nname="c"\nseed=1\nscenes=1\nframes=1\n[generator]\nkind="city"\n'
                     '[generator.city]\nosm="missing.osm"\n')
     with pytest.raises(SpecError, match=r"generator\.city\.osm: no such OSM file: .*missing\.osm$"):
-        load_spec(spec)
+        load_checked_spec(spec)
     (tmp_path / "broken.osm").write_text("<osm><node id='1' lat='x'></osm>")
     spec.write_text(spec.read_text().replace("missing.osm", "broken.osm"))
     with pytest.raises(SpecError, match=r"generator\.city\.osm: .*broken\.osm: not a readable OSM file") as e:
-        load_spec(spec)
+        load_checked_spec(spec)
     assert "\n" not in str(e.value)
     with pytest.raises(SpecError, match=r"generator: .*needs a \[generator.city\] table"):
         validate_data({"dataset": {"name": "c", "seed": 1, "scenes": 1, "frames": 1}, "generator": {"kind": "city"}},

@@ -25,6 +25,7 @@ from worldgen.renderers.cycles.lighting import LightingOptions  # noqa: E402
 from worldgen.renderers.raycast import MODALITIES, RaycastRenderer  # noqa: E402
 from worldgen.scene import Camera, Light, Material, Scene, SceneObject  # noqa: E402
 from worldgen.spec import load_spec  # noqa: E402
+from worldgen.validate import load_checked_spec  # noqa: E402
 from worldgen.transforms import look_at, pose_matrix  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -361,7 +362,7 @@ def test_cycles_spec_errors_are_one_line(override, message):
     from worldgen.spec import SpecError
 
     with pytest.raises(SpecError, match=message) as e:
-        load_spec(ROOT / "scenespecs" / "pile_cycles.toml", [override])
+        load_checked_spec(ROOT / "scenespecs" / "pile_cycles.toml", [override])
     assert "\n" not in str(e.value)
 
 
@@ -369,7 +370,7 @@ def test_missing_hdri_file_fails_validation(tmp_path):
     from worldgen.spec import SpecError
 
     with pytest.raises(SpecError, match="render.cycles.lighting.hdri: no such file"):
-        load_spec(ROOT / "scenespecs" / "pile_cycles.toml",
+        load_checked_spec(ROOT / "scenespecs" / "pile_cycles.toml",
                   ["render.cycles.lighting.sky=hdri", f"render.cycles.lighting.hdri=\"{tmp_path / 'sky.exr'}\""])
 
 

@@ -103,7 +103,7 @@ def generated_cases():
     """One case per (spec model field, hostile value), each tried in the first shipped spec that has the field."""
     seen: dict[str, tuple] = {}
     for spec_file in SPEC_FILES:
-        spec = load_spec(spec_file, check_files=False)
+        spec = load_spec(spec_file)
         for key, kind, value, field in numeric_leaves(spec):
             parts = key.split(".")
             if parts[0] == "generator" and len(parts) > 2 and parts[1].split("[")[0] != spec.generator.kind:

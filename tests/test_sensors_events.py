@@ -12,7 +12,7 @@ from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.scene import Camera, Light, Material, Scene, SceneObject
 from worldgen.sensors import events as ev
 from worldgen.sensors import pipeline, timing
-from worldgen.sensors.config import EventSpec
+from worldgen.spec.sensors import EventSpec
 from worldgen.transforms import pose_matrix
 
 W, H, F_PX, FPS = 40, 20, 40.0, 10.0

@@ -11,7 +11,7 @@ import trimesh
 from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.scene import Camera, Material, Scene, SceneObject
 from worldgen.sensors import noise
-from worldgen.sensors.config import LensSpec
+from worldgen.spec.sensors import LensSpec
 from worldgen.sensors.lens import LensMapping, pixel_grid
 
 W, H = 96, 72

@@ -11,7 +11,7 @@ import trimesh
 from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.scene import Camera, Material, Scene, SceneObject
 from worldgen.sensors import rig, tof
-from worldgen.sensors.config import TofSensor
+from worldgen.spec.sensors import TofSensor
 from worldgen.transforms import pose_matrix
 
 

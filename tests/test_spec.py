@@ -9,6 +9,7 @@ import pytest
 
 from worldgen.randomness import Choice, IntRange, Uniform, draw, scene_rng
 from worldgen.spec import SpecError, json_schema, load_spec
+from worldgen.validate import load_checked_spec
 
 from conftest import SPECS
 
@@ -55,7 +56,7 @@ BAD = [
 @pytest.mark.parametrize("overrides,expected", BAD, ids=[b[0][0] for b in BAD])
 def test_bad_spec_message(overrides, expected):
     with pytest.raises(SpecError) as e:
-        load_spec(SPECS / "pile.toml", overrides)
+        load_checked_spec(SPECS / "pile.toml", overrides)
     msg = str(e.value)
     assert "\n" not in msg
     assert msg.startswith(str(SPECS / "pile.toml") + ": ")
@@ -83,7 +84,7 @@ def test_asset_list_line_error(tmp_path):
     spec = tmp_path / "s.toml"
     spec.write_text((SPECS / "pile.toml").read_text())
     with pytest.raises(SpecError, match=r"assets\[0\]: .*assets\.txt:3: .*models/mug\.obj"):
-        load_spec(spec, ["generator.pile.assets=['list:assets.txt']"])
+        load_checked_spec(spec, ["generator.pile.assets=['list:assets.txt']"])
 
 
 def test_overrides_apply_and_validate():
@@ -165,7 +166,7 @@ def test_strict_rules_cover_any_new_table():
 def test_bom_and_deep_nesting(tmp_path):
     bom = tmp_path / "bom.toml"
     bom.write_bytes(b"\xef\xbb\xbf" + (SPECS / "pile.toml").read_bytes())
-    assert load_spec(bom, check_files=False).sha256() == load_spec(SPECS / "pile.toml", check_files=False).sha256()
+    assert load_spec(bom).sha256() == load_spec(SPECS / "pile.toml").sha256()
     deep = tmp_path / "deep.toml"
     deep.write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
     with pytest.raises(SpecError, match=r"deep\.toml: invalid TOML: arrays or tables nested too deeply"):

@@ -7,8 +7,7 @@ as a boolean, and an integer fits in 64 bits. The rule is applied to the generat
 schema, so it covers every field a subclass declares without per-field annotations. Randomisable
 fields (:mod:`worldgen.randomness`) apply the same rules to every distribution parameter.
 
-Kept free of other worldgen imports so both :mod:`worldgen.spec` and :mod:`worldgen.sensors.config`
-can build on it.
+Kept free of other worldgen imports so :mod:`worldgen.randomness` and :mod:`worldgen.spec` can build on it.
 """
 
 from __future__ import annotations

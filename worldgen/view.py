@@ -70,7 +70,7 @@ def frustum_lines(cam: Camera, frame: int, depth: float) -> np.ndarray:
 def scene_and_spec(source, scene: int = 0, overrides=()):
     """(spec, Scene) for a spec file or a dataset folder (via the spec its dataset.json records)."""
     from .generators import generate_scene
-    from .spec import load_spec
+    from .validate import load_checked_spec
 
     path = Path(source)
     if path.is_dir():
@@ -79,7 +79,7 @@ def scene_and_spec(source, scene: int = 0, overrides=()):
 
         spec = validate_data(load_dataset_json(path)["spec"], str(path / "dataset.json"))
     else:
-        spec = load_spec(path, list(overrides))
+        spec = load_checked_spec(path, list(overrides))
     if not 0 <= scene < spec.dataset.scenes:
         raise ValueError(f"--scene: {scene} out of range (the spec has {spec.dataset.scenes} scenes)")
     return spec, generate_scene(spec, scene)

@@ -15,7 +15,8 @@ import sys
 from pathlib import Path
 
 from worldgen.format import FormatError
-from worldgen.spec import SpecError, load_spec
+from worldgen.spec import SpecError
+from worldgen.validate import load_checked_spec
 
 from .agents import PERCEPTIONS, POLICIES
 from .episode import TIMEOUT
@@ -61,7 +62,7 @@ def main(argv=None) -> int:
             if not args.timeout > 0:
                 raise ValueError(f"--timeout: must be > 0 s, got {args.timeout}")
             sets = list(args.set) + ([f"dataset.scenes={args.episodes}"] if args.episodes else [])
-            spec = load_spec(args.spec, sets)
+            spec = load_checked_spec(args.spec, sets)
             summary = run_benchmark(spec, args.out, args.perception, args.policy, args.timeout,
                                     progress=not args.quiet)
             if not args.quiet:

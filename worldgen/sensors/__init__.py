@@ -2,7 +2,6 @@
 
 Modules (each one thing, importable alone; this package imports none of them eagerly):
 
-- :mod:`.config` the ``[[sensors]]`` spec tables,
 - :mod:`.rig` the scene's cameras from the rig (extrinsics, stereo pairs, dataset.json camera table),
 - :mod:`.tof` the VL53L5CX-like multizone ToF,
 - :mod:`.stereo` disparity ground truth,
@@ -12,5 +11,6 @@ Modules (each one thing, importable alone; this package imports none of them eag
 - :mod:`.noise` bloom, exposure, shot/read noise, gamma,
 - :mod:`.pipeline` what the shard writer calls: render one camera and apply its sensors.
 
+The ``[[sensors]]`` tables they read are schema, in :mod:`worldgen.spec.sensors`.
 Sensors read rendered arrays and the scene model; they never write files (the writer does).
 """

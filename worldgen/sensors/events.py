@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import EventSpec
+from ..spec.sensors import EventSpec
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 MIN_THRESHOLD = 0.01

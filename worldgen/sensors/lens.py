@@ -27,7 +27,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .config import LensSpec
+from ..spec.sensors import LensSpec
 
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
 MAX_PAD_FRACTION = 1.0  # pad at most one image size per side (a stronger barrel leaves a black border)

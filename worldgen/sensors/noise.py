@@ -19,7 +19,7 @@ import math
 import cv2
 import numpy as np
 
-from .config import LensSpec
+from ..spec.sensors import LensSpec
 
 
 def bloom(rgb: np.ndarray, strength: float, threshold: float, sigma_fraction: float) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..scene import Camera
-from .config import DEFAULT_CAMERA, CameraSensor, StereoSensor, TofSensor
+from ..spec.sensors import DEFAULT_CAMERA, CameraSensor, StereoSensor, TofSensor
 
 # Random stream of a scene reserved for sensors (generators.common uses 0-2); each sensor and purpose
 # gets its own child stream keyed by a hash of the sensor name, so adding a sensor changes no other.
@@ -117,21 +117,6 @@ def mount(spec, base: Camera) -> list[Camera]:
                              f"defined for a rectified pinhole pair)")
         cameras.append(cam)
     return cameras
-
-
-def check_rig(spec) -> None:
-    """Raise ValueError (one line, naming the sensor) for a rig the [camera] table cannot carry."""
-    model = getattr(spec.camera, "model", "pinhole")
-    for rc in rig_cameras(spec):
-        s = rc.sensor
-        if s is None or model == "pinhole":
-            continue
-        if _overrides(s) or rc.stereo is not None:
-            what = "a stereo pair" if rc.stereo is not None else "a resolution/fov override"
-            raise ValueError(f"sensors: camera {rc.name!r}: {what} needs camera.model = 'pinhole' (got {model!r})")
-        if s.lens is not None and (s.lens.geometric or s.lens.chromatic_aberration or s.lens.vignetting):
-            raise ValueError(f"sensors: camera {rc.name!r}: distortion, chromatic aberration and vignetting need "
-                             f"camera.model = 'pinhole' (got {model!r})")
 
 
 def tof_camera(tof: TofSensor, host: Camera) -> Camera:

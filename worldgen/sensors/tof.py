@@ -25,7 +25,7 @@ import numpy as np
 
 from ..camera_models import project, unproject
 from ..scene import Camera
-from .config import TofSensor
+from ..spec.sensors import TofSensor
 
 STATUS_NO_SIGNAL = 1
 STATUS_VALID = 5

@@ -21,7 +21,7 @@ from .objects import MaterialSpec, ObjectSpec
 from .camera import StaticMotion, OrbitMotion, FlyThroughMotion, HoverMotion, Keyframe, KeyframeMotion, Motion, CameraModel, FovKeyframe, CameraSpec
 from .render import LightSpec, SunKeyframe, CyclesLightingSpec, CyclesMaterialsSpec, CyclesSpec, RenderSpec, OutputsSpec
 from .model import DatasetSpec, Spec
-from .loading import format_validation_error, parse_override, apply_override, read_toml, validate_data, load_spec, check_spec_files, json_schema
+from .loading import format_validation_error, parse_override, apply_override, read_toml, validate_data, load_spec, json_schema
 
 __all__ = [
     "SpecError",
@@ -87,6 +87,5 @@ __all__ = [
     "read_toml",
     "validate_data",
     "load_spec",
-    "check_spec_files",
     "json_schema",
 ]

@@ -8,8 +8,8 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from ..randomness import Num
-from ..sensors.config import check_resolution
 from .base import Strict, Vec3
+from .sensors import check_resolution
 
 
 class StaticMotion(Strict):

@@ -1,4 +1,4 @@
-"""Reading a spec: TOML, --set overrides, validation into one-line errors, file checks, JSON Schema."""
+"""Reading a spec: TOML, --set overrides, validation into one-line errors, JSON Schema (file checks: worldgen.validate)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ from typing import Any
 from pydantic import ValidationError
 
 from .base import SpecError
-from .generators import FragmentationSpec
 from .model import Spec
 
 MAX_SPEC_BYTES = 2 << 20  # shipped specs are a few kB; bounds the time and memory spent rejecting a bad one
@@ -194,71 +193,15 @@ def validate_data(data: dict, source: str) -> Spec:
         raise SpecError(format_validation_error(e, source, data)) from None
 
 
-def load_spec(path: str | Path, overrides: list[str] = (), check_files: bool = True) -> Spec:
-    """Read, override, validate and (by default) check every referenced file of a spec."""
+def load_spec(path: str | Path, overrides: list[str] = ()) -> Spec:
+    """Read, override and validate a spec. Referenced files (assets, masks, OSM) are checked afterwards, by
+    :func:`worldgen.validate.check_spec_files` (the CLI does both: :func:`worldgen.validate.load_checked_spec`)."""
     path = Path(path)
     data = read_toml(path)
     for item in overrides:
         apply_override(data, *parse_override(item))
     _absolutise(data, path.resolve().parent)
-    spec = validate_data(data, str(path))
-    if check_files:
-        check_spec_files(spec, str(path))
-    return spec
-
-
-def check_spec_files(spec: Spec, source: str) -> None:
-    """Load every asset the spec names, so a missing or broken file fails before any rendering."""
-    from ..assets import AssetError, check_source
-
-    checks = [(f"generator.pile.assets[{i}]", s) for i, s in enumerate(spec.generator.pile.assets)
-              if spec.generator.kind == "pile"]
-    if spec.generator.kind == "fragmentation":
-        frag = spec.generator.fragmentation or FragmentationSpec()
-        checks += [(f"generator.fragmentation.targets[{i}]", s) for i, s in enumerate(frag.targets)]
-        checks += [("generator.fragmentation.projectile.mesh", frag.shot().mesh)] if frag.shot() else []
-    checks += [(f"objects[{i}].mesh", o.mesh) for i, o in enumerate(spec.objects)]
-    if spec.generator.kind == "dodge":
-        checks += [(f"generator.dodge.throws[{i}].object", t.object) for i, t in enumerate(spec.generator.task().throws)
-                   if t.object not in ("ball", "car", "airplane", "quadrotor")]
-    if spec.generator.kind == "gap":
-        from ..tasks.holes import HoleError, check_mask_file
-
-        for i, hole in enumerate(spec.generator.task().holes):
-            try:
-                if hole.mask is not None:
-                    check_mask_file(hole.mask)
-            except HoleError as e:
-                raise SpecError(f"{source}: generator.gap.holes[{i}].mask: {e}") from None
-    if spec.generator.kind == "city":
-        from ..generators.city.osm import OsmError, read_osm
-
-        try:
-            read_osm(spec.generator.city.osm)
-        except OsmError as e:
-            raise SpecError(f"{source}: generator.city.osm: {e}") from None
-    for key, src in checks:
-        try:
-            check_source(src, Path("/"))
-        except AssetError as e:
-            raise SpecError(f"{source}: {key}: {e}") from None
-    if spec.generator.kind == "fragmentation":
-        from ..assets import list_source
-
-        for i, src in enumerate(frag.targets):  # fracture needs a solid: a first asset that is not one fails now
-            first = list_source(src, Path("/"))[0].load()
-            if not first.collision_ok:
-                raise SpecError(f"{source}: generator.fragmentation.targets[{i}]: {first.name} is not a closed "
-                                f"solid (fracture needs a watertight mesh)")
-    for i, o in enumerate(spec.objects):
-        tex = o.material.texture
-        if tex is not None and not Path(tex).is_file():
-            raise SpecError(f"{source}: objects[{i}].material.texture: no such file: {tex}")
-    cyc = spec.render.cycles
-    if cyc.lighting.hdri is not None and not Path(cyc.lighting.hdri).is_file():
-        raise SpecError(f"{source}: render.cycles.lighting.hdri: no such file: {cyc.lighting.hdri}")
-    if cyc.materials.photo_folder is not None and not Path(cyc.materials.photo_folder).is_dir():
-        raise SpecError(f"{source}: render.cycles.materials.photo_folder: no such folder: {cyc.materials.photo_folder}")
+    return validate_data(data, str(path))
 
 
 def json_schema() -> dict:

@@ -6,12 +6,12 @@ import hashlib
 
 from pydantic import Field, model_validator
 
-from ..sensors.config import Sensors
 from .base import Strict, canonical_json
 from .camera import CameraSpec
 from .generators import GeneratorSpec
 from .objects import ObjectSpec
 from .render import LightSpec, OutputsSpec, RenderSpec
+from .sensors import Sensors, check_rig
 
 
 # Bounds on the plan (docs/FORMAT.md "Limits"): dataset.json lists every shard and its scenes, a manifest
@@ -62,10 +62,7 @@ class Spec(Strict):
             raise ValueError(f"dataset: a shard of {min(self.dataset.scenes_per_shard, self.dataset.scenes)} scenes x "
                              f"{self.dataset.frames} frames x {cameras} cameras holds {samples} samples, more than "
                              f"{MAX_SHARD_SAMPLES}: lower scenes_per_shard")
-        if self.sensors:
-            from ..sensors.rig import check_rig
-
-            check_rig(self)  # sensors that need something of [camera] (e.g. a pinhole model)
+        check_rig(getattr(self.camera, "model", "pinhole"), self.sensors)  # sensors that need a pinhole [camera]
         where, phys = self.generator.physics() or ("", None)
         checks = (("1/fps", 1 / self.dataset.fps), ("warmup", phys.warmup)) if phys is not None else ()
         for what, seconds in checks:

@@ -6,8 +6,8 @@ in the OpenCV camera frame (x right, y down, z forward). Each camera sensor is m
 a ToF is mounted on the camera it is ``attach``-ed to (extrinsics relative to that camera).
 Without camera sensors the scene keeps its single camera ``cam0`` (the rig itself).
 
-Kept free of other worldgen imports except :mod:`worldgen.randomness` and :mod:`worldgen.strict`, so
-:mod:`worldgen.spec` can import it without a cycle.
+This is schema only (plus :func:`check_rig`, the checks that need ``[camera]`` too); the sensor models that
+read these tables live in :mod:`worldgen.sensors`, which imports them from here.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Annotated, Literal, Union
 from pydantic import AfterValidator, Field, model_validator
 
 from ..randomness import Num
-from ..strict import Strict as _Strict  # spec.Strict itself (worldgen.strict has no cycle)
+from .base import Strict as _Strict
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_]*$"  # appears in file names {scene}-{camera}-{frame}: no '-'
 DEFAULT_CAMERA = "cam0"
@@ -209,3 +209,20 @@ def _check_sensors(sensors: list) -> list:
 
 
 Sensors = Annotated[list[AnySensor], AfterValidator(_check_sensors)]
+
+
+def check_rig(camera_model: str, sensors: list) -> None:
+    """Raise ValueError (one line, naming the camera) for a rig the ``[camera]`` model cannot carry."""
+    if camera_model == "pinhole":
+        return
+    for s in sensors:
+        if not isinstance(s, CameraSensor):
+            continue
+        name = s.camera_names()[0]  # a stereo pair's first camera is its left one
+        stereo = isinstance(s, StereoSensor)
+        if stereo or s.resolution is not None or s.fov is not None:
+            what = "a stereo pair" if stereo else "a resolution/fov override"
+            raise ValueError(f"sensors: camera {name!r}: {what} needs camera.model = 'pinhole' (got {camera_model!r})")
+        if s.lens is not None and (s.lens.geometric or s.lens.chromatic_aberration or s.lens.vignetting):
+            raise ValueError(f"sensors: camera {name!r}: distortion, chromatic aberration and vignetting need "
+                             f"camera.model = 'pinhole' (got {camera_model!r})")
