@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from worldgen.cache import write_atomic
+from worldgen.format import atomic_write_bytes
 from worldgen.interactive import SEQUENCES, PileEnv
 
 from .episode import Params, run_episode
@@ -121,7 +121,7 @@ def _eval(a, params: Params) -> int:
                   f"{' / '.join(map(str, ref))} |")
         out["noise_study"] = study
     if a.json:
-        write_atomic(a.json, (json.dumps(out, indent=1) + "\n").encode())
+        atomic_write_bytes(a.json, (json.dumps(out, indent=1) + "\n").encode())
     return 0
 
 

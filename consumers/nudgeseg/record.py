@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from worldgen.cache import write_atomic
+from worldgen.format import atomic_write_bytes
 
 from .episode import Episode
 
@@ -43,12 +43,12 @@ def write_episode(ep: Episode, folder: str | Path, seed: int, meta: dict) -> Pat
                         instance=np.stack([s.instance for s in ep.steps]))
     data = buf.getvalue()
     npz = folder / f"episode_{seed:06d}.npz"
-    write_atomic(npz, data)
+    atomic_write_bytes(npz, data)
     doc = dict(meta, seed=seed, nudges=ep.nudges, verified=ep.verified, objects=ep.info["objects"],
                steps=[dict(action=_jsonable(s.action), reason=s.reason) for s in ep.steps],
                npz=npz.name, sha256=hashlib.sha256(data).hexdigest())
     out = folder / f"episode_{seed:06d}.json"
-    write_atomic(out, (json.dumps(doc, indent=1) + "\n").encode())
+    atomic_write_bytes(out, (json.dumps(doc, indent=1) + "\n").encode())
     return out
 
 
@@ -96,5 +96,5 @@ def contact_sheet(ep: Episode, path: str | Path) -> Path:
     ok, png = cv2.imencode(".png", sheet[..., ::-1])
     if not ok:
         raise ValueError(f"{path}: could not encode the contact sheet")
-    write_atomic(path, png.tobytes())
+    atomic_write_bytes(path, png.tobytes())
     return path
