@@ -33,6 +33,7 @@ import mmap
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -121,7 +122,7 @@ class ShardReader:
             raise FormatError(f"{path}: unreadable: {e.strerror or e}") from None
         key = f"{shard}/{name}"
         if self.verify and key not in self._verified:
-            if hashlib.sha256(data).hexdigest() != entry["sha256"]:
+            if hashlib.sha256(data.data).hexdigest() != entry["sha256"]:
                 raise FormatError(f"{path}: checksum mismatch, the shard is corrupt (worldgen inspect --verify)")
             self._verified.add(key)
         return data
@@ -143,11 +144,12 @@ class ShardReader:
             if lacking:
                 raise FormatError(f"{path}: lacks the arrays {lacking} that dataset.json lists (worldgen inspect "
                                   "--verify)")
+        in_manifest = frame_meta or {}  # every key not in the NPZ is here
         for k in self.metadata:
             if k in npz_keys:
                 out[k] = torch.from_numpy(np.asarray(npz[k]))
             else:
-                out[k] = torch.tensor(ref.scene if k == "scene" else ref.frame if k == "frame" else frame_meta[k],
+                out[k] = torch.tensor(ref.scene if k == "scene" else ref.frame if k == "frame" else in_manifest[k],
                                       dtype=torch.int64 if k in ("scene", "frame") else torch.float64)
         exr_names = [m for m in self.modalities if MODALITIES[m].file == "exr"]
         if version == 1 and exr_names:
@@ -277,7 +279,7 @@ class WorldGenDataset(Dataset):
         self.reader = ShardReader(root, modalities, verify, metadata, cameras)
         refs = [r for shard in sorted(self.reader.shards) for r in self.reader.shards[shard]]
         refs.sort(key=lambda r: (r.scene, r.camera, r.frame))
-        self.items = _make_pairs(self.reader, refs, pairs, offset, camera_pairs) if pairs else refs
+        self.items: list[Any] = _make_pairs(self.reader, refs, pairs, offset, camera_pairs) if pairs else refs
         self.pairs = bool(pairs)
 
     def __len__(self) -> int:
@@ -325,10 +327,12 @@ class WorldGenStream(IterableDataset):
         return shards[reader_id::self.world_size * workers]
 
     def __iter__(self):
-        rng = np.random.default_rng([self.seed, self.epoch, self.rank, get_worker_info().id if get_worker_info() else 0])
+        info = get_worker_info()
+        rng = np.random.default_rng([self.seed, self.epoch, self.rank, info.id if info is not None else 0])
         for shard in self.my_shards():
             refs = sorted(self.reader.shards[shard], key=lambda r: (r.scene, r.camera, r.frame))
-            items = _make_pairs(self.reader, refs, self.pairs, self.offset, self.camera_pairs) if self.pairs else refs
+            items: list[Any] = (_make_pairs(self.reader, refs, self.pairs, self.offset, self.camera_pairs)
+                                if self.pairs else refs)
             order = rng.permutation(len(items)) if self.shuffle else range(len(items))
             for i in order:
                 item = items[i]

@@ -143,7 +143,8 @@ class Scene:
         ids = [o.instance_id for o in self.objects]
         if len(set(ids)) != len(ids):
             raise ValueError(f"scene {self.index}: duplicate instance ids")
-        for thing in [*self.objects, *self.cameras]:
+        things: list[SceneObject | Camera] = [*self.objects, *self.cameras]
+        for thing in things:
             if thing.poses.shape[0] != self.frames:
                 raise ValueError(
                     f"scene {self.index}: {thing.name!r} has {thing.poses.shape[0]} poses, expected {self.frames}"

@@ -8,15 +8,16 @@ needs the modules that read them, so it is checked here, after parsing, with the
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 from .assets import AssetError, check_source, list_source
 from .generators.city.osm import OsmError, read_osm
-from .spec import FragmentationSpec, SpecError, Spec, load_spec
+from .spec import FragmentationSpec, Spec, SpecError, load_spec
 from .tasks.holes import HoleError, check_mask_file
 
 
-def load_checked_spec(path: str | Path, overrides: list[str] = ()) -> Spec:
+def load_checked_spec(path: str | Path, overrides: Sequence[str] = ()) -> Spec:
     """:func:`worldgen.spec.load_spec`, then :func:`check_spec_files`: what a command that renders calls."""
     spec = load_spec(path, overrides)
     check_spec_files(spec, str(path))

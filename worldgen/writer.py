@@ -27,8 +27,20 @@ from pathlib import Path
 
 import numpy as np
 
-from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, SHARDS_DIR, FormatError, load_dataset_json,
-                     load_manifest, seal_json, shard_name, verify_shard, write_frame, write_json)
+from .format import (
+    DATASET_FILE,
+    FORMAT_VERSION,
+    MANIFEST_FILE,
+    SHARDS_DIR,
+    FormatError,
+    load_dataset_json,
+    load_manifest,
+    seal_json,
+    shard_name,
+    verify_shard,
+    write_frame,
+    write_json,
+)
 from .pipeline import Sample, dataset_metadata, frame_metadata, scenes_of, shard_count, shard_samples
 from .spec import Spec
 
@@ -126,7 +138,7 @@ def damaged_shards(out: Path, spec: Spec) -> dict[int, list[str]]:
         folder = out / SHARDS_DIR / shard_name(i)
         if (folder / MANIFEST_FILE).exists():
             problems = verify_shard(folder)
-            if not problems and load_manifest(folder).get("spec_sha256") != spec.sha256():
+            if not problems and (load_manifest(folder) or {}).get("spec_sha256") != spec.sha256():
                 problems = [f"{folder / MANIFEST_FILE}: rendered from another spec"]
             if problems:
                 bad[i] = problems

@@ -23,7 +23,6 @@ cv2.remap quantises bilinear weights to 1/32 pixel; results are exact to that.
 
 from __future__ import annotations
 
-
 import cv2
 import numpy as np
 

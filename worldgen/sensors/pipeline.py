@@ -16,7 +16,8 @@ import numpy as np
 from ..format import MODALITIES, expand_outputs
 from ..randomness import draw
 from ..scene import Camera, Scene
-from ..tasks import NEEDS as TASK_NEEDS, TASK_MODALITIES, add_task_outputs
+from ..tasks import NEEDS as TASK_NEEDS
+from ..tasks import TASK_MODALITIES, add_task_outputs
 from . import events as ev
 from . import noise, rig, stereo, timing, tof
 from .lens import LensMapping

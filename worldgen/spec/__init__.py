@@ -12,16 +12,48 @@ One module per part of the spec: ``base`` (strict model, units, the error), ``ph
 
 from __future__ import annotations
 
-from .base import SpecError, Strict, Vec3, Unit, canonical_json
-from .physics import CollisionName, RegionSpec, WindField, DragField, VortexField, AttractorField, FieldSpec, SettleSpec, PushSpec, PathPoint, PusherSpec, PhysicsSpec
-from .city import RoofShape, StreetView, DroneView, CityOrbitView, SatelliteView, CityCameraSpec, CitySpec
-from .generators import PileSpec, ProjectileSpec, FractureSpec, FragmentationSpec, GeneratorSpec
-from .tasks import HoleSpec, ExploreView, ApproachView, GapSpec, ForestSpec, ThrowSpec, DodgeSpec
-from .objects import MaterialSpec, ObjectSpec
-from .camera import StaticMotion, OrbitMotion, FlyThroughMotion, HoverMotion, Keyframe, KeyframeMotion, Motion, CameraModel, FovKeyframe, CameraSpec
-from .render import LightSpec, SunKeyframe, CyclesLightingSpec, CyclesMaterialsSpec, CyclesSpec, RenderSpec, OutputsSpec
+from .base import SpecError, Strict, Unit, Vec3, canonical_json
+from .camera import (
+    CameraModel,
+    CameraSpec,
+    FlyThroughMotion,
+    FovKeyframe,
+    HoverMotion,
+    Keyframe,
+    KeyframeMotion,
+    Motion,
+    OrbitMotion,
+    StaticMotion,
+)
+from .city import CityCameraSpec, CityOrbitView, CitySpec, DroneView, RoofShape, SatelliteView, StreetView
+from .generators import FractureSpec, FragmentationSpec, GeneratorSpec, PileSpec, ProjectileSpec
+from .loading import (
+    apply_override,
+    format_validation_error,
+    json_schema,
+    load_spec,
+    parse_override,
+    read_toml,
+    validate_data,
+)
 from .model import DatasetSpec, Spec
-from .loading import format_validation_error, parse_override, apply_override, read_toml, validate_data, load_spec, json_schema
+from .objects import MaterialSpec, ObjectSpec
+from .physics import (
+    AttractorField,
+    CollisionName,
+    DragField,
+    FieldSpec,
+    PathPoint,
+    PhysicsSpec,
+    PusherSpec,
+    PushSpec,
+    RegionSpec,
+    SettleSpec,
+    VortexField,
+    WindField,
+)
+from .render import CyclesLightingSpec, CyclesMaterialsSpec, CyclesSpec, LightSpec, OutputsSpec, RenderSpec, SunKeyframe
+from .tasks import ApproachView, DodgeSpec, ExploreView, ForestSpec, GapSpec, HoleSpec, ThrowSpec
 
 __all__ = [
     "SpecError",

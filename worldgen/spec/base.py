@@ -15,7 +15,7 @@ class SpecError(ValueError):
     """A spec problem the user can fix; ``str()`` is a single line."""
 
 
-Vec3 = tuple[Num(), Num(), Num()]
+Vec3 = tuple[Num(), Num(), Num()]  # type: ignore[misc]  # a run-time type (see pyproject's [tool.mypy])
 Unit = Num(ge=0.0, le=1.0)
 
 

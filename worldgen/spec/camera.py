@@ -120,8 +120,8 @@ class CameraSpec(Strict):
     def intrinsics(self) -> tuple[float, float, float, float]:
         """(fx, fy, cx, cy) in pixels, read as ``model`` reads them (worldgen.camera_models)."""
         w, h = self.resolution
-        if self.fx is not None:
-            return self.fx, self.fy, self.cx, self.cy
+        if self.fx is not None and self.fy is not None and self.cx is not None and self.cy is not None:
+            return self.fx, self.fy, self.cx, self.cy  # given together (checked above)
         if self.model == "orthographic":
             f = 1.0 / (self.metres_per_pixel or 0.01)
             return f, f, w / 2, h / 2

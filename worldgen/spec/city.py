@@ -9,7 +9,6 @@ from pydantic import Field, model_validator
 from ..randomness import IntNum, Num
 from .base import Strict
 
-
 RoofShape = Literal["flat", "gabled", "hipped", "pyramidal"]
 
 

@@ -48,7 +48,8 @@ class FractureSpec(Strict):
         "impact", description="seed points: uniform in the solid, or clustered around the impact point")
     spread: Num(gt=0.0) = 0.3  # impact seeds: Gaussian sigma as a fraction of the target's size
     trigger: Literal["impact", "field"] = Field(
-        "impact", description="break on the projectile's contact, or when the field force on the target exceeds threshold")
+        "impact",
+        description="break on the projectile's contact, or when the field force on the target exceeds threshold")
     threshold: Num(ge=0.0) = 0.0  # impact: contact impulse, N s; field: force, N
 
 

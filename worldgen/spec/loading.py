@@ -1,9 +1,13 @@
-"""Reading a spec: TOML, --set overrides, validation into one-line errors, JSON Schema (file checks: worldgen.validate)."""
+"""Reading a spec: TOML, --set overrides, validation into one-line errors, JSON Schema.
+
+Checking the files a spec names is a separate step after parsing: :mod:`worldgen.validate`.
+"""
 
 from __future__ import annotations
 
 import re
 import tomllib
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +44,7 @@ def _key_path(loc: tuple, data: Any, missing: bool) -> tuple:
     return tuple(out)
 
 
-def _message(err: dict) -> str:
+def _message(err: Mapping[str, Any]) -> str:
     kind, msg = err["type"], err["msg"]
     if kind == "extra_forbidden":
         return "unknown key"
@@ -193,7 +197,7 @@ def validate_data(data: dict, source: str) -> Spec:
         raise SpecError(format_validation_error(e, source, data)) from None
 
 
-def load_spec(path: str | Path, overrides: list[str] = ()) -> Spec:
+def load_spec(path: str | Path, overrides: Sequence[str] = ()) -> Spec:
     """Read, override and validate a spec. Referenced files (assets, masks, OSM) are checked afterwards, by
     :func:`worldgen.validate.check_spec_files` (the CLI does both: :func:`worldgen.validate.load_checked_spec`)."""
     path = Path(path)

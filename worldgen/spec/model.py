@@ -13,7 +13,6 @@ from .objects import ObjectSpec
 from .render import LightSpec, OutputsSpec, RenderSpec
 from .sensors import Sensors, check_rig
 
-
 # Bounds on the plan (docs/FORMAT.md "Limits"): dataset.json lists every shard and its scenes, a manifest
 # every sample, and file names carry 6-digit scene and 4-digit frame numbers.
 MAX_SCENES = 1_000_000
@@ -64,12 +63,12 @@ class Spec(Strict):
                              f"{MAX_SHARD_SAMPLES}: lower scenes_per_shard")
         check_rig(getattr(self.camera, "model", "pinhole"), self.sensors)  # sensors that need a pinhole [camera]
         where, phys = self.generator.physics() or ("", None)
-        checks = (("1/fps", 1 / self.dataset.fps), ("warmup", phys.warmup)) if phys is not None else ()
-        for what, seconds in checks:
-            steps = seconds / phys.timestep
-            if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-                raise ValueError(f"{where}.timestep: {phys.timestep} s does not divide "
-                                 f"{what} = {seconds} s into whole steps")
+        if phys is not None:
+            for what, seconds in (("1/fps", 1 / self.dataset.fps), ("warmup", phys.warmup)):
+                steps = seconds / phys.timestep
+                if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+                    raise ValueError(f"{where}.timestep: {phys.timestep} s does not divide "
+                                     f"{what} = {seconds} s into whole steps")
         dynamic_objects = {o.name for o in self.objects if o.dynamic}
         for i, push in enumerate(phys.pushes if phys is not None else []):
             if isinstance(push.object, str) and push.object not in dynamic_objects:
@@ -83,9 +82,11 @@ class Spec(Strict):
                     raise ValueError(f"{where}.pushes[{i}].object: index {push.object} but a scene may have only "
                                      f"{fewest} dropped objects (generator.pile.count)")
             if isinstance(push.object, int) and self.generator.kind == "fragmentation" and push.object != 0:
-                raise ValueError(f"{where}.pushes[{i}].object: 0 (the target) or an [[objects]] name, got {push.object}")
+                raise ValueError(f"{where}.pushes[{i}].object: 0 (the target) or an [[objects]] name, "
+                                 f"got {push.object}")
         if self.generator.kind == "city" and self.objects:
-            raise ValueError("objects: [[objects]] are not supported by generator 'city' (its scene comes from the map)")
+            raise ValueError("objects: [[objects]] are not supported by generator 'city' "
+                             "(its scene comes from the map)")
         names = [o.name for o in self.objects]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
 from ..randomness import Num
 from .base import Strict, Unit, Vec3
-
 
 CollisionName = Literal["convex_hull", "convex_decomposition", "mesh", "box", "sphere", "cylinder"]
 
@@ -68,7 +67,7 @@ class AttractorField(_FieldBase):
     min_distance: float = Field(0.05, gt=0, description="inverse_square: acceleration capped at this distance")
 
 
-FieldSpec = Annotated[Union[WindField, DragField, VortexField, AttractorField], Field(discriminator="type")]
+FieldSpec = Annotated[WindField | DragField | VortexField | AttractorField, Field(discriminator="type")]
 
 
 class SettleSpec(Strict):

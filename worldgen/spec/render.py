@@ -74,7 +74,8 @@ class CyclesSpec(Strict):
     device: Literal["cpu", "cuda", "optix"] = "cpu"
     fast_gi: bool = Field(False, description="Cycles' fast GI approximation instead of full global illumination")
     max_bounces: int = Field(8, ge=0, le=1024)
-    filter_width: float = Field(0.01, ge=0.01, le=10, description="pixel filter (Blackman-Harris) width, pixels; 0.01 renders GT "
+    filter_width: float = Field(0.01, ge=0.01, le=10,
+                                description="pixel filter (Blackman-Harris) width, pixels; 0.01 renders GT "
                                 "passes at pixel centres in the same render, wider anti-aliases RGB and adds a "
                                 "one-sample GT render")
     seed: int = Field(0, ge=0, lt=2**31, description="mixed with the scene seed into Cycles' sampling seed")
@@ -107,8 +108,8 @@ class OutputsSpec(Strict):
     boundary: bool = True
     boundary_depth_jump: float = Field(0.05, gt=0, description="relative depth step that marks a boundary")
     compression: Literal["none", "rle", "zips", "zip", "piz", "zstd"] = Field(
-        "none", description="EXR codec, all lossless: none reads fastest; zip is ~4x smaller; zstd needs OpenEXR >= 3.4 "
-                            "readers (not OpenCV or Blender 5); docs/FORMAT.md 'Compression'")
+        "none", description="EXR codec, all lossless: none reads fastest; zip is ~4x smaller; zstd needs OpenEXR "
+                            ">= 3.4 readers (not OpenCV or Blender 5); docs/FORMAT.md 'Compression'")
     half_float: bool = Field(False, description="store rgb and normals as 16-bit half floats (lossy: 11-bit mantissa)")
 
     @field_validator("compression")

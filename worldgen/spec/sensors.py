@@ -13,7 +13,7 @@ read these tables live in :mod:`worldgen.sensors`, which imports them from here.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import AfterValidator, Field, model_validator
 
@@ -132,7 +132,7 @@ class StereoSensor(CameraSensor):
     """A rectified stereo pair ``{name}_left`` / ``{name}_right``: the right camera sits ``baseline`` metres
     along the left camera's +x axis with the same orientation and intrinsics."""
 
-    kind: Literal["stereo"]
+    kind: Literal["stereo"]  # type: ignore[assignment]  # the union's discriminator: each subclass its own tag
     baseline: float = Field(gt=0.0, description="metres between the optical centres")
     disparity: bool = Field(True, description="write disparity = fx * baseline / depth for both cameras")
 
@@ -182,7 +182,7 @@ class TofSensor(_Strict):
         return math.radians(self.fov) / 2
 
 
-AnySensor = Annotated[Union[CameraSensor, StereoSensor, TofSensor], Field(discriminator="kind")]
+AnySensor = Annotated[CameraSensor | StereoSensor | TofSensor, Field(discriminator="kind")]
 
 
 def _check_sensors(sensors: list) -> list:

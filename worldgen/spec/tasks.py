@@ -13,6 +13,7 @@ from pydantic import Field, model_validator
 from ..randomness import IntNum, Num
 from .base import Strict, Unit, Vec3
 
+
 def _bounds(value) -> tuple[float, float]:
     """(lowest, highest) value a number or distribution can take."""
     return value.support() if hasattr(value, "support") else (value, value)
