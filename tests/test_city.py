@@ -19,7 +19,7 @@ from pyproj import Geod
 from worldgen.generators.city import build_city, city_map, class_names
 from worldgen.generators.city.osm import read_osm
 from worldgen.generators.city.projection import LocalFrame
-from worldgen.spec import SpecError, load_spec, validate_data
+from worldgen.spec import SpecError, validate_data
 from worldgen.validate import load_checked_spec
 
 DATA = Path(__file__).parent / "data"

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import tree_bytes
 
 from worldgen import pipeline, writer
-from worldgen.format import (MANIFEST_FILE, SHARDS_DIR, read_exr, read_npz, shard_name, verify_shard, write_frame)
+from worldgen.format import MANIFEST_FILE, SHARDS_DIR, read_exr, read_npz, shard_name, verify_shard, write_frame
 from worldgen.generators import generate_scene
 from worldgen.spec import load_spec
-
-from conftest import tree_bytes
 
 
 def render_all(spec, out):

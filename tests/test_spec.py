@@ -6,12 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import SPECS
 
 from worldgen.randomness import Choice, IntRange, Uniform, draw, scene_rng
 from worldgen.spec import SpecError, json_schema, load_spec
 from worldgen.validate import load_checked_spec
-
-from conftest import SPECS
 
 BAD = [
     (["dataset.scenes=0"], "dataset.scenes: Input should be greater than or equal to 1 (got 0)"),
