@@ -12,7 +12,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .assets import AssetError, check_source, list_source
-from .generators.city.osm import OsmError, read_osm
 from .spec import FragmentationSpec, Spec, SpecError, load_spec
 from .tasks.holes import HoleError, check_mask_file
 
@@ -44,6 +43,8 @@ def check_spec_files(spec: Spec, source: str) -> None:
             except HoleError as e:
                 raise SpecError(f"{source}: generator.gap.holes[{i}].mask: {e}") from None
     if spec.generator.kind == "city":
+        from .generators.city.osm import OsmError, read_osm  # only for city specs: pyproj/osmium import slowly
+
         try:
             read_osm(spec.generator.city.osm)
         except OsmError as e:
