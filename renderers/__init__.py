@@ -14,7 +14,7 @@ def make_renderer(spec: Spec):
     if spec.render.renderer == "raycast":
         from .raycast import RaycastRenderer
 
-        return RaycastRenderer(boundary_depth_jump=spec.outputs.boundary_depth_jump)
+        return RaycastRenderer(boundary_depth_jump=spec.outputs.boundary_depth_jump, textures=spec.render.raycast.textures)
     if spec.render.renderer == "cycles":
         from .cycles import CyclesRenderer, settings_from_spec
 

@@ -12,7 +12,8 @@ exactly for the scene model, one ray through each pixel centre:
 - Flow is an exact rigid reprojection of the hit point to the neighbouring frame (object and camera
   motion, no small-motion formula), with an occlusion test by casting into that frame's scene
   (see :mod:`worldgen.renderers.flow`).
-- RGB is only a simple Lambert preview (sun lights + ambient, no shadows).
+- RGB is only a simple Lambert preview (sun lights + ambient, no shadows), flat-coloured unless
+  ``textures`` opts in to image and solid-noise albedo (:mod:`worldgen.renderers.texture`).
 - An object with ``visible[f] == False`` is left out of frame f's geometry (not hit, not an occluder).
 
 Per ``render()`` call, each frame's world-space geometry (all objects concatenated, with a
@@ -37,10 +38,12 @@ from embreex.mesh_construction import TriangleMesh
 
 from worldgen.camera_models import RANGE_DEPTH, pixel_centres, unproject
 from worldgen.renderers.common import MODALITIES, gather, motion_transforms, occlusion_boundary, still_objects
+from worldgen.renderers import texture
 from worldgen.renderers.flow import EXACT_OCCLUSION_ABS_TOL, EXACT_OCCLUSION_REL_TOL, reproject
 from worldgen.scene import Camera, Scene
 from worldgen.transforms import transform_points
 
+TEXTURE_MODES = texture.MODES
 AMBIENT = 0.25
 SUN_REFERENCE_POWER = 3.0  # a sun of this power gives a Lambert factor of 1 head-on
 
@@ -106,10 +109,14 @@ class _FrameGeometry:
         include = visibility(scene, frame) if include is None else include
         vertices, faces, face_obj, vertex_normals = [], [], [], []
         offset = 0
+        self.face_start = np.zeros(len(scene.objects), dtype=np.int64)  # object k's first face in ``faces``
+        n_faces = 0
         for k, obj in enumerate(scene.objects):
             mesh = obj.mesh
             if len(mesh.faces) == 0 or not include[k]:
                 continue
+            self.face_start[k] = n_faces
+            n_faces += len(mesh.faces)
             pose = obj.poses[frame]
             vertices.append(transform_points(pose, np.asarray(mesh.vertices, dtype=np.float64)))
             faces.append(np.asarray(mesh.faces, dtype=np.int64) + offset)
@@ -344,11 +351,14 @@ class RaycastRenderer:
 
     name = "raycast"
 
-    def __init__(self, boundary_depth_jump: float = 0.05, threads: int = 1):
+    def __init__(self, boundary_depth_jump: float = 0.05, threads: int = 1, textures: str = "none"):
         if threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
+        if textures not in TEXTURE_MODES:
+            raise ValueError(f"textures must be one of {TEXTURE_MODES}, got {textures!r}")
         self.boundary_depth_jump = float(boundary_depth_jump)
         self.threads = int(threads)
+        self.textures = textures
 
     def render(self, scene: Scene, camera: int, modalities: set[str] | frozenset[str]) -> list[dict[str, np.ndarray]]:
         """One dict per frame (len == scene.frames) holding exactly the requested modalities
@@ -372,7 +382,7 @@ class RaycastRenderer:
                     out.append({})
                     continue
                 frame = _Frame(scene, cam, f, modalities, cache, rays if rays is not None
-                               else _component_first(camera_rays(cam, f)), centres)
+                               else _component_first(camera_rays(cam, f)), centres, self.textures)
                 blocks = range(0, cam.width * cam.height, _CHUNK)
                 if pool is None or len(blocks) == 1:
                     for block in blocks:
@@ -388,8 +398,9 @@ class _Frame:
     until the boundary, which is computed from the whole depth and instance images at the end)."""
 
     def __init__(self, scene: Scene, cam: Camera, f: int, modalities: frozenset[str], cache: _GeometryCache,
-                 camera_frame_rays: tuple[np.ndarray, np.ndarray, np.ndarray], pixel_centres_t: np.ndarray):
-        self.scene, self.cam, self.modalities = scene, cam, modalities
+                 camera_frame_rays: tuple[np.ndarray, np.ndarray, np.ndarray], pixel_centres_t: np.ndarray,
+                 textures: str = "none"):
+        self.scene, self.cam, self.modalities, self.f, self.textures = scene, cam, modalities, f, textures
         self.ray_origins, self.rays, self.ray_valid = camera_frame_rays  # (3, H*W), (3, H*W), (H*W,)
         self.pixel_centres = pixel_centres_t  # (2, H*W): u = j + 0.5, v = i + 0.5
         pose = cam.poses[f]
@@ -453,7 +464,8 @@ class _Frame:
                 for column, values in zip(out["normals"].T, self.R.T @ n_world):  # R^T n
                     column[pixel] = values
             if "rgb" in m:
-                for column, values in zip(out["rgb"].T, _shade(self.scene, obj, n_world)):
+                base = None if self.textures == "none" else self._albedo(hit_face, obj, o_hit, d_hit, t_hit)
+                for column, values in zip(out["rgb"].T, _shade(self.scene, obj, n_world, base)):
                     column[pixel] = values
         if "instance" in out:
             out["instance"][pixel] = self.geometry.face_instance[hit_face]
@@ -472,6 +484,14 @@ class _Frame:
             flow[:, 1][seen] = uv[:, 1][ok] - self.pixel_centres[1][seen]
             out[key + "_valid"][seen] = True
 
+    def _albedo(self, face: np.ndarray, obj: np.ndarray, o_hit: np.ndarray, d_hit: np.ndarray, t_hit: np.ndarray
+                ) -> np.ndarray:
+        """(3, N) textured albedo of the hits (:mod:`worldgen.renderers.texture`)."""
+        g = self.geometry
+        _, b1, b2 = intersect_triangles(o_hit, d_hit, gather(g._v0, face), gather(g._e1, face), gather(g._e2, face))
+        points = o_hit.reshape(3, -1) + t_hit * d_hit
+        return texture.albedo(self.scene, self.textures, obj, face - g.face_start[obj], b1, b2, points, self.f)
+
     def result(self, boundary_depth_jump: float) -> dict[str, np.ndarray]:
         H, W = self.cam.height, self.cam.width
         result = {}
@@ -484,9 +504,9 @@ class _Frame:
         return result
 
 
-def _shade(scene: Scene, obj: np.ndarray, n_world: np.ndarray) -> np.ndarray:
+def _shade(scene: Scene, obj: np.ndarray, n_world: np.ndarray, albedo: np.ndarray | None = None) -> np.ndarray:
     """(3, N) Lambert preview colour of hits on objects ``obj`` with normals ``n_world`` (3, N): suns
-    (power 3 = full strength) + ambient, times base colour.
+    (power 3 = full strength) + ambient, times base colour (or ``albedo`` (3, N), the textured one).
 
     Point lights are ignored: this is a preview, the path tracer does real lighting.
     """
@@ -500,8 +520,11 @@ def _shade(scene: Scene, obj: np.ndarray, n_world: np.ndarray) -> np.ndarray:
             continue
         cosine = np.clip((to_light / norm) @ n_world, 0.0, None)
         light += (np.asarray(lamp.color, dtype=np.float64) * lamp.power / SUN_REFERENCE_POWER)[:, None] * cosine
-    base = np.array([o.material.base_color for o in scene.objects], dtype=np.float64).reshape(-1, 3)
-    rgb = gather(np.ascontiguousarray(base.T), obj)
+    if albedo is None:
+        base = np.array([o.material.base_color for o in scene.objects], dtype=np.float64).reshape(-1, 3)
+        rgb = gather(np.ascontiguousarray(base.T), obj)
+    else:
+        rgb = albedo
     rgb *= light
     return np.minimum(np.maximum(rgb, 0.0, out=rgb), 1.0, out=rgb)
 

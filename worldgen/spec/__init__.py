@@ -19,7 +19,7 @@ from .generators import PileSpec, ProjectileSpec, FractureSpec, FragmentationSpe
 from .tasks import HoleSpec, ExploreView, ApproachView, GapSpec, ForestSpec, ThrowSpec, DodgeSpec
 from .objects import MaterialSpec, ObjectSpec
 from .camera import StaticMotion, OrbitMotion, FlyThroughMotion, HoverMotion, Keyframe, KeyframeMotion, Motion, CameraModel, FovKeyframe, CameraSpec
-from .render import LightSpec, SunKeyframe, CyclesLightingSpec, CyclesMaterialsSpec, CyclesSpec, RenderSpec, OutputsSpec
+from .render import LightSpec, SunKeyframe, CyclesLightingSpec, CyclesMaterialsSpec, CyclesSpec, RaycastSpec, RenderSpec, OutputsSpec
 from .model import DatasetSpec, Spec
 from .loading import format_validation_error, parse_override, apply_override, read_toml, validate_data, load_spec, check_spec_files, json_schema
 
@@ -77,6 +77,7 @@ __all__ = [
     "CyclesLightingSpec",
     "CyclesMaterialsSpec",
     "CyclesSpec",
+    "RaycastSpec",
     "RenderSpec",
     "OutputsSpec",
     "DatasetSpec",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_serializer, model_validator
 
 from ..randomness import Num
 from .base import Strict, Unit
@@ -90,10 +90,26 @@ class CyclesSpec(Strict):
         return self
 
 
+class RaycastSpec(Strict):
+    textures: Literal["none", "uv", "all"] = Field(
+        "none", description="preview RGB albedo: none = flat base colours; uv = the materials' images at their UVs; "
+                            "all = uv, and solid noise on every other object (worldgen/renderers/texture.py)")
+
+
 class RenderSpec(Strict):
     renderer: Literal["raycast", "cycles"] = "raycast"
     background: tuple[Unit, Unit, Unit] = (0.05, 0.05, 0.08)
     cycles: CyclesSpec = CyclesSpec()
+    raycast: RaycastSpec = RaycastSpec()
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        """Leave [render.raycast] out while it holds its defaults, so specs written before it existed keep
+        their dataset.json and spec_sha256 byte for byte."""
+        out = handler(self)
+        if self.raycast == RaycastSpec():
+            out.pop("raycast", None)
+        return out
 
 
 class OutputsSpec(Strict):
