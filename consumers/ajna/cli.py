@@ -31,7 +31,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train on the forward flow of a WorldGen dataset")
-    t.add_argument("data", help="WorldGen dataset folder with rgb, flow_fw (and its flow_fw_valid)")
+    t.add_argument("data", nargs="+", help="WorldGen dataset folder(s) with rgb, flow_fw (and its flow_fw_valid); "
+                   "several are pooled")
     t.add_argument("--out", required=True, help="run folder: config, checkpoints, logs")
     t.add_argument("--val", help="dataset folder evaluated after every epoch (no augmentation)")
     t.add_argument("--model", default="ajna", choices=sorted(CONFIGS))
@@ -101,7 +102,7 @@ def _export(args) -> None:
 def _train(args) -> None:
     from .train import TrainConfig, train
 
-    cfg = TrainConfig(data=args.data, out=args.out, val_data=args.val, model=args.model, crop=args.crop,
+    cfg = TrainConfig(data=args.data[0] if len(args.data) == 1 else args.data, out=args.out, val_data=args.val, model=args.model, crop=args.crop,
                       epochs=args.epochs, lr_drop_epoch=args.lr_drop_epoch, batch_size=args.batch_size, lr=args.lr,
                       seed=args.seed, max_pairs=args.max_pairs, loss=args.loss, lam=args.lam, threads=args.threads)
     print(f"wrote {train(cfg, resume=args.resume)}")

@@ -33,7 +33,7 @@ RESUME_KEYS = ("data", "model", "crop", "seed", "batch_size", "max_pairs", "loss
 
 @dataclass
 class TrainConfig:
-    data: str
+    data: str | list[str]                # one dataset folder, or several (their pairs are pooled)
     out: str
     val_data: str | None = None
     model: str = "ajna"
@@ -106,7 +106,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
     loss = make_loss(cfg.loss, cfg.lam)
     torch.use_deterministic_algorithms(True, warn_only=True)
     out = Path(cfg.out)
-    train_set = AjnaPairs(cfg.data, augment=True, crop=cfg.crop, seed=cfg.seed)
+    train_set = _training_pairs(cfg)
     indices = list(range(len(train_set)))[: cfg.max_pairs] if cfg.max_pairs else list(range(len(train_set)))
     subset = torch.utils.data.Subset(train_set, indices)
     val_loader = DataLoader(AjnaPairs(cfg.val_data), batch_size=cfg.batch_size) if cfg.val_data else None
@@ -167,6 +167,31 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
         log(" ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
     save_model(out / "model.pt", model, loss, {"train_config": cfg.to_dict()})
     return out / "model.pt"
+
+
+class _Pooled(torch.utils.data.ConcatDataset):
+    """Several datasets' training pairs as one; ``set_epoch`` reaches each."""
+
+    def set_epoch(self, epoch: int) -> None:
+        for d in self.datasets:
+            d.set_epoch(epoch)
+
+
+def _training_pairs(cfg: TrainConfig) -> AjnaPairs | _Pooled:
+    """The augmented pairs of ``cfg.data``; dataset k draws its augmentation from seed + 7919 k (k = 0 keeps a
+    single dataset's draws), and without a crop every dataset must have the first one's resolution."""
+    if isinstance(cfg.data, str):
+        return AjnaPairs(cfg.data, augment=True, crop=cfg.crop, seed=cfg.seed)
+    if not cfg.data:
+        raise ValueError("data: no training dataset given")
+    sets = [AjnaPairs(root, augment=True, crop=cfg.crop, seed=cfg.seed + 7919 * k) for k, root in enumerate(cfg.data)]
+    if cfg.crop is None:
+        sizes = [tuple(d.pairs[0]["frame0"]["flow_fw_valid"].shape[-2:]) for d in sets]
+        for root, size in zip(cfg.data, sizes):
+            if size != sizes[0]:
+                raise ValueError(f"{root}: images are {size[1]}x{size[0]}, {cfg.data[0]}'s {sizes[0][1]}x{sizes[0][0]}; "
+                                 "pass --crop to train on datasets of different sizes")
+    return _Pooled(sets)
 
 
 def _write_logs(out: Path, history: list[dict]) -> None:

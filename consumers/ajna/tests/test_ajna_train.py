@@ -53,3 +53,23 @@ def test_schedule_and_bad_config(pile, tmp_path):
     cfg.model = "nope"
     with pytest.raises(ValueError, match="unknown 'nope'"):
         train(cfg)
+
+
+def test_several_datasets_are_pooled(pile, tmp_path):
+    from ajna.data import AjnaPairs
+    from ajna.train import _training_pairs
+
+    cfg = _cfg(pile, tmp_path / "d")
+    cfg.data = [str(pile), str(pile)]
+    pooled = _training_pairs(cfg)
+    single = AjnaPairs(str(pile), augment=True, crop=cfg.crop, seed=cfg.seed)
+    assert len(pooled) == 2 * len(single)
+    pooled.set_epoch(3)
+    single.set_epoch(3)
+    assert torch.equal(pooled[0]["input"], single[0]["input"])  # the first dataset keeps a lone dataset's draws
+    assert not torch.equal(pooled[len(single)]["input"], single[0]["input"])  # the second draws its own
+    cfg.max_pairs = None
+    cfg.epochs = 1
+    log = []
+    train(cfg, log=log.append)
+    assert f"{2 * len(single)} training pairs" in log[0]
