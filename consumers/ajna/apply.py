@@ -6,7 +6,7 @@ buys, the same policy on the OpenCV baselines' forward-backward inconsistency an
 sensor gives (:func:`ground_truth_score`; dodge: the independent motion |flow − flow of a static world|,
 both reprojected from depth as in :mod:`ajna.data`, exactly zero on the static world and on a thrown
 object before its launch; gap: depth; navigation: 1/depth on the forest's obstacles, nothing elsewhere;
-pile: the occlusion mask ``~flow_fw_valid``). A score map is binarised at Otsu's threshold of its logarithm
+pile: the occlusion mask). A score map is binarised at Otsu's threshold of its logarithm
 (no tuned constant; dodge: the robust outliers of its logarithm, :func:`outliers`, since an IMO is a small
 minority), then cleaned with morphology whose kernel scales with the image (``W / 80``, odd, >= 3).
 
@@ -25,8 +25,15 @@ minority), then cleaned with morphology whose kernel scales with the image (``W 
   open, largest component) and :func:`safe_point` by the thesis's eq. 5.12 rule (docs/FORMAT.md); DR =
   share of scenes where :func:`gap_detected` (IoU >= 0.5 with one hole of ``gap_mask``), and the safe-point
   error against ``safe_point`` on the scenes whose detection is that point's hole B.
-- pile (2.3.6): :func:`pile_mask` (close, fill holes, open) from one pair; IoU with the union of the object
-  instance masks (:func:`pile_truth`: every instance but the background and the ground).
+- pile (2.3.6, with the first step of NudgeSeg, 3.2.1): the camera moves both ways about view f (pairs
+  f->f+1 and f->f-1, both scores in view f's pixels, combined by their maximum): the occlusions line the
+  objects' silhouettes on the side each motion uncovers, so the two together outline every object that
+  stands out of the table. :func:`pile_mask`: the high-score pixels, less the regions touching the image's
+  edge (what leaves the view is no occlusion), grouped into blobs by a dilation (``W / 16``) and each blob
+  filled by its convex hull (the thesis's hull of the blobs, per blob). IoU with the union of the object
+  instance masks (:func:`pile_truth`: every instance but the background and the ground), on every frame
+  with both neighbours. The ground-truth score is the occlusion of surface pixels in either direction
+  (``~flow_fw_valid | ~flow_bw_valid``), so that row needs ``flow_bw``.
 """
 
 from __future__ import annotations
@@ -221,9 +228,31 @@ def safe_point(gap: np.ndarray, foreground: np.ndarray | None = None) -> tuple[f
 # ---- pile (2.3.6) ----
 
 def pile_mask(score: np.ndarray) -> np.ndarray:
-    """Foreground (the pile) from two views: close, fill holes, open."""
-    k = kernel(score.shape[1])
-    return _open(ndimage.binary_fill_holes(_close(binarize(score), k)), k)
+    """Foreground (the pile) from the score of camera motions about one view (module docstring): the
+    :func:`binarize` pixels off the image's edge, grouped by a dilation of ``W / 16`` into blobs, each blob
+    replaced by the convex hull of its pixels. A thin occlusion sliver on each side of an object is enough."""
+    h, w = score.shape
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(binarize(score).astype(np.uint8), connectivity=8)
+    x, y, bw, bh = (stats[:, i] for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+    inner = (x > 0) & (y > 0) & (x + bw < w) & (y + bh < h)
+    inner[0] = False  # label 0: the low-score pixels
+    cue = inner[labels]
+    g = max(3, int(round(w / 16)) | 1)
+    groups = cv2.dilate(cue.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (g, g)))
+    n, blobs = cv2.connectedComponents(groups, connectivity=8)
+    out = np.zeros((h, w), np.uint8)
+    for k in range(1, n):
+        pts = np.argwhere((blobs == k) & cue)[:, ::-1].astype(np.int32)  # (x, y)
+        cv2.fillConvexPoly(out, cv2.convexHull(pts), 1)
+    return out.astype(bool)
+
+
+def pile_views(before: dict, sample: dict) -> torch.Tensor:
+    """The two motions about view f as a batch of network inputs (2 x 6 x H x W): (f, f+1) and (f, f-1), from
+    the pairs (f-1, f) = ``before`` and (f, f+1) = ``sample``."""
+    f0 = linear_to_srgb(sample["frame0"]["rgb"])
+    return torch.stack([stack_frames(f0, linear_to_srgb(sample["frame1"]["rgb"])),
+                        stack_frames(f0, linear_to_srgb(before["frame0"]["rgb"]))])
 
 
 # ---- scoring on WorldGen datasets ----
@@ -273,7 +302,7 @@ def forest_neighbourhood(root) -> float:
 
 
 TASK_MODALITIES = {"dodge": ["imo_mask"], "gap": ["gap_mask", "safe_point"], "navigate": ["safe_point"],
-                   "pile": []}
+                   "pile": ["flow_bw_valid"]}
 TASK_KEYS = {"dodge": ("throw_ids", "throw_launch_times", "throw_closest_times"), "gap": (),
              "navigate": ("goal", "obstacle_ids"), "pile": ()}
 BASE_MODALITIES = ["rgb", "flow_fw", "flow_fw_valid", "depth", "instance"]
@@ -293,17 +322,23 @@ def ground_truth_score(task: str, sample: dict) -> np.ndarray:
     if task == "navigate":
         obstacle = np.isin(inst, f0["obstacle_ids"].numpy().astype(np.int64)) & finite & (depth > 0)
         return np.where(obstacle, 1.0 / np.where(obstacle, depth, 1.0), 1e-3)
-    return (~f0["flow_fw_valid"][0]).numpy().astype(np.float64) + 1e-3
+    occluded = ~(f0["flow_fw_valid"][0] & f0["flow_bw_valid"][0]).numpy()  # pile: either motion
+    return (occluded & finite).astype(np.float64) + 1e-3
 
 
-def _scores(sample: dict, predictor, baselines: bool, task: str) -> dict[str, np.ndarray]:
-    f0, f1 = sample["frame0"], sample["frame1"]
-    x = stack_frames(linear_to_srgb(f0["rgb"]), linear_to_srgb(f1["rgb"]))
-    _, _, std = predictor(x[None])
-    out = {"ajna": std[0].norm(dim=0).numpy()}
+def _scores(sample: dict, predictor, baselines: bool, task: str, before: dict | None = None
+            ) -> dict[str, np.ndarray]:
+    """Every method's score map of one pair; for the pile, of view f's two motions (``before`` = pair f-1),
+    combined by their maximum."""
+    if task == "pile":
+        x = pile_views(before, sample)
+    else:
+        x = stack_frames(linear_to_srgb(sample["frame0"]["rgb"]), linear_to_srgb(sample["frame1"]["rgb"]))[None]
+    _, _, std = predictor(x)
+    out = {"ajna": std.norm(dim=1).amax(dim=0).numpy()}
     if baselines:
         for name in BASELINES:
-            out[name] = run_baseline(name, x)[1][0].numpy()
+            out[name] = np.max([run_baseline(name, xi)[1][0].numpy() for xi in x], axis=0)
         out["ground_truth"] = ground_truth_score(task, sample)
     return out
 
@@ -337,7 +372,8 @@ def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int
             ds[0]
     except (ValueError, FormatError) as e:
         raise ValueError(f"{e} (ajna apply {task} needs a {task if task != 'navigate' else 'forest'} "
-                         "task dataset with flow_fw, depth and instance)") from None
+                         f"task dataset with flow_fw{', flow_bw' if task == 'pile' else ''}, depth and instance)"
+                         ) from None
     by_scene: dict[int, list[int]] = {}
     for k, (a, _) in enumerate(ds.items):
         by_scene.setdefault(a.scene, []).append(k)
@@ -347,7 +383,15 @@ def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int
     extra: dict[str, list[float]] = {}
     for sc in scenes:
         samples = [ds[k] for k in sorted(by_scene[sc], key=lambda k: ds.items[k][0].frame)]
-        scores = [_scores(s, predictor, baselines, task) for s in samples]
+        if task == "pile":  # views with both neighbours: (before, sample) = pairs (f-1, f), (f, f+1)
+            views = [(a, b) for a, b in zip(samples, samples[1:])
+                     if int(a["frame0"]["frame"]) + 1 == int(b["frame0"]["frame"])]
+            samples = [b for _, b in views]
+            scores = [_scores(b, predictor, baselines, task, before=a) for a, b in views]
+            if not scores:
+                continue
+        else:
+            scores = [_scores(s, predictor, baselines, task) for s in samples]
         methods = list(scores[0])
         if task == "dodge":
             _dodge_trials(samples, scores, methods, per, extra)

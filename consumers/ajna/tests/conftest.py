@@ -1,4 +1,4 @@
-"""Fixtures: a tiny rendered pile with forward flow, depth, ids and boundaries (64 x 48, 2 scenes x 3 frames)."""
+"""Fixtures: a tiny rendered pile with forward and backward flow, depth, ids and boundaries (64 x 48, 2 scenes x 3 frames)."""
 
 from __future__ import annotations
 
@@ -52,6 +52,7 @@ rgb = true
 depth = true
 instance = true
 flow_fw = true
+flow_bw = true
 boundary = true
 """
 

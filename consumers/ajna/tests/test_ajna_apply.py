@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from ajna.apply import PID, binarize, gap_mask, imo_mask, iou, navigation_command, pile_mask, safe_point, track
 
@@ -71,3 +72,40 @@ def test_pile_mask_and_binarize():
     edge = truth & ~disk(h, w, 64.0, 60.0, 15)
     assert iou(pile_mask(noisy(edge, 2)), truth) > 0.8
     assert not binarize(np.ones((5, 5))).any()
+
+
+def test_pile_mask_fills_each_object_from_the_slivers_of_two_motions():
+    """A camera moving right, then left, of view f uncovers a crescent on each side of every object; the two
+    crescents' hull is the object. What touches the image's edge (leaving the view) is dropped."""
+    h, w = 120, 160
+    objects = [(50.0, 60.0, 14), (115.0, 70.0, 12)]
+    truth = np.zeros((h, w), bool)
+    fw, bw = np.zeros((h, w), bool), np.zeros((h, w), bool)
+    for cu, cv, r in objects:
+        body = disk(h, w, cu, cv, r)
+        truth |= body
+        fw |= disk(h, w, cu - 2, cv, r) & ~body  # uncovered on the left
+        bw |= disk(h, w, cu + 2, cv, r) & ~body  # and on the right
+    fw[:, :3] = True  # the strip the motion takes out of view
+    one = pile_mask(noisy(fw, 3))
+    both = pile_mask(np.maximum(noisy(fw, 3), noisy(bw, 4)))
+    assert not both[:, :3].any()
+    assert iou(both, truth) > 0.8 > iou(one, truth) + 0.1
+    from scipy import ndimage
+    assert ndimage.label(both)[1] == 2 and not both[60, 82]  # two objects stay two blobs: the table between them is not filled
+
+
+def test_pile_ground_truth_row_segments_a_rendered_pile(render_pile, tmp_path):
+    from ajna.apply import run_task
+
+    root = render_pile(tmp_path / "pile", ["camera.resolution=[160,120]", "dataset.scenes=1", "dataset.frames=4"])
+
+    def no_network(x):  # the ground-truth row does not read it; a constant map segments nothing
+        z = torch.zeros(x.shape[0], 2, x.shape[-2], x.shape[-1])
+        return z, z, z + 1.0
+
+    table = run_task("pile", root, no_network, baselines=True)
+    rows = table["methods"]
+    assert rows["ground_truth"]["trials"] == 2  # frames 1 and 2 have both neighbours
+    assert rows["ground_truth"]["value"] > 0.4
+    assert rows["ajna"]["value"] == 0.0

@@ -60,7 +60,8 @@ def test_eval_and_apply_pile(tmp_path, checkpoint, pile, capsys):
     assert main(["apply", "pile", str(pile), "--checkpoint", str(checkpoint), "--json", str(tmp_path / "a.json")]) == 0
     table = json.loads((tmp_path / "a.json").read_text())
     assert set(table["methods"]) == {"ajna", "dis_medium", "farneback", "ground_truth"}
-    assert all(0.0 <= r["value"] <= 1.0 and r["trials"] == 4 for r in table["methods"].values())
+    # one view per scene has both neighbours (3 frames)
+    assert all(0.0 <= r["value"] <= 1.0 and r["trials"] == 2 for r in table["methods"].values())
 
 
 @pytest.mark.slow  # torch.ao FX quantisation and tracing
