@@ -567,7 +567,7 @@ def test_blocks_and_threads_do_not_change_a_byte(monkeypatch):
 def test_chunked_threaded_casting_is_exact_too(monkeypatch):
     """Large images are cast in chunks, on a thread pool with threads > 1; force that path on small images."""
     monkeypatch.setattr(raycast, "_CHUNK", 1000)
-    monkeypatch.setattr(raycast.RaycastRenderer.__init__, "__defaults__", (0.05, 3))
+    monkeypatch.setattr(raycast.RaycastRenderer.__init__, "__defaults__", (0.05, 3, "none"))
     test_depth_tilted_plane_with_rotated_camera()
     test_normals_of_tilted_plane_are_analytic()
     test_flow_general_motion_matches_independent_reprojection()

@@ -5,7 +5,8 @@
 #     OUT/pile_train (96 scenes), OUT/{gap,forest,dodge}_train (task generators, seeds 7001-7003),
 #     OUT/pile_heldout (seed 9001), OUT/frag_ood (fragmentation: a generator never trained on),
 #     OUT/task_{gap,forest,dodge} (the specs' own seeds, held out from training: for ajna apply);
-#   then trains OUT/run on the four training sets. AJNA_RENDER_ONLY=1 stops before training.
+#   then trains OUT/run on the four training sets. AJNA_RENDER_ONLY=1 stops before training; AJNA_320=1 also
+#   renders OUT/pile320_heldout and OUT/task320_{gap,forest,dodge} at 320x240.
 # The shipped file is OUT/run/model.pt copied to consumers/ajna/weights/ajna_default.pt (its log.csv beside it).
 # Rendering and training are run under nice: the machine is shared.
 set -euo pipefail
@@ -28,6 +29,16 @@ for t in gap forest dodge; do
   render scenespecs/$t.toml --out "$OUT/task_$t" "${TASK[@]}" --set dataset.scenes=6
   seed=$((seed + 1))
 done
+# AJNA_320=1: the held-out evaluation sets again at the specs' own 320x240 (the network is fully convolutional)
+if [ "${AJNA_320:-0}" = 1 ]; then
+  render320() { nice worldgen render "$@" --workers 1 --set 'camera.resolution=[320,240]' --set "$TEX" --set "$LEAN"; }
+  render320 scenespecs/pile.toml --out "$OUT/pile320_heldout" --set "$SPIN" --set dataset.scenes=6 --set dataset.frames=8 \
+      --set dataset.seed=9001
+  for t in gap forest dodge; do
+    n=6; [ "$t" = dodge ] && n=4
+    render320 scenespecs/$t.toml --out "$OUT/task320_$t" "${TASK[@]}" --set dataset.scenes=$n
+  done
+fi
 if [ "${AJNA_RENDER_ONLY:-0}" = 1 ]; then exit 0; fi
 OMP_NUM_THREADS=1 nice ajna train "$OUT/pile_train" "$OUT/gap_train" "$OUT/forest_train" "$OUT/dodge_train" \
     --out "$OUT/run" --val "$OUT/pile_heldout" --model ajna-s \
