@@ -42,4 +42,4 @@ fi
 if [ "${AJNA_RENDER_ONLY:-0}" = 1 ]; then exit 0; fi
 OMP_NUM_THREADS=1 nice ajna train "$OUT/pile_train" "$OUT/gap_train" "$OUT/forest_train" "$OUT/dodge_train" \
     --out "$OUT/run" --val "$OUT/pile_heldout" --model ajna-s \
-    --crop 96,64 --epochs 8 --lr 1e-3 --lr-drop-epoch 7 --batch-size 8 --threads 1 --seed 0
+    --crop 96,64 --epochs 6 --lr 1e-3 --lr-drop-epoch 5 --batch-size 8 --threads 1 --seed 0
