@@ -30,7 +30,7 @@ class Renderer(Protocol):
 def _raycast(spec: Spec) -> Renderer:
     from .raycast import RaycastRenderer
 
-    return RaycastRenderer(boundary_depth_jump=spec.outputs.boundary_depth_jump)
+    return RaycastRenderer(boundary_depth_jump=spec.outputs.boundary_depth_jump, textures=spec.render.raycast.textures)
 
 
 def _cycles(spec: Spec) -> Renderer:

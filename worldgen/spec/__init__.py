@@ -52,7 +52,16 @@ from .physics import (
     VortexField,
     WindField,
 )
-from .render import CyclesLightingSpec, CyclesMaterialsSpec, CyclesSpec, LightSpec, OutputsSpec, RenderSpec, SunKeyframe
+from .render import (
+    CyclesLightingSpec,
+    CyclesMaterialsSpec,
+    CyclesSpec,
+    LightSpec,
+    OutputsSpec,
+    RaycastSpec,
+    RenderSpec,
+    SunKeyframe,
+)
 from .tasks import ApproachView, DodgeSpec, ExploreView, ForestSpec, GapSpec, HoleSpec, ThrowSpec
 
 __all__ = [
@@ -109,6 +118,7 @@ __all__ = [
     "CyclesLightingSpec",
     "CyclesMaterialsSpec",
     "CyclesSpec",
+    "RaycastSpec",
     "RenderSpec",
     "OutputsSpec",
     "DatasetSpec",
