@@ -57,6 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--noise-study", action="store_true", help="NudgeSeg under each error of Table 3.3")
     ev.add_argument("--json", type=Path, help="write the results here")
     ev.add_argument("--record", type=Path, help="write every episode to this folder")
+    ev.add_argument("--log", type=Path, help="append one JSON line per episode and method (scores as they come)")
     return ap
 
 
@@ -104,9 +105,16 @@ def _eval(a, params: Params) -> int:
     if a.record:
         def keep(method, seed, ep):
             write_episode(ep, a.record / method, seed, dict(_meta(a), method=method))
+    log = None
+    if a.log:
+        a.log.parent.mkdir(parents=True, exist_ok=True)
+
+        def log(method, seed, ious, nudges):
+            with open(a.log, "a") as f:
+                f.write(json.dumps(dict(_meta(a), method=method, seed=seed, ious=ious, nudges=nudges)) + "\n")
     out = {"sequence": a.sequence, "episodes": a.episodes, "flow": a.flow}
     res = evaluate(a.sequence, a.episodes, methods, a.seed, a.eps_m, a.eps_a, a.flow, a.resolution, params,
-                   not a.color, keep)
+                   not a.color, keep, log)
     out["results"] = res
     print(table(a.sequence, res))
     if a.noise_study:

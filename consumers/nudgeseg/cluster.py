@@ -8,12 +8,18 @@ expresses three separate thresholds, so the neighbourhood graph is built explici
 the image plane, pruned by the other two criteria) and given to scikit-learn's DBSCAN as a sparse
 precomputed distance matrix. Only moving pixels (M > tau_move) take part: a static pixel has no
 direction, and the still part of the scene carries no segmentation cue. Noise points are dropped.
+
+An addition to the thesis: touching clusters whose flows one rigid motion explains are merged
+(:func:`merge_rigid`). A pushed object that also turns has flow angles that sweep round its pivot and
+magnitudes that fall to zero there; DBSCAN's pairwise criteria then cut it into pieces, and each piece
+looked to the verification step like a split.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import scipy.sparse as sp
 from sklearn.cluster import DBSCAN
@@ -74,4 +80,46 @@ def cluster_flow(flow: np.ndarray, p: ClusterParams = ClusterParams(), region: n
             m = np.zeros(mag.shape, dtype=bool)
             m[ys[sel], xs[sel]] = True
             masks.append(m)
-    return sorted(masks, key=lambda m: -int(m.sum()))
+    return merge_rigid(sorted(masks, key=lambda m: -int(m.sum())), flow)
+
+
+def _explained(model: np.ndarray, mask: np.ndarray, flow: np.ndarray, follow: float) -> bool:
+    """Whether the rigid motion ``model`` predicts the flow of at least ``follow`` of ``mask``'s pixels."""
+    from .refine import predict_flow
+
+    ys, xs = np.nonzero(mask)
+    pred = predict_flow(model, xs.astype(np.float64), ys.astype(np.float64))
+    err = np.linalg.norm(flow[ys, xs] - pred, axis=1)
+    return float((err <= np.maximum(0.5, 0.35 * np.linalg.norm(pred, axis=1))).mean()) >= follow
+
+
+def merge_rigid(masks: list[np.ndarray], flow: np.ndarray, follow: float = 0.8) -> list[np.ndarray]:
+    """Merge touching clusters while one rigid motion (``refine.rigid_flow``), fitted to the pair,
+    explains both (largest first).
+
+    The tolerance (max(0.5 px, 35 % of the displacement), for 80 % of each cluster's pixels) is tighter than refinement's: two objects
+    pushed apart move differently by much more, whereas the pieces of one turning object agree to within
+    the model's error.
+    """
+    from .refine import rigid_flow
+
+    out = [m.copy() for m in masks]
+    kernel = np.ones((3, 3), np.uint8)
+    changed = True
+    while changed and len(out) > 1:
+        changed = False
+        for i in range(len(out)):
+            grown = cv2.dilate(out[i].astype(np.uint8), kernel).astype(bool)
+            for j in range(i + 1, len(out)):
+                if not (grown & out[j]).any():
+                    continue
+                both = out[i] | out[j]
+                model = rigid_flow(both, flow)
+                if _explained(model, out[i], flow, follow) and _explained(model, out[j], flow, follow):
+                    out[i] = both
+                    del out[j]
+                    changed = True
+                    break
+            if changed:
+                break
+    return sorted(out, key=lambda m: -int(m.sum()))

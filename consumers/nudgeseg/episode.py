@@ -104,7 +104,7 @@ def active_step(env, flow_source, seed: int, p: Params, ep: Episode):
     obs, _, _, _, info = env.step({"kind": "move", "move": (p.baseline, 0.0, 0.0)})
     est = flow_source(prev, obs, info)
     # rho and the parallax live on the first view's pixels: warp both into the current view
-    pile = propagate(table_parallax(est.flow, p.parallax), est.flow)
+    pile = propagate(table_parallax(est.flow, p.parallax), est.flow, valid=est.valid)
     rho = warp_values(est.rho, est.flow)
     ep.steps.append(Step({"kind": "move", "move": (p.baseline, 0.0, 0.0)}, "active", obs,
                          np.zeros(shape, np.int32), est.flow, info["instance"]))
@@ -133,14 +133,19 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
         est = flow_source(prev, obs, info)
         # the flow starts on the previous frame's pixels: refine there (refine's docstring), then warp
         clusters = cluster_flow(est.flow, p.cluster)
-        moving = np.hypot(est.flow[..., 0], est.flow[..., 1]) > p.cluster.tau_move
         before = len(hyps)
-        hyps = refine(hyps, clusters, p.tau_h, p.cluster.min_area, moving)
-        split = len(hyps) > before
-        hyps = [h for h in (propagate(h, est.flow) for h in hyps) if h.sum() >= p.cluster.min_area]
-        pile = propagate(pile, est.flow) | np.any(clusters, axis=0) if clusters else propagate(pile, est.flow)
+        refined = refine(hyps, clusters, p.tau_h, p.cluster.min_area, est.flow, est.valid)
+        split = len(refined) > before
+        kept = [(h, w) for h, w in ((h, propagate(h, est.flow, valid=est.valid)) for h in refined)
+                if w.sum() >= p.cluster.min_area]
+        at_flow = [h for h, _ in kept]  # on the flow's pixels (frame i), for the kappa policy
+        hyps = [w for _, w in kept]
+        # the clusters are on frame i's pixels like the pile: join them there, then warp both to frame j
+        pile = propagate(pile | np.any(clusters, axis=0) if clusters else pile, est.flow, valid=est.valid)
         if record:
             ep.steps.append(Step(nudge.action(), nudge.reason, obs, labels(hyps, shape), est.flow, info["instance"]))
+        # stability compares the refinement, not the motion: earlier hypotheses are warped along
+        history = [[propagate(h, est.flow, valid=est.valid) for h in hs] for hs in history[-p.stable_n:]]
         history.append(hyps)
         centre = _centre(pile, centre)
         if verify is not None:  # a verification nudge: did its target split?
@@ -153,10 +158,13 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
         last, nudge = nudge, None
         if verify is None:
             covered = np.any(hyps, axis=0) if hyps else np.zeros(shape, bool)
-            if last.reason == "unexplained" and not clusters:  # nothing there moves: stop asking
+            if last.reason == "unexplained" and not any((c & pile_part).any() for c in clusters):
+                # the part itself did not move (empty table, or the sweep pushed something else): stop asking
                 tried |= cv2.dilate(pile_part.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
             left = pile & ~tried & ~cv2.dilate(covered.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-            n, lab = cv2.connectedComponents(left.astype(np.uint8))
+            # a rim one or two pixels wide along a hypothesis is the masks' error, not an unexplained object
+            left = cv2.morphologyEx(left.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+            n, lab = cv2.connectedComponents(left)
             parts = [lab == i for i in range(1, n) if (lab == i).sum() >= p.cluster.min_area]
             stable = len(history) > p.stable_n and mean_iou(hyps, history[-1 - p.stable_n]) >= p.tau_stop
             if parts:
@@ -164,8 +172,8 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
                 pt = interior_point(pile_part)
                 nudge = Nudge(pt, away_from(pt, centre), p.length, None, "unexplained")
             elif not stable:
-                nudge = kappa_nudge(hyps, est.flow, centre, p.length, p.tau_kappa,
-                                    tau_move=p.cluster.tau_move)
+                nudge = kappa_nudge(at_flow, est.flow, centre, p.length, p.tau_kappa,
+                                    tau_move=p.cluster.tau_move, targets=hyps)
             if nudge is None:
                 verify = list(range(len(hyps)))
         verify = None if verify is None else [k for k in verify if k < len(hyps)]  # merges shrink the list

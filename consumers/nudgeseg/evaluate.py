@@ -36,10 +36,11 @@ METHODS = ("nudgeseg", "one_nudge", "passive")
 
 def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m: float = 0.0, eps_a: float = 0.0,
              flow: str = "gt", resolution=(160, 120), params: Params = Params(), monochrome: bool = True,
-             keep=None) -> dict:
+             keep=None, log=None) -> dict:
     """{method: Scores.row()} over ``episodes`` seeded episodes (seeds seed .. seed + episodes - 1).
 
-    ``keep(method, seed, episode)`` is called with every episode (to record it).
+    ``keep(method, seed, episode)`` is called with every episode (to record it), ``log(method, seed,
+    ious, nudges)`` with every episode's scores (so that a long evaluation reports as it goes).
     """
     unknown = set(methods) - set(METHODS)
     if unknown:
@@ -49,6 +50,7 @@ def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m
     env = PileEnv(sequence, resolution=resolution, monochrome=monochrome)
     ious = {m: [] for m in methods}
     nudges = {m: [] for m in methods}
+    done = {m: 0 for m in methods}
     try:
         for s in range(seed, seed + episodes):
             src = flow_source(flow, eps_m, eps_a, seed=s)
@@ -73,6 +75,10 @@ def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m
                 pred = labels(one.hypotheses, one.info["instance"].shape)
                 ious["one_nudge"] += object_ious(pred, one.info["instance"], one.info["objects"])
                 nudges["one_nudge"].append(1)
+            if log:
+                for m in methods:
+                    log(m, s, ious[m][done[m]:], nudges[m][-1])
+                    done[m] = len(ious[m])
     finally:
         env.close()
     return {m: summarise(ious[m], nudges[m]).row() for m in methods}

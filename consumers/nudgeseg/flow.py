@@ -30,6 +30,7 @@ def noisy_flow(flow: np.ndarray, eps_m: float, eps_a: float, rng: np.random.Gene
 class FlowEstimate:
     flow: np.ndarray  # (H, W, 2) pixels, previous -> current frame
     rho: np.ndarray  # (H, W) uncertainty, larger = less certain (units depend on the source)
+    valid: np.ndarray | None = None  # (H, W) bool: the pixel has a correspondence (None: everywhere)
 
 
 class GroundTruthFlow:
@@ -45,7 +46,7 @@ class GroundTruthFlow:
     def __call__(self, prev_obs: np.ndarray, obs: np.ndarray, info: dict) -> FlowEstimate:
         flow = noisy_flow(info["flow_all"], self.eps_m, self.eps_a, self.rng)
         flow[info["occluded"]] = 0.0  # hidden at the new frame: no correspondence to report
-        return FlowEstimate(flow, info["occluded"].astype(np.float64))
+        return FlowEstimate(flow, info["occluded"].astype(np.float64), ~info["occluded"])
 
 
 def ajna_available() -> bool:

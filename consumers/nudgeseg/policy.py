@@ -126,8 +126,13 @@ def away_from(point, centre, axis=None) -> tuple[float, float]:
 
 
 def kappa_nudge(hypotheses: list[np.ndarray], flow: np.ndarray, centre, length: float, tau: float,
-                min_pixels: int = 8, tau_move: float = 0.5) -> Nudge | None:
-    """The kappa policy over the hypotheses that moved in ``flow``; None when none did."""
+                min_pixels: int = 8, tau_move: float = 0.5, targets: list[np.ndarray] | None = None
+                ) -> Nudge | None:
+    """The kappa policy over the hypotheses that moved in ``flow``; None when none did.
+
+    ``hypotheses`` lie on the flow's pixels (where it starts); ``targets`` (default: the same masks)
+    are the same hypotheses in the current frame, where the nudge point is taken.
+    """
     mag = np.hypot(flow[..., 0], flow[..., 1])
     cands, kappas, axes = [], [], []
     for k, h in enumerate(hypotheses):
@@ -139,5 +144,5 @@ def kappa_nudge(hypotheses: list[np.ndarray], flow: np.ndarray, centre, length: 
     if pick is None:
         return None
     k = cands[pick]
-    p = interior_point(hypotheses[k])
+    p = interior_point((hypotheses if targets is None else targets)[k])
     return Nudge(p, away_from(p, centre, axes[pick]), length, k, f"kappa={kappas[pick]:.3g}")

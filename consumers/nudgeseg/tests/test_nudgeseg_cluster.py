@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from nudgeseg.cluster import ClusterParams, angle_distance, cluster_flow
+from nudgeseg.cluster import ClusterParams, angle_distance, cluster_flow, merge_rigid
 
 
 def _field(h=40, w=60):
@@ -53,3 +53,16 @@ def test_still_pixels_and_sparse_noise_are_dropped():
     flow[ys, xs] = rng.normal(0, 5, (15, 2))
     masks = cluster_flow(flow, ClusterParams())
     assert len(masks) == 1 and masks[0][5:25, 5:25].all() and masks[0].sum() == 400
+
+
+def test_pieces_of_one_turning_object_merge_but_two_shifted_objects_do_not():
+    ys, xs = np.mgrid[0:40, 0:60].astype(np.float64)
+    turn = np.stack([-(ys - 20) * 0.2, (xs - 30) * 0.2], -1)  # an object turning about (30, 20)
+    left, right = np.zeros((40, 60), bool), np.zeros((40, 60), bool)
+    left[10:30, 15:30], right[10:30, 30:45] = True, True
+    out = merge_rigid([left, right], turn)
+    assert len(out) == 1 and (out[0] == (left | right)).all()
+    shifted = np.zeros((40, 60, 2))
+    shifted[left], shifted[right] = (2.0, 0.0), (4.5, 0.0)
+    assert len(merge_rigid([left, right], shifted)) == 2
+    assert len(merge_rigid([left, np.roll(right, 5, axis=1)], turn)) == 2  # not touching: never merged
