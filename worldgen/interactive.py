@@ -24,6 +24,10 @@ the table, objects 2..), ``objects`` (ids of the pile's objects: a glued compoun
 view in front of the camera but hidden), ``depth``,
 ``poses`` {id: 4x4 world pose}, ``camera_pose`` and ``K``, and for a nudge ``contact`` (pixel, id,
 world point, impulse; None when the sweep met no object).
+
+``env.frames`` logs every frame since the reset with the action that led to it; an episode is written
+as one dataset shard from that log (:mod:`worldgen.interactive_shards`, re-exported here) and
+replayed from its seed and actions (:func:`replay`).
 """
 
 from __future__ import annotations
@@ -145,6 +149,7 @@ class PileEnv(gym.Env):
             raise ValueError(f"resolution: need at least 8x8, got {resolution}")
         f = 0.5 * self.width / math.tan(math.radians(fov) / 2)
         self.K = np.array([[f, 0, self.width / 2], [0, f, self.height / 2], [0, 0, 1.0]])
+        self.fov = float(fov)
         self.monochrome, self.spread, self.friction = monochrome, spread, friction
         self.eye0 = np.asarray(camera_eye, dtype=np.float64)
         self.settle_timeout, self.timestep = settle_timeout, timestep
@@ -160,6 +165,8 @@ class PileEnv(gym.Env):
         self.renderer = RaycastRenderer()
         self.world: World | None = None
         self.objects: list[PileObject] = []
+        self.frames: list[dict] = []  # every frame since reset (see _logged)
+        self.seed: int | None = None
 
     # -- episode ---------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -188,6 +195,8 @@ class PileEnv(gym.Env):
         self._poses = self._body_poses()
         frame = self._render(self._poses, self._poses, self.camera_pose, self.camera_pose)
         self.last = frame
+        self.seed = seed
+        self.frames = [self._logged(frame, {"kind": "reset", "seed": seed})]
         return self._observe(frame), self._info(frame, None)
 
     def step(self, action: dict):
@@ -211,8 +220,26 @@ class PileEnv(gym.Env):
         self._poses = self._body_poses()
         frame = self._render(before, self._poses, cam_before, self.camera_pose)
         self.last = frame
+        self.frames[-1].update(flow_fw=frame["flow"], flow_fw_valid=frame["flow_valid"])
+        self.frames.append(self._logged(frame, dict(action, kind=kind)))
         info = self._info(frame, contact)
         return self._observe(frame), 0.0, False, False, info
+
+    def config(self) -> dict:
+        """The constructor's arguments: with the seed and the actions they replay an episode (:func:`replay`)."""
+        return dict(sequence_name=self.seq.name, resolution=[self.width, self.height], fov=self.fov,
+                    monochrome=self.monochrome, count=list(self.seq.count), spread=self.spread,
+                    camera_eye=self.eye0.tolist(), friction=self.friction, settle_timeout=self.settle_timeout,
+                    timestep=self.timestep)
+
+    def _logged(self, frame: dict, action: dict) -> dict:
+        """One entry of ``self.frames``: what the episode's shard holds of this frame (its flow to the next
+        frame is filled in by the next step; the last frame's stays zero and invalid)."""
+        h, w = self.height, self.width
+        return dict(action=action, rgb=np.asarray(frame["rgb"], np.float32), instance=frame["instance"],
+                    depth=np.asarray(frame["depth"], np.float32), camera_pose=self.camera_pose.copy(),
+                    poses={k: v.copy() for k, v in self._poses.items()},
+                    flow_fw=np.zeros((h, w, 2), np.float32), flow_fw_valid=np.zeros((h, w), bool))
 
     def close(self) -> None:
         if self.world is not None:
@@ -347,3 +374,17 @@ class PileEnv(gym.Env):
                     depth=frame["depth"], poses={k: v.copy() for k, v in self._poses.items()},
                     camera_pose=self.camera_pose.copy(), K=self.K.copy(), contact=contact,
                     settled=self.settled, step=self.steps)
+
+
+def replay(config: dict, seed: int, actions: list[dict]) -> "PileEnv":
+    """A new environment (``config`` as from :meth:`PileEnv.config`) reset to ``seed`` and stepped through
+    ``actions`` (a recorded episode's, the reset excluded); its ``frames`` are the episode's again."""
+    env = PileEnv(**dict(config, resolution=tuple(config["resolution"]), count=tuple(config["count"]),
+                         camera_eye=tuple(config["camera_eye"])))
+    env.reset(seed=seed)
+    for a in actions:
+        env.step(a)
+    return env
+
+
+from .interactive_shards import open_episodes, read_episode, write_episode  # noqa: E402  (re-exported)

@@ -7,14 +7,14 @@ import json
 import sys
 from pathlib import Path
 
-from worldgen.cache import write_atomic
+from worldgen.format import atomic_write_bytes
 from worldgen.interactive import SEQUENCES, PileEnv
 
 from .episode import Params, run_episode
 from .evaluate import METHODS, THESIS_TABLE_3_3, evaluate, table
 from .flow import flow_source
 from .metrics import object_ious, summarise
-from .record import contact_sheet, write_episode
+from .record import contact_sheet, open_folder, sheet_path, write_episode
 from .refine import labels
 
 
@@ -47,7 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="one seeded episode: write it and its contact sheet")
     common(run)
     run.add_argument("--seed", type=int, default=0)
-    run.add_argument("--out", type=Path, required=True, help="folder for episode_<seed>.npz/.json and sheet.png")
+    run.add_argument("--out", type=Path, required=True,
+                     help="episode folder (a WorldGen dataset: shards/<seed>, sheets/<seed>.png)")
 
     ev = sub.add_parser("eval", help="IoU, DR50, DR75, IoU_s and nudges per method next to Table 3.2")
     common(ev)
@@ -56,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {', '.join(METHODS)}")
     ev.add_argument("--noise-study", action="store_true", help="NudgeSeg under each error of Table 3.3")
     ev.add_argument("--json", type=Path, help="write the results here")
-    ev.add_argument("--record", type=Path, help="write every episode to this folder")
+    ev.add_argument("--record", type=Path, help="write every episode as a shard under this folder, one per method")
     ev.add_argument("--log", type=Path, help="append one JSON line per episode and method (scores as they come)")
     return ap
 
@@ -87,11 +88,16 @@ def _meta(a) -> dict:
 def _run(a, params: Params) -> int:
     env = PileEnv(a.sequence, resolution=a.resolution, monochrome=not a.color)
     try:
-        ep = run_episode(env, flow_source(a.flow, a.eps_m, a.eps_a, seed=a.seed), a.seed, params)
+        config = dict(_meta(a), method="nudgeseg", params=repr(params))
+        if a.seed in open_folder(a.out, env, config, [a.seed], params.max_nudges):
+            ep = run_episode(env, flow_source(a.flow, a.eps_m, a.eps_a, seed=a.seed), a.seed, params)
+            write_episode(a.out, env, ep)
+            contact_sheet(ep, sheet_path(a.out, a.seed))
+        else:
+            print(f"{a.out}: episode {a.seed} already written", file=sys.stderr)
+            return 0
     finally:
         env.close()
-    write_episode(ep, a.out, a.seed, _meta(a))
-    contact_sheet(ep, a.out / f"sheet_{a.seed:06d}.png")
     s = summarise(object_ious(labels(ep.hypotheses, ep.info["instance"].shape), ep.info["instance"],
                               ep.info["objects"]), [ep.nudges])
     print(f"{a.sequence} seed {a.seed}: {s.objects} objects, {ep.nudges} nudges, IoU {s.iou:.2f}, "
@@ -103,8 +109,14 @@ def _eval(a, params: Params) -> int:
     methods = [m.strip() for m in a.methods.split(",") if m.strip()]
     keep = None
     if a.record:
-        def keep(method, seed, ep):
-            write_episode(ep, a.record / method, seed, dict(_meta(a), method=method))
+        seeds = list(range(a.seed, a.seed + a.episodes))
+
+        def keep(method, seed, ep, env):
+            folder = a.record / method
+            if seed in open_folder(folder, env, dict(_meta(a), method=method, params=repr(params)), seeds,
+                                   params.max_nudges):
+                write_episode(folder, env, ep)
+                contact_sheet(ep, sheet_path(folder, seed))
     log = None
     if a.log:
         a.log.parent.mkdir(parents=True, exist_ok=True)
@@ -129,7 +141,7 @@ def _eval(a, params: Params) -> int:
                   f"{' / '.join(map(str, ref))} |")
         out["noise_study"] = study
     if a.json:
-        write_atomic(a.json, (json.dumps(out, indent=1) + "\n").encode())
+        atomic_write_bytes(a.json, (json.dumps(out, indent=1) + "\n").encode())
     return 0
 
 

@@ -39,7 +39,8 @@ def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m
              keep=None, log=None) -> dict:
     """{method: Scores.row()} over ``episodes`` seeded episodes (seeds seed .. seed + episodes - 1).
 
-    ``keep(method, seed, episode)`` is called with every episode (to record it), ``log(method, seed,
+    ``keep(method, seed, episode, env)`` is called with every episode while ``env`` still holds it (to
+    record it), ``log(method, seed,
     ious, nudges)`` with every episode's scores (so that a long evaluation reports as it goes).
     """
     unknown = set(methods) - set(METHODS)
@@ -58,7 +59,7 @@ def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m
             if "nudgeseg" in methods or "passive" in methods:
                 ep = run_episode(env, src, s, params)
                 if keep:
-                    keep("nudgeseg", s, ep)
+                    keep("nudgeseg", s, ep, env)
             if "nudgeseg" in methods:
                 pred = labels(ep.hypotheses, ep.info["instance"].shape)
                 ious["nudgeseg"] += object_ious(pred, ep.info["instance"], ep.info["objects"])
@@ -71,7 +72,7 @@ def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m
             if "one_nudge" in methods:
                 one = one_nudge(env, flow_source(flow, eps_m, eps_a, seed=s), s, params)
                 if keep:
-                    keep("one_nudge", s, one)
+                    keep("one_nudge", s, one, env)
                 pred = labels(one.hypotheses, one.info["instance"].shape)
                 ious["one_nudge"] += object_ious(pred, one.info["instance"], one.info["objects"])
                 nudges["one_nudge"].append(1)

@@ -1,66 +1,49 @@
-"""Episodes on disk for inspection and replay, and a contact sheet of one episode's hypotheses.
+"""Episodes on disk in the shard format for inspection and replay, and a contact sheet per episode.
 
-An episode folder holds ``episode_<seed>.npz`` (per step: the observation, the policy's flow, the
-hypothesis label image and the ground-truth instance image) and ``episode_<seed>.json`` (the actions
-in order, which replay the episode in ``PileEnv`` from its seed, the reason for each, and the SHA-256
-of the NPZ). Both files are written atomically; the JSON is written last, so an episode whose JSON
-exists is complete.
+An episode folder is a WorldGen dataset written by :func:`worldgen.interactive.write_episode` (one
+shard per episode seed; docs/FORMAT.md "Interactive episodes"): the frames with their exact ground
+truth, the actions (which replay the episode from its seed), and per sample NudgeSeg's own arrays:
+
+- ``observation`` (uint8, H x W or H x W x 3): what the policy saw;
+- ``policy_flow`` (float32, H x W x 2): the flow the policy used into this frame (ground truth with the
+  injected error, or Ajna's), on the previous frame's pixels; zero for the reset;
+- ``hypothesis`` (int32, H x W): NudgeSeg's label image after this step (0 = no object).
+
+``episode.json``'s summary holds each step's reason, the nudge count and whether verification ended
+the episode. Contact sheets are not data: they go to ``sheets/NNNNNN.png`` beside the shards.
 """
 
 from __future__ import annotations
 
-import hashlib
-import io
-import json
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from worldgen.cache import write_atomic
+from worldgen.format import atomic_write_bytes, shard_name
+from worldgen.interactive import open_episodes, write_episode as write_shard
 
 from .episode import Episode
 
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple, np.ndarray)):
-        return [_jsonable(v) for v in np.asarray(x, dtype=object).tolist()] if isinstance(x, np.ndarray) \
-            else [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    return x
+SHEETS_DIR = "sheets"
 
 
-def write_episode(ep: Episode, folder: str | Path, seed: int, meta: dict) -> Path:
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, obs=np.stack([s.obs for s in ep.steps]),
-                        flow=np.stack([s.flow for s in ep.steps]).astype(np.float32),
-                        hypothesis=np.stack([s.hypothesis for s in ep.steps]),
-                        instance=np.stack([s.instance for s in ep.steps]))
-    data = buf.getvalue()
-    npz = folder / f"episode_{seed:06d}.npz"
-    write_atomic(npz, data)
-    doc = dict(meta, seed=seed, nudges=ep.nudges, verified=ep.verified, objects=ep.info["objects"],
-               steps=[dict(action=_jsonable(s.action), reason=s.reason) for s in ep.steps],
-               npz=npz.name, sha256=hashlib.sha256(data).hexdigest())
-    out = folder / f"episode_{seed:06d}.json"
-    write_atomic(out, (json.dumps(doc, indent=1) + "\n").encode())
-    return out
+def open_folder(out: str | Path, env, config: dict, seeds: list[int], max_nudges: int) -> list[int]:
+    """Create or reopen an episode folder for this configuration; the seeds not yet written."""
+    name = f"nudgeseg-{env.seq.name}-{config.get('method', 'nudgeseg')}"
+    return open_episodes(out, env, name, config, seeds, max_nudges + 3)  # reset, camera move, nudges
 
 
-def read_episode(path: str | Path) -> tuple[dict, dict]:
-    """(json document, arrays) of a recorded episode; the NPZ's checksum is verified."""
-    path = Path(path)
-    doc = json.loads(path.read_text())
-    data = (path.parent / doc["npz"]).read_bytes()
-    if hashlib.sha256(data).hexdigest() != doc["sha256"]:
-        raise ValueError(f"{path.parent / doc['npz']}: checksum mismatch (altered or truncated)")
-    with np.load(io.BytesIO(data)) as z:
-        return doc, {k: z[k] for k in z.files}
+def write_episode(out: str | Path, env, ep: Episode) -> dict:
+    """Publish ``ep`` (just run in ``env``) as its shard; returns the manifest."""
+    if len(ep.steps) != len(env.frames):
+        raise ValueError(f"nudgeseg: the episode has {len(ep.steps)} steps but the environment logged "
+                         f"{len(env.frames)} frames (run it with record=True and write it before the next reset)")
+    extras = [{"observation": s.obs, "policy_flow": np.asarray(s.flow, np.float32),
+               "hypothesis": np.asarray(s.hypothesis, np.int32)} for s in ep.steps]
+    summary = {"nudges": ep.nudges, "verified": ep.verified, "objects": ep.info["objects"],
+               "reasons": [s.reason for s in ep.steps]}
+    return write_shard(out, env, extras, summary)
 
 
 def _colour(lab: np.ndarray) -> np.ndarray:
@@ -96,5 +79,10 @@ def contact_sheet(ep: Episode, path: str | Path) -> Path:
     ok, png = cv2.imencode(".png", sheet[..., ::-1])
     if not ok:
         raise ValueError(f"{path}: could not encode the contact sheet")
-    write_atomic(path, png.tobytes())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, png.tobytes())
     return path
+
+
+def sheet_path(out: str | Path, seed: int) -> Path:
+    return Path(out) / SHEETS_DIR / f"{shard_name(seed)}.png"

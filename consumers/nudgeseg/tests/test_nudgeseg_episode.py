@@ -1,7 +1,5 @@
 """A whole seeded episode in the interactive pile, the flow noise, the records and the command."""
 
-import json
-
 import numpy as np
 import pytest
 
@@ -9,17 +7,33 @@ from nudgeseg.cli import main
 from nudgeseg.episode import run_episode
 from nudgeseg.flow import GroundTruthFlow, flow_source, noisy_flow
 from nudgeseg.metrics import object_ious, summarise
-from nudgeseg.record import read_episode, write_episode
+from nudgeseg.record import open_folder, write_episode
 from nudgeseg.refine import labels
-from worldgen.interactive import PileEnv
+from worldgen.data import ShardReader
+from worldgen.format import SHARDS_DIR
+from worldgen.interactive import PileEnv, read_episode, replay
 
 
 @pytest.fixture(scope="module")
-def episode():
+def run():
     env = PileEnv("rocks", count=(3, 3))
     ep = run_episode(env, GroundTruthFlow(), seed=0)
     env.close()
-    return ep
+    return env, ep
+
+
+@pytest.fixture(scope="module")
+def episode(run):
+    return run[1]
+
+
+@pytest.fixture(scope="module")
+def written(run, tmp_path_factory):
+    env, ep = run
+    out = tmp_path_factory.mktemp("episodes")
+    assert open_folder(out, env, {"sequence": "rocks"}, [0], 20) == [0]
+    write_episode(out, env, ep)
+    return out
 
 
 def test_ground_truth_episode_segments_a_three_object_pile(episode):
@@ -28,7 +42,8 @@ def test_ground_truth_episode_segments_a_three_object_pile(episode):
     ious = object_ious(pred, episode.info["instance"], episode.info["objects"])
     s = summarise(ious, [episode.nudges])
     assert s.objects == 3 and s.dr50 == 100.0, ious
-    assert 1 <= episode.nudges <= 20
+    # it ends because verification found no split (3.2.3), well before the nudge cap
+    assert episode.verified and 1 <= episode.nudges < 20
     assert [st.reason for st in episode.steps[:3]] == ["reset", "active", "first"]
 
 
@@ -68,33 +83,60 @@ def test_noise_within_table_3_3_bounds():
         flow_source("magic")
 
 
-def test_record_round_trip_and_tamper_detection(episode, tmp_path):
-    path = write_episode(episode, tmp_path, 0, {"sequence": "rocks"})
-    doc, arrays = read_episode(path)
-    assert doc["nudges"] == episode.nudges and len(doc["steps"]) == len(episode.steps)
-    assert (arrays["hypothesis"][-1] == episode.steps[-1].hypothesis).all()
-    npz = tmp_path / doc["npz"]
+def test_episode_is_a_shard_the_loader_and_inspect_read(run, written, tmp_path, capsys):
+    import shutil
+
+    from worldgen.cli.main import main as worldgen
+
+    env, ep = run
+    reader = ShardReader(written, modalities=["rgb", "instance"])
+    refs = reader.shards["000000"]
+    assert len(refs) == len(ep.steps) == len(env.frames)
+    last = reader.read(refs[-1])
+    assert (last["instance"].numpy().squeeze() == ep.steps[-1].instance).all()
+    doc, samples = read_episode(written, 0)
+    assert doc["seed"] == 0 and len(doc["actions"]) == len(ep.steps) - 1
+    assert doc["summary"]["nudges"] == ep.nudges and doc["summary"]["verified"] == ep.verified
+    assert (samples[-1]["hypothesis"] == ep.steps[-1].hypothesis).all()
+    assert (samples[2]["observation"] == ep.steps[2].obs).all()
+    assert worldgen(["inspect", str(written), "--verify"]) == 0
+    assert "1/1 finished" in capsys.readouterr().out
+    # a rerun keeps the finished episode; another configuration is refused
+    assert open_folder(written, env, {"sequence": "rocks"}, [0], 20) == []
+    with pytest.raises(FileExistsError, match="another spec"):
+        open_folder(written, env, {"sequence": "ycb"}, [0], 20)
+    # a damaged file is found
+    copy = tmp_path / "copy"
+    shutil.copytree(written, copy)
+    npz = sorted((copy / SHARDS_DIR / "000000").glob("*.npz"))[-1]
     npz.write_bytes(npz.read_bytes()[:-10])
+    assert worldgen(["inspect", str(copy), "--verify"]) == 1
     with pytest.raises(ValueError, match="checksum"):
-        read_episode(path)
+        read_episode(copy, 0)
 
 
 @pytest.mark.slow
-def test_actions_replay_the_episode(episode):
-    env = PileEnv("rocks", count=(3, 3))
-    env.reset(seed=0)
-    for st in episode.steps[1:]:
-        obs = env.step(st.action)[0]
+def test_seed_and_actions_replay_the_episode(written):
+    doc, _ = read_episode(written, 0)
+    env = replay(doc["environment"], doc["seed"], doc["actions"])
     env.close()
-    assert (obs == episode.steps[-1].obs).all()
+    reader = ShardReader(written, modalities=["rgb", "instance"])
+    refs = reader.shards["000000"]
+    assert len(env.frames) == len(refs)
+    for fr, ref in zip(env.frames, refs):
+        got = reader.read(ref)
+        assert (got["instance"].numpy().squeeze() == fr["instance"]).all()
+        rgb = got["rgb"].numpy()
+        assert np.array_equal(rgb if rgb.shape == fr["rgb"].shape else np.moveaxis(rgb, 0, -1), fr["rgb"])
 
 
 def test_cli_run_writes_episode_and_sheet(tmp_path, capsys):
     assert main(["run", "rocks", "--seed", "1", "--out", str(tmp_path), "--max-nudges", "3",
                  "--resolution", "96,72"]) == 0
     assert "seed 1" in capsys.readouterr().out
-    doc = json.loads((tmp_path / "episode_000001.json").read_text())
-    assert doc["nudges"] <= 3 and (tmp_path / "sheet_000001.png").stat().st_size > 0
+    doc, samples = read_episode(tmp_path, 1)
+    assert doc["summary"]["nudges"] <= 3 and len(samples) == len(doc["actions"]) + 1
+    assert (tmp_path / "sheets" / "000001.png").stat().st_size > 0
     assert main(["run", "rocks", "--out", str(tmp_path), "--max-nudges", "0"]) == 1
     assert "--max-nudges" in capsys.readouterr().err
 
