@@ -78,3 +78,26 @@ def test_bad_actions_and_names_are_refused():
     with pytest.raises(ValueError, match="direction"):
         env.step({"kind": "nudge", "point": (10, 10), "direction": (0, 0), "length": 5})
     env.close()
+
+
+@pytest.mark.slow  # ~20 s on a loaded 2-core machine: Blender starts and renders twice
+def test_cycles_renders_the_frames_and_the_ground_truth_stays_exact():
+    pytest.importorskip("bpy")
+    ray = PileEnv("rocks", count=(3, 3), resolution=(32, 24))
+    cyc = PileEnv("rocks", count=(3, 3), resolution=(32, 24), renderer="cycles", samples=2)
+    assert cyc.config()["renderer"] == "cycles" and cyc.config()["samples"] == 2
+    a, ia = ray.reset(seed=0)
+    b, ib = cyc.reset(seed=0)
+    assert b.shape == a.shape == (24, 32, 3) and b.dtype == np.uint8
+    assert (ia["instance"] == ib["instance"]).all()  # same pile, ground truth by the same exact path
+    assert not np.array_equal(a, b)  # ... but the image is Cycles'
+    objects, table = ib["instance"] > 1, ib["instance"] == 1
+    assert objects.sum() > 20 and abs(float(b[objects].mean()) - float(b[table].mean())) > 3
+    move = {"kind": "move", "move": (0.03, 0.0, 0.0)}
+    b2, *_, ib2 = cyc.step(move)
+    ia2 = ray.step(move)[-1]
+    assert np.allclose(ia2["flow"], ib2["flow"]) and not np.array_equal(b, b2)
+    assert len(cyc.frames) == 2 and cyc.frames[1]["rgb"].dtype == np.float32
+    ray.close(), cyc.close()
+    with pytest.raises(ValueError, match="renderer"):
+        PileEnv("rocks", renderer="eevee")

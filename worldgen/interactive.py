@@ -3,7 +3,8 @@
 ``PileEnv.reset(seed)`` drops a seeded pile of one of the thesis's Table 3.1 sequences
 (:data:`SEQUENCES`) onto a table with Bullet and lets it settle; ``step(action)`` either moves the
 camera (active perception) or nudges the pile (interactive perception) and re-renders with the exact
-ray-cast path. Actions are dicts:
+ray-cast path (the image by Cycles with ``renderer="cycles"``, ``samples`` per pixel, the ground truth
+still by the exact ray-cast path). Actions are dicts:
 
 - ``{"kind": "move", "move": (dx, dy, dz)}``: translate the camera by metres in its own (OpenCV)
   frame, still looking at the table centre;
@@ -32,9 +33,10 @@ replayed from its seed and actions (:func:`replay`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -137,7 +139,11 @@ class PileEnv(gym.Env):
     def __init__(self, sequence_name: str = "rocks", resolution: tuple[int, int] = (160, 120), fov: float = 55.0,
                  monochrome: bool = False, count: tuple[int, int] | None = None, spread: float = 0.07,
                  camera_eye: tuple = (0.0, -0.22, 0.38), friction: float = 0.6, settle_timeout: float = 4.0,
-                 timestep: float = 1 / 240):
+                 timestep: float = 1 / 240, renderer: str = "raycast", samples: int = 8):
+        if renderer not in ("raycast", "cycles"):
+            raise ValueError(f"renderer: expected 'raycast' or 'cycles', got {renderer!r}")
+        if int(samples) < 1:
+            raise ValueError(f"samples: need at least 1, got {samples}")
         seq = sequence(sequence_name)
         if count is not None:
             if not 1 <= count[0] <= count[1]:
@@ -162,7 +168,13 @@ class PileEnv(gym.Env):
             "direction": gym.spaces.Box(-1.0, 1.0, (2,), np.float64),
             "length": gym.spaces.Box(0.0, float(self.width + self.height), (1,), np.float64),
         })
-        self.renderer = RaycastRenderer()
+        self.renderer = RaycastRenderer()  # ground truth always (and the image unless Cycles is asked for)
+        self.renderer_name, self.samples = renderer, int(samples)
+        self.photoreal = None
+        if renderer == "cycles":
+            from .renderers.cycles import CyclesRenderer, CyclesSettings
+
+            self.photoreal = CyclesRenderer(CyclesSettings(samples=self.samples))
         self.world: World | None = None
         self.objects: list[PileObject] = []
         self.frames: list[dict] = []  # every frame since reset (see _logged)
@@ -230,7 +242,7 @@ class PileEnv(gym.Env):
         return dict(sequence_name=self.seq.name, resolution=[self.width, self.height], fov=self.fov,
                     monochrome=self.monochrome, count=list(self.seq.count), spread=self.spread,
                     camera_eye=self.eye0.tolist(), friction=self.friction, settle_timeout=self.settle_timeout,
-                    timestep=self.timestep)
+                    timestep=self.timestep, renderer=self.renderer_name, samples=self.samples)
 
     def _logged(self, frame: dict, action: dict) -> dict:
         """One entry of ``self.frames``: what the episode's shard holds of this frame (its flow to the next
@@ -325,8 +337,15 @@ class PileEnv(gym.Env):
         f0, f1 = self.renderer.render(self._scene(before, after, cam0, cam1), 0,
                                       {"rgb", "instance", "depth", "flow_fw"})
         flow_all, in_view = self._reproject(f0["depth"], f0["instance"], before, after, cam0, cam1)
-        return dict(rgb=f1["rgb"], instance=f1["instance"].astype(np.int32), depth=f1["depth"],
-                    flow=f0["flow_fw"], flow_valid=f0["flow_fw_valid"], prev_rgb=f0["rgb"],
+        rgb = f1["rgb"]
+        if self.photoreal is not None:  # the new frame alone, as Cycles sees it; the ground truth stays exact
+            one = self._scene(after, after, cam1, cam1)
+            one = dataclasses.replace(one, frames=1, cameras=[dataclasses.replace(one.cameras[0],
+                                                                                  poses=one.cameras[0].poses[1:])],
+                                      objects=[dataclasses.replace(o, poses=o.poses[1:]) for o in one.objects])
+            rgb = self.photoreal.render(one, 0, {"rgb"})[0]["rgb"]
+        return dict(rgb=rgb, instance=f1["instance"].astype(np.int32), depth=f1["depth"],
+                    flow=f0["flow_fw"], flow_valid=f0["flow_fw_valid"],
                     prev_instance=f0["instance"].astype(np.int32), flow_all=flow_all,
                     occluded=in_view & ~f0["flow_fw_valid"])
 

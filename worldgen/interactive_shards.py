@@ -50,7 +50,7 @@ def episodes_metadata(env, name: str, config: dict, seeds: list[int], max_frames
         "format_version": FORMAT_VERSION,
         "worldgen_version": __version__,
         "name": name,
-        "spec": {"interactive": ident},
+        "spec": {"interactive": ident, "outputs": {"compression": "none"}},  # write_frame's default codec
         "spec_sha256": hashlib.sha256(canonical_json(ident).encode()).hexdigest(),
         "fps": 1.0,  # one sample per action; the simulated time between actions is not fixed
         "frames_per_scene": int(max_frames),  # at most: an episode ends when its policy stops

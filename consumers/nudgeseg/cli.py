@@ -40,6 +40,9 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--eps-a", type=float, default=0.0, help="injected angle error, degrees (Table 3.3)")
         p.add_argument("--resolution", type=_resolution, default=(160, 120), help="W,H (default 160,120)")
         p.add_argument("--color", action="store_true", help="observe RGB instead of the monochrome camera")
+        p.add_argument("--renderer", choices=["raycast", "cycles"], default="raycast",
+                       help="who renders the observed images (the ground truth is always the exact ray cast)")
+        p.add_argument("--samples", type=int, default=8, help="Cycles samples per pixel (with --renderer cycles)")
         p.add_argument("--max-nudges", type=int, default=20)
         p.add_argument("--first-point", choices=["farthest", "closest"], default="farthest",
                        help="eq. 3.1's argmax (default) or the text's closest point")
@@ -82,11 +85,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def _meta(a) -> dict:
     return dict(sequence=a.sequence, flow=a.flow, eps_m=a.eps_m, eps_a=a.eps_a, resolution=list(a.resolution),
-                monochrome=not a.color)
+                monochrome=not a.color, renderer=a.renderer, samples=a.samples)
 
 
 def _run(a, params: Params) -> int:
-    env = PileEnv(a.sequence, resolution=a.resolution, monochrome=not a.color)
+    env = PileEnv(a.sequence, resolution=a.resolution, monochrome=not a.color, renderer=a.renderer,
+                  samples=a.samples)
     try:
         config = dict(_meta(a), method="nudgeseg", params=repr(params))
         if a.seed in open_folder(a.out, env, config, [a.seed], params.max_nudges):
@@ -126,7 +130,7 @@ def _eval(a, params: Params) -> int:
                 f.write(json.dumps(dict(_meta(a), method=method, seed=seed, ious=ious, nudges=nudges)) + "\n")
     out = {"sequence": a.sequence, "episodes": a.episodes, "flow": a.flow}
     res = evaluate(a.sequence, a.episodes, methods, a.seed, a.eps_m, a.eps_a, a.flow, a.resolution, params,
-                   not a.color, keep, log)
+                   not a.color, keep, log, dict(renderer=a.renderer, samples=a.samples))
     out["results"] = res
     print(table(a.sequence, res))
     if a.noise_study:
@@ -135,7 +139,7 @@ def _eval(a, params: Params) -> int:
         print("| --- | --- | --- | --- | --- | --- |")
         for (em, ea), ref in THESIS_TABLE_3_3.items():
             r = evaluate(a.sequence, a.episodes, ["nudgeseg"], a.seed, em, ea, "gt", a.resolution, params,
-                         not a.color)["nudgeseg"]
+                         not a.color, render=dict(renderer=a.renderer, samples=a.samples))["nudgeseg"]
             study[f"{em},{ea}"] = r
             print(f"| {em} | {ea} | {r['IoU']:.2f} | {r['DR50']:.1f} | {r['DR75']:.1f} | "
                   f"{' / '.join(map(str, ref))} |")

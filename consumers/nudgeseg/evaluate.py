@@ -36,7 +36,7 @@ METHODS = ("nudgeseg", "one_nudge", "passive")
 
 def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m: float = 0.0, eps_a: float = 0.0,
              flow: str = "gt", resolution=(160, 120), params: Params = Params(), monochrome: bool = True,
-             keep=None, log=None) -> dict:
+             keep=None, log=None, render: dict | None = None) -> dict:
     """{method: Scores.row()} over ``episodes`` seeded episodes (seeds seed .. seed + episodes - 1).
 
     ``keep(method, seed, episode, env)`` is called with every episode while ``env`` still holds it (to
@@ -48,7 +48,7 @@ def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m
         raise ValueError(f"methods: unknown {sorted(unknown)} (expected some of {', '.join(METHODS)})")
     if episodes < 1:
         raise ValueError(f"episodes: must be >= 1, got {episodes}")
-    env = PileEnv(sequence, resolution=resolution, monochrome=monochrome)
+    env = PileEnv(sequence, resolution=resolution, monochrome=monochrome, **(render or {}))
     ious = {m: [] for m in methods}
     nudges = {m: [] for m in methods}
     done = {m: 0 for m in methods}

@@ -31,7 +31,7 @@ SHEETS_DIR = "sheets"
 def open_folder(out: str | Path, env, config: dict, seeds: list[int], max_nudges: int) -> list[int]:
     """Create or reopen an episode folder for this configuration; the seeds not yet written."""
     name = f"nudgeseg-{env.seq.name}-{config.get('method', 'nudgeseg')}"
-    return open_episodes(out, env, name, config, seeds, max_nudges + 3)  # reset, camera move, nudges
+    return open_episodes(out, env, name, config, seeds, max_nudges + 2)  # reset, camera move, nudges
 
 
 def write_episode(out: str | Path, env, ep: Episode) -> dict:
