@@ -8,10 +8,10 @@ import sys
 from pathlib import Path
 
 from worldgen.format import atomic_write_bytes
-from worldgen.interactive import SEQUENCES, PileEnv
+from worldgen.interactive import SEQUENCES, THESIS_NAMES, PileEnv
 
 from .episode import Params, run_episode
-from .evaluate import METHODS, THESIS_TABLE_3_3, evaluate, table
+from .evaluate import METHODS, THESIS_TABLE_3_2, THESIS_TABLE_3_3, evaluate, table
 from .flow import flow_source
 from .metrics import object_ious, summarise
 from .record import contact_sheet, open_folder, sheet_path, write_episode
@@ -62,7 +62,35 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", type=Path, help="write the results here")
     ev.add_argument("--record", type=Path, help="write every episode as a shard under this folder, one per method")
     ev.add_argument("--log", type=Path, help="append one JSON line per episode and method (scores as they come)")
+    sm = sub.add_parser("summarize", help="Table 3.2 / 3.3 rows from eval --log files (also of unfinished runs)")
+    sm.add_argument("logs", type=Path, nargs="+")
+    sm.add_argument("--first", type=int, help="only each group's first N episode seeds")
     return ap
+
+
+def _summarize(a) -> int:
+    """One row per (sequence, injected error, method) over the episodes the logs hold."""
+    groups: dict[tuple, dict[int, dict]] = {}
+    for path in a.logs:
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            try:
+                r = json.loads(line)
+                key = (r["sequence"], r["eps_m"], r["eps_a"], r["method"])
+                groups.setdefault(key, {})[int(r["seed"])] = r
+            except (ValueError, KeyError) as exc:
+                raise ValueError(f"{path}:{n}: not an eval --log line ({exc})") from None
+    print("| sequence | eps_M % | eps_A deg | method | episodes | IoU | DR50 % | DR75 % | IoU_s | nudges | objects | "
+          "thesis IoU / DR50 / DR75 (/ IoU_s) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for (seq, em, ea, method), by_seed in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2],
+                                                                                 METHODS.index(kv[0][3]))):
+        seeds = sorted(by_seed)[:a.first] if a.first else sorted(by_seed)
+        s = summarise([x for sd in seeds for x in by_seed[sd]["ious"]], [by_seed[sd]["nudges"] for sd in seeds])
+        ref = THESIS_TABLE_3_2.get(seq, {}).get(method) if em == ea == 0 else \
+            THESIS_TABLE_3_3.get((em, ea)) if seq == "grassmoss" and method == "nudgeseg" else None
+        print(f"| {THESIS_NAMES.get(seq, seq)} | {em:g} | {ea:g} | {method} | {len(seeds)} | {s.iou:.2f} | {s.dr50:.1f} | "
+              f"{s.dr75:.1f} | {s.iou_s:.2f} | {s.nudges:.1f} | {s.objects} | {' / '.join(map(str, ref)) if ref else ''} |")
+    return 0
 
 
 def _params(a) -> Params:
@@ -74,6 +102,8 @@ def _params(a) -> Params:
 def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
     try:
+        if a.command == "summarize":
+            return _summarize(a)
         params = _params(a)
         if a.command == "run":
             return _run(a, params)

@@ -1,5 +1,7 @@
 """A whole seeded episode in the interactive pile, the flow noise, the records and the command."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -151,3 +153,18 @@ def test_ajna_flow_source_runs_on_the_observations():
     assert est.flow.shape == (72, 96, 2) and est.rho.shape == (72, 96)
     assert np.isfinite(est.flow).all() and (est.rho > 0).all()
     assert flow_source("auto").name == "ajna"
+
+
+def test_summarize_pools_logged_episodes_and_names_bad_lines(tmp_path, capsys):
+    log = tmp_path / "log.jsonl"
+    row = dict(sequence="rocks", eps_m=0.0, eps_a=0.0, method="nudgeseg")
+    log.write_text(json.dumps(dict(row, seed=0, ious=[1.0, 0.6], nudges=4)) + "\n"
+                   + json.dumps(dict(row, seed=1, ious=[0.2], nudges=8)) + "\n")
+    assert main(["summarize", str(log)]) == 0
+    out = capsys.readouterr().out
+    assert "| Rocks | 0 | 0 | nudgeseg | 2 | 0.60 | 66.7 | 33.3 | 0.80 | 6.0 | 3 | 0.87 / 94.1 / 91.1 / 0.89 |" in out
+    assert main(["summarize", str(log), "--first", "1"]) == 0
+    assert "| nudgeseg | 1 | 0.80 | 100.0 | 50.0 |" in capsys.readouterr().out
+    log.write_text(log.read_text() + "{oops\n")
+    assert main(["summarize", str(log)]) == 1
+    assert "log.jsonl:3" in capsys.readouterr().err
