@@ -87,8 +87,13 @@ def test_noise_within_table_3_3_bounds():
 
 def test_episode_is_a_shard_the_loader_and_inspect_read(run, written, tmp_path, capsys):
     import shutil
+    import subprocess
+    import sys
 
-    from worldgen.cli.main import main as worldgen
+    def worldgen(args):  # the command line, as a user runs it (consumers import only worldgen's public modules)
+        done = subprocess.run([sys.executable, "-m", "worldgen.cli.main", *args], capture_output=True, text=True)
+        print(done.stdout)
+        return done.returncode
 
     env, ep = run
     reader = ShardReader(written, modalities=["rgb", "instance"])
