@@ -88,8 +88,9 @@ def _summarize(a) -> int:
         s = summarise([x for sd in seeds for x in by_seed[sd]["ious"]], [by_seed[sd]["nudges"] for sd in seeds])
         ref = THESIS_TABLE_3_2.get(seq, {}).get(method) if em == ea == 0 else \
             THESIS_TABLE_3_3.get((em, ea)) if seq == "grassmoss" and method == "nudgeseg" else None
-        print(f"| {THESIS_NAMES.get(seq, seq)} | {em:g} | {ea:g} | {method} | {len(seeds)} | {s.iou:.2f} | {s.dr50:.1f} | "
-              f"{s.dr75:.1f} | {s.iou_s:.2f} | {s.nudges:.1f} | {s.objects} | {' / '.join(map(str, ref)) if ref else ''} |")
+        thesis = " / ".join(map(str, ref)) if ref else ""
+        print(f"| {THESIS_NAMES.get(seq, seq)} | {em:g} | {ea:g} | {method} | {len(seeds)} | {s.iou:.2f} | "
+              f"{s.dr50:.1f} | {s.dr75:.1f} | {s.iou_s:.2f} | {s.nudges:.1f} | {s.objects} | {thesis} |")
     return 0
 
 

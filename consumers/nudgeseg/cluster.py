@@ -97,9 +97,9 @@ def merge_rigid(masks: list[np.ndarray], flow: np.ndarray, follow: float = 0.8) 
     """Merge touching clusters while one rigid motion (``refine.rigid_flow``), fitted to the pair,
     explains both (largest first).
 
-    The tolerance (max(0.5 px, 35 % of the displacement), for 80 % of each cluster's pixels) is tighter than refinement's: two objects
-    pushed apart move differently by much more, whereas the pieces of one turning object agree to within
-    the model's error.
+    The tolerance (max(0.5 px, 35 % of the displacement), for 80 % of each cluster's pixels) is tighter
+    than refinement's: two objects pushed apart move differently by much more, whereas the pieces of one
+    turning object agree to within the model's error.
     """
     from .refine import rigid_flow
 
