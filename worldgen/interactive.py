@@ -3,7 +3,8 @@
 ``PileEnv.reset(seed)`` drops a seeded pile of one of the thesis's Table 3.1 sequences
 (:data:`SEQUENCES`) onto a table with Bullet and lets it settle; ``step(action)`` either moves the
 camera (active perception) or nudges the pile (interactive perception) and re-renders with the exact
-ray-cast path. Actions are dicts:
+ray-cast path (the image by Cycles with ``renderer="cycles"``, ``samples`` per pixel, the ground truth
+still by the exact ray-cast path). Actions are dicts:
 
 - ``{"kind": "move", "move": (dx, dy, dz)}``: translate the camera by metres in its own (OpenCV)
   frame, still looking at the table centre;
@@ -24,13 +25,18 @@ the table, objects 2..), ``objects`` (ids of the pile's objects: a glued compoun
 view in front of the camera but hidden), ``depth``,
 ``poses`` {id: 4x4 world pose}, ``camera_pose`` and ``K``, and for a nudge ``contact`` (pixel, id,
 world point, impulse; None when the sweep met no object).
+
+``env.frames`` logs every frame since the reset with the action that led to it; an episode is written
+as one dataset shard from that log (:mod:`worldgen.interactive_shards`, re-exported here) and
+replayed from its seed and actions (:func:`replay`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -133,7 +139,11 @@ class PileEnv(gym.Env):
     def __init__(self, sequence_name: str = "rocks", resolution: tuple[int, int] = (160, 120), fov: float = 55.0,
                  monochrome: bool = False, count: tuple[int, int] | None = None, spread: float = 0.07,
                  camera_eye: tuple = (0.0, -0.22, 0.38), friction: float = 0.6, settle_timeout: float = 4.0,
-                 timestep: float = 1 / 240):
+                 timestep: float = 1 / 240, renderer: str = "raycast", samples: int = 8):
+        if renderer not in ("raycast", "cycles"):
+            raise ValueError(f"renderer: expected 'raycast' or 'cycles', got {renderer!r}")
+        if int(samples) < 1:
+            raise ValueError(f"samples: need at least 1, got {samples}")
         seq = sequence(sequence_name)
         if count is not None:
             if not 1 <= count[0] <= count[1]:
@@ -145,6 +155,7 @@ class PileEnv(gym.Env):
             raise ValueError(f"resolution: need at least 8x8, got {resolution}")
         f = 0.5 * self.width / math.tan(math.radians(fov) / 2)
         self.K = np.array([[f, 0, self.width / 2], [0, f, self.height / 2], [0, 0, 1.0]])
+        self.fov = float(fov)
         self.monochrome, self.spread, self.friction = monochrome, spread, friction
         self.eye0 = np.asarray(camera_eye, dtype=np.float64)
         self.settle_timeout, self.timestep = settle_timeout, timestep
@@ -157,9 +168,17 @@ class PileEnv(gym.Env):
             "direction": gym.spaces.Box(-1.0, 1.0, (2,), np.float64),
             "length": gym.spaces.Box(0.0, float(self.width + self.height), (1,), np.float64),
         })
-        self.renderer = RaycastRenderer()
+        self.renderer = RaycastRenderer()  # ground truth always (and the image unless Cycles is asked for)
+        self.renderer_name, self.samples = renderer, int(samples)
+        self.photoreal = None
+        if renderer == "cycles":
+            from .renderers.cycles import CyclesRenderer, CyclesSettings
+
+            self.photoreal = CyclesRenderer(CyclesSettings(samples=self.samples))
         self.world: World | None = None
         self.objects: list[PileObject] = []
+        self.frames: list[dict] = []  # every frame since reset (see _logged)
+        self.seed: int | None = None
 
     # -- episode ---------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -188,6 +207,8 @@ class PileEnv(gym.Env):
         self._poses = self._body_poses()
         frame = self._render(self._poses, self._poses, self.camera_pose, self.camera_pose)
         self.last = frame
+        self.seed = seed
+        self.frames = [self._logged(frame, {"kind": "reset", "seed": seed})]
         return self._observe(frame), self._info(frame, None)
 
     def step(self, action: dict):
@@ -211,8 +232,26 @@ class PileEnv(gym.Env):
         self._poses = self._body_poses()
         frame = self._render(before, self._poses, cam_before, self.camera_pose)
         self.last = frame
+        self.frames[-1].update(flow_fw=frame["flow"], flow_fw_valid=frame["flow_valid"])
+        self.frames.append(self._logged(frame, dict(action, kind=kind)))
         info = self._info(frame, contact)
         return self._observe(frame), 0.0, False, False, info
+
+    def config(self) -> dict:
+        """The constructor's arguments: with the seed and the actions they replay an episode (:func:`replay`)."""
+        return dict(sequence_name=self.seq.name, resolution=[self.width, self.height], fov=self.fov,
+                    monochrome=self.monochrome, count=list(self.seq.count), spread=self.spread,
+                    camera_eye=self.eye0.tolist(), friction=self.friction, settle_timeout=self.settle_timeout,
+                    timestep=self.timestep, renderer=self.renderer_name, samples=self.samples)
+
+    def _logged(self, frame: dict, action: dict) -> dict:
+        """One entry of ``self.frames``: what the episode's shard holds of this frame (its flow to the next
+        frame is filled in by the next step; the last frame's stays zero and invalid)."""
+        h, w = self.height, self.width
+        return dict(action=action, rgb=np.asarray(frame["rgb"], np.float32), instance=frame["instance"],
+                    depth=np.asarray(frame["depth"], np.float32), camera_pose=self.camera_pose.copy(),
+                    poses={k: v.copy() for k, v in self._poses.items()},
+                    flow_fw=np.zeros((h, w, 2), np.float32), flow_fw_valid=np.zeros((h, w), bool))
 
     def close(self) -> None:
         if self.world is not None:
@@ -298,8 +337,15 @@ class PileEnv(gym.Env):
         f0, f1 = self.renderer.render(self._scene(before, after, cam0, cam1), 0,
                                       {"rgb", "instance", "depth", "flow_fw"})
         flow_all, in_view = self._reproject(f0["depth"], f0["instance"], before, after, cam0, cam1)
-        return dict(rgb=f1["rgb"], instance=f1["instance"].astype(np.int32), depth=f1["depth"],
-                    flow=f0["flow_fw"], flow_valid=f0["flow_fw_valid"], prev_rgb=f0["rgb"],
+        rgb = f1["rgb"]
+        if self.photoreal is not None:  # the new frame alone, as Cycles sees it; the ground truth stays exact
+            one = self._scene(after, after, cam1, cam1)
+            one = dataclasses.replace(one, frames=1, cameras=[dataclasses.replace(one.cameras[0],
+                                                                                  poses=one.cameras[0].poses[1:])],
+                                      objects=[dataclasses.replace(o, poses=o.poses[1:]) for o in one.objects])
+            rgb = self.photoreal.render(one, 0, {"rgb"})[0]["rgb"]
+        return dict(rgb=rgb, instance=f1["instance"].astype(np.int32), depth=f1["depth"],
+                    flow=f0["flow_fw"], flow_valid=f0["flow_fw_valid"],
                     prev_instance=f0["instance"].astype(np.int32), flow_all=flow_all,
                     occluded=in_view & ~f0["flow_fw_valid"])
 
@@ -347,3 +393,17 @@ class PileEnv(gym.Env):
                     depth=frame["depth"], poses={k: v.copy() for k, v in self._poses.items()},
                     camera_pose=self.camera_pose.copy(), K=self.K.copy(), contact=contact,
                     settled=self.settled, step=self.steps)
+
+
+def replay(config: dict, seed: int, actions: list[dict]) -> "PileEnv":
+    """A new environment (``config`` as from :meth:`PileEnv.config`) reset to ``seed`` and stepped through
+    ``actions`` (a recorded episode's, the reset excluded); its ``frames`` are the episode's again."""
+    env = PileEnv(**dict(config, resolution=tuple(config["resolution"]), count=tuple(config["count"]),
+                         camera_eye=tuple(config["camera_eye"])))
+    env.reset(seed=seed)
+    for a in actions:
+        env.step(a)
+    return env
+
+
+from .interactive_shards import open_episodes, read_episode, write_episode  # noqa: E402  (re-exported)

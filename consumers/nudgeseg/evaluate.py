@@ -36,19 +36,22 @@ METHODS = ("nudgeseg", "one_nudge", "passive")
 
 def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m: float = 0.0, eps_a: float = 0.0,
              flow: str = "gt", resolution=(160, 120), params: Params = Params(), monochrome: bool = True,
-             keep=None) -> dict:
+             keep=None, log=None, render: dict | None = None) -> dict:
     """{method: Scores.row()} over ``episodes`` seeded episodes (seeds seed .. seed + episodes - 1).
 
-    ``keep(method, seed, episode)`` is called with every episode (to record it).
+    ``keep(method, seed, episode, env)`` is called with every episode while ``env`` still holds it (to
+    record it), ``log(method, seed,
+    ious, nudges)`` with every episode's scores (so that a long evaluation reports as it goes).
     """
     unknown = set(methods) - set(METHODS)
     if unknown:
         raise ValueError(f"methods: unknown {sorted(unknown)} (expected some of {', '.join(METHODS)})")
     if episodes < 1:
         raise ValueError(f"episodes: must be >= 1, got {episodes}")
-    env = PileEnv(sequence, resolution=resolution, monochrome=monochrome)
+    env = PileEnv(sequence, resolution=resolution, monochrome=monochrome, **(render or {}))
     ious = {m: [] for m in methods}
     nudges = {m: [] for m in methods}
+    done = {m: 0 for m in methods}
     try:
         for s in range(seed, seed + episodes):
             src = flow_source(flow, eps_m, eps_a, seed=s)
@@ -56,7 +59,7 @@ def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m
             if "nudgeseg" in methods or "passive" in methods:
                 ep = run_episode(env, src, s, params)
                 if keep:
-                    keep("nudgeseg", s, ep)
+                    keep("nudgeseg", s, ep, env)
             if "nudgeseg" in methods:
                 pred = labels(ep.hypotheses, ep.info["instance"].shape)
                 ious["nudgeseg"] += object_ious(pred, ep.info["instance"], ep.info["objects"])
@@ -69,10 +72,14 @@ def evaluate(sequence: str, episodes: int, methods=METHODS, seed: int = 0, eps_m
             if "one_nudge" in methods:
                 one = one_nudge(env, flow_source(flow, eps_m, eps_a, seed=s), s, params)
                 if keep:
-                    keep("one_nudge", s, one)
+                    keep("one_nudge", s, one, env)
                 pred = labels(one.hypotheses, one.info["instance"].shape)
                 ious["one_nudge"] += object_ious(pred, one.info["instance"], one.info["objects"])
                 nudges["one_nudge"].append(1)
+            if log:
+                for m in methods:
+                    log(m, s, ious[m][done[m]:], nudges[m][-1])
+                    done[m] = len(ious[m])
     finally:
         env.close()
     return {m: summarise(ious[m], nudges[m]).row() for m in methods}
