@@ -28,7 +28,7 @@ LAYERS: dict[str, list[str]] = {
     "pipeline": ["worldgen.pipeline", "worldgen.validate"],
     "writer": ["worldgen.writer"],
     "apps": ["worldgen.jobs", "worldgen.upgrade", "worldgen.preview", "worldgen.view", "worldgen.export",
-             "worldgen.interactive", "worldgen.cli"],
+             "worldgen.interactive", "worldgen.interactive_shards", "worldgen.cli"],
     **{c: [c] for c in CONSUMERS},
 }
 CORE = ["base", "spec", "model", "world", "renderers", "sensors", "generators", "pipeline", "writer", "apps"]
