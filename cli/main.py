@@ -69,17 +69,34 @@ def cmd_render(args) -> int:
 
 
 def cmd_inspect(args) -> int:
-    from worldgen.format import SHARDS_DIR, FormatError, load_dataset_json, load_manifest, verify_shard
+    import numpy as np
 
-    root = Path(args.dir)
+    from worldgen.format import SHARDS_DIR, FormatError, load_dataset_json, load_manifest, verify_shard
+    from worldgen.index import load_index, manifest_digest, rebuild
+    from worldgen.storage import location
+
+    root = location(args.dir)
     meta = load_dataset_json(root)
-    finished, unfinished, damaged, samples = [], [], {}, 0
-    for entry in meta["shards"]:
+    if args.reindex:
+        rebuild(root, meta)
+    # Listing trusts the shard index (no manifest read for the shards it lists); --verify reads every manifest.
+    index = load_index(root, meta)
+    counts = np.full(len(meta["shards"]), -1, np.int64)
+    if not args.verify:
+        counts[index.shards] = index.counts
+    finished, unfinished, damaged, samples, stale = [], [], {}, int(counts[counts >= 0].sum()), []
+    indexed = dict(zip(index.shards.tolist(), map(bytes, index.digests))) if args.verify else {}
+    for k, entry in enumerate(meta["shards"]):
+        if counts[k] >= 0:
+            finished.append(entry["id"])
+            continue
         try:
             manifest = load_manifest(root / SHARDS_DIR / entry["id"])
         except FormatError as e:
             damaged[entry["id"]] = [str(e)]
             continue
+        if k in indexed and (manifest is None or manifest_digest(manifest) != indexed[k]):
+            stale.append(entry["id"])
         if manifest is None:
             unfinished.append(entry["id"])
         else:
@@ -109,7 +126,10 @@ def cmd_inspect(args) -> int:
     if damaged:
         print(f"  damaged shards: {', '.join(sorted(damaged))} (`worldgen render SPEC --out {root} --repair` "
               f"re-renders exactly these, byte-identical to the originals)")
-    return 1 if damaged else 0
+    if args.verify or args.reindex:
+        print(f"  index: {len(index.shards)} shards listed" + (f", stale for {', '.join(stale)} (`worldgen inspect "
+                                                                f"{root} --reindex` rewrites it)" if stale else ""))
+    return 1 if damaged or stale else 0
 
 
 def cmd_preview(args) -> int:
@@ -200,7 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("inspect", help="summarise a dataset folder; --verify checks every checksum")
     i.add_argument("dir")
-    i.add_argument("--verify", action="store_true")
+    i.add_argument("--verify", action="store_true", help="recompute every checksum; check the shard index too")
+    i.add_argument("--reindex", action="store_true", help="rewrite the shard index from the manifests first")
     i.set_defaults(func=cmd_inspect)
 
     e = sub.add_parser("export", help="rewrite a dataset as Sintel, KITTI, COCO or WebDataset (docs/FORMAT.md)")

@@ -61,12 +61,15 @@ def tiny_spec_path(tmp_path: Path) -> Path:
 
 
 def render_in_process(spec, out: Path) -> Path:
-    """Every shard of ``spec`` written into ``out`` in this process (no Dask): the tests' reference datasets."""
-    from worldgen import writer
+    """Every shard of ``spec`` written into ``out`` in this process (no Dask), then its shard index (as a
+    render leaves it): the tests' reference datasets."""
+    from worldgen import index, writer
 
-    writer.prepare(out, writer.dataset_metadata(spec))
+    meta = writer.dataset_metadata(spec)
+    writer.prepare(out, meta)
     for s in range(writer.shard_count(spec)):
         writer.write_shard(spec, s, out)
+    index.rebuild(out, meta)
     return out
 
 

@@ -31,6 +31,8 @@ import hashlib
 import io
 import mmap
 import os
+import tempfile
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,9 +40,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
-from .exr import read_channels
-from .format import (MODALITIES, SHARDS_DIR, FormatError, decode_exr, exr_name, load_dataset_json, load_manifest,
-                     read_exr, sample_stem)
+from .exr import uncompressed_view
+from .format import (MANIFEST_FILE, MODALITIES, SHARDS_DIR, FormatError, decode_exr, exr_name, load_dataset_json,
+                     load_manifest, read_exr, sample_stem, shard_name)
+from .index import INDEX_DIR, Index, StaleIndex, load_index, manifest_digest, manifest_rows
+from .storage import RemotePath, location
 
 # Fixed-size metadata, batched by the default collate; per-object arrays (variable length) on request.
 DEFAULT_METADATA = ("scene", "frame", "timestamp", "K", "camera_to_world", "world_to_camera")
@@ -65,11 +69,17 @@ class SampleRef:
 
 
 class ShardReader:
-    """Reads samples of one dataset folder, verifying each file once per process."""
+    """Reads samples of one dataset (a folder or an fsspec URL), verifying each file once per process.
+
+    Opening reads dataset.json and the shard index (worldgen.index) only; shards the index does not list are
+    looked up by their manifests. A shard's manifest (the truth) is read the first time one of its samples
+    is, and must agree with its index row (else :class:`~worldgen.index.StaleIndex`).
+    """
 
     def __init__(self, root: str | Path, modalities: list[str] | tuple[str, ...] | None = None, verify: bool = True,
                  metadata: tuple[str, ...] = DEFAULT_METADATA, cameras: list[str] | tuple[str, ...] | None = None):
-        self.root = Path(root)
+        self.root = location(root)
+        self._remote = isinstance(self.root, RemotePath)
         bad = sorted(set(metadata) - set(DEFAULT_METADATA) - set(OBJECT_METADATA) - set(TASK_METADATA))
         if bad:
             raise ValueError(f"unknown metadata keys {bad}")
@@ -81,26 +91,63 @@ class ShardReader:
         if unknown:
             raise ValueError(f"{self.root}: modalities {unknown} not in this dataset (it has {available})")
         self.cameras = _select_cameras(self.root, self.meta, self.modalities, cameras)
+        self.camera_names = [c["name"] for c in self.meta["cameras"]]
         self.verify = verify
-        self.shards: dict[str, list[SampleRef]] = {}
-        self._files: dict[str, dict] = {}
-        self._versions: dict[str, int] = {}
         self._dirs = {entry["id"]: str(self.root / SHARDS_DIR / entry["id"]) for entry in self.meta["shards"]}
-        self._frame_meta: dict[tuple, dict] = {}  # (shard, scene, camera, frame) -> manifest metadata (v2)
-        for entry in self.meta["shards"]:
-            manifest = load_manifest(self.root / SHARDS_DIR / entry["id"])
-            if manifest is None:
-                continue  # unfinished: does not exist for readers
-            self._files[entry["id"]] = manifest["files"]
-            self._versions[entry["id"]] = manifest.get("format_version", 1)
-            for s in manifest["samples"]:
-                if "metadata" in s:
-                    self._frame_meta[(entry["id"], s["scene"], s["camera"], s["frame"])] = s["metadata"]
-            self.shards[entry["id"]] = [SampleRef(entry["id"], s["scene"], s["camera"], s["frame"], tuple(s["files"]))
-                                        for s in manifest["samples"] if s["camera"] in self.cameras]
-        if not self.shards:
+        self._states: dict[str, _ShardState] = {}
+        self.table = self._open_table()
+        self._shard_of_row = np.repeat(self.table.shards, self.table.counts)
+        self._starts = self.table.starts
+        self.shards = _Shards(self)
+        if not len(self.table.shards):
             raise FormatError(f"{self.root}: no finished shards")
         self._verified: set[str] = set()
+
+    def _open_table(self) -> Index:
+        """Every finished shard's samples: the index's rows, plus the manifests of planned shards it lacks."""
+        index = load_index(self.root, self.meta)
+        lacking = np.setdiff1d(np.arange(len(self.meta["shards"]), dtype=np.int64), index.shards)
+        parts = [index]
+        for k in lacking.tolist():
+            sid = self.meta["shards"][k]["id"]
+            manifest = load_manifest(self.root / SHARDS_DIR / sid)
+            if manifest is not None:  # else unfinished: does not exist for readers
+                parts.append(manifest_rows(k, manifest, self.camera_names))
+                self._states[sid] = _ShardState.of(sid, manifest)
+        return Index.concat(parts)
+
+    def _state(self, sid: str) -> _ShardState:
+        """The shard's manifest tables, read on first use and checked against its index row."""
+        state = self._states.get(sid)
+        if state is None:
+            manifest = load_manifest(self.root / SHARDS_DIR / sid)
+            if manifest is None:
+                raise FormatError(f"{self._dirs[sid]}/{MANIFEST_FILE}: missing (the shard index lists the shard; "
+                                  f"worldgen inspect --reindex)")
+            pos = int(np.searchsorted(self.table.shards, int(sid)))
+            if manifest_digest(manifest) != self.table.digests[pos].tobytes():
+                rows = manifest_rows(int(sid), manifest, self.camera_names)
+                start, count = int(self._starts[pos]), int(self.table.counts[pos])
+                if count != rows.counts[0] or not all(np.array_equal(getattr(rows, a), getattr(self.table, a)[
+                        start:start + count]) for a in ("scenes", "cameras", "frames")):
+                    raise StaleIndex(f"{self.root / INDEX_DIR}: stale: shard {sid}'s manifest lists other samples "
+                                     f"(worldgen inspect {self.root} --reindex rewrites the index)")
+            state = self._states[sid] = _ShardState.of(sid, manifest)
+        return state
+
+    def ref(self, row: int) -> SampleRef:
+        """The sample at row ``row`` of :attr:`table`."""
+        shard = int(self._shard_of_row[row])
+        pos = int(np.searchsorted(self.table.shards, shard))
+        return self._state(shard_name(shard)).refs[int(row - self._starts[pos])]
+
+    def rows(self) -> np.ndarray:
+        """Rows of :attr:`table` of the cameras read, in (scene, camera, frame) order."""
+        keep = np.isin(self.table.cameras, [self.camera_names.index(c) for c in self.cameras])
+        rows = np.flatnonzero(keep)
+        rank = _camera_rank(self.camera_names)
+        order = np.lexsort((self.table.frames[rows], rank[self.table.cameras[rows]], self.table.scenes[rows]))
+        return rows[order]
 
     def _read(self, shard: str, name: str) -> np.ndarray:
         """The file's bytes, memory-mapped (read-only uint8), checked against the manifest once per process.
@@ -108,7 +155,9 @@ class ShardReader:
         The size is compared with the manifest before mapping, so a truncated file is an error, not a crash.
         """
         path = os.path.join(self._dirs[shard], name)
-        entry = self._files[shard].get(name)
+        entry = self._state(shard).files.get(name)
+        if self._remote:
+            return self._fetch(shard, name, path, entry)
         try:
             with open(path, "rb") as f:
                 size = os.fstat(f.fileno()).st_size
@@ -126,10 +175,37 @@ class ShardReader:
             self._verified.add(key)
         return data
 
+    def _fetch(self, shard: str, name: str, path: str, entry: dict | None) -> np.ndarray:
+        """:meth:`_read` for an object store: one GET of the whole object, checked the same way."""
+        try:
+            raw = (self.root / SHARDS_DIR / shard / name).read_bytes()
+        except FileNotFoundError:
+            raise FormatError(f"{path}: missing (listed in the shard manifest)") from None
+        except OSError as e:
+            raise FormatError(f"{path}: unreadable: {e.strerror or e}") from None
+        if entry is None or len(raw) != entry["bytes"] or not raw:
+            raise FormatError(f"{path}: checksum mismatch, the shard is corrupt (worldgen inspect --verify)")
+        key = f"{shard}/{name}"
+        if self.verify and key not in self._verified:
+            if hashlib.sha256(raw).hexdigest() != entry["sha256"]:
+                raise FormatError(f"{path}: checksum mismatch, the shard is corrupt (worldgen inspect --verify)")
+            self._verified.add(key)
+        return np.frombuffer(raw, np.uint8)
+
+    def _decode_exr(self, path: str, data: np.ndarray) -> dict[str, np.ndarray]:
+        """Every channel of a compressed (or v1) EXR: OpenEXR reads files, so a remote one goes via a temp file."""
+        if not self._remote:
+            return read_exr(path)
+        with tempfile.NamedTemporaryFile(suffix=".exr") as f:
+            f.write(data.tobytes())
+            f.flush()
+            return read_exr(f.name)
+
     def read(self, ref: SampleRef) -> dict[str, torch.Tensor]:
         stem = sample_stem(ref.scene, ref.camera, ref.frame)
-        version = self._versions[ref.shard]
-        frame_meta = self._frame_meta.get((ref.shard, ref.scene, ref.camera, ref.frame))
+        state = self._state(ref.shard)
+        version = state.version
+        frame_meta = state.frame_meta.get((ref.scene, ref.camera, ref.frame))
         npz_keys = [m for m in self.modalities if MODALITIES[m].file == "npz"]
         npz_keys += [k for k in self.metadata if frame_meta is None or k in OBJECT_METADATA or k in TASK_METADATA]
         out: dict[str, torch.Tensor] = {}
@@ -151,15 +227,16 @@ class ShardReader:
                                       dtype=torch.int64 if k in ("scene", "frame") else torch.float64)
         exr_names = [m for m in self.modalities if MODALITIES[m].file == "exr"]
         if version == 1 and exr_names:
-            self._read(ref.shard, f"{stem}.exr")  # checksum before decoding
-            exr = self.root / SHARDS_DIR / ref.shard / f"{stem}.exr"
-            arrays = _decoding(exr, lambda: decode_exr(read_exr(exr), exr_names, 1))
+            data = self._read(ref.shard, f"{stem}.exr")  # checksum before decoding
+            exr = os.path.join(self._dirs[ref.shard], f"{stem}.exr")
+            arrays = _decoding(exr, lambda: decode_exr(self._decode_exr(exr, data), exr_names, 1))
             out.update({m: _to_tensor(arrays[m]) for m in exr_names})
         elif exr_names:
             for m in exr_names:
                 name = exr_name(stem, m, version)
                 path = os.path.join(self._dirs[ref.shard], name)
-                channels = _decoding(path, read_channels, path, self._read(ref.shard, name))
+                data = self._read(ref.shard, name)
+                channels = _decoding(path, lambda: uncompressed_view(data) or self._decode_exr(path, data))
                 out[m] = _planes_tensor([channels[c] for c in MODALITIES[m].exr_channels(version)], MODALITIES[m])
         for m in self.modalities:
             if MODALITIES[m].file == "npz":
@@ -248,20 +325,63 @@ def _camera_pairs(refs: list[SampleRef], pairs: list[tuple[str, str]]) -> list[t
             if r.camera == a and (r.scene, r.frame, b) in by_key]
 
 
+def _chosen_camera_pairs(reader: ShardReader, camera_pairs) -> list[tuple[str, str]]:
+    chosen = [tuple(p) for p in camera_pairs] if camera_pairs is not None else stereo_pairs(reader.meta)
+    if not chosen:
+        raise ValueError(f"{reader.root}: pairs='cameras' needs camera_pairs (the dataset has no stereo pair)")
+    for a, b in chosen:
+        for name in (a, b):
+            if name not in reader.cameras:
+                raise ValueError(f"{reader.root}: camera_pairs names {name!r}, which is not read "
+                                 f"(cameras read: {reader.cameras})")
+    return chosen
+
+
+def _check_pairs(pairs) -> None:
+    if not (pairs is True or pairs in ("frames", "cameras")):
+        raise ValueError(f"pairs must be False, True/'frames' or 'cameras', got {pairs!r}")
+
+
 def _make_pairs(reader: ShardReader, refs: list[SampleRef], pairs, offset: int, camera_pairs):
-    if pairs is True or pairs == "frames":
-        return _pairs(refs, offset)
+    _check_pairs(pairs)
     if pairs == "cameras":
-        chosen = [tuple(p) for p in camera_pairs] if camera_pairs is not None else stereo_pairs(reader.meta)
-        if not chosen:
-            raise ValueError(f"{reader.root}: pairs='cameras' needs camera_pairs (the dataset has no stereo pair)")
-        for a, b in chosen:
-            for name in (a, b):
-                if name not in reader.cameras:
-                    raise ValueError(f"{reader.root}: camera_pairs names {name!r}, which is not read "
-                                     f"(cameras read: {reader.cameras})")
-        return _camera_pairs(refs, chosen)
-    raise ValueError(f"pairs must be False, True/'frames' or 'cameras', got {pairs!r}")
+        return _camera_pairs(refs, _chosen_camera_pairs(reader, camera_pairs))
+    return _pairs(refs, offset)
+
+
+def _row_pairs(reader: ShardReader, rows: np.ndarray, pairs, offset: int, camera_pairs) -> np.ndarray:
+    """:func:`_make_pairs` over table rows (sorted by scene, camera, frame), vectorised: (n, 2) rows, in the
+    same order, without reading a manifest."""
+    _check_pairs(pairs)
+    t = reader.table
+    rank = _camera_rank(reader.camera_names)
+    scenes, cams, frames = t.scenes[rows], t.cameras[rows], t.frames[rows]
+    span = int(frames.max(initial=0)) + abs(offset) + 1
+    cols = len(reader.camera_names)
+
+    def key(scene, cam_rank, frame):
+        return (scene * cols + cam_rank) * span + frame
+
+    keys = key(scenes, rank[cams], frames)  # ascending: rows are sorted by exactly this
+
+    def find(targets, ok):  # (is the partner there, its position in rows)
+        if not len(keys):
+            return np.zeros(len(targets), bool), np.zeros(len(targets), np.int64)
+        pos = np.minimum(np.searchsorted(keys, targets), len(keys) - 1)
+        return ok & (keys[pos] == targets), pos
+
+    if pairs != "cameras":
+        found, pos = find(key(scenes, rank[cams], frames + offset), (frames + offset >= 0))
+        return np.stack([rows[found], rows[pos[found]]], axis=1)
+    chosen = _chosen_camera_pairs(reader, camera_pairs)
+    parts, order = [], []
+    for p, (a, b) in enumerate(chosen):
+        ia, ib = reader.camera_names.index(a), reader.camera_names.index(b)
+        found, pos = find(key(scenes, np.full_like(cams, rank[ib]), frames), cams == ia)
+        parts.append(np.stack([rows[found], rows[pos[found]]], axis=1))
+        order.append(np.stack([np.flatnonzero(found), np.full(int(found.sum()), p)], axis=1))
+    out, order = np.concatenate(parts), np.concatenate(order)
+    return out[np.lexsort((order[:, 1], order[:, 0]))]
 
 
 def _pair_sample(reader: ShardReader, a: SampleRef, b: SampleRef) -> dict:
@@ -269,15 +389,78 @@ def _pair_sample(reader: ShardReader, a: SampleRef, b: SampleRef) -> dict:
     return {"frame0": s0, "frame1": s1, "T_1_0": s1["world_to_camera"] @ s0["camera_to_world"]}
 
 
+def _camera_rank(names: list[str]) -> np.ndarray:
+    """Each camera's position in name order (samples are ordered by camera name, as ever)."""
+    return np.argsort(np.argsort(np.array(names, dtype=object), kind="stable"), kind="stable")
+
+
+@dataclass
+class _ShardState:
+    """One shard's manifest tables: its samples (all cameras, manifest order), files and frame metadata."""
+
+    refs: list[SampleRef]
+    files: dict[str, dict]
+    version: int
+    frame_meta: dict[tuple, dict]  # (scene, camera, frame) -> manifest metadata (v2)
+
+    @classmethod
+    def of(cls, sid: str, manifest: dict) -> _ShardState:
+        samples = manifest["samples"]
+        return cls([SampleRef(sid, s["scene"], s["camera"], s["frame"], tuple(s["files"])) for s in samples],
+                   manifest["files"], manifest.get("format_version", 1),
+                   {(s["scene"], s["camera"], s["frame"]): s["metadata"] for s in samples if "metadata" in s})
+
+
+class _Shards(Mapping):
+    """``reader.shards``: finished shard id -> its samples of the cameras read; a manifest is read on access."""
+
+    def __init__(self, reader: ShardReader):
+        self._reader = reader
+
+    def __len__(self) -> int:
+        return len(self._reader.table.shards)
+
+    def __iter__(self):
+        return (shard_name(k) for k in self._reader.table.shards.tolist())
+
+    def __contains__(self, sid) -> bool:
+        if not isinstance(sid, str) or not sid.isdigit():
+            return False
+        pos = np.searchsorted(self._reader.table.shards, int(sid))
+        return pos < len(self) and int(self._reader.table.shards[pos]) == int(sid)
+
+    def __getitem__(self, sid: str) -> list[SampleRef]:
+        if sid not in self:
+            raise KeyError(sid)
+        return [r for r in self._reader._state(sid).refs if r.camera in self._reader.cameras]
+
+
+class _Items(Sequence):
+    """``dataset.items``: the samples (or pairs) in order, as SampleRefs made on access from table rows."""
+
+    def __init__(self, reader: ShardReader, rows: np.ndarray):
+        self._reader, self._rows = reader, rows
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        row = self._rows[i]
+        return self._reader.ref(int(row)) if row.ndim == 0 else tuple(self._reader.ref(int(r)) for r in row)
+
+
 class WorldGenDataset(Dataset):
-    """Random access over every finished sample (or consecutive pair) of a dataset folder."""
+    """Random access over every finished sample (or consecutive pair) of a dataset (folder or URL).
+
+    Opening costs dataset.json and the shard index, not one manifest per shard (worldgen.index)."""
 
     def __init__(self, root, modalities=None, pairs: bool | str = False, offset: int = 1, verify: bool = True,
                  metadata: tuple[str, ...] = DEFAULT_METADATA, cameras=None, camera_pairs=None):
         self.reader = ShardReader(root, modalities, verify, metadata, cameras)
-        refs = [r for shard in sorted(self.reader.shards) for r in self.reader.shards[shard]]
-        refs.sort(key=lambda r: (r.scene, r.camera, r.frame))
-        self.items = _make_pairs(self.reader, refs, pairs, offset, camera_pairs) if pairs else refs
+        rows = self.reader.rows()
+        self.items = _Items(self.reader, _row_pairs(self.reader, rows, pairs, offset, camera_pairs) if pairs else rows)
         self.pairs = bool(pairs)
 
     def __len__(self) -> int:
@@ -317,12 +500,11 @@ class WorldGenStream(IterableDataset):
     def my_shards(self) -> list[str]:
         info = get_worker_info()
         workers, worker = (info.num_workers, info.id) if info is not None else (1, 0)
-        shards = sorted(self.reader.shards)
+        shards = self.reader.table.shards  # sorted
         if self.shuffle:
-            order = np.random.default_rng([self.seed, self.epoch]).permutation(len(shards))
-            shards = [shards[i] for i in order]
+            shards = shards[np.random.default_rng([self.seed, self.epoch]).permutation(len(shards))]
         reader_id = self.rank * workers + worker
-        return shards[reader_id::self.world_size * workers]
+        return [shard_name(k) for k in shards[reader_id::self.world_size * workers].tolist()]
 
     def __iter__(self):
         rng = np.random.default_rng([self.seed, self.epoch, self.rank, get_worker_info().id if get_worker_info() else 0])

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .exr import COMPRESSIONS, read_exr, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
+from .storage import RemotePath, location
 
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
@@ -147,15 +148,21 @@ def sha256_bytes(data: bytes) -> str:
 
 
 def sha256_file(path: Path) -> str:
+    """sha256 of a local or remote (:mod:`worldgen.storage`) file, read in blocks."""
     h = hashlib.sha256()
-    with open(path, "rb") as f:
+    with (path.open("rb") if hasattr(path, "open") else open(path, "rb")) as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write via a temp file in the same folder + fsync + rename: readers see all or nothing."""
+    """Write via a temp file in the same folder + fsync + rename: readers see all or nothing.
+
+    On an object store (:class:`worldgen.storage.RemotePath`) one PUT already shows all or nothing."""
+    if isinstance(path, RemotePath):
+        path.write_bytes(data)
+        return
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
@@ -284,7 +291,8 @@ REPAIR_HINT = "`worldgen render SPEC --out DIR --repair` restores it"
 
 
 def load_dataset_json(root: Path) -> dict:
-    path = Path(root) / DATASET_FILE
+    """The sealed dataset.json of ``root`` (a folder, a path object or a URL: :func:`worldgen.storage.location`)."""
+    path = location(root) / DATASET_FILE
     if not path.is_file():
         raise FormatError(f"{path}: no such file (not a WorldGen dataset)")
     meta = _read_json(path, "dataset.json")

@@ -18,14 +18,15 @@ import fcntl
 import itertools
 import logging
 import os
-import shutil
 import signal
 import threading
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .index import IndexWriter
 from .spec import Spec
+from .storage import RemotePath, location, remove_tree
 from .writer import (check_target, clean_debris, damaged_shards, dataset_metadata, discard_shard, pending_shards,
                      prepare, scenes_of, shard_count, write_shard)
 
@@ -57,7 +58,12 @@ class RunReport:
 
 @contextlib.contextmanager
 def output_lock(out: Path):
-    """Refuse a second render into the same folder while one runs (the lock dies with its process)."""
+    """Refuse a second render into the same folder while one runs (the lock dies with its process).
+
+    An object store offers no such lock: one render at a time per prefix is the user's to keep."""
+    if isinstance(out, RemotePath):
+        yield
+        return
     out.mkdir(parents=True, exist_ok=True)
     with open(out / LOCK_FILE, "w") as f:
         try:
@@ -151,7 +157,8 @@ def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, s
     """
     from tqdm import tqdm
 
-    out = Path(out).resolve()
+    out = location(out)
+    out = out if isinstance(out, RemotePath) else out.resolve()
     report = RunReport()
     meta = dataset_metadata(spec)
     check_target(out, meta, repair)
@@ -161,7 +168,7 @@ def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, s
             prepare(out, meta, repair)
         except BaseException:
             if created:  # nothing of this run may stay behind (e.g. a full disk before dataset.json)
-                shutil.rmtree(out, ignore_errors=True)
+                remove_tree(out)
             raise
         try:
             if repair:
@@ -170,21 +177,26 @@ def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, s
                     discard_shard(out, s)
             todo = pending_shards(out, spec)
             report.skipped = sorted(set(range(shard_count(spec))) - set(todo))
-            if not todo:
-                return report
-            pool = contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler, cluster,
-                                                                                         len(todo))
-            with pool as c, tqdm(total=len(todo), unit="shard", disable=not progress, desc=spec.dataset.name) as bar:
-                _run(c, spec, out, todo, retries, bar, report)
+            index = IndexWriter(out, meta)
+            if todo:
+                pool = contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler,
+                                                                                             cluster, len(todo))
+                with pool as c, tqdm(total=len(todo), unit="shard", disable=not progress,
+                                     desc=spec.dataset.name) as bar:
+                    _run(c, spec, out, todo, retries, bar, report, index)
+            index.finish(report.skipped + report.rendered)
         finally:
-            clean_debris(out)
+            if not isinstance(out, RemotePath):  # remote debris waits for the next run's start: a cancelled
+                clean_debris(out)                # task may still be uploading, and must not lose files under it
     report.rendered.sort()
     report.failed.sort(key=lambda f: f.shard)
     return report
 
 
-def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: RunReport) -> None:
-    """Keep up to WINDOW shard tasks in flight; retry only TRANSIENT errors, up to ``retries`` times."""
+def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: RunReport,
+         index: IndexWriter) -> None:
+    """Keep up to WINDOW shard tasks in flight; retry only TRANSIENT errors, up to ``retries`` times.
+    Each finished shard's manifest (the task's result) goes to the index."""
     from distributed import as_completed
 
     key = spec.sha256()[:12]
@@ -206,6 +218,7 @@ def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: R
             s = futures.pop(fut)
             if fut.status == "finished":
                 report.rendered.append(s)
+                index.add(s, fut.result())
             else:
                 exc = fut.exception()
                 if isinstance(exc, TRANSIENT) and attempts[s] <= retries:

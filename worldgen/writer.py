@@ -3,7 +3,10 @@
 A shard is rendered into a private folder ``shards/.tmp-<id>-<token>``; its manifest (sha256
 of every file) is written last, atomically, and only then is the folder renamed to
 ``shards/<id>``. A shard folder without a manifest therefore never appears, and a crash
-leaves only a temp folder that the end of the run (or the next run) removes.
+leaves only a temp folder that the end of the run (or the next run) removes. On an object store
+(``--out s3://...``, :mod:`worldgen.storage`) there are no renames: the shard is rendered into a
+local temp folder, its files are uploaded to ``shards/<id>/`` and the manifest last, so a shard
+prefix without a manifest is debris that readers and resume treat as absent.
 
 The plan is lazy: a shard's scenes are computed from its index (:func:`scenes_of`), never from a
 list of every scene. ``dataset.json`` and every manifest are sealed with the checksum of their
@@ -32,6 +35,7 @@ from .renderers import make_renderer
 from .scene import Scene
 from .sensors.pipeline import camera_entries, render_camera
 from .spec import Spec
+from .storage import RemotePath, location, scratch_folder, upload_folder
 from .tasks import metadata as task_metadata
 from .transforms import invert
 
@@ -163,7 +167,15 @@ def _read_or_none(out: Path) -> dict | None:
 
 
 def clean_debris(out: Path) -> None:
-    """Remove ``shards/.tmp-*``: shards a crashed or killed worker left half-written (never a finished shard)."""
+    """Remove ``shards/.tmp-*``: shards a crashed or killed worker left half-written (never a finished shard).
+
+    On an object store the debris is every shard prefix without a manifest (files of an interrupted upload).
+    """
+    if isinstance(out, RemotePath):
+        for prefix in (out / SHARDS_DIR).iterdir():
+            if not (prefix / MANIFEST_FILE).exists():
+                prefix.rmtree()
+        return
     for debris in (out / SHARDS_DIR).glob(".tmp-*"):
         shutil.rmtree(debris, ignore_errors=True)
 
@@ -191,6 +203,10 @@ def damaged_shards(out: Path, spec: Spec) -> dict[int, list[str]]:
 def discard_shard(out: Path, shard: int) -> None:
     """Take a damaged shard out of the dataset: renamed to a temp folder first, so a crash leaves only debris."""
     folder = out / SHARDS_DIR / shard_name(shard)
+    if isinstance(folder, RemotePath):  # the manifest first: from then on the shard is absent, its files debris
+        folder.fs.rm_file((folder / MANIFEST_FILE).path)
+        folder.rmtree()
+        return
     trash = out / SHARDS_DIR / f".tmp-{shard_name(shard)}-damaged-{uuid.uuid4().hex[:8]}"
     os.rename(folder, trash)
     shutil.rmtree(trash, ignore_errors=True)
@@ -224,7 +240,7 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
                     seal(names)
         return samples
 
-    return publish_shard(Path(out), shard_name(shard), scenes, spec.sha256(), fill)
+    return publish_shard(location(out), shard_name(shard), scenes, spec.sha256(), fill)
 
 
 def publish_shard(out: Path, shard_id: str, scenes: list[int], spec_sha256: str,
@@ -233,6 +249,7 @@ def publish_shard(out: Path, shard_id: str, scenes: list[int], spec_sha256: str,
     returns the samples; every file in it is checksummed into the sealed manifest, written last, and
     the folder is renamed into place. A finished shard is returned as it is (a rerun does nothing);
     an exception leaves nothing behind. The one way shards appear: the renderer and the closed loop use it.
+    On an object store ``tmp`` is a local folder, uploaded file by file with the manifest last.
 
     ``seal(names)`` hands finished files to a thread that hashes and fsyncs them while ``fill`` goes on
     rendering (fsync mostly waits for the disk, and that wait is hidden behind rendering); files ``fill``
@@ -242,8 +259,7 @@ def publish_shard(out: Path, shard_id: str, scenes: list[int], spec_sha256: str,
     existing = load_manifest(final)
     if existing is not None:
         return existing
-    tmp = out / SHARDS_DIR / f".tmp-{shard_id}-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir(parents=True)
+    tmp = scratch_folder(final, uuid.uuid4().hex[:8])
     try:
         sealed = []
         with ThreadPoolExecutor(1, thread_name_prefix="worldgen-seal") as sealer:
@@ -253,7 +269,10 @@ def publish_shard(out: Path, shard_id: str, scenes: list[int], spec_sha256: str,
         manifest = seal_json({"format_version": FORMAT_VERSION, "shard": shard_id, "scenes": scenes,
                               "spec_sha256": spec_sha256, "samples": samples, "files": files})
         write_json(tmp / MANIFEST_FILE, manifest)
-        publish(tmp, final)
+        if isinstance(final, RemotePath):
+            upload_folder(tmp, final, MANIFEST_FILE)
+        else:
+            publish(tmp, final)
         return manifest
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

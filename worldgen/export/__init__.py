@@ -13,6 +13,7 @@ import uuid
 from pathlib import Path
 
 from ..format import FormatError
+from ..storage import location
 from . import coco, kitti, sintel, wds
 
 EXPORTERS = {"sintel": sintel.export, "kitti": kitti.export, "coco": coco.export, "webdataset": wds.export}
@@ -20,7 +21,8 @@ EXPORTERS = {"sintel": sintel.export, "kitti": kitti.export, "coco": coco.export
 
 def export_dataset(root: str | Path, fmt: str, out: str | Path, cameras: list[str] | None = None,
                    progress: bool = False) -> int:
-    """Write the dataset at ``root`` as ``fmt`` into the new folder ``out``; returns the number of items written."""
+    """Write the dataset at ``root`` (a folder or an fsspec URL) as ``fmt`` into the new local folder ``out``;
+    returns the number of items written."""
     if fmt not in EXPORTERS:
         raise ValueError(f"unknown export format {fmt!r} (choose from {', '.join(EXPORTERS)})")
     out = Path(out)
@@ -31,7 +33,7 @@ def export_dataset(root: str | Path, fmt: str, out: str | Path, cameras: list[st
     tmp = out.parent / f".{out.name}.tmp-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
     try:
-        count = EXPORTERS[fmt](Path(root), tmp, cameras=cameras, progress=progress)
+        count = EXPORTERS[fmt](location(root), tmp, cameras=cameras, progress=progress)
         if out.exists():
             out.rmdir()  # empty (checked above)
         os.rename(tmp, out)
