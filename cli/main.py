@@ -85,7 +85,7 @@ def cmd_inspect(args) -> int:
     if not args.verify:
         counts[index.shards] = index.counts
     finished, unfinished, damaged, samples, stale = [], [], {}, int(counts[counts >= 0].sum()), []
-    indexed = dict(zip(index.shards.tolist(), map(bytes, index.digests))) if args.verify else {}
+    indexed = dict(zip(index.shards.tolist(), index.digests.tolist())) if args.verify else {}
     for k, entry in enumerate(meta["shards"]):
         if counts[k] >= 0:
             finished.append(entry["id"])

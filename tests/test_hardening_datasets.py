@@ -90,11 +90,14 @@ def test_manifest_without_files(dataset, capsys):
     spec_path, ds = dataset
     manifest = ds / SHARDS_DIR / "000001" / MANIFEST_FILE
     _edit_json(manifest, lambda m: m.pop("files"))
-    assert main(["inspect", str(ds)]) == 1  # even without --verify: the manifest is read to count samples
+    assert main(["inspect", str(ds)]) == 0  # listing trusts the shard index; --verify reads every manifest
+    capsys.readouterr()
+    assert main(["inspect", str(ds), "--verify"]) == 1
     out, err = capsys.readouterr()
     assert f"bad file: {manifest}: was edited or damaged" in err and "damaged shards: 000001" in out
+    loader = WorldGenDataset(ds, ["depth"])  # opens from the index; the manifest is read with the shard's first sample
     with pytest.raises(FormatError, match=str(manifest)):
-        WorldGenDataset(ds, ["depth"])
+        [loader[i] for i in range(len(loader))]
     assert main(["render", str(spec_path), "--out", str(ds), "--quiet"]) == 1  # not "already finished"
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and str(manifest) in err and "--repair" in err, err
@@ -110,7 +113,7 @@ def test_sealed_manifest_without_files_is_refused(dataset):
     del m["files"]
     write_json(manifest, seal_json(m))
     with pytest.raises(FormatError, match=f"{manifest}: manifest without its files/samples tables"):
-        WorldGenDataset(ds, ["depth"])
+        WorldGenDataset(ds, ["depth"])[0]
 
 
 def test_repair_rerenders_exactly_the_bad_shards(dataset, reference, capsys):

@@ -125,7 +125,7 @@ class ShardReader:
                 raise FormatError(f"{self._dirs[sid]}/{MANIFEST_FILE}: missing (the shard index lists the shard; "
                                   f"worldgen inspect --reindex)")
             pos = int(np.searchsorted(self.table.shards, int(sid)))
-            if manifest_digest(manifest) != self.table.digests[pos].tobytes():
+            if manifest_digest(manifest) != int(self.table.digests[pos]):
                 rows = manifest_rows(int(sid), manifest, self.camera_names)
                 start, count = int(self._starts[pos]), int(self.table.counts[pos])
                 if count != rows.counts[0] or not all(np.array_equal(getattr(rows, a), getattr(self.table, a)[
@@ -143,11 +143,15 @@ class ShardReader:
 
     def rows(self) -> np.ndarray:
         """Rows of :attr:`table` of the cameras read, in (scene, camera, frame) order."""
-        keep = np.isin(self.table.cameras, [self.camera_names.index(c) for c in self.cameras])
-        rows = np.flatnonzero(keep)
-        rank = _camera_rank(self.camera_names)
-        order = np.lexsort((self.table.frames[rows], rank[self.table.cameras[rows]], self.table.scenes[rows]))
-        return rows[order]
+        t = self.table
+        wanted = [self.camera_names.index(c) for c in self.cameras]
+        rows = np.arange(len(t.scenes)) if len(wanted) == len(self.camera_names) else np.flatnonzero(
+            np.isin(t.cameras, wanted))
+        keys = _sample_keys(t.scenes[rows], _camera_rank(self.camera_names)[t.cameras[rows]], t.frames[rows],
+                            len(self.camera_names), int(t.frames.max(initial=0)) + 1)
+        if len(keys) > 1 and np.any(keys[1:] < keys[:-1]):  # index rows come in shard order, usually sorted already
+            rows = rows[np.argsort(keys, kind="stable")]
+        return rows
 
     def _read(self, shard: str, name: str) -> np.ndarray:
         """The file's bytes, memory-mapped (read-only uint8), checked against the manifest once per process.
@@ -355,12 +359,12 @@ def _row_pairs(reader: ShardReader, rows: np.ndarray, pairs, offset: int, camera
     _check_pairs(pairs)
     t = reader.table
     rank = _camera_rank(reader.camera_names)
-    scenes, cams, frames = t.scenes[rows], t.cameras[rows], t.frames[rows]
+    scenes, cams, frames = t.scenes[rows].astype(np.int64), t.cameras[rows], t.frames[rows].astype(np.int64)
     span = int(frames.max(initial=0)) + abs(offset) + 1
     cols = len(reader.camera_names)
 
     def key(scene, cam_rank, frame):
-        return (scene * cols + cam_rank) * span + frame
+        return _sample_keys(scene, cam_rank, frame, cols, span)
 
     keys = key(scenes, rank[cams], frames)  # ascending: rows are sorted by exactly this
 
@@ -387,6 +391,11 @@ def _row_pairs(reader: ShardReader, rows: np.ndarray, pairs, offset: int, camera
 def _pair_sample(reader: ShardReader, a: SampleRef, b: SampleRef) -> dict:
     s0, s1 = reader.read(a), reader.read(b)
     return {"frame0": s0, "frame1": s1, "T_1_0": s1["world_to_camera"] @ s0["camera_to_world"]}
+
+
+def _sample_keys(scenes, ranks, frames, cameras: int, span: int) -> np.ndarray:
+    """One int64 per sample that orders like (scene, camera rank, frame): ``span`` exceeds every frame."""
+    return (scenes.astype(np.int64) * cameras + ranks) * span + frames
 
 
 def _camera_rank(names: list[str]) -> np.ndarray:

@@ -1,16 +1,17 @@
 """The shard index: which shards are finished and which samples they hold, without reading every manifest.
 
 A dataset of 10^6 shards cannot be opened by reading 10^6 manifests (minutes on an object store). The
-index is a handful of segment files ``index/segment-<sha256>.npz`` (docs/FORMAT.md "Shard index"), each
-an uncompressed NPZ of flat arrays (one row per shard, one per sample) named by the sha256 of its own
-bytes, so a reader checks it without a seal of its own and a partial or edited segment is ignored. The
+index is a handful of segment files ``index/segment-<sha256>.npy`` (docs/FORMAT.md "Shard index"), each
+one NPY table with a row per sample (a shard without samples has one row of camera -1), named by the
+sha256 of its own bytes, so a reader checks it without a seal of its own and ignores a partial or edited
+one; it is used in place (``np.frombuffer``), which is what makes 10^6 rows open in milliseconds. The
 render driver (one process; Dask workers never touch the index) writes a new segment every
 :data:`FLUSH_EVERY` finished shards and, at the end of a run, one segment holding everything, then
 removes the segments it covers: object stores have no append, and new immutable files plus deletions
 are the only updates that are safe against concurrent readers.
 
 The index is an accelerator; the manifests stay the truth. Each row names its shard's manifest by the
-manifest's own checksum, so a reader that opens the manifest later (the loader does, lazily, on the
+manifest's own checksum (its first 8 bytes), so a reader that opens the manifest later (the loader does, lazily, on the
 first read of a shard) sees a stale row and refuses it (:class:`StaleIndex`). Shards the index does not
 list are looked up by their manifests, so a missing, stale or partial index only costs time. ``worldgen
 inspect --verify`` checks every row against its manifest; ``worldgen inspect --reindex`` rewrites the
@@ -19,11 +20,11 @@ index from the manifests (v1 datasets, datasets written by ``flybench``, an inte
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import io
 import re
 import time
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,8 +36,9 @@ INDEX_DIR = "index"
 INDEX_VERSION = 1
 FLUSH_EVERY = 4096  # shards per intermediate segment: a killed render loses at most this much index
 FLUSH_SECONDS = 300.0  # ... or this much time
-_SEGMENT = re.compile(r"^segment-([0-9a-f]{64})\.npz$")
-_NO_CHECKSUM = bytes(32)  # v1 manifests carry no checksum
+_SEGMENT = re.compile(r"^segment-([0-9a-f]{64})\.npy$")
+ROW = np.dtype([("shard", "<i4"), ("manifest", "<u8"), ("scene", "<i4"), ("camera", "<i2"), ("frame", "<i4")])
+_MAGIC = b"\x93NUMPY\x01\x00"
 
 
 class StaleIndex(FormatError):
@@ -49,12 +51,12 @@ class Index:
     of ``shards[k]`` are rows ``starts[k] : starts[k] + counts[k]`` of ``scenes``/``cameras``/``frames``
     (``cameras`` indexes dataset.json's ``cameras``), in manifest order."""
 
-    shards: np.ndarray  # int64 (n,)
-    digests: np.ndarray  # uint8 (n, 32): the manifest's checksum
-    counts: np.ndarray  # int64 (n,)
-    scenes: np.ndarray  # int64 (m,)
+    shards: np.ndarray  # int (n,)
+    digests: np.ndarray  # uint64 (n,): the first 8 bytes of the manifest's checksum, big-endian
+    counts: np.ndarray  # int (n,)
+    scenes: np.ndarray  # int (m,)
     cameras: np.ndarray  # int16 (m,)
-    frames: np.ndarray  # int64 (m,)
+    frames: np.ndarray  # int (m,)
 
     @property
     def starts(self) -> np.ndarray:
@@ -62,7 +64,7 @@ class Index:
 
     @classmethod
     def empty(cls) -> Index:
-        return cls(np.zeros(0, np.int64), np.zeros((0, 32), np.uint8), np.zeros(0, np.int64), np.zeros(0, np.int64),
+        return cls(np.zeros(0, np.int64), np.zeros(0, np.uint64), np.zeros(0, np.int64), np.zeros(0, np.int64),
                    np.zeros(0, np.int16), np.zeros(0, np.int64))
 
     @classmethod
@@ -78,10 +80,10 @@ class Index:
         digests = np.concatenate([p.digests for p in parts])
         counts = np.concatenate([p.counts for p in parts])
         starts = np.concatenate([p.starts + off for p, off in zip(parts, np.cumsum([0] + [len(p.scenes) for p in parts]))])
-        order = np.lexsort([digests[:, k] for k in range(31, -1, -1)] + [shards])
+        order = np.lexsort((digests, shards))
         shards, digests, counts, starts = shards[order], digests[order], counts[order], starts[order]
         first = np.concatenate([[True], shards[1:] != shards[:-1]])
-        same = np.concatenate([[True], np.all(digests[1:] == digests[:-1], axis=1)])
+        same = np.concatenate([[True], digests[1:] == digests[:-1]])
         conflict = np.zeros(len(shards), bool)
         conflict[np.flatnonzero(~same & ~first)] = True
         bad = np.unique(shards[conflict])
@@ -106,44 +108,56 @@ def manifest_rows(shard: int, manifest: dict, camera_names: list[str]) -> Index:
     """The index rows of one manifest."""
     cams = {name: k for k, name in enumerate(camera_names)}
     samples = manifest["samples"]
-    return Index(np.array([shard], np.int64), np.frombuffer(manifest_digest(manifest), np.uint8).reshape(1, 32).copy(),
+    return Index(np.array([shard], np.int64), np.array([manifest_digest(manifest)], np.uint64),
                  np.array([len(samples)], np.int64), np.array([s["scene"] for s in samples], np.int64),
                  np.array([cams[s["camera"]] for s in samples], np.int16),
                  np.array([s["frame"] for s in samples], np.int64))
 
 
-def manifest_digest(manifest: dict) -> bytes:
-    """The 32 bytes of the manifest's seal (zeros for an unsealed v1 manifest): what an index row names."""
+def manifest_digest(manifest: dict) -> int:
+    """The first 8 bytes of the manifest's seal, big-endian (0 for an unsealed v1 manifest): what a row names."""
     checksum = manifest.get("checksum")
-    return bytes.fromhex(checksum.split(":", 1)[1]) if checksum else _NO_CHECKSUM
+    return int(checksum.split(":", 1)[1][:16], 16) if checksum else 0
 
 
-def segment_bytes(index: Index, spec_sha256: str) -> bytes:
-    """An uncompressed NPZ (so a reader maps it without inflating) with fixed timestamps: same rows, same bytes."""
-    arrays = {"index_version": np.int64(INDEX_VERSION), "spec_sha256": np.array(spec_sha256),
-              "shards": index.shards.astype("<i8"), "digests": index.digests.astype(np.uint8),
-              "counts": index.counts.astype("<i8"), "scenes": index.scenes.astype("<i8"),
-              "cameras": index.cameras.astype("<i2"), "frames": index.frames.astype("<i8")}
+def segment_bytes(index: Index) -> bytes:
+    """The NPY table of ``index``: one :data:`ROW` per sample in shard order (same rows, same bytes)."""
+    empty = index.counts == 0  # a shard without samples still needs its row: camera -1
+    counts = np.where(empty, 1, index.counts)
+    rows = np.zeros(int(counts.sum()), ROW)
+    rows["shard"] = np.repeat(index.shards, counts)
+    rows["manifest"] = np.repeat(index.digests, counts)
+    real = ~np.repeat(empty, counts)
+    rows["camera"] = -1
+    for name, col in (("scene", index.scenes), ("camera", index.cameras), ("frame", index.frames)):
+        rows[name][real] = col
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
-        for name in sorted(arrays):
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            with zf.open(info, "w") as f:
-                np.lib.format.write_array(f, np.asarray(arrays[name]), allow_pickle=False)
+    np.lib.format.write_array(buf, rows, version=(1, 0), allow_pickle=False)
     return buf.getvalue()
 
 
-def _parse_segment(data: bytes, spec_sha256: str) -> Index | None:
-    """The rows of a segment, or None when it is not one of this dataset's (another spec, another version)."""
-    with np.load(io.BytesIO(data), allow_pickle=False) as z:
-        if int(z["index_version"]) != INDEX_VERSION or str(z["spec_sha256"]) != spec_sha256:
-            return None
-        index = Index(z["shards"], z["digests"], z["counts"], z["scenes"], z["cameras"], z["frames"])
-    n, m = len(index.shards), len(index.scenes)
-    if index.digests.shape != (n, 32) or len(index.counts) != n or int(index.counts.sum()) != m or any(
-            len(a) != m for a in (index.cameras, index.frames)):
+def _parse_segment(data: bytes) -> Index | None:
+    """The rows of a segment, used in place (no copy); None when it is not a table of :data:`ROW`."""
+    if not data.startswith(_MAGIC) or len(data) < 10:
         return None
-    return index
+    size = int.from_bytes(data[8:10], "little")
+    header = ast.literal_eval(data[10:10 + size].decode("latin1"))
+    if np.dtype(header["descr"]) != ROW or header["fortran_order"] or len(header["shape"]) != 1:
+        return None
+    rows = np.frombuffer(data, ROW, count=header["shape"][0], offset=10 + size)
+    shard = rows["shard"]
+    if len(shard) and np.any(shard[1:] < shard[:-1]):
+        return None
+    new = np.ones(len(shard), bool)
+    np.not_equal(shard[1:], shard[:-1], out=new[1:])
+    starts = np.flatnonzero(new)
+    real = rows["camera"] >= 0
+    if real.all():  # the usual case: every shard has samples; columns stay views into ``data``
+        counts = np.diff(np.append(starts, len(shard)))
+        return Index(shard[starts], rows["manifest"][starts], counts, rows["scene"], rows["camera"], rows["frame"])
+    counts = np.add.reduceat(real.astype(np.int64), starts) if len(starts) else np.zeros(0, np.int64)
+    return Index(shard[starts], rows["manifest"][starts], counts, rows["scene"][real], rows["camera"][real],
+                 rows["frame"][real])
 
 
 def segments(root) -> list:
@@ -167,8 +181,8 @@ def load_index(root, meta: dict) -> Index:
         if hashlib.sha256(data).hexdigest() != _SEGMENT.match(path.name).group(1):
             continue
         try:
-            part = _parse_segment(data, meta["spec_sha256"])
-        except (ValueError, KeyError, OSError, zipfile.BadZipFile):
+            part = _parse_segment(data)
+        except (ValueError, KeyError, TypeError, SyntaxError):
             continue
         if part is not None:
             parts.append(part)
@@ -180,15 +194,15 @@ def load_index(root, meta: dict) -> Index:
     return index
 
 
-def write_segment(root, index: Index, spec_sha256: str):
+def write_segment(root, index: Index):
     """Write ``index`` as one new segment; returns its path (nothing is written for an empty index)."""
     if not len(index.shards):
         return None
-    data = segment_bytes(index, spec_sha256)
+    data = segment_bytes(index)
     folder = root / INDEX_DIR
     if isinstance(folder, Path):
         folder.mkdir(exist_ok=True)
-    path = folder / f"segment-{hashlib.sha256(data).hexdigest()}.npz"
+    path = folder / f"segment-{hashlib.sha256(data).hexdigest()}.npy"
     atomic_write_bytes(path, data)
     return path
 
@@ -199,7 +213,7 @@ def merge(root, meta: dict, extra: list[Index] = ()) -> Index:
     old = segments(root)
     parts = [load_index(root, meta)] + list(extra)
     index = Index.concat(parts)
-    new = write_segment(root, index, meta["spec_sha256"])
+    new = write_segment(root, index)
     for path in old:
         if path != new:
             _remove(path)
@@ -216,7 +230,7 @@ def rebuild(root, meta: dict) -> Index:
             parts.append(manifest_rows(k, manifest, names))
     old = segments(root)
     index = Index.concat(parts)
-    new = write_segment(root, index, meta["spec_sha256"])
+    new = write_segment(root, index)
     for path in old:
         if path != new:
             _remove(path)
@@ -248,7 +262,7 @@ class IndexWriter:
     def flush(self) -> None:
         if self.pending:
             part = Index.concat(self.pending)
-            write_segment(self.root, part, self.meta["spec_sha256"])
+            write_segment(self.root, part)
             self.written.append(part)
             self.pending = []
         self.last = time.monotonic()
