@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import writer
+from . import index, writer
 from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, MODALITIES, SHARDS_DIR, FormatError, decode_exr,
                      exr_name, load_dataset_json, load_manifest, read_exr, read_npz, sample_stem, seal_json,
                      verify_shard, write_frame, write_json)
@@ -90,6 +90,7 @@ def upgrade_dataset(root: str | Path, compression: str = "none") -> UpgradeRepor
         sealed = seal_json(new_meta)
         if meta != sealed:
             write_json(root / DATASET_FILE, sealed)
+        index.rebuild(root, new_meta)  # the shard index a v2 render leaves (every manifest changed)
         (root / PROGRESS_FILE).unlink(missing_ok=True)
     return report
 
