@@ -170,6 +170,7 @@ def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, s
             if created:  # nothing of this run may stay behind (e.g. a full disk before dataset.json)
                 remove_tree(out)
             raise
+        index = IndexWriter(out, meta)
         try:
             if repair:
                 report.repaired = damaged_shards(out, spec)
@@ -177,7 +178,6 @@ def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, s
                     discard_shard(out, s)
             todo = pending_shards(out, spec)
             report.skipped = sorted(set(range(shard_count(spec))) - set(todo))
-            index = IndexWriter(out, meta)
             if todo:
                 pool = contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler,
                                                                                              cluster, len(todo))
@@ -186,6 +186,8 @@ def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, s
                     _run(c, spec, out, todo, retries, bar, report, index)
             index.finish(report.skipped + report.rendered)
         finally:
+            with contextlib.suppress(OSError):  # interrupted: keep the rows of the shards that did finish (the
+                index.flush()                   # index is an accelerator; failing to write it loses nothing)
             if not isinstance(out, RemotePath):  # remote debris waits for the next run's start: a cancelled
                 clean_debris(out)                # task may still be uploading, and must not lose files under it
     report.rendered.sort()
