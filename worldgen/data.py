@@ -93,7 +93,7 @@ class ShardReader:
         self.cameras = _select_cameras(self.root, self.meta, self.modalities, cameras)
         self.camera_names = [c["name"] for c in self.meta["cameras"]]
         self.verify = verify
-        self._dirs = {entry["id"]: str(self.root / SHARDS_DIR / entry["id"]) for entry in self.meta["shards"]}
+        self._shards_dir = str(self.root / SHARDS_DIR)  # a shard's folder is made on demand: 10^5 Paths cost a second
         self._states: dict[str, _ShardState] = {}
         self.table = self._open_table()
         self._shard_of_row = np.repeat(self.table.shards, self.table.counts)
@@ -102,6 +102,10 @@ class ShardReader:
         if not len(self.table.shards):
             raise FormatError(f"{self.root}: no finished shards")
         self._verified: set[str] = set()
+
+    def _dir(self, shard: str, name: str) -> str:
+        """The path (or URL) of file ``name`` of ``shard``, as error messages name it."""
+        return f"{self._shards_dir}/{shard}/{name}"
 
     def _open_table(self) -> Index:
         """Every finished shard's samples: the index's rows, plus the manifests of planned shards it lacks."""
@@ -122,7 +126,7 @@ class ShardReader:
         if state is None:
             manifest = load_manifest(self.root / SHARDS_DIR / sid)
             if manifest is None:
-                raise FormatError(f"{self._dirs[sid]}/{MANIFEST_FILE}: missing (the shard index lists the shard; "
+                raise FormatError(f"{self._dir(sid, MANIFEST_FILE)}: missing (the shard index lists the shard; "
                                   f"worldgen inspect --reindex)")
             pos = int(np.searchsorted(self.table.shards, int(sid)))
             if manifest_digest(manifest) != int(self.table.digests[pos]):
@@ -158,7 +162,7 @@ class ShardReader:
 
         The size is compared with the manifest before mapping, so a truncated file is an error, not a crash.
         """
-        path = os.path.join(self._dirs[shard], name)
+        path = self._dir(shard, name)
         entry = self._state(shard).files.get(name)
         if self._remote:
             return self._fetch(shard, name, path, entry)
@@ -214,7 +218,7 @@ class ShardReader:
         npz_keys += [k for k in self.metadata if frame_meta is None or k in OBJECT_METADATA or k in TASK_METADATA]
         out: dict[str, torch.Tensor] = {}
         if npz_keys:
-            path = os.path.join(self._dirs[ref.shard], f"{stem}.npz")
+            path = self._dir(ref.shard, f"{stem}.npz")
             npz = _decoding(path, _npz_arrays, self._read(ref.shard, f"{stem}.npz"), npz_keys)
             lacking = [k for k in self.metadata if k in npz_keys and k not in npz]
             if lacking:
@@ -232,13 +236,13 @@ class ShardReader:
         exr_names = [m for m in self.modalities if MODALITIES[m].file == "exr"]
         if version == 1 and exr_names:
             data = self._read(ref.shard, f"{stem}.exr")  # checksum before decoding
-            exr = os.path.join(self._dirs[ref.shard], f"{stem}.exr")
+            exr = self._dir(ref.shard, f"{stem}.exr")
             arrays = _decoding(exr, lambda: decode_exr(self._decode_exr(exr, data), exr_names, 1))
             out.update({m: _to_tensor(arrays[m]) for m in exr_names})
         elif exr_names:
             for m in exr_names:
                 name = exr_name(stem, m, version)
-                path = os.path.join(self._dirs[ref.shard], name)
+                path = self._dir(ref.shard, name)
                 data = self._read(ref.shard, name)
                 channels = _decoding(path, lambda: uncompressed_view(data) or self._decode_exr(path, data))
                 out[m] = _planes_tensor([channels[c] for c in MODALITIES[m].exr_channels(version)], MODALITIES[m])
