@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from worldgen import writer
+from worldgen import index, writer
 from worldgen.format import SHARDS_DIR
 from worldgen.spec import load_spec
 
@@ -52,4 +52,5 @@ def test_signal_to_the_group(tiny_spec_path, tmp_path, sig):
     spec = load_spec(tiny_spec_path, [a for a in ARGS if a != "--set"])
     for s in writer.pending_shards(out, spec):  # resume
         writer.write_shard(spec, s, out)
+    index.rebuild(out, writer.dataset_metadata(spec))  # as a resumed render ends (its partial segment replaced)
     assert tree_bytes(out) == tree_bytes(render_in_process(spec, tmp_path / "ref"))
