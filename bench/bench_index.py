@@ -5,7 +5,9 @@ listing every shard, the index a render would write; no image files, which openi
 opened with ``WorldGenDataset`` and listed with ``worldgen inspect``. The no-index fallback is timed at
 10^3 and 10^4 in the same process, interleaved with the index runs, as the baseline. Medians of
 ``--repeats`` runs. 10^6 shards exceed the format's 100,000-shard limit on dataset.json, so the last
-line times the index part alone (load_index + the sample table) at 10^6 rows.
+line times the index part alone (load_index + the sample table) at 10^6 rows. The last column is
+dataset.json's parse and seal check alone, which both opening and listing pay: at 10^5 shards it is
+nearly all of the time.
 
     python bench/bench_index.py [--sizes 1000 10000 100000] [--repeats 3]
 """
@@ -28,7 +30,7 @@ import numpy as np
 from worldgen import index as wi
 from worldgen.cli.main import main
 from worldgen.data import WorldGenDataset, _sample_keys
-from worldgen.format import DATASET_FILE, MANIFEST_FILE, SHARDS_DIR, seal_json, shard_name
+from worldgen.format import DATASET_FILE, MANIFEST_FILE, SHARDS_DIR, load_dataset_json, seal_json, shard_name
 from worldgen.spec import validate_data
 from worldgen.writer import dataset_metadata
 
@@ -120,25 +122,27 @@ def main_bench() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench-index-"))
     try:
         print(f"{'shards':>8} {'open (index)':>13} {'list (index)':>13} {'open (none)':>12} {'list (none)':>12} "
-              f"{'open ratio':>10} {'list ratio':>10}")
+              f"{'open ratio':>10} {'list ratio':>10} {'of which dataset.json':>22}")
         for n in args.sizes:
             t = time.perf_counter()
             root = synthetic(tmp / f"ds{n}", n)
             build = time.perf_counter() - t
-            fast_open, fast_list, slow_open, slow_list = [], [], [], []
+            fast_open, fast_list, slow_open, slow_list, meta = [], [], [], [], []
             for _ in range(args.repeats):  # interleaved: the machine is shared
+                meta.append(timed(lambda: load_dataset_json(root)))  # parse + seal check: read by both
                 fast_open.append(timed(lambda: open_loader(root)))
                 fast_list.append(timed(lambda: list_inspect(root)))
                 if n <= args.baseline_max:
                     with without_index(root):
                         slow_open.append(timed(lambda: open_loader(root)))
                         slow_list.append(timed(lambda: list_inspect(root)))
-            fo, fl = statistics.median(fast_open), statistics.median(fast_list)
+            fo, fl, dj = statistics.median(fast_open), statistics.median(fast_list), statistics.median(meta)
             if slow_open:
                 so, sl = statistics.median(slow_open), statistics.median(slow_list)
-                print(f"{n:>8} {fo:>12.3f}s {fl:>12.3f}s {so:>11.3f}s {sl:>11.3f}s {so / fo:>9.1f}x {sl / fl:>9.1f}x")
+                print(f"{n:>8} {fo:>12.3f}s {fl:>12.3f}s {so:>11.3f}s {sl:>11.3f}s {so / fo:>9.1f}x {sl / fl:>9.1f}x "
+                      f"{dj:>21.3f}s")
             else:
-                print(f"{n:>8} {fo:>12.3f}s {fl:>12.3f}s {'-':>12} {'-':>12} {'-':>10} {'-':>10}")
+                print(f"{n:>8} {fo:>12.3f}s {fl:>12.3f}s {'-':>12} {'-':>12} {'-':>10} {'-':>10} {dj:>21.3f}s")
             print(f"         (synthetic dataset written in {build:.1f} s)")
             shutil.rmtree(root)
         print(f"index part alone at 10^6 shards: {index_only(10 ** 6, args.repeats):.3f}s "

@@ -145,6 +145,12 @@ def test_unfinished_shard_is_absent_and_resume_finishes_only_the_missing(s3, buc
     assert remote_bytes(s3, url) == tree_bytes(local)
     assert main(["render", str(spec_path), "--out", url, "--workers", "1"]) == 0
     assert "0 shards rendered, 3 already finished, 0 failed" in capsys.readouterr().out
+    index = f"{url.split('://')[1]}/index"
+    for key in s3.find(index):
+        s3.rm_file(key)
+    s3.pipe_file(f"{index}/segment-{'0' * 64}.npy", b"not this segment's bytes")
+    assert main(["inspect", url, "--reindex", "--verify"]) == 0  # the index rewritten from the manifests
+    assert remote_bytes(s3, url) == tree_bytes(local)
 
 
 def test_debris_with_stale_files_is_cleared_before_resume(s3, bucket, spec_path, local):
