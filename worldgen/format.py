@@ -12,6 +12,7 @@ stays readable; ``worldgen upgrade`` rewrites it as v2.
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import io
 import json
@@ -211,9 +212,19 @@ def check_json_seal(obj, path: Path, hint: str) -> None:
 
 
 def _read_json(path: Path, what: str):
-    """Parsed JSON of ``path``; any read or parse problem is a FormatError naming the file."""
+    """Parsed JSON of ``path``; any read or parse problem is a FormatError naming the file.
+
+    The cyclic garbage collector is off while parsing: JSON holds no cycles, and the 10^5 small objects
+    of a large dataset.json set it off over and over (5x the parse time, bench/bench_index.py)."""
     try:
-        return json.loads(path.read_bytes(), parse_constant=_no_constant)
+        data = path.read_bytes()
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return json.loads(data, parse_constant=_no_constant)
+        finally:
+            if enabled:
+                gc.enable()
     except (OSError, ValueError, RecursionError) as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         raise FormatError(f"{path}: unreadable {what}: {e}") from None
 
