@@ -12,6 +12,7 @@ stays readable; ``worldgen upgrade`` rewrites it as v2.
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import io
 import json
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .exr import COMPRESSIONS, read_exr, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
+from .storage import RemotePath, location
 
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
@@ -147,15 +149,21 @@ def sha256_bytes(data: bytes) -> str:
 
 
 def sha256_file(path: Path) -> str:
+    """sha256 of a local or remote (:mod:`worldgen.storage`) file, read in blocks."""
     h = hashlib.sha256()
-    with open(path, "rb") as f:
+    with (path.open("rb") if hasattr(path, "open") else open(path, "rb")) as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write via a temp file in the same folder + fsync + rename: readers see all or nothing."""
+    """Write via a temp file in the same folder + fsync + rename: readers see all or nothing.
+
+    On an object store (:class:`worldgen.storage.RemotePath`) one PUT already shows all or nothing."""
+    if isinstance(path, RemotePath):
+        path.write_bytes(data)
+        return
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
@@ -204,9 +212,19 @@ def check_json_seal(obj, path: Path, hint: str) -> None:
 
 
 def _read_json(path: Path, what: str):
-    """Parsed JSON of ``path``; any read or parse problem is a FormatError naming the file."""
+    """Parsed JSON of ``path``; any read or parse problem is a FormatError naming the file.
+
+    The cyclic garbage collector is off while parsing: JSON holds no cycles, and the 10^5 small objects
+    of a large dataset.json set it off over and over (5x the parse time, bench/bench_index.py)."""
     try:
-        return json.loads(path.read_bytes(), parse_constant=_no_constant)
+        data = path.read_bytes()
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return json.loads(data, parse_constant=_no_constant)
+        finally:
+            if enabled:
+                gc.enable()
     except (OSError, ValueError, RecursionError) as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         raise FormatError(f"{path}: unreadable {what}: {e}") from None
 
@@ -284,7 +302,8 @@ REPAIR_HINT = "`worldgen render SPEC --out DIR --repair` restores it"
 
 
 def load_dataset_json(root: Path) -> dict:
-    path = Path(root) / DATASET_FILE
+    """The sealed dataset.json of ``root`` (a folder, a path object or a URL: :func:`worldgen.storage.location`)."""
+    path = location(root) / DATASET_FILE
     if not path.is_file():
         raise FormatError(f"{path}: no such file (not a WorldGen dataset)")
     meta = _read_json(path, "dataset.json")
