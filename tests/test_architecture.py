@@ -17,9 +17,9 @@ CONSUMERS = ["mavdeploy", "tinydepth", "ajna", "nudgeseg", "flybench"]  # each m
 # layer -> module prefixes (a prefix covers its submodules)
 LAYERS: dict[str, list[str]] = {
     "base": ["worldgen.strict", "worldgen.randomness", "worldgen.transforms", "worldgen.camera_models",
-             "worldgen.exr", "worldgen.cache"],
+             "worldgen.exr", "worldgen.cache", "worldgen.storage"],
     "spec": ["worldgen.spec"],
-    "model": ["worldgen.scene", "worldgen.format", "worldgen.data"],
+    "model": ["worldgen.scene", "worldgen.format", "worldgen.index", "worldgen.data"],
     "world": ["worldgen.assets", "worldgen.asset_library", "worldgen.physics", "worldgen.forcefields",
               "worldgen.fracture", "worldgen.textures", "worldgen.collision", "worldgen.trajectory", "worldgen.tasks"],
     "renderers": ["worldgen.renderers"],

@@ -45,7 +45,7 @@ from .exr import uncompressed_view
 from .format import (MANIFEST_FILE, MODALITIES, SHARDS_DIR, FormatError, decode_exr, exr_name, load_dataset_json,
                      load_manifest, read_exr, sample_stem, shard_name)
 from .index import INDEX_DIR, Index, StaleIndex, load_index, manifest_digest, manifest_rows
-from .storage import RemotePath, location
+from .storage import Location, RemotePath, location
 
 # Fixed-size metadata, batched by the default collate; per-object arrays (variable length) on request.
 DEFAULT_METADATA = ("scene", "frame", "timestamp", "K", "camera_to_world", "world_to_camera")
@@ -274,7 +274,7 @@ def _decoding(path, decode, *args):
         raise FormatError(f"{path}: cannot decode ({type(e).__name__}: {e}); worldgen inspect --verify") from None
 
 
-def _select_cameras(root: Path, meta: dict, modalities: list[str], wanted) -> list[str]:
+def _select_cameras(root: Location, meta: dict, modalities: list[str], wanted) -> list[str]:
     """Cameras to read: ``wanted`` (each must hold every modality), else all that hold every modality."""
     held = {c["name"]: {m["name"] for m in c.get("modalities", meta["modalities"])} for c in meta["cameras"]}
     if wanted is not None:
@@ -442,7 +442,7 @@ class _Shards(Mapping):
         if not isinstance(sid, str) or not sid.isdigit():
             return False
         pos = np.searchsorted(self._reader.table.shards, int(sid))
-        return pos < len(self) and int(self._reader.table.shards[pos]) == int(sid)
+        return bool(pos < len(self) and int(self._reader.table.shards[pos]) == int(sid))
 
     def __getitem__(self, sid: str) -> list[SampleRef]:
         if sid not in self:

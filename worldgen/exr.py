@@ -38,7 +38,7 @@ def write_exr(path: Path, channels: dict[str, np.ndarray], compression: str = "z
     OpenEXR.File(header, {k: np.ascontiguousarray(v) for k, v in channels.items()}, num_threads=0).write(str(path))
 
 
-def read_exr(path: Path) -> dict[str, np.ndarray]:
+def read_exr(path: str | Path) -> dict[str, np.ndarray]:
     """Every channel of an EXR file, decoded by OpenEXR (any codec, any layout)."""
     with OpenEXR.File(str(path), separate_channels=True, num_threads=0) as f:
         return {name: ch.pixels for name, ch in f.channels().items()}

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .exr import COMPRESSIONS, read_exr, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
-from .storage import RemotePath, location
+from .storage import Location, RemotePath, location
 
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
@@ -197,7 +197,7 @@ def seal_json(obj: dict) -> dict:
     return {**obj, CHECKSUM_KEY: json_checksum(obj)}
 
 
-def check_json_seal(obj, path: Path, hint: str) -> None:
+def check_json_seal(obj, path: Location, hint: str) -> None:
     """Raise FormatError naming ``path`` unless ``obj`` is a JSON object whose checksum matches its content.
 
     Format v1 predates the seal: a v1 file without a checksum is accepted (``worldgen upgrade`` seals it).
@@ -211,7 +211,7 @@ def check_json_seal(obj, path: Path, hint: str) -> None:
         raise FormatError(f"{path}: {what}; {hint}")
 
 
-def _read_json(path: Path, what: str):
+def _read_json(path: Location, what: str):
     """Parsed JSON of ``path``; any read or parse problem is a FormatError naming the file.
 
     The cyclic garbage collector is off while parsing: JSON holds no cycles, and the 10^5 small objects
@@ -301,7 +301,7 @@ class FormatError(ValueError):
 REPAIR_HINT = "`worldgen render SPEC --out DIR --repair` restores it"
 
 
-def load_dataset_json(root: Path) -> dict:
+def load_dataset_json(root: str | Path | Location) -> dict:
     """The sealed dataset.json of ``root`` (a folder, a path object or a URL: :func:`worldgen.storage.location`)."""
     path = location(root) / DATASET_FILE
     if not path.is_file():
@@ -315,7 +315,7 @@ def load_dataset_json(root: Path) -> dict:
     return meta
 
 
-def load_manifest(shard_dir: Path) -> dict | None:
+def load_manifest(shard_dir: Location) -> dict | None:
     """The shard's manifest, or None when the shard does not exist (no manifest = unfinished).
 
     A manifest that is unreadable, edited or lacks its tables raises FormatError naming it.

@@ -30,7 +30,7 @@ def is_url(where) -> bool:
                                             and not where.startswith("file://"))
 
 
-def location(where: str | os.PathLike) -> Path | RemotePath:
+def location(where: str | os.PathLike | RemotePath) -> Path | RemotePath:
     """The dataset root ``where`` as a path object: Path for local folders, RemotePath for URLs."""
     if isinstance(where, (Path, RemotePath)):
         return where
@@ -124,6 +124,9 @@ class RemotePath:
 
     def __lt__(self, other: RemotePath) -> bool:
         return self.path < other.path
+
+
+Location = Path | RemotePath  # what location() returns: a local folder or a folder on a store
 
 
 def scratch_folder(final: Path | RemotePath, token: str) -> Path:

@@ -46,7 +46,7 @@ from .format import (
 )
 from .pipeline import Sample, dataset_metadata, frame_metadata, scenes_of, shard_count, shard_samples
 from .spec import Spec
-from .storage import RemotePath, location, scratch_folder, upload_folder
+from .storage import Location, RemotePath, location, scratch_folder, upload_folder
 
 # dataset_metadata, frame_metadata, scenes_of and shard_count live in worldgen.pipeline; they stay importable
 # from here because the job runner, the closed loop's store and many tests name them as writer's.
@@ -194,7 +194,7 @@ def write_samples(out: str | Path, shard: int, scenes: list[int], spec_sha256: s
     return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill)
 
 
-def publish_shard(out: Path, shard_id: str, scenes: list[int], spec_sha256: str,
+def publish_shard(out: Location, shard_id: str, scenes: list[int], spec_sha256: str,
                   fill: Callable[[Path, Callable[[list[str]], None]], list[dict]]) -> dict:
     """Publish ``shards/<shard_id>`` atomically: ``fill(tmp, seal)`` writes the files into a private folder and
     returns the samples; every file in it is checksummed into the sealed manifest, written last, and
