@@ -170,3 +170,36 @@ def test_embedded_pool_workers_keep_glibc_dynamic_mmap_threshold(monkeypatch):
                                   __import__("dask").config.get("distributed.worker.profile.enabled")))
     assert list(env.values()) == [(None, "1", False)]  # Dask's thread limits stay; no profiler
     assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # nothing leaked into this process either
+
+
+
+_QUEUED_BEHIND = []  # per shard: how many other tasks waited in its worker's own queue while it ran
+
+
+def _write_shard_noting_worker_queue(spec, shard, out):
+    """write_shard, noting the worker's local queue (module level: in-process workers share this list)."""
+    from distributed import get_worker
+
+    time.sleep(0.3)  # long enough for any other task the scheduler sends this worker to arrive
+    _QUEUED_BEHIND.append(len(get_worker().state.ready))
+    return writer.write_shard(spec, shard, out)
+
+
+def test_pool_hands_a_shard_only_to_a_free_worker(tiny_spec_path, tmp_path, monkeypatch):
+    """No shard ever waits in a busy worker's queue: one is submitted per worker thread as others finish.
+
+    Dask alone sends two to each single-threaded worker (placement up front, or worker-saturation 1.1), and the
+    second can wait behind a long one while another worker idles: with 4 pile shards x1.47 instead of x1.8.
+    """
+    from distributed import Client, LocalCluster
+
+    from worldgen import jobs
+
+    monkeypatch.setattr(jobs, "write_shard", _write_shard_noting_worker_queue)
+    _QUEUED_BEHIND.clear()
+    spec = load_spec(tiny_spec_path, ["dataset.scenes=6"])
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
+            Client(lc) as client:
+        report = render_dataset(spec, tmp_path, progress=False, client=client)
+    assert report.rendered == list(range(6)) and not report.failed
+    assert _QUEUED_BEHIND == [0] * 6

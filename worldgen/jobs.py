@@ -6,18 +6,27 @@ or a batch-scheduler cluster built by dask-jobqueue from Dask's configuration.
 Because a shard is a pure function of (spec, shard), an exception it raises would recur: it fails
 once and is reported with its scenes and traceback while every other shard finishes. Only
 environmental failures (``OSError``, ``MemoryError``: a full disk, a network file system) are
-retried, a bounded number of times; a worker that dies is rescheduled by Dask itself. At most
-``WINDOW`` shards are in flight, so planning and scheduling stay lazy for any dataset size. Every
-run ends by removing the temp folders of shards that were interrupted.
+retried, a bounded number of times; a worker that dies is rescheduled by Dask itself. Every run
+ends by removing the temp folders of shards that were interrupted.
+
+Shards are handed out one per free worker thread: this process holds the queue and submits the next
+shard when one finishes, so planning and scheduling stay lazy for any dataset size and the pool
+balances itself (greedy list scheduling). Dask's own placement would not: it assigns a small job's
+tasks to workers up front, and queues a large one's with ``worker-saturation`` 1.1, that is two per
+single-threaded worker; either way a shard can wait behind a long one on a busy worker while
+another worker falls idle (work stealing moves only tasks that have not started, and the worker had
+started it). With four pile shards of unequal cost two workers ran x1.47 over one, where x1.8 is
+possible (bench/bench_pipeline.py). The price is one scheduler round trip per shard: milliseconds
+against seconds of rendering.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
-import itertools
 import logging
 import os
+import queue
 import shutil
 import signal
 import threading
@@ -31,7 +40,7 @@ from .writer import (check_target, clean_debris, damaged_shards, dataset_metadat
 
 JOBQUEUE_CLUSTERS = {"slurm": "SLURMCluster", "pbs": "PBSCluster", "sge": "SGECluster", "lsf": "LSFCluster"}
 LOCK_FILE = ".worldgen.lock"
-WINDOW = 256  # shards submitted ahead of the finished ones
+POLL_WORKERS = 2.0  # seconds between looks at the pool's size while it runs (workers may join a cluster)
 TRANSIENT = (OSError, MemoryError)  # what a retry can fix; anything else a shard raises is deterministic
 
 
@@ -184,25 +193,37 @@ def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, s
 
 
 def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: RunReport) -> None:
-    """Keep up to WINDOW shard tasks in flight; retry only TRANSIENT errors, up to ``retries`` times."""
-    from distributed import as_completed
-
+    """Keep one shard task per worker thread in flight; retry only TRANSIENT errors, up to ``retries`` times."""
     key = spec.sha256()[:12]
-    queue = iter(todo)
+    pending = iter(todo)
     attempts: dict[int, int] = {}
     futures = {}
-    done = as_completed()
+    finished: queue.Queue = queue.Queue()  # futures, as they finish (Dask calls back from its own thread)
 
     def submit(s: int) -> None:
         attempts[s] = attempts.get(s, 0) + 1
         fut = c.submit(write_shard, spec, s, str(out), key=f"worldgen-{key}-shard-{s}-try-{attempts[s]}", pure=False)
         futures[fut] = s
-        done.add(fut)
+        fut.add_done_callback(finished.put)
+
+    def top_up() -> bool:
+        """Submit shards until every worker thread has one (one in flight while the pool has no worker yet)."""
+        slots = max(1, sum(c.nthreads().values()))
+        while len(futures) < slots:
+            s = next(pending, None)
+            if s is None:
+                return False
+            submit(s)
+        return True
 
     try:
-        for s in itertools.islice(queue, WINDOW):
-            submit(s)
-        for fut in done:
+        more = top_up()
+        while futures:
+            try:
+                fut = finished.get(timeout=POLL_WORKERS)
+            except queue.Empty:
+                more = more and top_up()
+                continue
             s = futures.pop(fut)
             if fut.status == "finished":
                 report.rendered.append(s)
@@ -215,9 +236,7 @@ def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: R
                 report.failed.append(Failure(s, scenes_of(spec, s), f"{type(exc).__name__}: {exc}", trace))
             bar.update(1)
             fut.release()
-            nxt = next(queue, None)
-            if nxt is not None:
-                submit(nxt)
+            more = more and top_up()
     except BaseException:
         c.cancel(list(futures))  # an interrupted run leaves nothing queued on a shared scheduler
         raise
