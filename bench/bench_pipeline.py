@@ -1,6 +1,6 @@
 """Pipeline benchmark: what writing a dataset costs on top of rendering it, and the pool's speed-up.
 
-    python bench/bench_pipeline.py [--scenes 4] [--resolution 640x480] [--compression none] [--repeats 2]
+    python bench/bench_pipeline.py [--scenes 16] [--resolution 640x480] [--compression none] [--repeats 2]
 
 Every figure is a ratio against a baseline measured in the same process, medians over
 ``--repeats`` alternating runs (cluster start-up excluded: it is paid once per render command):
@@ -9,11 +9,20 @@ Every figure is a ratio against a baseline measured in the same process, medians
 - in-process + files: ``write_shard`` for every shard in this process (render, encode, hash,
   fsync, publish), without Dask: its ratio to the baseline is the cost of writing;
 - pool, 1 worker / 2 workers: ``render_dataset`` on a LocalCluster: pool 1 / in-process + files is
-  the cost of Dask (task and result transfer), pool 1 / pool 2 the speed-up;
+  the cost of Dask (task and result transfer), pool 1 / pool 2 the speed-up, taken apart from
+  Dask's task stream into the shards' own slow-down when two run at once (their summed compute
+  time, pool 2 / pool 1: memory bandwidth, the disk, other jobs) and the time a worker of pool 2
+  sat idle (load balance), next to the best any schedule of the measured shards could do (the
+  most even split of their times in two);
 - CPU time (user + system, of this process or summed over the workers) of the same runs, as
   ratios: other jobs on a shared machine stretch wall time but not the CPU time the work needs;
 - a per-frame breakdown of the writing: EXR encoding, NPZ, sha256 + fsync (seal), as shares of
   one frame's render time.
+
+The default is 16 scenes (one shard each), not the spec's 4: a pile scene's cost varies about 2x
+with the objects' settling time, and the best split of 4 measured shards in two allowed x1.84, so
+with 4 the speed-up measured the luck of 4 draws rather than the pool (which ends, at worst, with
+one shard running alone).
 """
 
 from __future__ import annotations
@@ -33,7 +42,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from distributed import Client  # noqa: E402
+from distributed import Client, get_task_stream  # noqa: E402
 
 from worldgen import writer  # noqa: E402
 from worldgen.format import MODALITIES, exr_name, exr_planes, npz_bytes, write_exr  # noqa: E402
@@ -80,12 +89,28 @@ def in_process_files(spec, out: Path) -> float:
     return time.perf_counter() - t0
 
 
-def pool(spec, out: Path, client) -> float:
+def pool(spec, out: Path, client, shards: list | None = None) -> float:
+    """Seconds of ``render_dataset``; ``shards`` gets the compute seconds of each shard task (Dask's task stream)."""
     t0 = time.perf_counter()
-    report = render_dataset(spec, out, progress=False, client=client)
+    with get_task_stream(client) as stream:
+        report = render_dataset(spec, out, progress=False, client=client)
     elapsed = time.perf_counter() - t0
     assert not report.failed, report.failed
+    if shards is not None:
+        shards.extend(sum(s["stop"] - s["start"] for s in t["startstops"] if s["action"] == "compute")
+                      for t in stream.data)
     return elapsed
+
+
+def best_split(seconds: list[float]) -> float:
+    """The makespan of the most even split of the tasks over two workers (subset sums, to the millisecond)."""
+    ms = [round(t * 1e3) for t in seconds]
+    sums = 1  # bit k set: some subset of the tasks takes k ms
+    for t in ms:
+        sums |= sums << t
+    half = sum(ms) // 2
+    low = max(k for k in range(half + 1) if sums >> k & 1)
+    return (sum(ms) - low) / 1e3
 
 
 def breakdown(spec, frames, folder: Path) -> dict[str, float]:
@@ -116,7 +141,7 @@ def breakdown(spec, frames, folder: Path) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", default=str(ROOT / "scenespecs" / "pile.toml"))
-    ap.add_argument("--scenes", type=int, default=4)
+    ap.add_argument("--scenes", type=int, default=16)
     ap.add_argument("--resolution", default="640x480")
     ap.add_argument("--compression", default=None, help="[outputs] compression (default: the spec's)")
     ap.add_argument("--repeats", type=int, default=2)
@@ -133,6 +158,7 @@ def main() -> None:
           f"(shared machine: ratios are the figure)")
     runs: dict[str, list[float]] = {"bare": [], "files": [], "pool1": [], "pool2": []}
     cpu: dict[str, list[float]] = {k: [] for k in runs}
+    tasks: dict[str, list[list[float]]] = {"pool1": [], "pool2": []}  # per repeat: seconds of each shard task
     with tempfile.TemporaryDirectory(prefix="worldgen-bench-") as tmp, local_cluster(1) as lc1, Client(lc1) as c1, \
             local_cluster(2) as lc2, Client(lc2) as c2:
         tmp = Path(tmp)
@@ -145,9 +171,11 @@ def main() -> None:
             wall, used = timed(lambda: frames.extend(in_process(spec)[1]))
             runs["bare"].append(wall)
             cpu["bare"].append(used)
+            tasks["pool1"].append([])
+            tasks["pool2"].append([])
             for key, fn, client in (("files", lambda o: in_process_files(spec, o), None),
-                                    ("pool1", lambda o: pool(spec, o, c1), c1),
-                                    ("pool2", lambda o: pool(spec, o, c2), c2)):
+                                    ("pool1", lambda o: pool(spec, o, c1, tasks["pool1"][-1]), c1),
+                                    ("pool2", lambda o: pool(spec, o, c2, tasks["pool2"][-1]), c2)):
                 out = tmp / f"{key}-{r}"
                 wall, used = timed(lambda: fn(out), client)
                 runs[key].append(wall)
@@ -161,6 +189,13 @@ def main() -> None:
     print(f"pool, 1 worker      : x{med['pool1'] / med['bare']:.3f} of in-process "
           f"(x{med['pool1'] / med['files']:.3f} of in-process + files: cost of Dask)")
     print(f"pool, 2 workers     : speed-up over 1 worker x{med['pool1'] / med['pool2']:.2f}")
+    busy = [sum(ts) for ts in tasks["pool2"]]
+    slow = statistics.median(b / sum(ts1) for b, ts1 in zip(busy, tasks["pool1"]))
+    idle = statistics.median(1 - b / (2 * wall) for b, wall in zip(busy, runs["pool2"]))
+    bound = statistics.median(b / best_split(ts) for b, ts in zip(busy, tasks["pool2"]))
+    print(f"  taken apart       : shards x{slow:.3f} slower when two run at once, a worker idle {idle:.1%} of the run; "
+          f"the best split of these {len(tasks['pool2'][0])} shards in two allows x{bound:.2f} "
+          f"(x{2 / slow:.2f} at this slow-down without idling)")
     print(f"CPU time (user+sys) : in-process + files x{mcpu['files'] / mcpu['bare']:.3f}, pool 1 worker "
           f"x{mcpu['pool1'] / mcpu['bare']:.3f}, pool 2 workers x{mcpu['pool2'] / mcpu['bare']:.3f} of in-process "
           f"(robust to other jobs on the machine: their load changes wall time, not this work's CPU time)")
