@@ -23,6 +23,12 @@ The default is 16 scenes (one shard each), not the spec's 4: a pile scene's cost
 with the objects' settling time, and the best split of 4 measured shards in two allowed x1.84, so
 with 4 the speed-up measured the luck of 4 draws rather than the pool (which ends, at worst, with
 one shard running alone).
+
+The speed-up needs an idle machine, which is why the load average is printed before and after.
+Linux shares CPU time between sessions (``sched_autogroup``), not processes: while other sessions
+keep the cores busy this whole benchmark, both workers included, gets one session's share, and
+two workers over one tends to x1 whatever the pool does. The CPU-time ratios, the idle share and
+the best split do not depend on that.
 """
 
 from __future__ import annotations
@@ -58,6 +64,11 @@ def cpu_seconds() -> float:
     """User + system CPU time of this process so far (all its threads)."""
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
+
+
+def load_average() -> str:
+    """The 1, 5 and 15 minute load averages, as ``uptime`` prints them."""
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def timed(fn, client=None) -> tuple[float, float]:
@@ -155,7 +166,7 @@ def main() -> None:
     print(f"spec {Path(args.spec).name}: {spec.dataset.scenes} scenes x {spec.dataset.frames} frames at {w}x{h}, "
           f"compression {spec.outputs.compression}{' + half' if spec.outputs.half_float else ''}, "
           f"modalities {', '.join(spec.outputs.modalities())}; medians of {args.repeats} alternating repeats "
-          f"(shared machine: ratios are the figure)")
+          f"(shared machine: ratios are the figure); load average {load_average()}")
     runs: dict[str, list[float]] = {"bare": [], "files": [], "pool1": [], "pool2": []}
     cpu: dict[str, list[float]] = {k: [] for k in runs}
     tasks: dict[str, list[list[float]]] = {"pool1": [], "pool2": []}  # per repeat: seconds of each shard task
@@ -199,6 +210,7 @@ def main() -> None:
     print(f"CPU time (user+sys) : in-process + files x{mcpu['files'] / mcpu['bare']:.3f}, pool 1 worker "
           f"x{mcpu['pool1'] / mcpu['bare']:.3f}, pool 2 workers x{mcpu['pool2'] / mcpu['bare']:.3f} of in-process "
           f"(robust to other jobs on the machine: their load changes wall time, not this work's CPU time)")
+    print(f"load average after  : {load_average()}")
     frame = med["bare"] / n
     print("writing, per frame  : " + ", ".join(f"{k} {v * 1e3:.1f} ms ({v / frame:.1%})" for k, v in parts.items())
           + f" of a {frame * 1e3:.0f} ms frame")
