@@ -20,7 +20,7 @@ Every figure is a ratio against a baseline measured in the same process, medians
   one frame's render time.
 
 The default is 16 scenes (one shard each), not the spec's 4: a pile scene's cost varies about 2x
-with the objects' settling time, and the best split of 4 measured shards in two allowed x1.84, so
+with the objects' settling time, and the best split of 4 measured shards in two allowed ~x1.85, so
 with 4 the speed-up measured the luck of 4 draws rather than the pool (which ends, at worst, with
 one shard running alone).
 

@@ -189,7 +189,7 @@ def test_pool_hands_a_shard_only_to_a_free_worker(tiny_spec_path, tmp_path, monk
     """No shard ever waits in a busy worker's queue: one is submitted per worker thread as others finish.
 
     Dask alone sends two to each single-threaded worker (placement up front, or worker-saturation 1.1), and the
-    second can wait behind a long one while another worker idles: with 4 pile shards x1.47 instead of x1.8.
+    second can wait behind a long one while another worker idles (bench/bench_pipeline.py).
     """
     from distributed import Client, LocalCluster
 

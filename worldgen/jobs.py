@@ -11,13 +11,12 @@ ends by removing the temp folders of shards that were interrupted.
 
 Shards are handed out one per free worker thread: this process holds the queue and submits the next
 shard when one finishes, so planning and scheduling stay lazy for any dataset size and the pool
-balances itself (greedy list scheduling). Dask's own placement would not: it assigns a small job's
-tasks to workers up front, and queues a large one's with ``worker-saturation`` 1.1, that is two per
-single-threaded worker; either way a shard can wait behind a long one on a busy worker while
-another worker falls idle (work stealing moves only tasks that have not started, and the worker had
-started it). With four pile shards of unequal cost two workers ran x1.47 over one, where x1.8 is
-possible (bench/bench_pipeline.py). The price is one scheduler round trip per shard: milliseconds
-against seconds of rendering.
+balances itself (greedy list scheduling). Dask's own placement binds a shard to a worker before
+that worker is free: a small job's tasks all at submission, a large one's two per single-threaded
+worker (``worker-saturation`` 1.1), and work stealing acts only once a worker is idle; so a shard
+can wait behind a long one while another worker runs out of work (pile shards vary ~2x in cost:
+bench/bench_pipeline.py shows the idle share). The price is one scheduler round trip per shard:
+milliseconds against seconds of rendering.
 """
 
 from __future__ import annotations
