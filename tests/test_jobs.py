@@ -203,3 +203,52 @@ def test_pool_hands_a_shard_only_to_a_free_worker(tiny_spec_path, tmp_path, monk
         report = render_dataset(spec, tmp_path, progress=False, client=client)
     assert report.rendered == list(range(6)) and not report.failed
     assert _QUEUED_BEHIND == [0] * 6
+
+
+_STARTED: list[tuple[int, str]] = []  # (shard, worker address) as shards start
+_RELEASE_SHARD_0 = __import__("threading").Event()
+
+
+def _write_shard_holding_shard_0(spec, shard, out):
+    """write_shard, noting where each shard starts; shard 0 waits for the test (module level: in-process workers)."""
+    from distributed import get_worker
+
+    _STARTED.append((shard, get_worker().address))
+    if shard == 0:
+        assert _RELEASE_SHARD_0.wait(60)
+    return writer.write_shard(spec, shard, out)
+
+
+def test_pool_gives_shards_to_a_worker_that_joins_while_it_runs(tiny_spec_path, tmp_path, monkeypatch):
+    """A cluster that grows (a dask-jobqueue job that starts late) gets shards on its new worker while the first
+    worker is still busy, not only when a shard finishes."""
+    import threading
+
+    from distributed import Client, LocalCluster
+
+    from worldgen import jobs
+
+    monkeypatch.setattr(jobs, "write_shard", _write_shard_holding_shard_0)
+    _STARTED.clear()
+    _RELEASE_SHARD_0.clear()
+    spec = load_spec(tiny_spec_path)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
+            Client(lc) as client:
+        reports = []
+        run = threading.Thread(target=lambda: reports.append(render_dataset(spec, tmp_path, progress=False,
+                                                                            client=client)))
+        run.start()
+        try:
+            deadline = time.monotonic() + 60
+            while not _STARTED and time.monotonic() < deadline:
+                time.sleep(0.05)
+            lc.scale(2)
+            while len(_STARTED) < 3 and time.monotonic() < deadline:  # shards 1 and 2, on the new worker
+                time.sleep(0.05)
+            during = list(_STARTED)
+        finally:
+            _RELEASE_SHARD_0.set()
+            run.join(120)
+    first = during[0][1]
+    assert [s for s, _ in during] == [0, 1, 2] and all(w != first for _, w in during[1:])
+    assert reports[0].rendered == [0, 1, 2] and not reports[0].failed
