@@ -6,18 +6,26 @@ or a batch-scheduler cluster built by dask-jobqueue from Dask's configuration.
 Because a shard is a pure function of (spec, shard), an exception it raises would recur: it fails
 once and is reported with its scenes and traceback while every other shard finishes. Only
 environmental failures (``OSError``, ``MemoryError``: a full disk, a network file system) are
-retried, a bounded number of times; a worker that dies is rescheduled by Dask itself. At most
-``WINDOW`` shards are in flight, so planning and scheduling stay lazy for any dataset size. Every
-run ends by removing the temp folders of shards that were interrupted.
+retried, a bounded number of times; a worker that dies is rescheduled by Dask itself. Every run
+ends by removing the temp folders of shards that were interrupted.
+
+Shards are handed out one per free worker thread: this process holds the queue and submits the next
+shard when one finishes, so planning and scheduling stay lazy for any dataset size and the pool
+balances itself (greedy list scheduling). Dask's own placement binds a shard to a worker before
+that worker is free: a small job's tasks all at submission, a large one's two per single-threaded
+worker (``worker-saturation`` 1.1), and work stealing acts only once a worker is idle; so a shard
+can wait behind a long one while another worker runs out of work (pile shards vary ~2x in cost:
+bench/bench_pipeline.py shows the idle share). The price is one scheduler round trip per shard:
+milliseconds against seconds of rendering.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
-import itertools
 import logging
 import os
+import queue
 import signal
 import threading
 import traceback
@@ -27,12 +35,22 @@ from pathlib import Path
 from .index import IndexWriter
 from .spec import Spec
 from .storage import RemotePath, location, remove_tree
-from .writer import (check_target, clean_debris, damaged_shards, dataset_metadata, discard_shard, pending_shards,
-                     prepare, scenes_of, shard_count, write_shard)
+from .writer import (
+    check_target,
+    clean_debris,
+    damaged_shards,
+    dataset_metadata,
+    discard_shard,
+    pending_shards,
+    prepare,
+    scenes_of,
+    shard_count,
+    write_shard,
+)
 
 JOBQUEUE_CLUSTERS = {"slurm": "SLURMCluster", "pbs": "PBSCluster", "sge": "SGECluster", "lsf": "LSFCluster"}
 LOCK_FILE = ".worldgen.lock"
-WINDOW = 256  # shards submitted ahead of the finished ones
+POLL_WORKERS = 2.0  # seconds between looks at the pool's size while it runs (workers may join a cluster)
 TRANSIENT = (OSError, MemoryError)  # what a retry can fix; anything else a shard raises is deterministic
 
 
@@ -197,26 +215,38 @@ def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, s
 
 def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: RunReport,
          index: IndexWriter) -> None:
-    """Keep up to WINDOW shard tasks in flight; retry only TRANSIENT errors, up to ``retries`` times.
+    """Keep one shard task per worker thread in flight; retry only TRANSIENT errors, up to ``retries`` times.
     Each finished shard's manifest (the task's result) goes to the index."""
-    from distributed import as_completed
-
     key = spec.sha256()[:12]
-    queue = iter(todo)
+    pending = iter(todo)
     attempts: dict[int, int] = {}
     futures = {}
-    done = as_completed()
+    finished: queue.Queue = queue.Queue()  # futures, as they finish (Dask calls back from its own thread)
 
     def submit(s: int) -> None:
         attempts[s] = attempts.get(s, 0) + 1
         fut = c.submit(write_shard, spec, s, str(out), key=f"worldgen-{key}-shard-{s}-try-{attempts[s]}", pure=False)
         futures[fut] = s
-        done.add(fut)
+        fut.add_done_callback(finished.put)
+
+    def top_up() -> bool:
+        """Submit shards until every worker thread has one (one in flight while the pool has no worker yet)."""
+        slots = max(1, sum(c.nthreads().values()))
+        while len(futures) < slots:
+            s = next(pending, None)
+            if s is None:
+                return False
+            submit(s)
+        return True
 
     try:
-        for s in itertools.islice(queue, WINDOW):
-            submit(s)
-        for fut in done:
+        more = top_up()
+        while futures:
+            try:
+                fut = finished.get(timeout=POLL_WORKERS)
+            except queue.Empty:
+                more = more and top_up()
+                continue
             s = futures.pop(fut)
             if fut.status == "finished":
                 report.rendered.append(s)
@@ -230,9 +260,7 @@ def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: R
                 report.failed.append(Failure(s, scenes_of(spec, s), f"{type(exc).__name__}: {exc}", trace))
             bar.update(1)
             fut.release()
-            nxt = next(queue, None)
-            if nxt is not None:
-                submit(nxt)
+            more = more and top_up()
     except BaseException:
         c.cancel(list(futures))  # an interrupted run leaves nothing queued on a shared scheduler
         raise
