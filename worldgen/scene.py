@@ -57,6 +57,8 @@ class SceneObject:
     visible: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.instance_id < 1:
+            raise ValueError(f"object {self.name!r}: instance_id must be >= 1 (0 is background)")
         self.poses = np.asarray(self.poses, dtype=np.float64)
         if self.poses.ndim != 3 or self.poses.shape[1:] != (4, 4):
             raise ValueError(f"object {self.name!r}: poses must be (frames, 4, 4), got {self.poses.shape}")
@@ -69,8 +71,6 @@ class SceneObject:
     def visible_at(self, frame: int) -> bool:
         """Whether the object is in the scene at ``frame``."""
         return self.visible is None or bool(self.visible[frame])
-        if self.instance_id < 1:
-            raise ValueError(f"object {self.name!r}: instance_id must be >= 1 (0 is background)")
 
 
 @dataclass
