@@ -39,18 +39,6 @@ def _intrinsics(spec: Spec) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
-def _along(street: Street, s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(point, unit tangent) at arc length s (clamped) along a street."""
-    line = street.line
-    s = float(np.clip(s, 0.0, line.length))
-    p = np.asarray(line.interpolate(s).coords[0])
-    a = np.asarray(line.interpolate(max(s - 0.5, 0.0)).coords[0])
-    b = np.asarray(line.interpolate(min(s + 0.5, line.length)).coords[0])
-    t = b - a
-    n = np.linalg.norm(t)
-    return p, (t / n if n > 1e-12 else np.array([1.0, 0.0]))
-
-
 def street_poses(roads: list[Street], view, frames: int, fps: float, rng: np.random.Generator,
                  centre=(0.0, 0.0)) -> np.ndarray:
     """Drive along one road; two-way roads are driven in the direction that heads towards ``centre``."""
@@ -64,7 +52,7 @@ def street_poses(roads: list[Street], view, frames: int, fps: float, rng: np.ran
     pool = long_enough if len(long_enough) else np.array([int(np.argmax(lengths))])
     road = roads[int(pool[rng.integers(len(pool))])]
     s0 = rng.uniform(0.0, max(road.line.length - travel, 0.0))
-    start, tangent = _along(road, s0)
+    start, tangent = road.along(s0)
     sign = 1 if road.oneway or float(np.dot(np.asarray(centre) - start, tangent)) >= 0 else -1
     if sign < 0:
         s0 = road.line.length - s0 - travel if road.line.length > travel else 0.0
@@ -72,7 +60,7 @@ def street_poses(roads: list[Street], view, frames: int, fps: float, rng: np.ran
     for f in range(frames):
         s = s0 + speed * f / fps
         s = s if sign > 0 else road.line.length - s
-        p, t = _along(road, s)
+        p, t = road.along(s)
         t = t * sign
         lane = 0.0 if road.oneway else road.width / 4
         eye = np.array([*(p + np.array([t[1], -t[0]]) * lane), eye_h])

@@ -58,6 +58,17 @@ class Street:
     def rank(self) -> int:
         return ROAD_RANK.get(self.cls, 0)
 
+    def along(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(point, unit tangent) at arc length ``s`` (clamped to the line) along the centreline."""
+        line = self.line
+        s = float(np.clip(s, 0.0, line.length))
+        p = np.asarray(line.interpolate(s).coords[0])
+        a = np.asarray(line.interpolate(max(s - 0.5, 0.0)).coords[0])
+        b = np.asarray(line.interpolate(min(s + 0.5, line.length)).coords[0])
+        t = b - a
+        n = np.linalg.norm(t)
+        return p, (t / n if n > 1e-12 else np.array([1.0, 0.0]))
+
 
 def _underground(tags: dict) -> bool:
     layer = parse_number(tags.get("layer"))

@@ -14,7 +14,6 @@ import numpy as np
 import trimesh
 
 from ...randomness import draw
-from .cameras import _along
 from .roads import Street
 
 COLOURS = [(0.7, 0.05, 0.05), (0.05, 0.1, 0.5), (0.85, 0.85, 0.85), (0.1, 0.1, 0.1), (0.5, 0.5, 0.52),
@@ -45,7 +44,7 @@ def car_poses(road: Street, s0: float, sign: int, speed: float, frames: int, fps
     lane = 0.0 if road.oneway else road.width / 4
     for f in range(frames):
         s = float(np.clip(s0 + sign * speed * f / fps, 0.0, length))
-        p, t = _along(road, s)
+        p, t = road.along(s)
         t = t * sign
         xy = p + np.array([t[1], -t[0]]) * lane
         yaw = math.atan2(t[1], t[0])
