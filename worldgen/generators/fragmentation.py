@@ -32,14 +32,14 @@ from scipy.spatial.transform import Rotation
 from ..assets import list_source, load_source
 from ..forcefields import BodyState, total_force
 from ..fracture import FractureError, fracture, inside_points
-from ..physics import HULL_MARGIN, RigidBody, World, run
+from ..physics import HULL_MARGIN, RigidBody, SimResult, World
 from ..randomness import draw, scene_rng
 from ..scene import Material, Scene, SceneObject
 from ..spec import FragmentationSpec, Spec
 from ..transforms import invert, pose_matrix
 from . import simulation
+from .bodies import Body, explicit_asset, explicit_bodies, ground, simulate
 from .common import STREAM_LAYOUT, make_camera, make_sun
-from .pile import _explicit_asset, explicit_entries, ground_entry
 
 STREAM_FRACTURE = 4
 OVERLAP_TOLERANCE = 1e-4  # metres of hull overlap between sibling fragments that Bullet may resolve itself
@@ -64,7 +64,7 @@ def class_names(spec: Spec) -> list[str]:
     for ref in _targets(spec):
         c = frag.class_name or ref.category
         names |= {c, fragment_class(c)}
-    names |= {o.class_name or _explicit_asset(o).category for o in spec.objects}
+    names |= {o.class_name or explicit_asset(o).category for o in spec.objects}
     names |= {"projectile"} if frag.shot() is not None else set()
     names |= {"pusher"} if frag.physics.pushers else set()
     return ["background", "ground", *sorted(names - {"background", "ground"})]
@@ -160,19 +160,10 @@ def break_frame(frame_steps: list[int], break_step: int) -> int:
     return next((k for k, s in enumerate(frame_steps) if s >= break_step), len(frame_steps))
 
 
-def generate(spec: Spec, index: int) -> Scene:
-    ds, frag = spec.dataset, _frag_spec(spec)
+def _target(spec: Spec, rng: np.random.Generator, prng: np.random.Generator, cls: dict[str, int]) -> Body:
+    """The object that breaks: a watertight asset standing on the ground, its collision margin just touching it."""
+    frag = _frag_spec(spec)
     phys = frag.physics
-    rng = scene_rng(ds.seed, index, STREAM_LAYOUT)
-    prng = scene_rng(ds.seed, index, simulation.STREAM_PHYSICS)
-    frng = scene_rng(ds.seed, index, STREAM_FRACTURE)
-    classes = class_names(spec)
-    cls = {name: i for i, name in enumerate(classes)}
-
-    entries = [ground_entry(frag.ground_size, frag.ground_color, phys, rng, cls)]
-    explicit, _ = explicit_entries(spec, phys, rng, prng, cls)
-    entries += explicit
-
     pool = _targets(spec)
     asset = pool[int(rng.integers(len(pool)))].load()
     if not asset.collision_ok:
@@ -187,82 +178,99 @@ def generate(spec: Spec, index: int) -> Scene:
     mass = draw(phys.density, rng) * mesh.volume
     if phys.mass is not None:
         mass = draw(phys.mass, prng)
-    target_kw = simulation.body_options(phys, prng)
+    options = simulation.body_options(phys, prng)
     collision = simulation.collision_for(phys, target_class, asset.collision_ok)
-    margin = target_kw["collision_margin"]
+    margin = options["collision_margin"]
     gap = (HULL_MARGIN if margin is None else margin) if collision in ("convex_hull", "convex_decomposition") else 0.0
-    # standing on the ground, its collision margin just touching it (a margin overlap would push it up)
-    target_pose = pose_matrix((x, y, gap - lowest), rot)
+    pose = pose_matrix((x, y, gap - lowest), rot)  # a margin overlap with the ground would push it up
     friction, restitution = draw(phys.friction, rng), draw(phys.restitution, rng)
-    target_color = asset.base_color if asset.base_color is not None else (0.85, 0.85, 0.8)
-    ti = len(entries)
+    color = asset.base_color if asset.base_color is not None else (0.85, 0.85, 0.8)
     name = asset.category if asset.category not in {o.name for o in spec.objects} else f"{asset.category}_target"
-    entries.append(dict(name=name, mesh=mesh, pose=target_pose, dynamic=True, mass=mass,
-                        cls=cls[target_class], smooth=asset.smooth,
-                        collision=collision, friction=friction, restitution=restitution, extra=target_kw,
-                        material=Material(asset.category, tuple(target_color), roughness=0.4, texture=asset.texture)))
+    rigid = RigidBody(mesh=mesh, pose=pose, dynamic=True, mass=mass, friction=friction, restitution=restitution,
+                      collision=collision, **options)
+    return Body(name, rigid, cls[target_class],
+                Material(asset.category, tuple(color), roughness=0.4, texture=asset.texture), smooth=asset.smooth)
 
-    pi = None
+
+def _projectile(frag: FragmentationSpec, target: RigidBody, rng: np.random.Generator, prng: np.random.Generator,
+                cls: dict[str, int]) -> Body | None:
+    """The shot aimed at the target (None without one): fast, so with continuous collision detection."""
     p = frag.shot()
-    if p is not None:
-        pmesh = load_source(p.mesh, Path("/"))[0].mesh
-        pmesh.apply_scale(draw(p.size, rng))
-        start = np.array(draw(list(p.start), rng), dtype=np.float64)
-        aim = target_pose[:3, 3] + np.array(draw(list(p.aim), rng))
-        direction = aim - start
-        if not np.linalg.norm(direction) > 0:
-            raise ValueError("generator.fragmentation.projectile.start: the projectile starts at its aim point")
-        velocity = draw(p.speed, rng) * direction / np.linalg.norm(direction)
-        pi = len(entries)
-        entries.append(dict(name="projectile", mesh=pmesh, pose=pose_matrix(start), dynamic=True, mass=draw(p.mass, rng),
-                            cls=cls["projectile"], smooth=True, collision=p.collision, friction=friction,
-                            restitution=restitution, extra=dict(simulation.body_options(phys, prng), ccd=True,
-                                                                linear_velocity=tuple(velocity)),
-                            material=Material("projectile", tuple(p.color), roughness=0.3, metallic=1.0)))
+    if p is None:
+        return None
+    mesh = load_source(p.mesh, Path("/"))[0].mesh
+    mesh.apply_scale(draw(p.size, rng))
+    start = np.array(draw(list(p.start), rng), dtype=np.float64)
+    aim = target.pose[:3, 3] + np.array(draw(list(p.aim), rng))
+    direction = aim - start
+    if not np.linalg.norm(direction) > 0:
+        raise ValueError("generator.fragmentation.projectile.start: the projectile starts at its aim point")
+    velocity = draw(p.speed, rng) * direction / np.linalg.norm(direction)
+    rigid = RigidBody(mesh=mesh, pose=pose_matrix(start), dynamic=True, mass=draw(p.mass, rng),
+                      friction=target.friction, restitution=target.restitution, collision=p.collision,
+                      **dict(simulation.body_options(frag.physics, prng), ccd=True, linear_velocity=tuple(velocity)))
+    return Body("projectile", rigid, cls["projectile"],
+                Material("projectile", tuple(p.color), roughness=0.3, metallic=1.0), smooth=True)
 
-    body_of = {0: ti}
-    body_of.update({e["name"]: k for k, e in enumerate(entries[1:ti], 1)})
-    pushes = simulation.pushes(phys, body_of, "generator.fragmentation.physics", prng)
-    bodies = [RigidBody(mesh=e["mesh"], pose=e["pose"], dynamic=e["dynamic"], mass=e["mass"],
-                        friction=e["friction"], restitution=e["restitution"], collision=e["collision"], **e["extra"])
-              for e in entries]
-    pushers = simulation.pusher_bodies(phys, ds.fps, prng)
-    for j, body in enumerate(pushers):
-        bodies.append(body)
-        entries.append(dict(name=f"pusher_{j}", mesh=body.mesh, dynamic=True, cls=cls["pusher"], smooth=False,
-                            material=Material(f"pusher_{j}", tuple(phys.pushers[j].color), roughness=0.6)))
-    settings = simulation.settings(phys, prng, pushes)
-    breaker = _Breaker(frag, ti, pi, mesh, mass, dict(friction=friction, restitution=restitution, **target_kw), frng,
-                       phys.gravity)
-    result = run(bodies, settings, ds.frames, ds.fps, on_step=breaker)
-    poses = result.poses
 
+def _inherited(target: RigidBody) -> dict:
+    """RigidBody keywords every fragment inherits from the target (all but mesh, pose, mass, velocities, collision)."""
+    return dict(friction=target.friction, restitution=target.restitution, rolling_friction=target.rolling_friction,
+                linear_damping=target.linear_damping, angular_damping=target.angular_damping,
+                collision_margin=target.collision_margin)
+
+
+def _scene_objects(bodies: list[Body], ti: int, breaker: _Breaker, result: SimResult, frames: int,
+                   fragment_cls: int) -> list[SceneObject]:
+    """Every body's object, with the target split at the break frame into its intact self and its fragments."""
     objects: list[SceneObject] = []
-
-    def emit(e: dict, pose_track: np.ndarray, **kw) -> None:
-        objects.append(SceneObject(name=e["name"], mesh=e["mesh"], poses=pose_track, instance_id=len(objects) + 1,
-                                   semantic_class=e["cls"], material=e["material"], dynamic=e["dynamic"],
-                                   smooth=e["smooth"], **kw))
-
-    for i, e in enumerate(entries):
+    for i, b in enumerate(bodies):
         if i != ti or breaker.break_step is None:
-            emit(e, poses[i])
+            objects.append(b.scene_object(result.poses[i], len(objects) + 1))
             continue
         detached = break_frame(result.frame_steps, breaker.break_step)
-        frames = np.arange(ds.frames)
-        whole = poses[ti].copy()
+        shown = np.arange(frames)
+        whole = result.poses[ti].copy()
         if detached > 0:  # the intact target, up to the break; afterwards it keeps its last pose, unseen
             whole[detached:] = whole[detached - 1]
-            emit(e, whole, visible=frames < detached)
+            objects.append(b.scene_object(whole, len(objects) + 1, visible=shown < detached))
         for n, (wi, com, piece) in enumerate(breaker.fragments):
-            track = poses[wi].copy()
+            track = result.poses[wi].copy()
             offset = pose_matrix(com)
             for k in range(detached):  # before the break: unseen, in place inside the intact target
                 track[k] = whole[k] @ offset
-            emit(dict(e, name=f"{e['name']}/fragment_{n:03d}", mesh=piece, cls=cls[fragment_class(target_class)],
-                      smooth=False, material=Material(f"{e['name']}/fragment_{n:03d}", e["material"].base_color,
-                                                      e["material"].roughness, texture=e["material"].texture)),
-                 track, parent=e["name"], detached_from=detached, visible=frames >= detached)
-    return Scene(index=index, seed=ds.seed, fps=ds.fps, frames=ds.frames, objects=objects,
+            name = f"{b.name}/fragment_{n:03d}"
+            objects.append(b.scene_object(
+                track, len(objects) + 1, name=name, mesh=piece, semantic_class=fragment_cls, smooth=False,
+                material=Material(name, b.material.base_color, b.material.roughness, texture=b.material.texture),
+                parent=b.name, detached_from=detached, visible=shown >= detached))
+    return objects
+
+
+def generate(spec: Spec, index: int) -> Scene:
+    ds, frag = spec.dataset, _frag_spec(spec)
+    phys = frag.physics
+    rng = scene_rng(ds.seed, index, STREAM_LAYOUT)
+    prng = scene_rng(ds.seed, index, simulation.STREAM_PHYSICS)
+    frng = scene_rng(ds.seed, index, STREAM_FRACTURE)
+    classes = class_names(spec)
+    cls = {name: i for i, name in enumerate(classes)}
+
+    bodies = [ground(frag.ground_size, frag.ground_color, phys, rng, cls)]
+    explicit, _ = explicit_bodies(spec, phys, rng, prng, cls)
+    bodies += explicit
+    ti = len(bodies)
+    target = _target(spec, rng, prng, cls)
+    bodies.append(target)
+    projectile = _projectile(frag, target.rigid, rng, prng, cls)
+    pi = None if projectile is None else len(bodies)
+    bodies += [projectile] if projectile is not None else []
+    breaker = _Breaker(frag, ti, pi, target.mesh, target.rigid.mass, _inherited(target.rigid), frng,
+                       phys.gravity)
+    fragment_cls = cls[fragment_class(classes[target.semantic_class])]
+    bodies, result = simulate(bodies, len(explicit), {0: ti}, phys, "generator.fragmentation.physics", ds.fps,
+                              ds.frames, prng, cls, on_step=breaker)
+    return Scene(index=index, seed=ds.seed, fps=ds.fps, frames=ds.frames,
+                 objects=_scene_objects(bodies, ti, breaker, result, ds.frames, fragment_cls),
                  cameras=[make_camera(spec, index)], lights=[make_sun(spec, index)], class_names=classes,
                  background_color=tuple(spec.render.background))

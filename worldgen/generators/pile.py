@@ -13,33 +13,26 @@ import math
 from pathlib import Path
 
 import numpy as np
-import trimesh
 from scipy.spatial.transform import Rotation
 
-from ..assets import Asset, AssetRef, list_source, load_source
-from ..physics import RigidBody, run
+from ..assets import AssetRef, list_source
 from ..randomness import draw, scene_rng
-from ..scene import Material, Scene, SceneObject
-from ..spec import ObjectSpec, PhysicsSpec, Spec
-from . import simulation
-from .common import STREAM_LAYOUT, make_camera, make_sun
+from ..scene import Material, Scene
+from ..spec import Spec
+from ..physics import RigidBody
 from ..transforms import pose_matrix
-
-GROUND_THICKNESS = 0.2
-
+from . import simulation
+from .bodies import Body, body_mass, explicit_asset, explicit_bodies, ground, simulate
+from .common import STREAM_LAYOUT, make_camera, make_sun
 
 def _pool(spec: Spec) -> list[AssetRef]:
     return [a for src in spec.generator.pile.assets for a in list_source(src, Path("/"))]
 
 
-def _explicit_asset(obj: ObjectSpec) -> Asset:
-    return load_source(obj.mesh, Path("/"))[0]
-
-
 def class_names(spec: Spec) -> list[str]:
     """The dataset-wide class table: id k names class k; 0 is background, 1 the ground."""
     names = {a.category for a in _pool(spec)}
-    names |= {o.class_name or _explicit_asset(o).category for o in spec.objects}
+    names |= {o.class_name or explicit_asset(o).category for o in spec.objects}
     names |= {"pusher"} if spec.generator.pile.physics.pushers else set()
     return ["background", "ground", *sorted(names - {"background", "ground"})]
 
@@ -59,59 +52,13 @@ def _drop_height(placed: list[tuple[np.ndarray, float]], xy: np.ndarray, r: floa
     return z
 
 
-def ground_entry(size: float, color, phys: PhysicsSpec, rng: np.random.Generator, cls: dict) -> dict:
-    """The static ground box, its top face at z = 0."""
-    ground_mesh = trimesh.creation.box(extents=(size, size, GROUND_THICKNESS))
-    ground_pose = pose_matrix((0.0, 0.0, -GROUND_THICKNESS / 2))
-    return dict(name="ground", mesh=ground_mesh, pose=ground_pose, dynamic=False, mass=1.0,
-                cls=cls["ground"], smooth=False, collision="box", friction=draw(phys.friction, rng),
-                restitution=draw(phys.restitution, rng), extra={},
-                material=Material("ground", tuple(color), roughness=0.9))
-
-
-def explicit_entries(spec: Spec, phys: PhysicsSpec, rng: np.random.Generator, prng: np.random.Generator,
-                     cls: dict) -> tuple[list[dict], list[tuple[np.ndarray, float]]]:
-    """Body entries of the spec's [[objects]], and (centre, radius) of each for placing others around them."""
-    entries = []
-    placed: list[tuple[np.ndarray, float]] = []
-    for obj in spec.objects:
-        asset = _explicit_asset(obj)
-        mesh = asset.mesh.copy()
-        mesh.apply_scale(draw(obj.scale, rng))
-        rot = Rotation.from_euler("xyz", draw(list(obj.rotation), rng), degrees=True)
-        pose = pose_matrix(draw(list(obj.position), rng), rot)
-        mat = obj.material
-        volume = mesh.convex_hull.volume
-        mass = draw(obj.mass, rng) if obj.mass is not None else draw(phys.density, rng) * volume
-        collision = obj.collision or ("mesh" if not obj.dynamic else
-                                      simulation.collision_for(phys, obj.class_name or asset.category,
-                                                               asset.collision_ok))
-        if collision == "convex_decomposition" and not asset.collision_ok:
-            collision = "convex_hull"
-        entries.append(dict(name=obj.name, mesh=mesh, pose=pose, dynamic=obj.dynamic, mass=mass,
-                            cls=cls[obj.class_name or asset.category], smooth=asset.smooth,
-                            collision=collision, extra=simulation.body_options(phys, prng),
-                            friction=draw(phys.friction, rng), restitution=draw(phys.restitution, rng),
-                            material=Material(obj.name, tuple(draw(list(mat.color), rng)), draw(mat.roughness, rng),
-                                              draw(mat.metallic, rng), mat.texture or asset.texture)))
-        placed.append((pose[:3, 3], float(np.linalg.norm(mesh.bounding_box.extents)) / 2))
-    return entries, placed
-
-
-def generate(spec: Spec, index: int) -> Scene:
-    ds, pile = spec.dataset, spec.generator.pile
+def dropped_bodies(spec: Spec, rng: np.random.Generator, prng: np.random.Generator, cls: dict[str, int],
+                   placed: list[tuple[np.ndarray, float]]) -> list[Body]:
+    """The pile's dropped objects, each placed above ``placed`` (and appended to it) so none starts overlapping."""
+    pile = spec.generator.pile
     phys = pile.physics
-    rng = scene_rng(ds.seed, index, STREAM_LAYOUT)
-    prng = scene_rng(ds.seed, index, simulation.STREAM_PHYSICS)
-    classes = class_names(spec)
-    cls = {name: i for i, name in enumerate(classes)}
-
-    entries = [ground_entry(pile.ground_size, pile.ground_color, phys, rng, cls)]
-    explicit, placed = explicit_entries(spec, phys, rng, prng, cls)
-    entries += explicit
-
     pool = _pool(spec)
-    dropped_first = len(entries)
+    out = []
     for k in range(draw(pile.count, rng)):
         asset = pool[int(rng.integers(len(pool)))].load()
         mesh = asset.mesh  # a fresh copy, normalised to a 1 m longest side
@@ -124,34 +71,32 @@ def generate(spec: Spec, index: int) -> Scene:
         pose = pose_matrix((xy[0], xy[1], z), rot)
         placed.append((pose[:3, 3], r))
         color = asset.base_color if asset.base_color is not None else _random_color(rng)
-        mass = draw(phys.density, rng) * mesh.convex_hull.volume
-        if phys.mass is not None:
-            mass = draw(phys.mass, prng)
-        entries.append(dict(name=f"{asset.name}_{k}", mesh=mesh, pose=pose, dynamic=True,
-                            mass=mass, cls=cls[asset.category], smooth=asset.smooth,
-                            collision=simulation.collision_for(phys, asset.category, asset.collision_ok),
-                            friction=draw(phys.friction, rng), restitution=draw(phys.restitution, rng),
-                            extra=simulation.body_options(phys, prng),
-                            material=Material(asset.name, tuple(color), roughness=float(rng.uniform(0.3, 0.9)),
-                                              texture=asset.texture)))
+        mass = body_mass(phys, mesh, rng, prng)
+        collision = simulation.collision_for(phys, asset.category, asset.collision_ok)
+        friction, restitution = draw(phys.friction, rng), draw(phys.restitution, rng)
+        rigid = RigidBody(mesh=mesh, pose=pose, dynamic=True, mass=mass, friction=friction, restitution=restitution,
+                          collision=collision, **simulation.body_options(phys, prng))
+        material = Material(asset.name, tuple(color), roughness=float(rng.uniform(0.3, 0.9)), texture=asset.texture)
+        out.append(Body(f"{asset.name}_{k}", rigid, cls[asset.category], material, smooth=asset.smooth))
+    return out
 
-    body_of = {k - dropped_first: k for k in range(dropped_first, len(entries))}
-    body_of.update({e["name"]: k for k, e in enumerate(entries[1:dropped_first], 1)})
-    pushes = simulation.pushes(phys, body_of, "generator.pile.physics", prng)
-    bodies = [RigidBody(mesh=e["mesh"], pose=e["pose"], dynamic=e["dynamic"], mass=e["mass"],
-                        friction=e["friction"], restitution=e["restitution"], collision=e["collision"], **e["extra"])
-              for e in entries]
-    for j, body in enumerate(simulation.pusher_bodies(phys, ds.fps, prng)):
-        bodies.append(body)
-        color = tuple(phys.pushers[j].color)
-        entries.append(dict(name=f"pusher_{j}", mesh=body.mesh, dynamic=True, cls=cls["pusher"], smooth=False,
-                            material=Material(f"pusher_{j}", color, roughness=0.6)))
-    settings = simulation.settings(phys, prng, pushes)
-    poses = run(bodies, settings, ds.frames, ds.fps).poses
 
-    objects = [SceneObject(name=e["name"], mesh=e["mesh"], poses=poses[i], instance_id=i + 1,
-                           semantic_class=e["cls"], material=e["material"], dynamic=e["dynamic"], smooth=e["smooth"])
-               for i, e in enumerate(entries)]
+def generate(spec: Spec, index: int) -> Scene:
+    ds, pile = spec.dataset, spec.generator.pile
+    phys = pile.physics
+    rng = scene_rng(ds.seed, index, STREAM_LAYOUT)
+    prng = scene_rng(ds.seed, index, simulation.STREAM_PHYSICS)
+    classes = class_names(spec)
+    cls = {name: i for i, name in enumerate(classes)}
+
+    bodies = [ground(pile.ground_size, pile.ground_color, phys, rng, cls)]
+    explicit, placed = explicit_bodies(spec, phys, rng, prng, cls)
+    bodies += explicit
+    dropped = dropped_bodies(spec, rng, prng, cls, placed)
+    numbered = {k: len(bodies) + k for k in range(len(dropped))}  # pushes name dropped objects by number
+    bodies, result = simulate(bodies + dropped, len(explicit), numbered, phys, "generator.pile.physics", ds.fps,
+                              ds.frames, prng, cls)
+    objects = [b.scene_object(result.poses[i], instance_id=i + 1) for i, b in enumerate(bodies)]
     return Scene(index=index, seed=ds.seed, fps=ds.fps, frames=ds.frames, objects=objects,
                  cameras=[make_camera(spec, index)], lights=[make_sun(spec, index)], class_names=classes,
                  background_color=tuple(spec.render.background))
