@@ -73,7 +73,7 @@ def body_mass(phys: PhysicsSpec, mesh: trimesh.Trimesh, rng: np.random.Generator
 
     The density is drawn even when ``mass`` replaces it, so switching ``mass`` on leaves the layout stream as it was.
     """
-    mass = draw(phys.density, rng) * mesh.convex_hull.volume
+    mass = draw(phys.density, rng) * solid_volume(mesh)
     return draw(phys.mass, prng) if phys.mass is not None else mass
 
 
@@ -102,7 +102,7 @@ def explicit_bodies(spec: Spec, phys: PhysicsSpec, rng: np.random.Generator, prn
         rot = Rotation.from_euler("xyz", draw(list(obj.rotation), rng), degrees=True)
         pose = pose_matrix(draw(list(obj.position), rng), rot)
         category = obj.class_name or asset.category
-        mass = draw(obj.mass, rng) if obj.mass is not None else draw(phys.density, rng) * mesh.convex_hull.volume
+        mass = draw(obj.mass, rng) if obj.mass is not None else draw(phys.density, rng) * solid_volume(mesh)
         collision = obj.collision or ("mesh" if not obj.dynamic else
                                       simulation.collision_for(phys, category, asset.collision_ok))
         if collision == "convex_decomposition" and not asset.collision_ok:

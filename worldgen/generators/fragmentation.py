@@ -38,7 +38,7 @@ from ..scene import Material, Scene, SceneObject
 from ..spec import FragmentationSpec, Spec
 from ..transforms import invert, pose_matrix
 from . import simulation
-from .bodies import Body, explicit_asset, explicit_bodies, ground, simulate
+from .bodies import Body, body_mass, explicit_asset, explicit_bodies, ground, simulate
 from .common import STREAM_LAYOUT, make_camera, make_sun
 
 STREAM_FRACTURE = 4
@@ -175,9 +175,7 @@ def _target(spec: Spec, rng: np.random.Generator, prng: np.random.Generator, cls
     x, y = draw(list(frag.position), rng)
     lowest = float((mesh.vertices @ rot.as_matrix().T)[:, 2].min())
     target_class = frag.class_name or asset.category
-    mass = draw(phys.density, rng) * mesh.volume
-    if phys.mass is not None:
-        mass = draw(phys.mass, prng)
+    mass = body_mass(phys, mesh, rng, prng)
     options = simulation.body_options(phys, prng)
     collision = simulation.collision_for(phys, target_class, asset.collision_ok)
     margin = options["collision_margin"]

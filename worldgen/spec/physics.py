@@ -117,7 +117,7 @@ class PhysicsSpec(Strict):
     warmup: float = Field(0.0, ge=0, description="seconds simulated before the first recorded frame")
     friction: Num(ge=0.0) = 0.5
     restitution: Unit = 0.2
-    density: Num(gt=0.0) = 500.0  # kg/m^3; mass = density x convex-hull volume
+    density: Num(gt=0.0) = 500.0  # kg/m^3; mass = density x the mesh's volume (its convex hull's when the mesh is open)
     mass: Num(gt=0.0) | None = Field(None, description="kg per dynamic object; replaces density when given")
     rolling_friction: Num(ge=0.0) = 0.0
     linear_damping: Num(ge=0.0, le=1.0) = 0.0
