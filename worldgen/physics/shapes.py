@@ -1,0 +1,113 @@
+"""Bullet collision shapes for a :class:`~worldgen.physics.model.RigidBody`, and the inertia of the solid each stands for."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from ..transforms import invert, pose_matrix
+from .bullet import pb
+from .model import PhysicsError, RigidBody
+from .vhacd import convex_decomposition
+
+
+def _solid(m: trimesh.Trimesh) -> trimesh.Trimesh:
+    """The solid whose inertia a body gets: the mesh when it is closed, else its convex hull."""
+    return m if m.is_watertight and m.volume > 0 else m.convex_hull
+
+
+def _shape(b: RigidBody, cid: int) -> tuple[int, trimesh.Trimesh | None]:
+    """Bullet collision shape, plus a mesh of the same solid for the inertia tensor."""
+    m = b.mesh
+    if b.collision == "box":
+        lo, hi = m.bounds
+        centre, half = (lo + hi) / 2, (hi - lo) / 2
+        sid = pb.createCollisionShape(
+            pb.GEOM_BOX, halfExtents=half.tolist(), collisionFramePosition=centre.tolist(), physicsClientId=cid
+        )
+        solid = trimesh.creation.box(extents=hi - lo, transform=pose_matrix(centre))
+    elif b.collision == "sphere":
+        r = float(np.linalg.norm(m.vertices, axis=1).max())
+        sid = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=cid)
+        solid = trimesh.creation.icosphere(subdivisions=3, radius=r)
+    elif b.collision == "cylinder":  # along the local z axis, around the bounding box's centre
+        lo, hi = m.bounds
+        centre = (lo + hi) / 2
+        r = float(np.linalg.norm(m.vertices[:, :2] - centre[:2], axis=1).max())
+        h = float(hi[2] - lo[2])
+        sid = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r, height=h, collisionFramePosition=centre.tolist(),
+                                      physicsClientId=cid)
+        solid = trimesh.creation.cylinder(radius=r, height=h, sections=64, transform=pose_matrix(centre))
+    elif b.collision == "mesh":
+        sid = pb.createCollisionShape(
+            pb.GEOM_MESH,
+            vertices=m.vertices.tolist(),
+            indices=m.faces.reshape(-1).astype(int).tolist(),
+            flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
+            physicsClientId=cid,
+        )
+        solid = None
+    elif b.collision == "convex_decomposition":
+        sid = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(convex_decomposition(m)), physicsClientId=cid)
+        solid = _solid(m)
+    else:  # convex hull: hand Bullet the hull's vertices only (fewer points, same hull)
+        solid = m.convex_hull
+        sid = pb.createCollisionShape(pb.GEOM_MESH, vertices=solid.vertices.tolist(), physicsClientId=cid)
+    if sid < 0:
+        raise PhysicsError(f"Bullet could not build a {b.collision!r} collision shape")
+    return sid, solid
+
+
+
+def _inertia(solid: trimesh.Trimesh, mass: float) -> tuple[np.ndarray, np.ndarray]:
+    """Principal moments and axes (rotation, det +1) of ``solid`` about the body origin."""
+    I = solid.moment_inertia_frame(np.eye(4)) * (mass / solid.mass)  # trimesh's default density is 1
+    off = np.abs(I - np.diag(np.diag(I))).max()
+    if off <= 1e-9 * np.trace(I):  # already principal: keep the frame exactly the mesh frame
+        return np.diag(I).copy(), np.eye(3)
+    moments, axes = np.linalg.eigh(I)
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1
+    return moments, axes
+
+
+def add_body(b: RigidBody, T: np.ndarray, cid: int) -> tuple[int, np.ndarray, np.ndarray | None]:
+    """Create ``b`` in Bullet; returns (body id, inverse of its inertial frame in the mesh frame, moments)."""
+    try:
+        sid, solid = _shape(b, cid)
+    except pb.error as exc:
+        raise PhysicsError(f"Bullet rejected a {b.collision!r} collision shape: {exc}") from None
+    axes = np.eye(3)
+    moments = None
+    if b.dynamic:
+        moments, axes = _inertia(solid, float(b.mass))
+    inertial = pose_matrix(np.zeros(3), Rotation.from_matrix(axes))
+    uid = pb.createMultiBody(
+        baseMass=float(b.mass) if b.dynamic else 0.0,
+        baseCollisionShapeIndex=sid,
+        basePosition=T[:3, 3].tolist(),
+        baseOrientation=Rotation.from_matrix(T[:3, :3]).as_quat().tolist(),
+        baseInertialFramePosition=[0.0, 0.0, 0.0],
+        baseInertialFrameOrientation=Rotation.from_matrix(axes).as_quat().tolist(),
+        physicsClientId=cid,
+    )
+    dyn = dict(lateralFriction=float(b.friction), restitution=float(b.restitution),
+               rollingFriction=float(b.rolling_friction))
+    if b.collision_margin is not None:
+        dyn["collisionMargin"] = float(b.collision_margin)
+    if b.dynamic:
+        dyn.update(
+            localInertiaDiagonal=moments.tolist(),
+            linearDamping=float(b.linear_damping),
+            angularDamping=float(b.angular_damping),
+        )
+        if b.ccd:
+            r = float(np.linalg.norm(b.mesh.vertices, axis=1).max())
+            dyn.update(ccdSweptSphereRadius=0.5 * r, contactProcessingThreshold=0.0)
+    pb.changeDynamics(uid, -1, physicsClientId=cid, **dyn)
+    if b.dynamic:
+        pb.resetBaseVelocity(
+            uid, list(map(float, b.linear_velocity)), list(map(float, b.angular_velocity)), physicsClientId=cid
+        )
+    return uid, invert(inertial), moments
