@@ -16,28 +16,14 @@ from tinydepth.data import TinyDepthPairs, regular_zones
 from tinydepth.evaluate import DepthMetrics, l5_baseline
 from tinydepth.losses import LossConfig
 from tinydepth.train import TrainConfig, load_model, train
-from worldgen import writer
 from worldgen.format import read_exr
-from worldgen.spec import load_spec
 
 SIZE = 32
 
 
-def _render(root, overrides):
-    from conftest import TINY
-
-    (root / "tiny.toml").write_text(TINY)
-    spec = load_spec(root / "tiny.toml", overrides)
-    out = root / "out"
-    writer.prepare(out, writer.dataset_metadata(spec))
-    for s in range(spec.dataset.scenes):
-        writer.write_shard(spec, s, out)
-    return out
-
-
 @pytest.fixture(scope="module")
-def tof_dataset(tmp_path_factory):
-    return _render(tmp_path_factory.mktemp("td"), ["dataset.scenes=2", "dataset.frames=3", "camera.resolution=[40,40]",
+def tof_dataset(tmp_path_factory, render_tiny):
+    return render_tiny(tmp_path_factory.mktemp("td"), ["dataset.scenes=2", "dataset.frames=3", "camera.resolution=[40,40]",
                                                   "camera.fov=45", 'sensors=[{kind="tof", name="l5", samples_per_zone=4}]'])
 
 
@@ -55,8 +41,8 @@ def test_pairs_from_the_loader(tof_dataset):
     assert aug["input"].shape == (8, SIZE, SIZE)
 
 
-def test_dataset_without_tof_is_refused(tmp_path, capsys):
-    plain = _render(tmp_path, ["dataset.scenes=1", "dataset.frames=2"])
+def test_dataset_without_tof_is_refused(tmp_path, capsys, render_tiny):
+    plain = render_tiny(tmp_path, ["dataset.scenes=1", "dataset.frames=2"])
     assert main(["eval", str(plain), "--size", "32"]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "tof_depth" in err

@@ -1,0 +1,67 @@
+"""Fixtures: a hermetic asset cache and a tiny rendered pile (the producer's data, made here, read via worldgen.data)."""
+
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import pytest
+
+# Processed assets are cached on disk; never reuse (or pollute) the user's cache. Set at import time
+# so the writer, subprocesses and loader workers started by the tests inherit it.
+os.environ["WORLDGEN_CACHE"] = tempfile.mkdtemp(prefix="tinydepth-test-cache-")
+atexit.register(shutil.rmtree, os.environ["WORLDGEN_CACHE"], ignore_errors=True)
+
+TINY = """
+[dataset]
+name = "tiny"
+seed = 11
+scenes = 3
+frames = 3
+fps = 24
+scenes_per_shard = 1
+
+[generator]
+kind = "pile"
+
+[generator.pile]
+count = { int = [2, 3] }
+assets = ["primitive:cube", "primitive:sphere", "pyvista:nut"]
+size = { uniform = [0.2, 0.3] }
+drop_height = 0.2
+spread = 0.3
+
+[generator.pile.physics]
+warmup = 0.125
+
+[camera]
+resolution = [48, 36]
+fov = 60
+motion = "orbit"
+
+[camera.orbit]
+radius = 2.0
+height = 1.2
+start_angle = { uniform = [0.0, 360.0] }
+"""
+
+
+@pytest.fixture(scope="session")
+def render_tiny():
+    """``render(root, overrides)``: the tiny pile spec rendered in this process into ``root/out``."""
+    from worldgen import writer
+    from worldgen.spec import load_spec
+
+    def render(root: Path, overrides: list[str]) -> Path:
+        (root / "tiny.toml").write_text(TINY)
+        spec = load_spec(root / "tiny.toml", overrides)
+        out = root / "out"
+        writer.prepare(out, writer.dataset_metadata(spec))
+        for s in range(writer.shard_count(spec)):
+            writer.write_shard(spec, s, out)
+        return out
+
+    return render
