@@ -174,140 +174,190 @@ def _free_spot(m: CityMap, xy, clearance: float = 0.5) -> bool:
     return m.paved is None or len(m.paved.query(Point(xy), predicate="intersects")) == 0
 
 
-def build_city(spec: Spec, index: int) -> tuple[Scene, CityReport]:
-    """Scene ``index`` and its report."""
-    ds, city = spec.dataset, spec.generator.city
-    m = city_map(city)
-    frames = ds.frames
-    camera = city_camera(spec, index, m.streets, m.crop, scene_rng(ds.seed, index, STREAM_CAMERA))
-    region = m.crop.intersection(visible_region(camera, city.view_distance)) if city.cull else m.crop
-    region = region if not region.is_empty else m.crop.centroid.buffer(1.0)
-    report = CityReport(buildings=m.building_counts, areas=m.area_counts, signs=m.sign_counts)
-    entries: list[dict] = []
+@dataclass
+class _Build:
+    """One scene under construction: what every layer reads (spec, map, visible region) and the objects so far."""
 
-    def add(name, mesh, cls, colour, pose=None, poses=None, dynamic=False, roughness=0.8, storey=None):
+    spec: Spec
+    index: int
+    m: CityMap
+    region: Polygon
+    report: CityReport
+    objects: list[SceneObject] = field(default_factory=list)
+
+    def rng(self, stream: int, kind: str, osm_id: int) -> np.random.Generator:
+        return feature_rng(self.spec.dataset.seed, self.index, stream, osm_key(kind, osm_id))
+
+    def add(self, name: str, mesh, cls: str, colour, pose=None, poses=None, dynamic: bool = False,
+            roughness: float = 0.8, storey=None) -> None:
+        """One object (none for an empty mesh), static at ``pose`` unless ``poses`` gives one per frame."""
         if mesh is None or len(mesh.faces) == 0:
             return
         if poses is None:
-            poses = np.repeat((pose if pose is not None else np.eye(4))[None], frames, axis=0)
-        entries.append(dict(name=name, mesh=mesh, poses=poses, cls=cls, dynamic=dynamic,
-                            material=Material(cls, tuple(float(c) for c in colour), roughness, storey_height=storey)))
-        report.objects[cls] = report.objects.get(cls, 0) + 1
+            poses = np.repeat((pose if pose is not None else np.eye(4))[None], self.spec.dataset.frames, axis=0)
+        material = Material(cls, tuple(float(c) for c in colour), roughness, storey_height=storey)
+        self.objects.append(SceneObject(name=name, mesh=mesh, poses=poses, instance_id=len(self.objects) + 1,
+                                        semantic_class=CLASSES.index(cls), material=material, dynamic=dynamic))
+        self.report.objects[cls] = self.report.objects.get(cls, 0) + 1
 
-    origin = np.asarray(region.centroid.coords[0])
-    add("ground", flat_mesh(region, 0.0, origin), "ground", SURFACE_COLOURS["ground"], _pose(origin))
+    def tree(self, name: str, xy, rng: np.random.Generator, turn: bool = True) -> None:
+        """A tree at ``xy``: its shape, colour and (``turn``) heading drawn from ``rng``, in that order."""
+        mesh, colour = tree_mesh(rng), _tree_colour(rng)
+        self.add(name, mesh, "tree", colour, _pose(xy, rng.uniform(0, 2 * math.pi) if turn else 0.0))
 
-    # buildings, roofs, rooftop clutter
-    for kind, osm_id, tags, poly in m.footprints:
-        if not poly.intersects(region):
-            report.culled_buildings += 1
+    def furniture(self, name: str, kind: str, xy, yaw: float) -> None:
+        self.add(name, self.shared[kind], kind, FURNITURE[kind][1], _pose(xy, yaw))
+
+    @functools.cached_property
+    def shared(self) -> dict:
+        """One mesh per furniture kind, shared by every instance of it."""
+        return {kind: make() for kind, (make, _) in FURNITURE.items()}
+
+
+def _buildings(b: _Build) -> None:
+    """Walls, roofs and the clutter on flat roofs of every footprint in view."""
+    city = b.spec.generator.city
+    for kind, osm_id, tags, poly in b.m.footprints:
+        if not poly.intersects(b.region):
+            b.report.culled_buildings += 1
             continue
-        rng = feature_rng(ds.seed, index, STREAM_BUILDINGS, osm_key(kind, osm_id))
+        rng = b.rng(STREAM_BUILDINGS, kind, osm_id)
         shape = building_shape(poly, tags, city, rng)
         o = np.asarray(poly.centroid.coords[0])
         walls, roof = building_meshes(poly, shape, o)
         tag = f"{kind}{osm_id}"
-        add(f"building_{tag}", walls, "building", WALL_COLOURS[int(rng.integers(len(WALL_COLOURS)))], _pose(o),
-            storey=shape.storey)
+        b.add(f"building_{tag}", walls, "building", WALL_COLOURS[int(rng.integers(len(WALL_COLOURS)))], _pose(o),
+              storey=shape.storey)
         palette = ROOF_COLOURS["flat" if shape.roof_shape == "flat" else "pitched"]
-        add(f"roof_{tag}", roof, "roof", palette[int(rng.integers(len(palette)))], _pose(o))
+        b.add(f"roof_{tag}", roof, "roof", palette[int(rng.integers(len(palette)))], _pose(o))
         if shape.roof_shape == "flat":
             deck = poly.buffer(-0.8)
             n = int(rng.poisson(draw(city.clutter_density, rng) * deck.area)) if not deck.is_empty else 0
             for k, xy in enumerate(sample_in(deck, n, rng)):
                 item = CLUTTER_KINDS[int(rng.integers(len(CLUTTER_KINDS)))]
-                add(f"clutter_{tag}_{k}_{item}", clutter_mesh(item, rng), "rooftop_clutter", (0.62, 0.63, 0.65),
-                    _pose(xy, rng.uniform(0, 2 * math.pi), shape.eaves))
+                b.add(f"clutter_{tag}_{k}_{item}", clutter_mesh(item, rng), "rooftop_clutter", (0.62, 0.63, 0.65),
+                      _pose(xy, rng.uniform(0, 2 * math.pi), shape.eaves))
 
-    # ground areas and the trees of forests and parks
-    for (kind, osm_id, tags, poly, akind), surface in zip(m.areas, m.surfaces):
-        rng = feature_rng(ds.seed, index, STREAM_AREAS, osm_key(kind, osm_id))
-        seen = surface.intersection(region)
+
+def _areas(b: _Build) -> None:
+    """Ground areas (water, grass, forest ...) and the trees of forests and parks."""
+    city = b.spec.generator.city
+    for (kind, osm_id, tags, poly, akind), surface in zip(b.m.areas, b.m.surfaces):
+        rng = b.rng(STREAM_AREAS, kind, osm_id)
+        seen = surface.intersection(b.region)
         if parts(seen):
             o = np.asarray(seen.centroid.coords[0])
-            add(f"{akind.material}_{kind}{osm_id}", flat_mesh(seen, area_mod.LAYER[akind.cls], o), akind.cls,
-                area_mod.MATERIALS[akind.material], _pose(o))
+            b.add(f"{akind.material}_{kind}{osm_id}", flat_mesh(seen, area_mod.LAYER[akind.cls], o), akind.cls,
+                  area_mod.MATERIALS[akind.material], _pose(o))
         if akind.has_trees:
             density = draw(city.forest_tree_density if akind.material == "forest" else city.park_tree_density, rng)
             pts = sample_in(poly, int(rng.poisson(density * poly.area)), rng)
             for k, xy in enumerate(pts):
                 tree_rng = np.random.default_rng(rng.integers(2**63))
-                if region.contains(Point(xy)) and _free_spot(m, xy, 1.0):
-                    add(f"tree_{kind}{osm_id}_{k}", tree_mesh(tree_rng), "tree", _tree_colour(tree_rng),
-                        _pose(xy, tree_rng.uniform(0, 2 * math.pi)))
+                if b.region.contains(Point(xy)) and _free_spot(b.m, xy, 1.0):
+                    b.tree(f"tree_{kind}{osm_id}_{k}", xy, tree_rng)
 
-    # street surfaces, each connected piece one object
-    surf = surfaces(m.streets, city.sidewalk_width, region)
+
+def _street_surfaces(b: _Build) -> None:
+    """Road, sidewalk, path and railway surfaces (each connected piece one object), then the lane markings."""
+    surf = surfaces(b.m.streets, b.spec.generator.city.sidewalk_width, b.region)
     for cls, geom in (("road", surf.road), ("sidewalk", surf.sidewalk), ("path", surf.path),
                       ("railway", surf.rail), ("rails", surf.rails)):
         for k, piece in enumerate(parts(geom)):
             o = np.asarray(piece.centroid.coords[0])
             z = SURFACE_Z[cls]
             mesh = slab_mesh(piece, 0.0, z, o) if cls in ("sidewalk", "rails") else flat_mesh(piece, z, o)
-            add(f"{cls}_{k}", mesh, "railway" if cls == "rails" else cls, SURFACE_COLOURS[cls], _pose(o))
-
-    # painted lane markings, a few millimetres above the asphalt (one object: its pieces never overlap)
-    paint = lane_markings(m.streets, region, m.junctions)
+            b.add(f"{cls}_{k}", mesh, "railway" if cls == "rails" else cls, SURFACE_COLOURS[cls], _pose(o))
+    # painted a few millimetres above the asphalt; one object, since its pieces never overlap
+    paint = lane_markings(b.m.streets, b.region, b.m.junctions)
     if paint is not None and parts(paint):
-        o = np.asarray(region.centroid.coords[0])
-        add("road_markings", flat_mesh(paint, SURFACE_Z["road"] + 0.004, o), "road", (0.8, 0.8, 0.75), _pose(o),
-            roughness=0.5)
+        o = np.asarray(b.region.centroid.coords[0])
+        b.add("road_markings", flat_mesh(paint, SURFACE_Z["road"] + 0.004, o), "road", (0.8, 0.8, 0.75), _pose(o),
+              roughness=0.5)
 
-    # traffic lights and stop signs (placed on the map), street furniture and trees along paths
-    shared = {kind: make() for kind, (make, _) in FURNITURE.items()}
+
+def _signals(b: _Build) -> None:
+    """Traffic lights and stop signs, placed on the map."""
     seen_anchor: dict[str, int] = {}
-    for p in m.placements:
-        if region.contains(Point(p.xy)):
+    for p in b.m.placements:
+        if b.region.contains(Point(p.xy)):
             k = seen_anchor[p.anchor + p.kind] = seen_anchor.get(p.anchor + p.kind, -1) + 1
-            add(f"{p.kind}_{p.anchor}_{k}", shared[p.kind], p.kind, FURNITURE[p.kind][1], _pose(p.xy, p.yaw))
-    for s in m.streets:
-        if s.kind != "path" or s.cls not in PEDESTRIAN or not s.line.intersects(region):
+            b.furniture(f"{p.kind}_{p.anchor}_{k}", p.kind, p.xy, p.yaw)
+
+
+def _path_furniture(b: _Build) -> None:
+    """Street lights and benches along pedestrian paths, and trees along footways."""
+    city = b.spec.generator.city
+    for s in b.m.streets:
+        if s.kind != "path" or s.cls not in PEDESTRIAN or not s.line.intersects(b.region):
             continue
-        rng = feature_rng(ds.seed, index, STREAM_FURNITURE, osm_key("w", s.way_id))
+        rng = b.rng(STREAM_FURNITURE, "w", s.way_id)
         lamps = along(s.line, draw(city.street_light_spacing, rng), s.width / 2 + 0.5, rng, "street_light",
-                      f"w{s.way_id}", m.blockers)
+                      f"w{s.way_id}", b.m.blockers)
         benches = along(s.line, draw(city.bench_spacing, rng), s.width / 2 + 0.7, rng, "bench", f"w{s.way_id}",
-                        m.blockers)
+                        b.m.blockers)
         trees = along(s.line, draw(city.footway_tree_spacing, rng), s.width / 2 + 2.0, rng, "tree",
-                      f"w{s.way_id}", m.blockers) if s.cls == "footway" else []
+                      f"w{s.way_id}", b.m.blockers) if s.cls == "footway" else []
         for k, p in enumerate(lamps + benches):
-            if region.contains(Point(p.xy)):
-                add(f"{p.kind}_{p.anchor}_{k}", shared[p.kind], p.kind, FURNITURE[p.kind][1], _pose(p.xy, p.yaw))
+            if b.region.contains(Point(p.xy)):
+                b.furniture(f"{p.kind}_{p.anchor}_{k}", p.kind, p.xy, p.yaw)
         for k, p in enumerate(trees):
             tree_rng = np.random.default_rng(rng.integers(2**63))
-            if region.contains(Point(p.xy)) and _free_spot(m, p.xy, 1.0):
-                add(f"tree_{p.anchor}_{k}", tree_mesh(tree_rng), "tree", _tree_colour(tree_rng), _pose(p.xy))
-    for node in m.osm.nodes:  # mapped lamps, benches and trees
+            if b.region.contains(Point(p.xy)) and _free_spot(b.m, p.xy, 1.0):
+                b.tree(f"tree_{p.anchor}_{k}", p.xy, tree_rng, turn=False)
+
+
+def _mapped_nodes(b: _Build) -> None:
+    """Lamps, benches and trees the map has as nodes."""
+    for node in b.m.osm.nodes:
         kind = {"street_lamp": "street_light", "bench": "bench", "tree": "tree"}.get(
             node.tags.get("highway") or node.tags.get("amenity") or node.tags.get("natural"))
         if kind is None:
             continue
-        xy = m.frame.forward([[node.lon, node.lat]])[0]
-        if not region.contains(Point(xy)) or m.blockers.blocked(xy, 0.3):
+        xy = b.m.frame.forward([[node.lon, node.lat]])[0]
+        if not b.region.contains(Point(xy)) or b.m.blockers.blocked(xy, 0.3):
             continue
-        rng = feature_rng(ds.seed, index, STREAM_FURNITURE, osm_key("n", node.id))
+        rng = b.rng(STREAM_FURNITURE, "n", node.id)
         if kind == "tree":
-            add(f"tree_n{node.id}", tree_mesh(rng), "tree", _tree_colour(rng), _pose(xy, rng.uniform(0, 2 * math.pi)))
+            b.tree(f"tree_n{node.id}", xy, rng)
         else:
-            add(f"{kind}_n{node.id}", shared[kind], kind, FURNITURE[kind][1], _pose(xy, rng.uniform(0, 2 * math.pi)))
+            b.furniture(f"{kind}_n{node.id}", kind, xy, rng.uniform(0, 2 * math.pi))
 
-    # vehicles: chosen on the whole crop (independent of the camera), then culled by their paths
-    count = draw(city.vehicles, scene_rng(ds.seed, index, STREAM_LAYOUT))
-    roads_in_crop = [s for s in m.streets if s.kind == "road"]
-    keep_zone = region.buffer(6.0)
-    for car in vehicles(roads_in_crop, count, city.vehicle_speed, frames, ds.fps,
-                        lambda k: feature_rng(ds.seed, index, STREAM_VEHICLES, k)):
-        if keep_zone.intersects(LineString(car["poses"][:, :2, 3]) if frames > 1 else Point(car["poses"][0, :2, 3])):
-            add(car["name"], car["mesh"], "vehicle", car["colour"], poses=car["poses"], dynamic=True, roughness=0.3)
 
-    cls_id = {name: i for i, name in enumerate(CLASSES)}
-    objects = [SceneObject(name=e["name"], mesh=e["mesh"], poses=e["poses"], instance_id=i + 1,
-                           semantic_class=cls_id[e["cls"]], material=e["material"], dynamic=e["dynamic"])
-               for i, e in enumerate(entries)]
-    scene = Scene(index=index, seed=ds.seed, fps=ds.fps, frames=frames, objects=objects, cameras=[camera],
+def _vehicles(b: _Build) -> None:
+    """Cars, chosen on the whole crop (independent of the camera), then culled by their paths."""
+    ds, city = b.spec.dataset, b.spec.generator.city
+    count = draw(city.vehicles, scene_rng(ds.seed, b.index, STREAM_LAYOUT))
+    roads_in_crop = [s for s in b.m.streets if s.kind == "road"]
+    keep_zone = b.region.buffer(6.0)
+    for car in vehicles(roads_in_crop, count, city.vehicle_speed, ds.frames, ds.fps,
+                        lambda k: feature_rng(ds.seed, b.index, STREAM_VEHICLES, k)):
+        path = LineString(car.poses[:, :2, 3]) if ds.frames > 1 else Point(car.poses[0, :2, 3])
+        if keep_zone.intersects(path):
+            b.add(car.name, car.mesh, "vehicle", car.colour, poses=car.poses, dynamic=True, roughness=0.3)
+
+
+# The layers in the order they are built: instance ids follow it.
+LAYERS = (_buildings, _areas, _street_surfaces, _signals, _path_furniture, _mapped_nodes, _vehicles)
+
+
+def build_city(spec: Spec, index: int) -> tuple[Scene, CityReport]:
+    """Scene ``index`` and its report: the ground of the region in view, then every layer in turn."""
+    ds, city = spec.dataset, spec.generator.city
+    m = city_map(city)
+    camera = city_camera(spec, index, m.streets, m.crop, scene_rng(ds.seed, index, STREAM_CAMERA))
+    region = m.crop.intersection(visible_region(camera, city.view_distance)) if city.cull else m.crop
+    region = region if not region.is_empty else m.crop.centroid.buffer(1.0)
+    b = _Build(spec, index, m, region, CityReport(buildings=m.building_counts, areas=m.area_counts,
+                                                  signs=m.sign_counts))
+    origin = np.asarray(region.centroid.coords[0])
+    b.add("ground", flat_mesh(region, 0.0, origin), "ground", SURFACE_COLOURS["ground"], _pose(origin))
+    for layer in LAYERS:
+        layer(b)
+    scene = Scene(index=index, seed=ds.seed, fps=ds.fps, frames=ds.frames, objects=b.objects, cameras=[camera],
                   lights=[make_sun(spec, index)], class_names=class_names(spec),
                   background_color=tuple(spec.render.background))
-    return scene, report
+    return scene, b.report
 
 
 def _tree_colour(rng: np.random.Generator) -> tuple[float, float, float]:

@@ -9,6 +9,7 @@ end. Each car draws from its own stream keyed by its index.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -53,8 +54,16 @@ def car_poses(road: Street, s0: float, sign: int, speed: float, frames: int, fps
     return poses
 
 
-def vehicles(roads: list[Street], count: int, speed_spec, frames: int, fps: float, rng_for) -> list[dict]:
-    """[{name, mesh, poses, colour}] of ``count`` cars; ``rng_for(k)`` is car k's generator."""
+@dataclass
+class Car:
+    name: str
+    mesh: trimesh.Trimesh  # facing +x, wheels on z = 0
+    poses: np.ndarray  # (frames, 4, 4) local-to-world
+    colour: tuple[float, float, float]
+
+
+def vehicles(roads: list[Street], count: int, speed_spec, frames: int, fps: float, rng_for) -> list[Car]:
+    """``count`` cars; ``rng_for(k)`` is car k's generator."""
     roads = [r for r in roads if r.kind == "road" and r.cls not in ("track",) and r.line.length > 10.0]
     if not roads or count == 0:
         return []
@@ -66,6 +75,6 @@ def vehicles(roads: list[Street], count: int, speed_spec, frames: int, fps: floa
         sign = 1 if road.oneway or rng.uniform() < 0.5 else -1
         s0 = rng.uniform(0.0, road.line.length)
         poses = car_poses(road, s0, sign, draw(speed_spec, rng), frames, fps)
-        out.append(dict(name=f"vehicle_{k}_w{road.way_id}", mesh=car_mesh(rng), poses=poses,
-                        colour=COLOURS[int(rng.integers(len(COLOURS)))]))
+        out.append(Car(name=f"vehicle_{k}_w{road.way_id}", mesh=car_mesh(rng), poses=poses,
+                       colour=COLOURS[int(rng.integers(len(COLOURS)))]))
     return out
