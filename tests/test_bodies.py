@@ -79,8 +79,8 @@ def test_a_closed_non_convex_body_weighs_its_mesh_volume_not_its_collision_hull(
 
 
 def test_the_fragmentation_target_and_the_pile_share_the_rule(simulated):
-    spec = load_spec(SPECS / "fragmentation.toml", ["dataset.frames=1", "generator.fragmentation.targets=['library:mug:1']",
-                                                    "generator.fragmentation.physics.density=400.0"])
+    spec = load_spec(SPECS / "fragmentation.toml", ["dataset.frames=1", "generator.fragmentation.physics.density=400.0",
+                                                    "generator.fragmentation.targets=['library:mug:1']"])
     scene = generate_scene(spec, 0)
     target = next(b for b, o in zip(simulated[0], scene.objects) if o.name == "mug")
     assert target.mass == pytest.approx(DENSITY * target.mesh.volume, rel=1e-12)

@@ -1,4 +1,4 @@
-"""Bullet collision shapes for a :class:`~worldgen.physics.model.RigidBody`, and the inertia of the solid each stands for."""
+"""Bullet collision shapes of a rigid body, and the inertia of the solid each shape stands for."""
 
 from __future__ import annotations
 
