@@ -89,6 +89,19 @@ def test_train_logs_and_resume_is_exact(tof_dataset, tmp_path):
         train(_cfg(tof_dataset, tmp_path / "a", 2), log=lambda *_: None)
 
 
+def test_training_switches_determinism_on_only_while_it_runs(tof_dataset, tmp_path):
+    inside = []
+    rng_before = torch.get_rng_state()
+    assert not torch.are_deterministic_algorithms_enabled()
+    train(_cfg(tof_dataset, tmp_path / "a", 1), log=lambda *_: inside.append(torch.are_deterministic_algorithms_enabled()))
+    assert inside and all(inside)
+    assert not torch.are_deterministic_algorithms_enabled()
+    assert torch.equal(torch.get_rng_state(), rng_before)  # the caller's global RNG, untouched by the run's seeding
+    with pytest.raises(ValueError, match="--resume"):  # a run that fails restores them too
+        train(_cfg(tof_dataset, tmp_path / "a", 1), log=lambda *_: None)
+    assert not torch.are_deterministic_algorithms_enabled()
+
+
 def test_eval_and_predict_commands(tof_dataset, tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["train", str(tof_dataset), "--out", str(run), "--model", "tinydepth-s", "--size", str(SIZE),
