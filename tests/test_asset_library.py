@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import warnings
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pytest
 import trimesh
 
 from worldgen import assets
+from worldgen.assets import files
 from worldgen.asset_library import FAMILIES, make
 from worldgen.assets import AssetError, list_source, load_source
 
@@ -20,7 +22,9 @@ DATA = Path(__file__).resolve().parent / "data"
 def private_cache(tmp_path, monkeypatch):
     """Each test gets an empty on-disk cache and an empty in-process one."""
     monkeypatch.setenv("WORLDGEN_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(assets, "_FILE_CACHE", {})
+    assets.CACHE.clear()
+    yield
+    assets.CACHE.clear()
 
 
 @pytest.mark.parametrize("family", sorted(FAMILIES))
@@ -101,21 +105,21 @@ def test_disk_cache_is_used_after_first_processing(tmp_path, monkeypatch):
     first = load_source(src, Path("/"))[0]
     entries = list((tmp_path / "cache" / "assets").glob("*.npz"))
     assert len(entries) == 1
-    monkeypatch.setattr(assets, "_FILE_CACHE", {})  # a new process, as far as the cache can tell
+    assets.CACHE.clear()  # a new process, as far as the cache can tell
 
     def no_processing(*args):
         raise AssertionError("parsed again despite the disk cache")
 
-    original = assets._process
-    monkeypatch.setattr(assets, "_process", no_processing)
+    original = files._process
+    monkeypatch.setattr(files, "_process", no_processing)
     second = load_source(src, Path("/"))[0]
     for key in ("vertices", "faces", "vertex_normals"):
         assert getattr(first.mesh, key).tobytes() == getattr(second.mesh, key).tobytes()
     np.testing.assert_array_equal(first.mesh.visual.uv, second.mesh.visual.uv)
     assert (first.texture, first.smooth, first.collision_ok) == (second.texture, second.smooth, second.collision_ok)
     entries[0].write_bytes(b"not an npz")  # a damaged entry is a miss, not an error
-    monkeypatch.setattr(assets, "_FILE_CACHE", {})
-    monkeypatch.setattr(assets, "_process", original)
+    assets.CACHE.clear()
+    monkeypatch.setattr(files, "_process", original)
     third = load_source(src, Path("/"))[0]
     assert third.mesh.vertices.tobytes() == first.mesh.vertices.tobytes()
 
@@ -168,3 +172,30 @@ resolution = [16, 12]
     assert {"rock", "mug", "02942699", "Cup", "Small_Block"} <= set(names)
     scene = generate_scene(s, 0)
     assert len([o for o in scene.objects if o.dynamic]) == 5
+
+
+def test_one_in_process_cache_holds_every_kind_and_hands_out_copies(tmp_path):
+    cube = load_source("primitive:cube", Path("/"))[0]
+    mug = load_source("library:mug:1", Path("/"))[0]
+    cup = load_source(f"gso:{DATA / 'gso' / 'Tiny_Cup'}", Path("/"))[0]
+    kinds = sorted(key[0] for key in assets.CACHE._entries)
+    assert kinds == ["file", "library", "primitive"]
+    for asset, source in ((cube, "primitive:cube"), (mug, "library:mug:1"), (cup, f"gso:{DATA / 'gso' / 'Tiny_Cup'}")):
+        asset.mesh.vertices[:] = 0.0  # a caller scribbling on its copy ...
+        again = load_source(source, Path("/"))[0]
+        assert np.abs(again.mesh.vertices).max() > 0.1  # ... never reaches the cache
+    small = assets.AssetCache(size=2)
+    for k in range(3):
+        small.get(("k", k), lambda: (load_source("primitive:cube", Path("/"))[0], []))
+    assert len(small) == 2 and ("k", 0) not in small._entries  # least recently used out first
+
+
+def test_a_changed_mesh_file_is_read_again(tmp_path):
+    path = tmp_path / "thing.obj"
+    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(path)
+    first = load_source(str(path), Path("/"))[0]
+    trimesh.creation.box(extents=(1.0, 0.5, 0.25)).export(path)
+    os.utime(path, ns=(path.stat().st_atime_ns, path.stat().st_mtime_ns + 10**9))
+    second = load_source(str(path), Path("/"))[0]
+    np.testing.assert_allclose(first.mesh.extents, [1.0, 1.0, 1.0])
+    np.testing.assert_allclose(second.mesh.extents, [1.0, 0.5, 0.25])

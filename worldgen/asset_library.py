@@ -14,7 +14,6 @@ YCB (mug and bowl by revolution, cup, bottle, can, box) and toy blocks.
 from __future__ import annotations
 
 import colorsys
-import functools
 import math
 import zlib
 
@@ -177,8 +176,10 @@ def variant_rng(family: str, variant: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(entropy=zlib.crc32(family.encode()), spawn_key=(variant,)))
 
 
-@functools.lru_cache(maxsize=512)
 def make(family: str, variant: int) -> tuple[trimesh.Trimesh, tuple[float, float, float]]:
-    """(closed mesh, base colour) of variant ``variant`` of ``family``; not yet normalised."""
+    """(closed mesh, base colour) of variant ``variant`` of ``family``; not yet normalised.
+
+    Built afresh on every call: the normalised asset is what :data:`worldgen.assets.CACHE` keeps.
+    """
     mesh, color = FAMILIES[family](variant_rng(family, variant))
     return mesh, color
