@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 from torch.utils.data import DataLoader
+from trainkit import deterministic
 
 from .data import AjnaPairs
 from .model import CONFIGS, Ajna, ModelConfig, parameter_count, predict_padded
@@ -101,10 +102,12 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
         raise ValueError(f"model: unknown {cfg.model!r} (choose from {sorted(CONFIGS)})")
     if cfg.epochs < 1 or cfg.batch_size < 1 or not cfg.lr > 0:
         raise ValueError("epochs and batch_size must be >= 1 and lr > 0")
-    if cfg.threads is not None:
-        torch.set_num_threads(cfg.threads)
+    with deterministic("cpu", threads=cfg.threads):  # process-wide switches, for this run only
+        return _train(cfg, resume, log)
+
+
+def _train(cfg: TrainConfig, resume: bool, log) -> Path:
     loss = make_loss(cfg.loss, cfg.lam)
-    torch.use_deterministic_algorithms(True, warn_only=True)
     out = Path(cfg.out)
     train_set = AjnaPairs(cfg.data, augment=True, crop=cfg.crop, seed=cfg.seed)
     indices = list(range(len(train_set)))[: cfg.max_pairs] if cfg.max_pairs else list(range(len(train_set)))

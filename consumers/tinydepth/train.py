@@ -5,7 +5,7 @@ Determinism: every random draw is a function of (seed, epoch, index) -- the pair
 ``default_rng([seed, epoch, index])`` -- and the weights and optimiser state are checkpointed at
 the end of every epoch, so a run stopped after any epoch and resumed gives the same weights as an
 uninterrupted one (on the same device and thread count). The process-wide switches this needs
-(deterministic kernels, the global RNG) hold only while :func:`train` runs (:func:`deterministic`).
+(deterministic kernels, the global RNG) hold only while :func:`train` runs (:func:`trainkit.deterministic`).
 
 The output folder holds ``config.json`` (the run's settings), ``last.pt`` (model, optimiser, epoch),
 ``model.pt`` (weights + model config only, what ``eval``/``predict`` load), ``log.csv`` and
@@ -17,14 +17,13 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import time
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
 from torch.utils.data import DataLoader
+from trainkit import deterministic
 
 from .augment import AugmentConfig
 from .data import TinyDepthPairs
@@ -89,31 +88,6 @@ def load_model(path: str | Path, device: torch.device | str = "cpu") -> TinyDept
 def _collate_epoch_means(rows: list[dict[str, float]]) -> dict[str, float]:
     keys = rows[0].keys()
     return {k: sum(r[k] for r in rows) / len(rows) for k in keys}
-
-
-@contextmanager
-def deterministic(device: torch.device):
-    """Deterministic kernels and a private global RNG inside the block; the caller's settings come back after.
-
-    Training needs process-wide switches (torch's deterministic-algorithms flag, cuBLAS's workspace
-    variable, the global RNG it seeds); a function called from a notebook or another consumer must
-    not leave them changed.
-    """
-    enabled = torch.are_deterministic_algorithms_enabled()
-    warn_only = torch.is_deterministic_algorithms_warn_only_enabled()
-    cublas = os.environ.get("CUBLAS_WORKSPACE_CONFIG")
-    with torch.random.fork_rng(devices=[device.index or 0] if device.type == "cuda" else []):
-        try:
-            torch.use_deterministic_algorithms(True, warn_only=True)
-            if device.type == "cuda":
-                os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
-            yield
-        finally:
-            torch.use_deterministic_algorithms(enabled, warn_only=warn_only)
-            if cublas is None:
-                os.environ.pop("CUBLAS_WORKSPACE_CONFIG", None)
-            else:
-                os.environ["CUBLAS_WORKSPACE_CONFIG"] = cublas
 
 
 def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
