@@ -18,7 +18,7 @@ baseline of evaluate.py, so an untrained network starts at the sensor's accuracy
 sensor gets wrong (the thesis's "residual learning" applied to the output, not only inside the encoder).
 Without a ToF signal the prior is flat and the network has to infer depth from the images alone.
 
-Sizes (parameter counts are checked by tests/test_tinydepth_model.py):
+Sizes (parameter counts are checked by consumers/tinydepth/tests/test_tinydepth_model.py):
 
 - ``tinydepth``:   15,764,083 parameters (thesis: 15.782 M, 61 MB float32).
 - ``tinydepth-s``:  159,962 parameters (thesis: 0.156 M, 0.644 MB after int8 quantisation).
