@@ -4,7 +4,8 @@ Determinism: every random draw is a function of (seed, epoch, index) -- the pair
 ``torch.Generator`` seeded with (seed, epoch), the augmentation from numpy's
 ``default_rng([seed, epoch, index])`` -- and the weights and optimiser state are checkpointed at
 the end of every epoch, so a run stopped after any epoch and resumed gives the same weights as an
-uninterrupted one (on the same device and thread count).
+uninterrupted one (on the same device and thread count). The process-wide switches this needs
+(deterministic kernels, the global RNG) hold only while :func:`train` runs (:func:`trainkit.deterministic`).
 
 The output folder holds ``config.json`` (the run's settings), ``last.pt`` (model, optimiser, epoch),
 ``model.pt`` (weights + model config only, what ``eval``/``predict`` load), ``log.csv`` and
@@ -16,13 +17,13 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
 from torch.utils.data import DataLoader
+from trainkit import deterministic
 
 from .augment import AugmentConfig
 from .data import TinyDepthPairs
@@ -93,11 +94,13 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
     """Train per ``cfg``; with ``resume`` continue from ``out/last.pt``. Returns the path of model.pt."""
     if cfg.model not in CONFIGS:
         raise ValueError(f"model: unknown {cfg.model!r} (choose from {sorted(CONFIGS)})")
-    out = Path(cfg.out)
     device = pick_device(cfg.device)
-    torch.use_deterministic_algorithms(True, warn_only=True)
-    if device.type == "cuda":
-        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    with deterministic(device):
+        return _train(cfg, resume, log, device)
+
+
+def _train(cfg: TrainConfig, resume: bool, log, device: torch.device) -> Path:
+    out = Path(cfg.out)
     multiple = 2 ** (len(CONFIGS[cfg.model].blocks) + 1)
     if cfg.size % multiple:
         raise ValueError(f"size: {cfg.size} is not a multiple of {multiple} (needed by {cfg.model})")
