@@ -11,8 +11,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # source folder -> import package (pyproject's package-dir)
 PACKAGES = {"worldgen": "worldgen", "renderers": "worldgen.renderers", "cli": "worldgen.cli",
             "consumers/tinydepth": "tinydepth", "consumers/deploy": "mavdeploy", "consumers/ajna": "ajna",
-            "consumers/nudgeseg": "nudgeseg", "consumers/flybench": "flybench"}
-CONSUMERS = ["mavdeploy", "tinydepth", "ajna", "nudgeseg", "flybench"]  # each may import those before it
+            "consumers/nudgeseg": "nudgeseg", "consumers/flybench": "flybench", "consumers/trainkit": "trainkit"}
+CONSUMERS = ["mavdeploy", "trainkit", "tinydepth", "ajna", "nudgeseg", "flybench"]  # each may import those before it
 
 # layer -> module prefixes (a prefix covers its submodules)
 LAYERS: dict[str, list[str]] = {
@@ -46,11 +46,12 @@ ALLOWED: dict[str, list[str]] = {
     "writer": ["base", "spec", "model", "pipeline", "writer"],
     "apps": CORE,
     "mavdeploy": ["mavdeploy"],
-    "tinydepth": ["tinydepth", *CONSUMER_API],
-    "ajna": ["ajna", "tinydepth", *CONSUMER_API],
-    "nudgeseg": ["nudgeseg", "ajna", "tinydepth", *CONSUMER_API],
+    "trainkit": ["trainkit"],  # torch-only helpers the training consumers share: nothing of worldgen
+    "tinydepth": ["tinydepth", "trainkit", *CONSUMER_API],
+    "ajna": ["ajna", "tinydepth", "trainkit", *CONSUMER_API],
+    "nudgeseg": ["nudgeseg", "ajna", "tinydepth", "trainkit", *CONSUMER_API],
     # the closed loop flies vehicles through generated scenes and publishes episodes as shards (ARCHITECTURE.md)
-    "flybench": ["flybench", "mavdeploy", "tinydepth", "ajna", *CONSUMER_API, "worldgen.spec", "worldgen.validate",
+    "flybench": ["flybench", "mavdeploy", "trainkit", "tinydepth", "ajna", *CONSUMER_API, "worldgen.spec", "worldgen.validate",
                  "worldgen.scene", "worldgen.randomness", "worldgen.collision", "worldgen.tasks.masks",
                  "worldgen.renderers.raycast", "worldgen.writer"],
 }
