@@ -92,6 +92,20 @@ MODALITIES.update({m.name: m for m in [
              "zone over [0, max_range) in bin_width bins", "array"),
     Modality("tof_zones", "npz", (), "float64", "pixels", "ToF zone rectangles [u0, v0, u1, v1] in this camera's "
              "pinhole (undistorted) image", "array"),
+    Modality("tof_exact", "npz", (), "float32", "metres", "realistic ToF's ground truth: the exact model's "
+             "noise-free reading at this frame's time; 0 where tof_exact_status != 5", "array"),
+    Modality("tof_exact_status", "npz", (), "uint8", "code", "status of tof_exact: 5 valid, 255 no target",
+             "array"),
+    Modality("tof_targets", "npz", (), "float32", "metres", "realistic ToF: the two strongest returns per zone "
+             "(strongest first), noisy, quantised; 0 where tof_target_status != 5", "array"),
+    Modality("tof_target_status", "npz", (), "uint8", "code", "status of each target: 5 valid, 1 no signal, "
+             "3 sigma too high, 255 no target (SNR below min_snr)", "array"),
+    Modality("tof_sigma", "npz", (), "float32", "metres", "realistic ToF: range noise (1 sigma) of each target",
+             "array"),
+    Modality("tof_signal", "npz", (), "float32", "photons", "realistic ToF: signal photons of each target",
+             "array"),
+    Modality("tof_time", "npz", (), "float64", "seconds", "realistic ToF: [middle of the reading's integration "
+             "since frame 0, age of the reading at this frame]", "array"),
     Modality("tof_image", "exr", ("Z",), "float32", "metres",
              "ToF reading upsampled: each zone's tof_depth over the pixels that look through it; 0 outside or invalid"),
     Modality("events_x", "npz", (), "uint16", "pixels", "event column, events of the interval [f, f+1]", "array"),

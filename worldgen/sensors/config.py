@@ -140,6 +140,37 @@ class StereoSensor(CameraSensor):
         return [f"{self.name}_left", f"{self.name}_right"]
 
 
+TOF_MAX_RATE_HZ = {8: 15.0, 4: 60.0}  # VL53L5CX datasheet: 8x8 up to 15 Hz, 4x4 up to 60 Hz
+
+
+class RealisticTof(_Strict):
+    """The realistic VL53L5CX model (docs/FORMAT.md "ToF, realistic model"): photon counts from each ray's
+    reflectance, incidence and distance; range noise, the no-target threshold and the two reported targets
+    follow from the zone's signal and ambient counts; readings at the sensor's own rate, not the camera's.
+
+    Opt-in (a ``[sensors.realistic]`` table): without it the ToF is the exact model and writes the same bytes.
+    """
+
+    rate_hz: float | None = Field(None, gt=0.0, description="ranging frequency; default the datasheet maximum: "
+                                                              "15 Hz (8x8), 60 Hz (4x4)")
+    signal_photons: float = Field(1000.0, gt=0.0, description="signal photons per zone and reading from a "
+                                  "Lambertian reflectance-1 target at 1 m, normal incidence, filling the zone")
+    ambient: Num(ge=0.0) = Field(0.0, description="ambient photons per zone and reading, in units of "
+                                 "signal_photons (0 dark room, ~0.05 office light, >= 0.5 daylight); drawn per scene")
+    pulse_width: float = Field(0.1, gt=0.0, description="range spread of one return (pulse and jitter, 1 sigma), "
+                                                        "metres: a return of N photons has range noise "
+                                                        "pulse_width * sqrt(N + ambient) / N")
+    min_snr: float = Field(4.0, gt=0.0, description="a return is a target only when N / sqrt(N + ambient) "
+                                                   "reaches this, else status 255")
+    max_sigma: float = Field(0.25, gt=0.0, description="metres; a target whose range noise exceeds it gets "
+                                                      "status 3 (sigma too high) and no value")
+    specular_ratio: float = Field(1.0, ge=0.0, le=1.0, description="how much of a metallic surface reflects as a "
+                                  "mirror lobe (returns only near normal incidence) instead of diffusely")
+
+    def rate(self, zones: int) -> float:
+        return self.rate_hz if self.rate_hz is not None else TOF_MAX_RATE_HZ[zones]
+
+
 MAX_TOF_BINS = 1 << 16  # a zone's histogram; 8x8 zones x 65536 float32 bins = 16 MB per reading
 
 
@@ -164,6 +195,8 @@ class TofSensor(_Strict):
     zone_dropout: Num(ge=0.0, le=1.0) = Field(0.0, description="probability a zone has no signal (status 1)")
     frame_dropout: Num(ge=0.0, le=1.0) = Field(0.0, description="probability a whole reading has no signal")
     image: bool = Field(True, description="write tof_image: each zone's value painted over its pixels")
+    realistic: RealisticTof | None = Field(None, description="the realistic VL53L5CX model (photon counts, "
+                                           "multi-target, sensor timing); absent: the exact model")
 
     @model_validator(mode="after")
     def _check(self):
@@ -172,6 +205,13 @@ class TofSensor(_Strict):
             raise ValueError(f"max_range / bin_width = {bins:.3g} histogram bins, more than {MAX_TOF_BINS}")
         if abs(bins - round(bins)) > 1e-9 * bins or round(bins) < 1:
             raise ValueError(f"max_range {self.max_range} is not a whole number of bin_width {self.bin_width}")
+        if self.realistic is not None:
+            if self.noise_sigma != 0.0:
+                raise ValueError("noise_sigma is the exact model's noise: the realistic model derives its noise "
+                                 "from signal and ambient photons (drop noise_sigma or [sensors.realistic])")
+            if self.realistic.rate(self.zones) > TOF_MAX_RATE_HZ[self.zones]:
+                raise ValueError(f"realistic.rate_hz: a VL53L5CX ranges {self.zones}x{self.zones} zones at most at "
+                                 f"{TOF_MAX_RATE_HZ[self.zones]:g} Hz, got {self.realistic.rate_hz:g}")
         return self
 
     @property

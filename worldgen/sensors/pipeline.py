@@ -22,6 +22,9 @@ from . import noise, rig, stereo, timing, tof
 from .lens import LensMapping
 
 TOF_MODALITIES = ("tof_depth", "tof_status", "tof_histogram", "tof_zones")
+# the realistic model's extra outputs: the exact reading as ground truth, both targets, timing
+TOF_REALISTIC_MODALITIES = ("tof_exact", "tof_exact_status", "tof_targets", "tof_target_status", "tof_sigma",
+                            "tof_signal", "tof_time")
 EVENT_MODALITIES = ("events_x", "events_y", "events_t", "events_p")
 # sensor_rng purposes
 _TOF_PARAMS, _TOF_FRAME, _LENS_NOISE, _EVENTS = 0, 1, 2, 3
@@ -35,6 +38,7 @@ def camera_modalities(spec, rc: rig.RigCamera, outputs=None) -> list[str]:
         mods.append("disparity")
     if rc.tof is not None:
         mods += list(TOF_MODALITIES) + (["tof_image"] if rc.tof.image else [])
+        mods += list(TOF_REALISTIC_MODALITIES) if rc.tof.realistic is not None else []
     if s is not None and s.events is not None:
         mods += list(EVENT_MODALITIES)
         mods += ["event_frame"] if s.events.event_frames else []
@@ -47,6 +51,11 @@ def modality_shape(rc: rig.RigCamera, name: str, width: int, height: int) -> lis
     t = rc.tof
     special = {"tof_depth": lambda: [t.zones, t.zones], "tof_status": lambda: [t.zones, t.zones],
                "tof_histogram": lambda: [t.zones, t.zones, t.bins], "tof_zones": lambda: [t.zones, t.zones, 4],
+               "tof_exact": lambda: [t.zones, t.zones], "tof_exact_status": lambda: [t.zones, t.zones],
+               "tof_targets": lambda: [t.zones, t.zones, tof.TARGETS],
+               "tof_target_status": lambda: [t.zones, t.zones, tof.TARGETS],
+               "tof_sigma": lambda: [t.zones, t.zones, tof.TARGETS],
+               "tof_signal": lambda: [t.zones, t.zones, tof.TARGETS], "tof_time": lambda: [2],
                "event_voxel": lambda: [height, width, rc.sensor.events.voxel_bins], "safe_point": lambda: [2]}
     if name in special:
         return special[name]()
@@ -67,7 +76,8 @@ def camera_entries(spec) -> list[dict]:
         if rc.stereo is not None:
             entry["stereo"] = dict(rc.stereo)
         if rc.tof is not None:
-            entry["tof"] = {**rc.tof.model_dump(mode="json"), "bins": rc.tof.bins,
+            entry["tof"] = {**rc.tof.model_dump(mode="json", exclude={"realistic"} if rc.tof.realistic is None
+                                                else None), "bins": rc.tof.bins,
                             "tof_to_camera": rig.extrinsic(rc.tof.position, rc.tof.rotation).tolist()}
         if s is not None and s.lens is not None:
             entry["lens"] = s.lens.model_dump(mode="json")
@@ -144,6 +154,8 @@ def render_camera(spec, scene: Scene, c: int, renderer, outputs: set[str] | froz
 
 
 def _add_tof(spec, scene: Scene, host: Camera, render_cam: Camera, t, renderer, frames: list[dict]) -> None:
+    if t.realistic is not None:
+        return _add_realistic_tof(spec, scene, host, render_cam, t, renderer, frames)
     tof_cam = rig.tof_camera(t, host)
     depth = renderer.render(dataclasses.replace(scene, cameras=[tof_cam]), 0, {"depth"})
     prng = rig.sensor_rng(spec.dataset.seed, scene.index, t.name, _TOF_PARAMS)
@@ -154,6 +166,55 @@ def _add_tof(spec, scene: Scene, host: Camera, render_cam: Camera, t, renderer, 
         rng = rig.sensor_rng(spec.dataset.seed, scene.index, t.name, _TOF_FRAME, f)
         reading = tof.read(depth[f]["depth"], t, sigma, zone_p, frame_p, rng)
         arrays.update(reading)
+        arrays["tof_zones"] = rects
+        if index is not None:
+            arrays["tof_image"] = tof.paint(reading["tof_depth"], index)
+
+
+def _tof_render_at(scene: Scene, times: np.ndarray, renderer, need: set[str]) -> list[dict]:
+    """The ToF camera (``scene.cameras[0]``) rendered at each time (seconds since frame 0): a recorded frame
+    directly, a time between frames f and f+1 from :func:`timing.interval_scene` (interpolated poses)."""
+    out = []
+    for t in times:
+        x = float(t) * scene.fps
+        f = min(int(np.floor(x + 1e-9)), scene.frames - 1)
+        s = x - f
+        if s <= 1e-9 or f == scene.frames - 1:
+            sub = dataclasses.replace(scene, frames=1, objects=[dataclasses.replace(
+                o, poses=o.poses[f:f + 1], visible=None if o.visible is None else o.visible[f:f + 1])
+                for o in scene.objects], cameras=[dataclasses.replace(scene.cameras[0],
+                                                                      poses=scene.cameras[0].poses[f:f + 1])])
+        else:
+            sub = timing.interval_scene(scene, 0, f, np.array([s]))
+        out.append(renderer.render(sub, 0, need)[0])
+    return out
+
+
+def _add_realistic_tof(spec, scene: Scene, host: Camera, render_cam: Camera, t, renderer, frames: list[dict]) -> None:
+    """The realistic model: each camera frame carries the sensor's latest completed reading (at the sensor's
+    own rate, scene sampled mid-integration) and, as ground truth, the exact reading at the frame's time."""
+    r = t.realistic
+    tof_cam = rig.tof_camera(t, host)
+    tof_scene = dataclasses.replace(scene, cameras=[tof_cam])
+    exact = renderer.render(tof_scene, 0, {"depth"})
+    prng = rig.sensor_rng(spec.dataset.seed, scene.index, t.name, _TOF_PARAMS)
+    ambient, zone_p, frame_p = (float(draw(v, prng)) for v in (r.ambient, t.zone_dropout, t.frame_dropout))
+    rects = tof.zone_rectangles(t, tof_cam, host)
+    index = tof.zone_index_image(t, tof_cam, render_cam) if t.image else None
+    materials = {o.instance_id: o.material for o in scene.objects}
+    k, mid = tof.reading_times(scene.frames, scene.fps, r.rate(t.zones))
+    readings: dict[int, dict] = {}
+    for kk, tm in sorted(set(zip(k.tolist(), mid.tolist()))):
+        (a,) = _tof_render_at(tof_scene, np.array([tm]), renderer, {"depth", "normals", "instance"})
+        gain = tof.ray_gain(a["normals"], a["instance"], materials, tof_cam.K, r.specular_ratio)
+        rng = rig.sensor_rng(spec.dataset.seed, scene.index, t.name, _TOF_FRAME, kk)
+        readings[kk] = tof.read_realistic(a["depth"], gain, t, ambient, zone_p, frame_p, rng)
+    rate = r.rate(t.zones)
+    for f, arrays in enumerate(frames):
+        reading = readings[int(k[f])]
+        arrays.update(reading)
+        arrays.update(tof.exact_reading(exact[f]["depth"], t))
+        arrays["tof_time"] = np.array([mid[f], f / scene.fps - k[f] / rate], dtype=np.float64)
         arrays["tof_zones"] = rects
         if index is not None:
             arrays["tof_image"] = tof.paint(reading["tof_depth"], index)

@@ -17,6 +17,11 @@ plus Gaussian noise, quantised to ``bin_width`` and clipped to [0, max_range].
 Status follows ST's UM2884 ``target_status`` codes: 5 valid; 255 no target (fewer than ``min_returns`` of
 the zone's rays return within range); 1 signal too low (simulated dropout: ``zone_dropout`` per zone,
 ``frame_dropout`` for the whole reading). Invalid zones report 0. The histograms stay noise-free.
+
+The realistic model (``[sensors.realistic]``, :func:`read_realistic`) weights each ray by its surface's
+reflectance and incidence (:func:`ray_gain`), turns the two strongest returns into photon counts, and from
+them and the ambient light derives each target's range noise and status; it reads at the sensor's own rate
+(:func:`reading_times`). The exact reading stays available as ground truth (:func:`exact_reading`).
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera_models import project, unproject
-from ..scene import Camera
+from ..scene import Camera, Material
 from .config import TofSensor
 
 STATUS_NO_SIGNAL = 1
@@ -41,11 +46,15 @@ def zone_samples(depth: np.ndarray, zones: int) -> np.ndarray:
     return depth.reshape(zones, s, zones, s).transpose(0, 2, 1, 3).reshape(zones, zones, s * s)
 
 
-def measure(depth: np.ndarray, tof: TofSensor) -> dict[str, np.ndarray]:
+def measure(depth: np.ndarray, tof: TofSensor, gain: np.ndarray | None = None,
+            targets: int = 1) -> dict[str, np.ndarray]:
     """The noise-free reading of one frame from the ToF camera's depth image.
 
     Returns ``histogram`` (Z, Z, bins) float32, ``value`` (Z, Z) float64 (mean depth of the strongest
     return, unquantised; 0 where no return), ``returned`` (Z, Z) fraction of rays returning in range.
+    With ``gain`` (the ToF image's per-ray reflectance factor, realistic model) each return weighs
+    gain / z²; ``targets`` = 2 also gives ``values`` and ``signals`` (Z, Z, 2): the two strongest returns
+    (strongest first) and their summed weight per ray (0 where there is no such return).
     """
     z = zone_samples(np.asarray(depth, dtype=np.float64), tof.zones)
     Z, bins, bw = tof.zones, tof.bins, tof.bin_width
@@ -53,6 +62,10 @@ def measure(depth: np.ndarray, tof: TofSensor) -> dict[str, np.ndarray]:
     ok = np.isfinite(z) & (z > 0) & (z < tof.max_range)
     zz = np.where(ok, z, 1.0)
     weight = np.where(ok, 1.0 / zz**2 if tof.inverse_square else 1.0, 0.0)
+    if gain is not None:
+        weight = weight * zone_samples(np.asarray(gain, dtype=np.float64), Z)
+        ok = ok & (weight > 0)
+        weight = np.where(ok, weight, 0.0)
     b = np.clip(np.floor(zz / bw).astype(np.int64), 0, bins - 1)
     zone = np.arange(Z * Z).reshape(Z, Z, 1)
     hist = np.bincount((zone * bins + b)[ok], weights=weight[ok], minlength=Z * Z * bins).astype(np.float64)
@@ -64,13 +77,21 @@ def measure(depth: np.ndarray, tof: TofSensor) -> dict[str, np.ndarray]:
     run_weight = np.bincount((zone * (bins + 1) + run).ravel(), weights=hist.ravel(),
                              minlength=Z * Z * (bins + 1)).reshape(Z, Z, bins + 1)
     run_weight[..., 0] = -1.0
-    best = np.argmax(run_weight, axis=-1)  # first maximum: the nearest of equally strong returns
     sample_run = np.take_along_axis(run, b, axis=-1)
-    member = ok & (sample_run == best[..., None])
-    w = weight * member
-    total = w.sum(-1)
-    value = np.divide((w * zz).sum(-1), total, out=np.zeros((Z, Z)), where=total > 0)
-    return {"histogram": hist.astype(np.float32), "value": value, "returned": ok.sum(-1) / rays}
+    values, signals = [], []
+    for _ in range(targets):
+        best = np.argmax(run_weight, axis=-1)  # first maximum: the nearest of equally strong returns
+        strength = np.take_along_axis(run_weight, best[..., None], axis=-1)[..., 0]
+        member = ok & (sample_run == best[..., None])
+        w = weight * member
+        total = w.sum(-1)
+        values.append(np.divide((w * zz).sum(-1), total, out=np.zeros((Z, Z)), where=total > 0))
+        signals.append(np.maximum(strength, 0.0))
+        np.put_along_axis(run_weight, best[..., None], -1.0, axis=-1)  # the next target is another return
+    out = {"histogram": hist.astype(np.float32), "value": values[0], "returned": ok.sum(-1) / rays}
+    if targets > 1:
+        out |= {"values": np.stack(values, -1), "signals": np.stack(signals, -1)}
+    return out
 
 
 def read(depth: np.ndarray, tof: TofSensor, noise_sigma: float, zone_dropout: float, frame_dropout: float,
@@ -91,6 +112,96 @@ def read(depth: np.ndarray, tof: TofSensor, noise_sigma: float, zone_dropout: fl
     value = np.clip(np.round((m["value"] + noise_sigma * noise) / bw) * bw, 0.0, tof.max_range)
     value[status != STATUS_VALID] = 0.0
     return {"tof_depth": value.astype(np.float32), "tof_status": status, "tof_histogram": m["histogram"]}
+
+
+STATUS_SIGMA_HIGH = 3  # UM2884 target_status 3: sigma estimator too high
+TARGETS = 2  # returns reported per zone by the realistic model (strongest first)
+
+
+def ray_gain(normals: np.ndarray, instance: np.ndarray, materials: dict[int, "Material"], K: np.ndarray,
+             specular_ratio: float) -> np.ndarray:
+    """(N, N) each ToF ray's return factor at 940 nm: reflectance x incidence, 0 on background.
+
+    Diffuse part: rho (1 - m s) cos(theta), rho = the Rec. 709 luminance of the material's linear base colour
+    (its NIR reflectance proxy; textures are not sampled), m = metallic, s = ``specular_ratio``. Mirror part
+    (metals): rho m s exp(-tan²(theta) / (2 a²)), a = max(roughness, 0.02): a polished surface returns
+    light to the sensor only near normal incidence, so off-axis metal zones lose their target.
+    """
+    n = normals.shape[0]
+    jj, ii = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5)
+    d = np.stack([jj, ii, np.ones_like(jj)], -1) @ np.linalg.inv(K).T
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    cos = np.clip(np.abs((np.asarray(normals, np.float64) * d).sum(-1)), 0.0, 1.0)
+    ids = np.asarray(instance).astype(np.int64)
+    top = int(max(materials, default=0))
+    rho, metal, rough = np.zeros(top + 2), np.zeros(top + 2), np.ones(top + 2)
+    for iid, m in materials.items():
+        r, g, b = m.base_color
+        rho[iid] = 0.2126 * r + 0.7152 * g + 0.0722 * b
+        metal[iid], rough[iid] = m.metallic, max(m.roughness, 0.02)
+    ids = np.where((ids >= 0) & (ids <= top), ids, top + 1)  # unknown ids (and 0): no return
+    tan2 = (1.0 - cos**2) / np.maximum(cos, 1e-6) ** 2
+    mirror = specular_ratio * metal[ids]
+    gain = rho[ids] * ((1.0 - mirror) * cos + mirror * np.exp(-tan2 / (2.0 * rough[ids] ** 2)))
+    return np.where(ids > 0, gain, 0.0)
+
+
+def exact_reading(depth: np.ndarray, tof: TofSensor) -> dict[str, np.ndarray]:
+    """The exact model without noise or dropout (the realistic model's ground truth): value and status."""
+    m = measure(depth, tof)
+    status = np.full(m["value"].shape, STATUS_VALID, dtype=np.uint8)
+    status[(m["returned"] < tof.min_returns) | (m["returned"] == 0)] = STATUS_NO_TARGET
+    bw = tof.bin_width
+    value = np.clip(np.round(m["value"] / bw) * bw, 0.0, tof.max_range)
+    value[status != STATUS_VALID] = 0.0
+    return {"tof_exact": value.astype(np.float32), "tof_exact_status": status}
+
+
+def read_realistic(depth: np.ndarray, gain: np.ndarray, tof: TofSensor, ambient: float, zone_dropout: float,
+                   frame_dropout: float, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """The realistic model's reading of one ToF frame (docs/FORMAT.md): the two strongest returns per zone.
+
+    A return of signal weight w per ray holds N = signal_photons * w photons (a reflectance-1 plate at 1 m
+    filling the zone: w = 1), with A = signal_photons * ambient ambient photons: SNR = N / sqrt(N + A),
+    range noise sigma = pulse_width * sqrt(N + A) / N. Status per target: 255 when SNR < min_snr, 3 when
+    sigma > max_sigma, 1 on a zone or frame dropout, else 5. Draws, in this order: the range noise of both
+    targets, the zone dropout, the frame dropout.
+    """
+    r = tof.realistic
+    m = measure(depth, tof, gain, targets=TARGETS)
+    Z = tof.zones
+    noise = rng.standard_normal((Z, Z, TARGETS))
+    zone_u = rng.random((Z, Z))
+    frame_u = rng.random()
+    N = r.signal_photons * m["signals"]
+    A = r.signal_photons * ambient
+    spread = np.sqrt(N + A)
+    snr = np.divide(N, spread, out=np.zeros_like(N), where=spread > 0)
+    sigma = np.divide(r.pulse_width * spread, N, out=np.full_like(N, np.inf), where=N > 0)
+    status = np.full((Z, Z, TARGETS), STATUS_VALID, dtype=np.uint8)
+    status[sigma > r.max_sigma] = STATUS_SIGMA_HIGH
+    status[(snr < r.min_snr) | (N <= 0)] = STATUS_NO_TARGET
+    status[(zone_u < zone_dropout)[..., None] & (status == STATUS_VALID)] = STATUS_NO_SIGNAL
+    if frame_u < frame_dropout:
+        status[:] = STATUS_NO_SIGNAL
+    bw = tof.bin_width
+    finite = np.where(np.isfinite(sigma), sigma, 0.0)
+    value = np.clip(np.round((m["values"] + finite * noise) / bw) * bw, 0.0, tof.max_range)
+    value[status != STATUS_VALID] = 0.0
+    return {"tof_depth": value[..., 0].astype(np.float32), "tof_status": status[..., 0].copy(),
+            "tof_histogram": m["histogram"], "tof_targets": value.astype(np.float32), "tof_target_status": status,
+            "tof_sigma": np.where(np.isfinite(sigma), sigma, 0.0).astype(np.float32),
+            "tof_signal": N.astype(np.float32)}
+
+
+def reading_times(frames: int, fps: float, rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each camera frame f (at f / fps): the sensor's latest completed reading k (completed at k / rate,
+    the first at frame 0) and the middle of its integration window [(k - 1) / rate, k / rate], clamped to
+    frame 0's time. Returns (k per frame, mid time per frame), seconds since frame 0."""
+    t = np.arange(frames) / fps
+    k = np.floor(t * rate + 1e-9).astype(np.int64)
+    mid = np.maximum((k - 0.5) / rate, 0.0)
+    return k, mid
 
 
 def _tof_to_host_rotation(tof_cam: Camera, host: Camera) -> np.ndarray:
