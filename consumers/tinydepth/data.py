@@ -27,8 +27,13 @@ from .augment import AugmentConfig, Pair, augment, center_crop, paint, tof_noise
 
 RGB, DEPTH, TOF_DEPTH, TOF_STATUS, TOF_ZONES, TOF_IMAGE = ("rgb", "depth", "tof_depth", "tof_status", "tof_zones",
                                                          "tof_image")
+TOF_EXACT, TOF_EXACT_STATUS = "tof_exact", "tof_exact_status"  # written by the realistic ToF model only
 TOF_VALID_STATUS = 5  # ST UM2884 target_status "valid" (docs/FORMAT.md)
 MODALITIES = [RGB, DEPTH, TOF_DEPTH, TOF_STATUS, TOF_ZONES, TOF_IMAGE]  # the last one optional
+# The reading models a pair's ToF can come from: the simulator's exact reading, the realistic L5 model
+# ([sensors.realistic]: the dataset's tof_depth, tof_exact being the exact one), and the thesis's augmentation
+# (the exact reading plus Gaussian noise of a sigma from l5_sigmas, or no signal at all with p = l5_drop_p).
+READINGS = ("exact", "realistic", "thesis")
 MISMATCH_TOLERANCE = 0.005  # fraction of pixels on which rectangles and tof_image may disagree (edge ties)
 
 
@@ -68,15 +73,30 @@ def check_zones(zones: torch.Tensor, values: torch.Tensor, valid: torch.Tensor, 
                          "(co-located, unrotated, pinhole camera)")
 
 
-def sample_to_pair(sample: dict, where: str = "sample", check: bool = True) -> Pair:
-    """One ``pairs=True`` sample of the loader -> an un-augmented :class:`Pair`."""
+def _reading(f0: dict, f1: dict, value: str, status: str) -> tuple[torch.Tensor, torch.Tensor]:
+    l5 = torch.stack([f0[value].reshape(f0[value].shape[-2:]), f1[value].reshape(f1[value].shape[-2:])])
+    valid = torch.stack([f0[status].reshape(l5.shape[-2:]), f1[status].reshape(l5.shape[-2:])]) == TOF_VALID_STATUS
+    return l5, valid
+
+
+def sample_to_pair(sample: dict, where: str = "sample", check: bool = True, reading: str = "stored") -> Pair:
+    """One ``pairs=True`` sample of the loader -> an un-augmented :class:`Pair`.
+
+    ``reading``: "stored" the dataset's ``tof_depth`` as it is; "exact" the exact reading (``tof_exact`` of a
+    realistic-model dataset, else ``tof_depth``); "realistic" the realistic model's ``tof_depth`` (the dataset
+    must have been rendered with ``[sensors.realistic]``).
+    """
     f0, f1 = sample["frame0"], sample["frame1"]
     missing = [m for m in MODALITIES[:-1] if m not in f0]
     if missing:
         raise ValueError(f"{where}: TinyDepth needs the modalities {missing} (render with a [[sensors]] tof)")
-    l5 = torch.stack([f0[TOF_DEPTH].reshape(f0[TOF_DEPTH].shape[-2:]), f1[TOF_DEPTH].reshape(f1[TOF_DEPTH].shape[-2:])])
-    valid = torch.stack([f0[TOF_STATUS].reshape(l5.shape[-2:]), f1[TOF_STATUS].reshape(l5.shape[-2:])]) \
-        == TOF_VALID_STATUS
+    realistic = TOF_EXACT in f0
+    if reading == "realistic" and not realistic:
+        raise ValueError(f"{where}: the realistic ToF reading needs a dataset rendered with [sensors.realistic]")
+    if reading == "exact" and realistic:
+        l5, valid = _reading(f0, f1, TOF_EXACT, TOF_EXACT_STATUS)
+    else:
+        l5, valid = _reading(f0, f1, TOF_DEPTH, TOF_STATUS)
     h, w = f0[DEPTH].shape[-2:]
     zones = zones_from_rectangles(f0[TOF_ZONES], h, w)  # a rigid rig: the same for both frames
     if check and TOF_IMAGE in f0:
@@ -109,14 +129,28 @@ class TinyDepthPairs(Dataset):
     Augmentation draws come from ``numpy.random.default_rng([seed, epoch, index])``: the same
     (seed, epoch) gives the same batches whatever the worker count; call :meth:`set_epoch` each epoch.
     Without augmentation, ``noise_cfg`` adds only its ToF noise / dropout (:func:`tinydepth.augment.tof_noise`)
-    to the centre crop, from ``default_rng([seed, index])``: a fixed, reproducible realistic sensor.
+    to the centre crop, from ``default_rng([seed, index])``: a fixed, reproducible noisy sensor.
+
+    ``reading`` picks the ToF every item sees ("stored", "exact", "realistic"; "thesis" = the exact
+    reading with ``noise_cfg``'s noise). ``reading_mix`` (training) instead draws each item's reading model
+    from :data:`READINGS` with these weights, from ``default_rng([seed, epoch, index, 1, stream])``; a
+    "thesis" item gets the augmentation's ToF noise, the others none. ``stream`` separates the draws of the
+    datasets of one mix.
     """
 
     def __init__(self, root, size: int = 320, augment_cfg: AugmentConfig | None = None, seed: int = 0,
                  offset: int = 1, max_depth: float = 4.0, verify: bool = True,
-                 noise_cfg: AugmentConfig | None = None):
+                 noise_cfg: AugmentConfig | None = None, reading: str = "stored",
+                 reading_mix: tuple[float, float, float] | None = None, stream: int = 0):
         self.root = root
-        self.pairs = WorldGenDataset(root, MODALITIES if _has_image(root) else MODALITIES[:-1],
+        if reading not in ("stored",) + READINGS:
+            raise ValueError(f"reading: {reading!r} is not one of {('stored',) + READINGS}")
+        if reading_mix is not None and (len(reading_mix) != len(READINGS) or min(reading_mix) < 0
+                                        or sum(reading_mix) <= 0):
+            raise ValueError(f"reading mix: {len(READINGS)} non-negative weights for {'/'.join(READINGS)} "
+                             f"with a positive sum, got {list(reading_mix)}")
+        self.reading, self.reading_mix, self.stream = reading, reading_mix, stream
+        self.pairs = WorldGenDataset(root, _modalities(root, reading != "stored" or reading_mix is not None),
                                      pairs=True, offset=offset, verify=verify)
         if len(self.pairs) == 0:
             raise ValueError(f"{root}: no frame pairs {offset} apart (needs at least {offset + 1} frames per scene)")
@@ -128,15 +162,30 @@ class TinyDepthPairs(Dataset):
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
+    def reading_for(self, i: int) -> str:
+        """The reading model item ``i`` gets this epoch: ``reading``, or a draw from ``reading_mix``."""
+        if self.reading_mix is None:
+            return self.reading
+        w = np.asarray(self.reading_mix, dtype=np.float64)
+        u = np.random.default_rng([self.seed, self.epoch, i, 1, self.stream]).random()
+        return READINGS[min(int(np.searchsorted(np.cumsum(w / w.sum()), u, side="right")), len(READINGS) - 1)]
+
     def __len__(self) -> int:
         return len(self.pairs)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         a, b = self.pairs.items[i]
-        pair = sample_to_pair(self.pairs[i], where=f"{self.root}: scene {a.scene} frames {a.frame},{b.frame}")
-        if self.augment_cfg is not None:
-            rng = np.random.default_rng([self.seed, self.epoch, i])
-            pair = augment(pair, self.augment_cfg, rng)
+        where = f"{self.root}: scene {a.scene} frames {a.frame},{b.frame}"
+        cfg = self.augment_cfg
+        reading = self.reading_for(i)
+        if self.reading_mix is not None and cfg is not None and reading != "thesis":
+            cfg = replace(cfg, l5_noise_p=0.0, l5_drop_p=0.0)  # same draws, no ToF noise or dropout
+        stored = "exact" if reading == "thesis" else reading
+        # the tof_image check holds for the dataset's own tof_depth only
+        pair = sample_to_pair(self.pairs[i], where=where, check=stored in ("stored", "realistic"), reading=stored)
+        if cfg is not None:
+            key = [self.seed, self.epoch, i] + ([self.stream] if self.stream else [])
+            pair = augment(pair, cfg, np.random.default_rng(key))
         else:
             pair = center_crop(pair, self.size)
             if self.noise_cfg is not None:
@@ -144,11 +193,14 @@ class TinyDepthPairs(Dataset):
         return pair_to_item(pair, self.max_depth)
 
 
-def _has_image(root) -> bool:
+def _modalities(root, exact: bool) -> list[str]:
+    """What to read from ``root``: the TinyDepth modalities, ``tof_image`` when present, and the exact reading
+    of a realistic-model dataset when ``exact``."""
     meta = load_dataset_json(Path(root))
     names = {m["name"] for m in meta["modalities"]} | {m["name"] for c in meta["cameras"] for m in c.get("modalities", [])}
     missing = [m for m in MODALITIES[:-1] if m not in names]
     if missing:
         raise ValueError(f"{root}: TinyDepth needs the modalities {missing}; this dataset has {sorted(names)} "
                          "(render a spec with a [[sensors]] tof, e.g. scenespecs/tinydepth_pile.toml)")
-    return TOF_IMAGE in names
+    mods = MODALITIES if TOF_IMAGE in names else MODALITIES[:-1]
+    return mods + ([TOF_EXACT, TOF_EXACT_STATUS] if exact and TOF_EXACT in names else [])

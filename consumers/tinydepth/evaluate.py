@@ -94,6 +94,29 @@ def l5_baseline(l5: torch.Tensor, l5_valid: torch.Tensor, zones: torch.Tensor, m
     return torch.stack(out)
 
 
+EDGE_RADIUS, EDGE_JUMP = 3, 0.05  # "at edges": within 3 px of an occlusion boundary (a 5 % relative depth step)
+
+
+def edge_mask(depth: torch.Tensor, valid: torch.Tensor, radius: int = EDGE_RADIUS,
+              jump: float = EDGE_JUMP) -> torch.Tensor:
+    """(..., H, W) bool: valid pixels within ``radius`` px (Chebyshev) of an occlusion boundary of the ground
+    truth -- a 4-neighbour pair with relative depth step |dz| / min(z) > ``jump`` (WorldGen's ``boundary``
+    rule without instance ids) or a valid pixel next to one without a surface in range."""
+    shape = depth.shape
+    d = depth.reshape(-1, 1, *shape[-2:]).double()
+    v = valid.reshape(-1, 1, *shape[-2:])
+    z = torch.where(v, d, torch.full_like(d, math.inf))
+    step = torch.zeros_like(v)
+    for dim in (2, 3):
+        a, b = z.narrow(dim, 0, z.shape[dim] - 1), z.narrow(dim, 1, z.shape[dim] - 1)
+        lo, hi = torch.minimum(a, b), torch.maximum(a, b)
+        e = torch.where(torch.isinf(lo), torch.zeros_like(lo), (hi - lo) / lo.clamp_min(1e-9)) > jump
+        after, before = ([0, 1, 0, 0], [1, 0, 0, 0]) if dim == 3 else ([0, 0, 0, 1], [0, 0, 1, 0])
+        step = step | F.pad(e, after) | F.pad(e, before)  # both pixels of the pair
+    near = F.max_pool2d(step.double(), 2 * radius + 1, 1, radius) > 0
+    return (near & v).reshape(shape)
+
+
 @torch.no_grad()
 def evaluate(model: torch.nn.Module | None, loader, device: torch.device, max_depth: float = 4.0,
              baseline: bool = True) -> dict[str, dict[str, float]]:
@@ -101,32 +124,40 @@ def evaluate(model: torch.nn.Module | None, loader, device: torch.device, max_de
 
     Batches come from :class:`tinydepth.data.TinyDepthPairs` with a ``zones`` entry per item.
     """
-    net, l5 = DepthMetrics(), DepthMetrics()
+    net, l5, net_edge, l5_edge = DepthMetrics(), DepthMetrics(), DepthMetrics(), DepthMetrics()
     if model is not None:
         model.eval()
     for batch in loader:
         gt, valid = batch["depth"], batch["valid"]
+        edges = edge_mask(gt, valid)
         if model is not None:
             pred = model(batch["input"].to(device)).float().cpu()
             net.add(pred, gt, valid)
+            net_edge.add(pred, gt, edges)
         if baseline:
             for i in range(gt.shape[0]):
                 base = l5_baseline(batch["l5"][i], batch["l5_valid"][i], batch["zones"][i], max_depth)
                 l5.add(base, gt[i], valid[i])
+                l5_edge.add(base, gt[i], edges[i])
     out = {}
     if model is not None:
-        out["tinydepth"] = net.summary()
+        out["tinydepth"] = net.summary() | _edge(net_edge)
     if baseline:
-        out["l5_smooth"] = l5.summary()
+        out["l5_smooth"] = l5.summary() | _edge(l5_edge)
     return out
+
+
+def _edge(m: DepthMetrics) -> dict[str, float]:
+    """The metrics at edges (:func:`edge_mask`), keys prefixed ``edge_``."""
+    return {f"edge_{k}": v for k, v in m.summary().items() if k in ("rmse", "rel", "delta1", "pixels")}
 
 
 def format_table(results: dict[str, dict[str, float]], reference: dict[str, dict[str, float]] | None = None) -> str:
     """A plain-text table, with the thesis's numbers alongside when ``reference`` is given."""
-    lines = [f"{'method':<34}{'RMSE':>8}{'REL':>8}{'d1':>8}{'d2':>8}{'d3':>8}{'pixels':>11}"]
+    lines = [f"{'method':<34}{'RMSE':>8}{'REL':>8}{'d1':>8}{'d2':>8}{'d3':>8}{'pixels':>11}{'edge d1':>9}"]
     for name, m in results.items():
         lines.append(f"{name:<34}{m['rmse']:>8.3f}{m['rel']:>8.3f}{m['delta1']:>8.3f}{m['delta2']:>8.3f}"
-                     f"{m['delta3']:>8.3f}{m['pixels']:>11d}")
+                     f"{m['delta3']:>8.3f}{m['pixels']:>11d}{m.get('edge_delta1', math.nan):>9.3f}")
     for name, m in (reference or {}).items():
         lines.append(f"{name:<34}{m['rmse']:>8.3f}{m['rel']:>8.3f}{m['delta1']:>8.3f}{m.get('delta2', math.nan):>8.3f}"
                      f"{'':>8}{'':>11}")

@@ -18,6 +18,8 @@ from dataclasses import asdict, dataclass
 import torch
 import torch.nn.functional as F
 
+from .model import MAX_DEPTH, ToFPrior  # the prior the network corrects (trust_loss)
+
 REGRESSION = ("l1", "l2", "charbonnier", "berhu")
 
 
@@ -142,6 +144,7 @@ class LossConfig:
     w_edge: float = 0.01
     berhu_fraction: float = 0.2
     charbonnier_c: float = 2.0
+    w_trust: float = 0.0               # weight of the prior-trust term (trust_loss); 0: the thesis's eq. 5.5
 
     def __post_init__(self):
         if self.regression not in REGRESSION:
@@ -149,6 +152,16 @@ class LossConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def trust_loss(pred: torch.Tensor, prior: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Mean of relu(|D - D*| - |D0 - D*|) / D*: the relative error the network adds on top of its ToF prior D0
+    (the input's smoothed reading, model.ToFPrior), zero wherever it is at least as close as the prior. Where
+    the prior is right this is the whole (REL-like) error, so the term teaches the network to keep a
+    trustworthy reading and to move away from it only where it is wrong (a noisy, stale or missing zone, a
+    depth edge); relative, so near surfaces count as much as far ones."""
+    excess = F.relu((pred - depth).abs() - (prior - depth).abs())
+    return _masked_mean(excess / depth.clamp_min(1e-3), valid)
 
 
 def total_loss(pred: torch.Tensor, pred_swapped: torch.Tensor | None, batch: dict,
@@ -167,6 +180,8 @@ def total_loss(pred: torch.Tensor, pred_swapped: torch.Tensor | None, batch: dic
     parts["fb"] = forward_backward_loss(pred, pred_swapped) if (cfg.w_fb and pred_swapped is not None) else zero
     parts["edge"] = (0.5 * (edge_aware_smoothness(pred[:, 0:1], rgb[:, 0]) + edge_aware_smoothness(pred[:, 1:2], rgb[:, 1]))
                      if cfg.w_edge else zero)
+    if cfg.w_trust:
+        parts["trust"] = trust_loss(pred, ToFPrior(MAX_DEPTH)(batch["input"][:, 6:8]), depth, valid)
     total = (cfg.w_regression * parts["regression"] + cfg.w_ssim * parts["ssim"] + cfg.w_fb * parts["fb"]
-             + cfg.w_edge * parts["edge"])
+             + cfg.w_edge * parts["edge"] + cfg.w_trust * parts.get("trust", zero))
     return total, {k: float(v.detach()) for k, v in parts.items()} | {"total": float(total.detach())}

@@ -22,6 +22,18 @@ from worldgen.format import write_exr
 from .augment import Pair, center_crop, paint
 from .data import regular_zones
 
+# TinyDepth-S's shipped weights, trained by consumers/tinydepth/recipe.sh (README "TinyDepth"): the float
+# checkpoint (what predict/eval load without --checkpoint) and its int8 TorchScript export (--torchscript)
+DEFAULT_CHECKPOINT = Path(__file__).parent / "weights" / "tinydepth-s.pt"
+DEFAULT_INT8 = Path(__file__).parent / "weights" / "tinydepth-s-int8.pt"
+
+
+def default_checkpoint() -> Path:
+    if not DEFAULT_CHECKPOINT.is_file():
+        raise FileNotFoundError(f"{DEFAULT_CHECKPOINT}: the shipped default weights are missing; give --checkpoint "
+                                "(model.pt from tinydepth train) or rerun consumers/tinydepth/recipe.sh")
+    return DEFAULT_CHECKPOINT
+
 
 def load_image(path: str | Path) -> torch.Tensor:
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED | cv2.IMREAD_ANYDEPTH)

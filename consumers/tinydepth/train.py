@@ -33,7 +33,7 @@ from .model import CONFIGS, ModelConfig, TinyDepth, swap_views
 
 @dataclass
 class TrainConfig:
-    data: str
+    data: str | list[str]              # one dataset folder, or several trained on together (a mix)
     out: str
     val_data: str | None = None
     model: str = "tinydepth"
@@ -51,11 +51,44 @@ class TrainConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     tof_residual: bool = True          # the model corrects the ToF prior (model.py); False: plain sigmoid output
     val_l5_noise: bool = False         # validation ToF with the training noise model, fixed seed
+    # curriculum of ToF reading models: weights of (exact, realistic, thesis) per training pair (data.READINGS);
+    # None: the dataset's stored reading with the thesis augmentation on every pair (the original recipe)
+    reading_mix: tuple[float, float, float] | None = None
+    val_reading: str = "stored"        # the ToF reading validation sees (data.READINGS or "stored")
+    lr_schedule: str = "constant"      # or "cosine": lr * (1 + cos(pi * epoch / epochs)) / 2, set per epoch
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["betas"] = list(self.betas)
+        if d["reading_mix"] is not None:
+            d["reading_mix"] = list(self.reading_mix)
         return d
+
+
+def training_set(cfg: TrainConfig) -> torch.utils.data.Dataset:
+    """The pairs of ``cfg.data``: one :class:`TinyDepthPairs`, or their concatenation for several folders
+    (each with its own augmentation stream)."""
+    roots = [cfg.data] if isinstance(cfg.data, str) else list(cfg.data)
+    if not roots:
+        raise ValueError("data: no training dataset given")
+    sets = [TinyDepthPairs(root, cfg.size, cfg.augment, cfg.seed, max_depth=cfg.augment.max_depth,
+                           reading_mix=cfg.reading_mix, stream=k) for k, root in enumerate(roots)]
+    return sets[0] if len(sets) == 1 else _Mix(sets)
+
+
+class _Mix(torch.utils.data.ConcatDataset):
+    def set_epoch(self, epoch: int) -> None:
+        for d in self.datasets:
+            d.set_epoch(epoch)
+
+
+def epoch_lr(cfg: TrainConfig, epoch: int) -> float:
+    """The learning rate of ``epoch``: a function of the epoch alone, so a resumed run follows the same curve."""
+    if cfg.lr_schedule == "constant":
+        return cfg.lr
+    if cfg.lr_schedule == "cosine":
+        return cfg.lr * 0.5 * (1.0 + math.cos(math.pi * epoch / max(cfg.epochs, 1)))
+    raise ValueError(f"lr_schedule: {cfg.lr_schedule!r} is not 'constant' or 'cosine'")
 
 
 def pick_device(name: str) -> torch.device:
@@ -93,6 +126,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
     """Train per ``cfg``; with ``resume`` continue from ``out/last.pt``. Returns the path of model.pt."""
     if cfg.model not in CONFIGS:
         raise ValueError(f"model: unknown {cfg.model!r} (choose from {sorted(CONFIGS)})")
+    epoch_lr(cfg, 0)  # a bad schedule name fails before anything is written
     out = Path(cfg.out)
     device = pick_device(cfg.device)
     torch.use_deterministic_algorithms(True, warn_only=True)
@@ -102,13 +136,14 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
     if cfg.size % multiple:
         raise ValueError(f"size: {cfg.size} is not a multiple of {multiple} (needed by {cfg.model})")
 
-    train_set = TinyDepthPairs(cfg.data, cfg.size, cfg.augment, cfg.seed, max_depth=cfg.augment.max_depth)
+    train_set = training_set(cfg)
     indices = list(range(len(train_set)))[: cfg.max_pairs] if cfg.max_pairs else list(range(len(train_set)))
     subset = torch.utils.data.Subset(train_set, indices)
     val_loader = None
     if cfg.val_data:
         val_set = TinyDepthPairs(cfg.val_data, cfg.size, None, cfg.seed, max_depth=cfg.augment.max_depth,
-                                 noise_cfg=cfg.augment if cfg.val_l5_noise else None)
+                                 noise_cfg=cfg.augment if cfg.val_l5_noise or cfg.val_reading == "thesis" else None,
+                                 reading=cfg.val_reading)
         val_loader = DataLoader(val_set, batch_size=cfg.batch_size, num_workers=cfg.workers)
 
     start_epoch, history = 0, []
@@ -118,7 +153,7 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
     if resume and (out / "last.pt").is_file():
         ck = torch.load(out / "last.pt", map_location=device, weights_only=False)
         saved = json.loads((out / "config.json").read_text())
-        for key in ("data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual"):
+        for key in ("data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual", "reading_mix"):
             if saved.get(key, False if key == "tof_residual" else None) != cfg.to_dict().get(key):
                 raise ValueError(f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now {cfg.to_dict()[key]!r}")
         model.load_state_dict(ck["state_dict"])
@@ -142,6 +177,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
         loader = DataLoader(subset, batch_size=cfg.batch_size, shuffle=True, generator=order,
                             num_workers=cfg.workers, drop_last=len(subset) >= 2 * cfg.batch_size)
         model.train()
+        for group in opt.param_groups:
+            group["lr"] = epoch_lr(cfg, epoch)
         rows = []
         for batch in loader:
             batch = {k: v.to(device) for k, v in batch.items()}

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# The recipe of TinyDepth-S's shipped default weights (consumers/tinydepth/weights/): render the WorldGen mix
+# with the realistic L5, train on it with the reading curriculum, export int8, evaluate. Rerun it as is:
+#   consumers/tinydepth/recipe.sh [OUT]        (default OUT = out/tinydepth_recipe; every stage resumes)
+# Small on purpose (CPU, one torch thread): 128 px renders, 64 px network input. Scale SCENES/EPOCHS/SIZE up
+# with the environment variables below when a bigger machine is at hand.
+set -euo pipefail
+OUT=${1:-out/tinydepth_recipe}
+SIZE=${SIZE:-64}
+EPOCHS=${EPOCHS:-32}
+LR=${LR:-3e-3}
+RUN=$OUT/${RUN:-run}
+PILE_SCENES=${PILE_SCENES:-20}
+TASK_SCENES=${TASK_SCENES:-5}
+WORKERS=${WORKERS:-2}
+export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+SPECS=$(cd "$(dirname "$0")/../../scenespecs" && pwd)
+LEAN=(--set outputs.flow_fw=false --set outputs.flow_bw=false --set outputs.normals=false
+      --set outputs.semantic=false --set outputs.rgb=true --set outputs.depth=true
+      --set outputs.instance=true --set outputs.boundary=true --set dataset.frames=6)
+PILE=(--set camera.resolution=[128,128] --set "sensors[0].realistic.ambient={ uniform = [0.0, 0.1] }")
+render() { worldgen render "$@" --workers "$WORKERS" --quiet; }
+
+# training mix: pile, city street level, forest and gap task scenes; held out: pile (other seeds) and
+# fragmentation (a generator never trained on: the out-of-domain test)
+render "$SPECS/tinydepth_pile.toml" --out "$OUT/pile" "${LEAN[@]}" "${PILE[@]}" --set dataset.scenes="$PILE_SCENES"
+render "$SPECS/tinydepth_city.toml" --out "$OUT/city" "${LEAN[@]}" --set dataset.scenes="$TASK_SCENES"
+render "$SPECS/tinydepth_forest.toml" --out "$OUT/forest" "${LEAN[@]}" --set dataset.scenes="$TASK_SCENES"
+render "$SPECS/tinydepth_gap.toml" --out "$OUT/gap" "${LEAN[@]}" --set dataset.scenes="$TASK_SCENES"
+render "$SPECS/tinydepth_pile.toml" --out "$OUT/pile_heldout" "${LEAN[@]}" "${PILE[@]}" --set dataset.seed=9001 \
+    --set dataset.scenes=3
+render "$SPECS/tinydepth_fragmentation.toml" --out "$OUT/fragmentation" "${LEAN[@]}" --set dataset.scenes=2
+[ "${RENDER_ONLY:-0}" = 1 ] && exit 0
+
+# curriculum: each pair's L5 is the exact reading, the realistic model or the thesis augmentation (1:1:1);
+# the trust term keeps the output at the prior where the prior is right
+RESUME=(); [ -f "$RUN/last.pt" ] && RESUME=(--resume)
+tinydepth train "$OUT/pile" "$OUT/city" "$OUT/forest" "$OUT/gap" --out "$RUN" --val "$OUT/pile_heldout" \
+    --model tinydepth-s --size "$SIZE" --epochs "$EPOCHS" --batch-size 8 --lr "$LR" --lr-schedule cosine --loss l1 \
+    --reading-mix 1,1,1 --trust-weight 0.5 --val-reading realistic --threads 1 "${RESUME[@]}"
+tinydepth export "$RUN/model.pt" --data "$OUT/pile" --size "$SIZE" --out "$RUN/model_int8.pt"
+for reading in none realistic thesis; do  # none: the exact reading
+  for data in pile_heldout fragmentation; do
+    tinydepth eval "$OUT/$data" --checkpoint "$RUN/model.pt" --size "$SIZE" --l5-noise "$reading" \
+        --json "$RUN/eval_${data}_${reading}.json"
+    tinydepth eval "$OUT/$data" --torchscript "$RUN/model_int8.pt" --size "$SIZE" --l5-noise "$reading" \
+        --label tinydepth-int8 --json "$RUN/eval_${data}_${reading}_int8.json"
+  done
+done

@@ -1,0 +1,87 @@
+"""Fixtures: tiny rendered piles seen by a 45° square camera with a co-located 8x8 ToF, exact and realistic."""
+
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import tempfile
+
+import pytest
+
+os.environ.setdefault("WORLDGEN_CACHE", tempfile.mkdtemp(prefix="tinydepth-test-cache-"))
+if os.environ["WORLDGEN_CACHE"].startswith(tempfile.gettempdir()):
+    atexit.register(shutil.rmtree, os.environ["WORLDGEN_CACHE"], ignore_errors=True)
+
+SPEC = """
+[dataset]
+name = "tinydepth-tiny"
+seed = 3
+scenes = 2
+frames = 3
+fps = 24
+scenes_per_shard = 1
+
+[generator]
+kind = "pile"
+
+[generator.pile]
+count = { int = [2, 3] }
+assets = ["primitive:cube", "primitive:sphere"]
+size = { uniform = [0.3, 0.4] }
+drop_height = 0.2
+spread = 0.3
+
+[generator.pile.physics]
+warmup = 0.125
+
+[camera]
+resolution = [32, 32]
+fov = 45
+motion = "orbit"
+
+[camera.orbit]
+radius = { uniform = [1.0, 1.6] }
+height = 0.8
+target = [0.0, 0.0, 0.1]
+
+[render]
+renderer = "raycast"
+
+[outputs]
+rgb = true
+depth = true
+instance = true
+
+[[sensors]]
+kind = "tof"
+name = "l5"
+zones = 8
+fov = 45.0
+samples_per_zone = 4
+"""
+
+
+def render(root, realistic: bool):
+    from worldgen import writer
+    from worldgen.spec import load_spec
+
+    root.mkdir(parents=True, exist_ok=True)
+    text = SPEC + ("\n[sensors.realistic]\nambient = 0.05\n" if realistic else "")
+    (root / "spec.toml").write_text(text)
+    spec = load_spec(root / "spec.toml")
+    out = root / "out"
+    writer.prepare(out, writer.dataset_metadata(spec))
+    for s in range(spec.dataset.scenes):
+        writer.write_shard(spec, s, out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def realistic_dataset(tmp_path_factory):
+    return render(tmp_path_factory.mktemp("td_real"), realistic=True)
+
+
+@pytest.fixture(scope="session")
+def exact_dataset(tmp_path_factory):
+    return render(tmp_path_factory.mktemp("td_exact"), realistic=False)
