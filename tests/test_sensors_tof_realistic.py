@@ -143,6 +143,8 @@ def test_config_rules():
     TofSensor(kind="tof", name="l5", zones=4, realistic={"rate_hz": 60})
     with pytest.raises(ValidationError, match="noise_sigma"):
         TofSensor(kind="tof", name="l5", noise_sigma=0.1, realistic={})
+    with pytest.raises(ValidationError, match="inverse_square"):
+        TofSensor(kind="tof", name="l5", inverse_square=False, realistic={})
 
 
 SMALL = ["dataset.scenes=1", "dataset.frames=3", "camera.resolution=[64,64]"]

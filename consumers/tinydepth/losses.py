@@ -20,7 +20,7 @@ import torch.nn.functional as F
 
 from .model import MAX_DEPTH, ToFPrior  # the prior the network corrects (trust_loss)
 
-REGRESSION = ("l1", "l2", "charbonnier", "berhu")
+REGRESSION = ("l1", "l2", "charbonnier", "berhu", "rel")  # rel: |D - D*| / D*, the REL metric itself
 
 
 def _masked_mean(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
@@ -58,6 +58,8 @@ def regression_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tenso
     a = pred - torch.where(valid, target, pred.detach())  # 0 (and no inf/nan) off the valid pixels
     if kind == "l1":
         e = l1(a)
+    elif kind == "rel":
+        e = l1(a) / torch.where(valid, target, torch.ones_like(target)).clamp_min(1e-3)
     elif kind == "l2":
         e = l2(a)
     elif kind == "charbonnier":

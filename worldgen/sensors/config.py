@@ -206,6 +206,9 @@ class TofSensor(_Strict):
         if abs(bins - round(bins)) > 1e-9 * bins or round(bins) < 1:
             raise ValueError(f"max_range {self.max_range} is not a whole number of bin_width {self.bin_width}")
         if self.realistic is not None:
+            if not self.inverse_square:
+                raise ValueError("inverse_square = false counts rays: the realistic model's photon counts need "
+                                 "the (1 m / z)^2 fall-off")
             if self.noise_sigma != 0.0:
                 raise ValueError("noise_sigma is the exact model's noise: the realistic model derives its noise "
                                  "from signal and ambient photons (drop noise_sigma or [sensors.realistic])")

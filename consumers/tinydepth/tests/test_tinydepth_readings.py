@@ -109,3 +109,11 @@ def test_train_on_a_mix_export_and_evaluate_under_every_reading(realistic_datase
         assert {"edge_delta1", "edge_rmse"} <= set(res["results"]["tinydepth"]) and res["results"]["l5_smooth"]
     assert main(["eval", str(realistic_dataset), "--torchscript", str(int8), "--size", str(SIZE)]) == 0
     assert load_model(run / "model.pt").config.tof_residual
+
+
+def test_rel_regression_is_the_mean_relative_error():
+    from tinydepth.losses import regression_loss
+
+    pred, gt = torch.tensor([[1.1, 2.0, 9.0]]), torch.tensor([[1.0, 4.0, float("inf")]])
+    valid = torch.tensor([[True, True, False]])
+    assert float(regression_loss(pred, gt, valid, "rel")) == pytest.approx((0.1 / 1.0 + 2.0 / 4.0) / 2)
