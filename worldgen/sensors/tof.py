@@ -185,12 +185,12 @@ def read_realistic(depth: np.ndarray, gain: np.ndarray, tof: TofSensor, ambient:
     if frame_u < frame_dropout:
         status[:] = STATUS_NO_SIGNAL
     bw = tof.bin_width
-    finite = np.where(np.isfinite(sigma), sigma, 0.0)
-    value = np.clip(np.round((m["values"] + finite * noise) / bw) * bw, 0.0, tof.max_range)
+    spread_m = np.where(N > 0, np.minimum(sigma, tof.max_range), 0.0)  # beyond max_range the value is invalid
+    value = np.clip(np.round((m["values"] + spread_m * noise) / bw) * bw, 0.0, tof.max_range)
     value[status != STATUS_VALID] = 0.0
     return {"tof_depth": value[..., 0].astype(np.float32), "tof_status": status[..., 0].copy(),
             "tof_histogram": m["histogram"], "tof_targets": value.astype(np.float32), "tof_target_status": status,
-            "tof_sigma": np.where(np.isfinite(sigma), sigma, 0.0).astype(np.float32),
+            "tof_sigma": np.where(N > 0, np.minimum(sigma, tof.max_range), 0.0).astype(np.float32),
             "tof_signal": N.astype(np.float32)}
 
 
