@@ -3,6 +3,7 @@
     python bench/bench_sensors.py [--resolution 160 120] [--frames 4] [--repeat 3]
 
 Prints seconds per frame for: the plain camera (the baseline), + ToF 8x8 (its own 128x128 depth render),
++ the realistic ToF model (normals and ids too, at the sensor's 15 Hz reading times, plus the exact reading),
 + lens (padded render + remap + noise), + events (adaptive sub-frames), and each as a ratio to the
 baseline. Shared CPUs make absolute numbers noisy; the ratios are the point.
 """
@@ -55,6 +56,7 @@ def main() -> None:
     cases = {
         "plain camera (baseline)": [cam],
         "+ tof 8x8": [cam, {"kind": "tof", "name": "l5", "attach": "c"}],
+        "+ tof 8x8, realistic": [cam, {"kind": "tof", "name": "l5", "attach": "c", "realistic": {"ambient": 0.05}}],
         "+ lens (barrel, CA, noise)": [{**cam, "lens": {"k1": -0.2, "chromatic_aberration": 0.003, "vignetting": 0.5,
                                                         "full_well": 2000.0, "read_noise": 3.0}}],
         "+ events (adaptive)": [{**cam, "events": {"voxel_bins": 5}}],
