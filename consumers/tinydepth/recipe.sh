@@ -7,8 +7,9 @@
 set -euo pipefail
 OUT=${1:-out/tinydepth_recipe}
 SIZE=${SIZE:-64}
-EPOCHS=${EPOCHS:-32}
-LR=${LR:-3e-3}
+EPOCHS=${EPOCHS:-14}
+LR=${LR:-2e-3}
+LR_SCHEDULE=${LR_SCHEDULE:-constant}
 RUN=$OUT/${RUN:-run}
 PILE_SCENES=${PILE_SCENES:-20}
 TASK_SCENES=${TASK_SCENES:-5}
@@ -36,14 +37,10 @@ render "$SPECS/tinydepth_fragmentation.toml" --out "$OUT/fragmentation" "${LEAN[
 # the trust term keeps the output at the prior where the prior is right
 RESUME=(); [ -f "$RUN/last.pt" ] && RESUME=(--resume)
 tinydepth train "$OUT/pile" "$OUT/city" "$OUT/forest" "$OUT/gap" --out "$RUN" --val "$OUT/pile_heldout" \
-    --model tinydepth-s --size "$SIZE" --epochs "$EPOCHS" --batch-size 8 --lr "$LR" --lr-schedule cosine --loss l1 \
-    --reading-mix 1,1,1 --trust-weight 0.5 --val-reading realistic --threads 1 "${RESUME[@]}"
+    --model tinydepth-s --size "$SIZE" --epochs "$EPOCHS" --batch-size 8 --lr "$LR" --lr-schedule "$LR_SCHEDULE" \
+    --loss l1 --reading-mix 1,1,1 --trust-weight 0.5 --val-reading realistic --threads 1 "${RESUME[@]}"
 tinydepth export "$RUN/model.pt" --data "$OUT/pile" --size "$SIZE" --out "$RUN/model_int8.pt"
-for reading in none realistic thesis; do  # none: the exact reading
-  for data in pile_heldout fragmentation; do
-    tinydepth eval "$OUT/$data" --checkpoint "$RUN/model.pt" --size "$SIZE" --l5-noise "$reading" \
-        --json "$RUN/eval_${data}_${reading}.json"
-    tinydepth eval "$OUT/$data" --torchscript "$RUN/model_int8.pt" --size "$SIZE" --l5-noise "$reading" \
-        --label tinydepth-int8 --json "$RUN/eval_${data}_${reading}_int8.json"
-  done
-done
+# issue 19's target table: both held-out sets under the exact, realistic and thesis readings, float and int8
+python "$(dirname "$0")/../../bench/bench_tinydepth_targets.py" --in-domain "$OUT/pile_heldout" \
+    --out-of-domain "$OUT/fragmentation" --checkpoint "$RUN/model.pt" --torchscript "$RUN/model_int8.pt" \
+    --size "$SIZE" --json "$RUN/targets.json" | tee "$RUN/targets.txt"
