@@ -14,6 +14,12 @@ heads for as the free region's centre (NaN for policies without one), scored aga
 - ``straight``: constant forward stick, no perception used: it flies into the first obstacle.
 - ``depth``: mavdeploy's ``navigate_depth`` (thesis eq. 5.9-5.10) through a ``NavigationController``
   yawing towards the direction, a constant forward stick.
+- ``gap`` (GapFlyt, thesis 2.3.5 / 5.3.2.2): find the gap B (from depth: what lies behind the
+  wall, :func:`gap_regions`; from a flow-uncertainty ``score``: ``ajna.apply.gap_mask``), track it
+  (:class:`GapTracker`), take its safe point x_s (:func:`gap_point`), and roll and climb through a
+  ``NavigationController`` to bring x_s to the image centre while approaching slowly, the nearer
+  the better centred (:data:`GAP_ALIGN`); once the gap fills the view, straight on. With no gap in
+  view it holds position.
 - ``dodge``: mavdeploy's ``dodge_direction`` over the obstacle mask's last centroids (thesis 2.3.3):
   full stick across the obstacle's predicted image path, neutral while nothing is seen.
 """
@@ -22,24 +28,32 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import cv2
 import numpy as np
 import torch
+from scipy import ndimage
+from skimage.filters import threshold_otsu
 
-from ajna.apply import imo_mask
+from ajna.apply import gap_mask, imo_mask
 from ajna.baselines import run_baseline
 from ajna.data import stack_frames
 from tinydepth.data import linear_to_srgb
-from mavdeploy.policies import (PID, NavigationController, centroid, dodge_direction, dodge_sticks, image_velocity,
-                                largest_blob, navigate_depth)
+from mavdeploy.policies import (PID, NavigationController, centroid, dodge_direction, dodge_sticks, image_error,
+                                image_velocity, largest_blob, navigate_depth)
 
 PERCEPTIONS = ("gt", "ajna", "dis_medium")
-POLICIES = ("hold", "straight", "depth", "dodge")
+POLICIES = ("hold", "straight", "depth", "dodge", "gap")
 NO_POINT = np.full(2, np.nan)
 DODGE_HISTORY = 3  # centroids the image velocity is fitted to (thesis 2.3.3)
 FORWARD = 0.3  # forward stick: 1.5 m/s at ArduCopter's default LOIT_SPEED of 5 m/s
 YAW_GAIN = 2.5  # yaw stick per unit of horizontal image error (tuned on forest scenes at 0.3 obstacles/m^2)
 MAX_RANGE = 20.0  # metres: what every perception reports where it sees nothing nearer
 Z_SAFE = 3.0  # metres: depth policy's safe distance (eq. 5.9)
+GAP_FORWARD = 0.16  # forward stick through a gap: 0.8 m/s, time to centre before the wall
+GAP_GAIN = 0.6  # roll / throttle stick per unit of image error to the safe point
+GAP_ALIGN = 0.3  # image error (half-widths) to the safe point at which the approach stops
+GAP_MARGIN = 0.2  # metres behind the wall's (near class's 90th percentile) depth a pixel must lie to be seen through a gap
+GAP_BEHIND = 0.5  # metres the gap's median depth must lie beyond its surroundings' to be a gap
 
 
 def ranged(depth: np.ndarray, max_range: float = MAX_RANGE) -> np.ndarray:
@@ -102,6 +116,82 @@ def make_perception(name: str):
     raise ValueError(f"--perception: one of {', '.join(PERCEPTIONS)}, got {name!r}")
 
 
+def gap_regions(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(labels of the far regions, the near mask) of a depth map split at Otsu's threshold, as
+    mavdeploy's ``split_gap`` splits it, but every far 8-connected region kept (holes filled). A map
+    whose two classes lie less than ``GAP_BEHIND`` apart is one surface, all one region (inside a
+    gap, only what lies behind it is seen)."""
+    d = np.asarray(depth, np.float64)
+    far = d > threshold_otsu(d) if np.ptp(d) > 0 else np.zeros(d.shape, bool)
+    if not far.any() or far.all() or d[far].mean() - d[~far].mean() < GAP_BEHIND:
+        return np.ones(d.shape, np.int32), np.zeros(d.shape, bool)
+    far = d > np.percentile(d[~far], 90) + GAP_MARGIN  # behind the wall: also the floor just behind it
+    labels, _ = ndimage.label(far, structure=np.ones((3, 3)))
+    filled = np.zeros_like(labels)
+    for k in range(1, labels.max() + 1):
+        filled[ndimage.binary_fill_holes(labels == k) & (filled == 0)] = k
+    return filled, ~far
+
+
+class GapTracker:
+    """Which region is the gap: before one is found, the largest far region that lies wholly inside
+    the image (a hole seen with the wall around it, not the background beside the wall's edge) and
+    ``GAP_BEHIND`` farther than its surroundings; after, the far region at or nearest the last safe
+    point (GapFlyt tracks the gap it chose). From a flow-uncertainty ``score`` the gap is
+    ``ajna.apply.gap_mask`` (its largest component). ``committed`` once the tracked gap reaches the
+    image's edge (close to the wall: the rest of the way is straight on)."""
+
+    def __init__(self):
+        self.last: np.ndarray | None = None
+        self.committed = False  # the tracked gap has grown to the image's edge: no more corrections
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        if "depth" not in obs:
+            gap = gap_mask([obs["score"]])
+            self.committed = self.last is not None and _touches_border(gap)
+            return gap
+        depth = obs["depth"]
+        labels, near = gap_regions(depth)
+        h, w = depth.shape
+        ids = list(range(1, labels.max() + 1))
+        if self.last is None:
+            inner = [k for k in ids if not _touches_border(labels == k) and _behind(depth, labels == k, near)]
+            best = max(inner, key=lambda k: (labels == k).sum(), default=None)
+        else:
+            u, v = np.clip(self.last.astype(int), 0, [w - 1, h - 1])
+            ii, jj = np.mgrid[0:h, 0:w]
+            dist = {k: float(np.min((jj[labels == k] + 0.5 - self.last[0]) ** 2
+                                    + (ii[labels == k] + 0.5 - self.last[1]) ** 2)) for k in ids}
+            best = labels[v, u] if labels[v, u] else min(dist, key=dist.get, default=None)
+            self.committed = best is not None and _touches_border(labels == best)
+        return (labels == best) if best else np.zeros(depth.shape, bool)
+
+
+def gap_point(gap: np.ndarray) -> np.ndarray:
+    """Where to fly through ``gap``: the gap pixel farthest from its rim (the centre of the gap's
+    largest inscribed circle as seen: the point with the most room for the robot). Eq. 5.12's x_s (the
+    median of the wall band around the gap, ``ajna.apply.safe_point``) is what the task scores the point
+    against; steered to, it put the robot on the rim of the generator's irregular holes in half of 20
+    scenes, the inscribed centre in none."""
+    inside = cv2.distanceTransform(np.pad(gap, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    y, x = np.unravel_index(int(np.argmax(inside)), inside.shape)
+    return np.array([x + 0.5, y + 0.5])
+
+
+def _touches_border(m: np.ndarray) -> bool:
+    return bool(m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any())
+
+
+def _behind(depth: np.ndarray, gap: np.ndarray, near: np.ndarray) -> bool:
+    """The gap's median depth lies GAP_BEHIND beyond that of the near pixels in its band (FORMAT's F)."""
+    ii, jj = np.nonzero(gap)
+    hi, hj = (ii.max() - ii.min() + 1) // 2 + 1, (jj.max() - jj.min() + 1) // 2 + 1
+    band = np.zeros_like(gap)
+    band[max(ii.min() - hi, 0):ii.max() + hi + 1, max(jj.min() - hj, 0):jj.max() + hj + 1] = True
+    around = band & near
+    return bool(around.any() and np.median(depth[gap]) >= np.median(depth[around]) + GAP_BEHIND)
+
+
 def make_policy(name: str, z_safe: float | None = None) -> Callable:
     if name == "hold":
         return lambda obs, goal, dt: (np.zeros(4), NO_POINT)
@@ -114,6 +204,25 @@ def make_policy(name: str, z_safe: float | None = None) -> Callable:
             depth = obs["depth"]
             direction = navigate_depth(depth, goal, z_safe=Z_SAFE if z_safe is None else z_safe)
             return ctl.update(direction, depth.shape, dt), np.asarray(direction.local, np.float64)
+        return decide
+    if name == "gap":
+        ctl = NavigationController(PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0), PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0),
+                                   lateral="roll", forward=GAP_FORWARD)
+
+        track = GapTracker()
+
+        def decide(obs, goal, dt):
+            gap = None if track.committed else track(obs)
+            if track.committed:  # the gap has filled the view: straight on through the point centred last
+                return np.array([0.0, GAP_FORWARD, 0.0, 0.0]), NO_POINT
+            if not gap.any():
+                ctl.reset()
+                return np.zeros(4), NO_POINT
+            point = track.last = gap_point(gap)
+            sticks = ctl.update(point, gap.shape, dt)
+            # approach only while centred: full forward stick at the centre, none GAP_ALIGN away
+            sticks[1] = GAP_FORWARD * max(0.0, 1.0 - float(np.linalg.norm(image_error(point, gap.shape))) / GAP_ALIGN)
+            return sticks, point
         return decide
     if name == "dodge":
         seen: list[np.ndarray] = []

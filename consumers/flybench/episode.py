@@ -9,7 +9,7 @@ thesis's robots: perception ~8 Hz, overrides >= 10 Hz). Nothing reads the wall c
 trajectory is a function of (scene, perception, policy, seed) alone: the same bytes every run.
 
 After every tick the robot sphere (the task's radius) is checked against the scene's exact
-distance query (in moving scenes also at every scene frame time since the last tick); the episode ends on the goal (forest: past the goal plane), a collision
+distance query (in moving scenes also at every scene frame time since the last tick); the episode ends on the goal (forest: past the goal plane; gap: wholly behind the wall, having crossed its face inside its outline, so through a hole — or ``around`` it past its edge), a collision
 (clearance <= 0) or the timeout (dodge: the end of the scene's throws). A static scene's clearance is
 sampled at the ticks (at 1.5 m/s, every 6.3 cm of path).
 """
@@ -107,20 +107,22 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
         pilot = Pilot(link, ChannelMap.copter(max_speed=sim.params.loiter.speed), PilotConfig(rate_hz=RATE_HZ),
                       clock=lambda: sim.time)
         rows, decisions, poses, depths, safe_points = [], [], [], [], []
-        outcome, hit, k = "timeout", 0, 0
+        outcome, hit, k, crossed = "timeout", 0, 0, None
         while True:
             s = sim.state
             pos, yaw = world.to_world(s.pos, s.yaw)
             tc = time.perf_counter()
             clearance, nearest = world.clearance_over(prev[0], pos, prev[1], s.t) if rows else world.clearance(pos, s.t)
+            if rows:
+                crossed = c if (c := world.crossing(prev[0], pos)) is not None else crossed
             prev = pos, s.t
             wall["clearance"] += time.perf_counter() - tc
             rows.append((s.t, *pos, yaw, s.vel[0], -s.vel[1], -s.vel[2], clearance))
             if clearance <= 0:
                 outcome, hit = "collision", nearest
                 break
-            if world.reached(pos):
-                outcome = "goal"
+            if (end := world.finished(pos, crossed)) is not None:
+                outcome = end
                 break
             if s.t >= duration - 1e-9:
                 break

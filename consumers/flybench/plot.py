@@ -1,7 +1,7 @@
 """Top-down map of a benchmark (the thesis's fig. 2.4A): obstacles from the task keys, every flown path.
 
 Drawn with OpenCV (already a dependency) into a PNG: obstacles grey (forest footprints, dodge throws'
-flights), paths green (success), red (collision, with a dot where it hit) or orange (timeout), start
+flights, the gap wall with its holes' horizontal extents light), paths green (success), red (collision, with a dot where it hit) or orange (timeout), start
 and goal marked. Metres map to pixels with one scale for both axes; +x to the right, +y up.
 """
 
@@ -21,6 +21,9 @@ def _extent(worlds, trajectories) -> tuple[np.ndarray, np.ndarray]:
         pts.append(w.start[None, :2])
         if w.goal is not None:
             pts.append(w.goal[None, :2])
+        if w.kind == "gap":
+            hw = w.scene.task.wall_half_size[0]
+            pts.append(np.asarray(w.scene.task.wall_origin)[None, :2] + [[-hw, 0.0], [hw, 0.0]])
         for o in getattr(w.scene.task, "obstacles", []):
             pts.append(np.asarray(o.position)[None, :2] + [[-o.radius, -o.radius], [o.radius, o.radius]])
     allp = np.concatenate(pts)
@@ -36,6 +39,14 @@ def draw_paths(worlds, trajectories, outcomes) -> bytes:
     for world in worlds:
         for o in getattr(world.scene.task, "obstacles", []):
             cv2.circle(img, px(o.position), max(1, int(round(o.radius * PX_PER_M))), (170, 170, 170), -1, cv2.LINE_AA)
+        if world.kind == "gap":  # the wall's face line, each hole's horizontal extent cut out of it
+            task = world.scene.task
+            u, n = np.asarray(task.wall_axes[0]), np.asarray(task.wall_origin)
+            hw = task.wall_half_size[0]
+            cv2.line(img, px(n - hw * u), px(n + hw * u), (120, 120, 120), 4, cv2.LINE_AA)
+            for hole in task.holes:
+                a = (np.asarray(hole.polygon) - n) @ u
+                cv2.line(img, px(n + a.min() * u), px(n + a.max() * u), (230, 230, 230), 4)
         for t in getattr(world.scene.task, "throws", []):
             p0, v0, g = (np.asarray(a, np.float64) for a in (t.launch_position, t.launch_velocity, t.gravity))
             s = np.linspace(0.0, max(t.closest_time - t.launch_time, 0.0) * 1.3, 30)[:, None]

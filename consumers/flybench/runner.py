@@ -21,10 +21,9 @@ from worldgen.spec import Spec
 from .episode import TIMEOUT, fly
 from .plot import draw_paths
 from .store import open_benchmark, read_episode, read_latency, run_config, write_episode
-from .world import TaskWorld
+from .world import KINDS as TASKS, TaskWorld
 
 STREAM_FLY = 30  # the simulated vehicle's draws (gusts); the scene keeps its own streams
-TASKS = ("forest", "dodge")
 SUMMARY_FILE, PATHS_FILE = "summary.json", "paths.png"
 
 
@@ -44,7 +43,7 @@ def run_benchmark(spec: Spec, out: str | Path, perception: str, policy: str, tim
     """Fly every unfinished episode into ``out``, then write and return the summary."""
     out = Path(out)
     if spec.generator.kind not in TASKS:
-        raise ValueError(f"generator.kind: flybench flies {' and '.join(TASKS)} scenes, got {spec.generator.kind!r}")
+        raise ValueError(f"generator.kind: flybench flies {', '.join(TASKS)} scenes, got {spec.generator.kind!r}")
     config = run_config(spec, perception, policy, timeout)
     episodes = spec.dataset.scenes
     todo = open_benchmark(out, spec, config, episodes)

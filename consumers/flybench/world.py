@@ -22,6 +22,12 @@ from worldgen.scene import Scene
 from worldgen.tasks.masks import task_frame
 
 
+def trimesh_bounds_world(bounds: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """The 8 corners of an axis-aligned box ``bounds`` (2, 3) under ``pose``, world (8, 3)."""
+    corners = np.array([[bounds[i][0], bounds[j][1], bounds[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    return corners @ pose[:3, :3].T + pose[:3, 3]
+
+
 def camera_pose(position: np.ndarray, yaw_world: float) -> np.ndarray:
     """Camera-to-world of a level camera at ``position`` heading ``yaw_world`` (about +z from +x)."""
     c, s = math.cos(yaw_world), math.sin(yaw_world)
@@ -33,16 +39,32 @@ def camera_pose(position: np.ndarray, yaw_world: float) -> np.ndarray:
     return P
 
 
+KINDS = ("forest", "dodge", "gap")
+
+
 class TaskWorld:
-    """One generated task scene (forest or dodge) with its start, goal and robot radius."""
+    """One generated task scene (forest, dodge or gap) with its start, goal and robot radius."""
 
     def __init__(self, scene: Scene):
         task = scene.task
         kind = getattr(task, "kind", None)
-        if kind not in ("forest", "dodge"):
-            raise ValueError(f"flybench: scene {scene.index} is a {kind!r} scene; the loop flies forest and dodge")
+        if kind not in KINDS:
+            raise ValueError(f"flybench: scene {scene.index} is a {kind!r} scene; the loop flies {', '.join(KINDS)}")
         self.scene, self.kind = scene, kind
-        if kind == "forest":
+        self.wall_far = None
+        if kind == "gap":
+            self.start = np.asarray(task.start, np.float64)
+            self.goal = np.asarray(task.goal, np.float64)  # the widest hole's safest point (any hole will do)
+            self.robot_radius = float(task.robot_radius)
+            self.exclude: tuple[int, ...] = ()  # the floor, both walls and the holes' rims all count
+            self.movers = ()
+            heading = -np.asarray(task.wall_normal, np.float64)
+            self.start_yaw = math.atan2(heading[1], heading[0])  # facing the wall
+            wall = next(o for o in scene.objects if o.instance_id == task.wall_id)
+            corners = trimesh_bounds_world(wall.mesh.bounds, wall.poses[0])
+            n = np.asarray(task.wall_normal, np.float64)
+            self.wall_far = float(-(corners @ n).min() + np.dot(n, task.wall_origin))  # depth of the back face
+        elif kind == "forest":
             self.start = np.asarray(task.start, np.float64)
             self.goal = np.asarray(task.goal, np.float64)
             self.robot_radius = float(task.robot_radius)
@@ -85,11 +107,11 @@ class TaskWorld:
     #: forest's ideal safe point, instance ids
     @property
     def truth_modalities(self) -> tuple[str, ...]:
-        return ("depth", "instance") if self.kind == "forest" else ("depth",)
+        return ("depth",) if self.kind == "dodge" else ("depth", "instance")
 
     def ideal_safe_point(self, pose: np.ndarray, t: float, frame: dict) -> np.ndarray:
         """The task's ideal safe point (docs/FORMAT.md "Task scenes") in this view; NaN where undefined."""
-        if self.kind != "forest":
+        if self.kind == "dodge":
             return np.full(2, np.nan)
         out = task_frame(self.view(pose, t), 0, 0, frame["depth"], frame["instance"])
         return np.asarray(out.get("safe_point", np.full(2, np.nan)), np.float64)
@@ -131,6 +153,33 @@ class TaskWorld:
         uv = (cam.K @ (p[:3] / p[2]))[:2]
         return np.clip(uv, [0, 0], [cam.width, cam.height])
 
-    def reached(self, position: np.ndarray) -> bool:
-        """Forest: past the goal's plane (x >= goal x). Dodge has no goal."""
-        return self.goal is not None and position[0] >= self.goal[0]
+    def crossing(self, p0: np.ndarray, p1: np.ndarray) -> bool | None:
+        """Gap: whether the step from ``p0`` to ``p1`` crosses the wall's face plane inside the wall's
+        outline (True) or beside it (False); None when it does not cross (and in other tasks)."""
+        if self.kind != "gap":
+            return None
+        task = self.scene.task
+        n = np.asarray(task.wall_normal, np.float64)
+        a, b = np.dot(n, p0 - task.wall_origin), np.dot(n, p1 - task.wall_origin)
+        if not a > 0 >= b:
+            return None
+        u, v = np.asarray(task.wall_axes, np.float64) @ (p0 + (p1 - p0) * (a / (a - b)) - task.wall_origin)
+        hw, hh = task.wall_half_size
+        return bool(abs(u) < hw and abs(v) < hh)
+
+    def finished(self, position: np.ndarray, crossed: bool | None) -> str | None:
+        """The outcome the episode ends with at ``position``, None while it goes on.
+
+        Forest: ``"goal"`` past the goal's plane (x >= goal x). Gap: once the robot sphere is wholly
+        behind the wall's back face, ``"goal"`` if the path crossed the face plane inside the wall's
+        outline (``crossed``, from :meth:`crossing`) — without contact, which ends the episode first, so
+        through a hole — and ``"around"`` if it went past the wall's edge. Dodge has no goal."""
+        if self.kind == "forest":
+            return "goal" if position[0] >= self.goal[0] else None
+        if self.kind != "gap":
+            return None
+        task = self.scene.task
+        behind = -float(np.dot(task.wall_normal, position - task.wall_origin))
+        if behind < self.wall_far + self.robot_radius:
+            return None
+        return "goal" if crossed else "around"

@@ -133,11 +133,45 @@ def test_episodes_are_shards_the_loader_and_inspect_read(tmp_path):
         store.read_episode(out, 0)
 
 
+def _gap(*extra):
+    return load_spec(SPECS / "gap.toml", [*SMALL, *extra])
+
+
+def _through_a_hole(task, p: np.ndarray, r: float) -> bool:
+    """Independently of the loop: the point p on the wall's face is a robot-clearing point of a hole."""
+    from shapely.geometry import Point, Polygon
+    uv = np.asarray(task.wall_axes) @ (p - task.wall_origin)
+    return any(Polygon(o).contains(Point(uv).buffer(r) if r > 0 else Point(uv)) for o in task.outlines)
+
+
+def test_ground_truth_depth_flies_through_the_gap():
+    spec = _gap()
+    for index in range(3):
+        world, ep = fly_episode(spec, index, "gt", "gap")
+        assert ep.outcome == "goal", f"scene {index}: {ep.metrics}"
+        tr = ep.trajectory
+        assert ep.metrics["min_clearance"] > 0 and tr[-1, 2] > world.scene.task.wall_origin[1]
+        k = int(np.argmax(tr[:, 2] >= world.scene.task.wall_origin[1]))  # the first tick behind the face
+        assert _through_a_hole(world.scene.task, tr[k, 1:4], 0.0)
+        assert ep.metrics["safe_point_error"] is not None  # scored against eq. 5.12's ideal point
+
+
+def test_flying_straight_at_the_gap_wall_crashes_where_no_hole_is():
+    spec = _gap()
+    for index in range(2):
+        world, ep = fly_episode(spec, index, "gt", "straight")
+        start, task = world.start, world.scene.task
+        ahead = np.array([start[0], task.wall_origin[1], start[2]])  # where the straight line meets the face
+        assert not _through_a_hole(task, ahead, world.robot_radius)
+        assert ep.outcome == "collision" and ep.hit_id == task.wall_id
+        assert abs(ep.trajectory[-1, 2] - (task.wall_origin[1] - world.robot_radius)) < 0.1
+
+
 def test_cli_errors_are_one_line_and_write_nothing(tmp_path, capsys):
-    out = tmp_path / "gap"
-    assert main(["run", str(SPECS / "gap.toml"), "--policy", "depth", "--out", str(out), "--quiet"]) == 1
+    out = tmp_path / "pile"
+    assert main(["run", str(SPECS / "pile.toml"), "--policy", "depth", "--out", str(out), "--quiet"]) == 1
     err = capsys.readouterr().err.strip()
-    assert err == "flybench: generator.kind: flybench flies forest and dodge scenes, got 'gap'"
+    assert err == "flybench: generator.kind: flybench flies forest, dodge, gap scenes, got 'pile'"
     assert not out.exists()
     assert main(["run", str(SPECS / "forest.toml"), "--policy", "depth", "--out", str(out), "--episodes", "0"]) == 1
     assert capsys.readouterr().err.strip() == "flybench: --episodes: must be >= 1, got 0"
