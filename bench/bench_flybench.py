@@ -1,14 +1,15 @@
 """flybench: simulated seconds per wall second of the closed loop, and where the wall time goes.
 
-    python bench/bench_flybench.py                      # 320x240, 3 rounds x (forest gt/depth, dodge gt/dodge)
+    python bench/bench_flybench.py                      # 320x240, 3 rounds x (forest gt/depth, dodge gt/dodge, gap gt/gap)
     python bench/bench_flybench.py --resolution 160x120 --rounds 5
 
-One process; the two tasks' episodes are interleaved round by round (so a busy host affects both
+One process; the three tasks' episodes are interleaved round by round (so a busy host affects all
 alike) and medians over rounds are printed. Per task: the loop's simulated seconds per wall second
 (1.0 = real time; the ratio to real time is what the column means) and the share of wall time in the
 exact collision query, the forest's ideal safe point (scoring, not part of the robot's loop), ray-cast rendering, perception, the policy, MAVLink (Pilot tick -> UDP ->
 the simulated vehicle has parsed the override) and the vehicle dynamics; "other" is the loop itself
-and each episode's set-up (scene generation, the vehicle's socket, the link's connection).
+and each episode's set-up (scene generation, the vehicle's socket, the link's connection, arming). Simulated
+seconds include the take-off.
 """
 
 from __future__ import annotations
@@ -18,12 +19,14 @@ import statistics
 import time
 from pathlib import Path
 
+import torch
+
 from flybench.runner import fly_episode
 from worldgen.spec import load_spec
 
 SPECS = Path(__file__).resolve().parents[1] / "scenespecs"
 PARTS = ("clearance", "truth", "render", "perception", "policy", "mavlink", "dynamics")
-CASES = (("forest", "depth"), ("dodge", "dodge"))
+CASES = (("forest", "depth"), ("dodge", "dodge"), ("gap", "gap"))
 
 
 def main() -> None:
@@ -31,6 +34,7 @@ def main() -> None:
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
+    torch.set_num_threads(1)  # as `flybench run`
     w, h = (int(x) for x in args.resolution.split("x"))
     specs = {task: load_spec(SPECS / f"{task}.toml", [f"camera.resolution=[{w},{h}]", "dataset.scenes=64"])
              for task, _ in CASES}
@@ -41,7 +45,8 @@ def main() -> None:
             _, ep = fly_episode(specs[task], r, "gt", policy)
             wall = time.perf_counter() - t0
             shares = {k: ep.timings[k] / wall for k in PARTS}
-            results[task].append((ep.trajectory[-1, 0] / wall, shares, ep.outcome, ep.trajectory[-1, 0]))
+            flown = ep.trajectory[-1, 0] - ep.trajectory[0, 0]  # simulated seconds, the take-off included
+            results[task].append((flown / wall, shares, ep.outcome, ep.trajectory[-1, 0]))
     print(f"closed loop at {w}x{h}, {args.rounds} rounds (medians; shared machine)")
     print(f"{'task':7} {'sim s/wall s':>12} " + " ".join(f"{k:>10}" for k in (*PARTS, "other")))
     for task, rows in results.items():

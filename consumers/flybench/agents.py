@@ -10,6 +10,11 @@ heads for as the free region's centre (NaN for policies without one), scored aga
   the scene has moving obstacles, their exact mask (``obstacle``, the dodge scene's ``imo_mask``).
 - ``ajna`` / ``dis_medium``: the ``obstacle`` mask from Ajna's flow uncertainty (the shipped CPU-trained
   checkpoint) or OpenCV DIS's forward-backward inconsistency over consecutive ray-cast RGB frames.
+- ``tinydepth``: TinyDepth-S (thesis ch. 5) on the vehicle's default TinyDepth rig (:data:`RIG_SIZE`
+  pixels square, 45°, level along the heading, with a co-located 45° 8x8 ToF — tinydepth_pile.toml's
+  sensors): views C1 = the current frame, C2 = the previous perception frame, the two ToF readings
+  (``worldgen.sensors.tof.measure``: exact, noise-free), -> the C1 depth (0-4 m). Its camera is
+  not the scene's: the policy steers in its pixels (the goal projected into it).
 - ``hold``: neutral sticks (Loiter holds position): the reference a dodge scene must hit.
 - ``straight``: constant forward stick, no perception used: it flies into the first obstacle.
 - ``depth``: mavdeploy's ``navigate_depth`` (thesis eq. 5.9-5.10) through a ``NavigationController``
@@ -26,7 +31,9 @@ heads for as the free region's centre (NaN for policies without one), scored aga
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -38,14 +45,15 @@ from ajna.apply import gap_mask, imo_mask
 from ajna.baselines import run_baseline
 from ajna.data import stack_frames
 from tinydepth.data import linear_to_srgb
+from worldgen.scene import Camera
 from mavdeploy.policies import (PID, NavigationController, centroid, dodge_direction, dodge_sticks, image_error,
                                 image_velocity, largest_blob, navigate_depth)
 
-PERCEPTIONS = ("gt", "ajna", "dis_medium")
+PERCEPTIONS = ("gt", "ajna", "dis_medium", "tinydepth")
 POLICIES = ("hold", "straight", "depth", "dodge", "gap")
 NO_POINT = np.full(2, np.nan)
 DODGE_HISTORY = 3  # centroids the image velocity is fitted to (thesis 2.3.3)
-FORWARD = 0.3  # forward stick: 1.5 m/s at ArduCopter's default LOIT_SPEED of 5 m/s
+FORWARD = 0.2  # forward stick: 1 m/s at ArduCopter's default LOIT_SPEED of 5 m/s (1.5 m/s: half the forests hit with the 1/8 s latency)
 YAW_GAIN = 2.5  # yaw stick per unit of horizontal image error (tuned on forest scenes at 0.3 obstacles/m^2)
 MAX_RANGE = 20.0  # metres: what every perception reports where it sees nothing nearer
 Z_SAFE = 3.0  # metres: depth policy's safe distance (eq. 5.9)
@@ -107,12 +115,68 @@ class FlowUncertainty:
         return {"obstacle": imo_mask(self.score(stack_frames(previous, rgb)))}
 
 
-def make_perception(name: str):
-    """A perception: ``modalities(world)`` it needs rendered, ``(frame, world) -> observation``."""
+RIG_SIZE = 64  # TinyDepth rig camera, pixels square: the shipped TinyDepth-S is trained at 64
+RIG_FOV = 45.0  # degrees, camera and ToF (the thesis's 45° setup)
+
+
+def default_tinydepth_checkpoint() -> Path:
+    """tinydepth's shipped default weights (``consumers/tinydepth/weights/tinydepth-s.pt``)."""
+    import tinydepth
+
+    return Path(tinydepth.__file__).resolve().parent / "weights" / "tinydepth-s.pt"
+
+
+class TinyDepthPerception:
+    """TinyDepth-S on two consecutive views of the rig camera and their ToF readings (module docstring)."""
+
+    name = "tinydepth"
+
+    def __init__(self, checkpoint: str | Path | None = None):
+        from tinydepth.train import load_model
+        from worldgen.sensors.config import TofSensor
+
+        path = Path(checkpoint) if checkpoint else default_tinydepth_checkpoint()
+        if not path.is_file():
+            raise FileNotFoundError(f"--checkpoint: {path}: no TinyDepth checkpoint (tinydepth ships none here; "
+                                    f"train one with `tinydepth train` and pass --checkpoint)")
+        self.model = load_model(path).eval()
+        if RIG_SIZE % self.model.multiple:
+            raise ValueError(f"{path}: the model needs sides that are multiples of {self.model.multiple}, "
+                             f"the rig has {RIG_SIZE}")
+        self.tof = TofSensor(kind="tof", name="l5", zones=8, fov=RIG_FOV, samples_per_zone=RIG_SIZE // 8)
+        self._previous = None
+
+    def camera(self, world) -> Camera:
+        f = RIG_SIZE / 2 / math.tan(math.radians(RIG_FOV) / 2)
+        K = np.array([[f, 0, RIG_SIZE / 2], [0, f, RIG_SIZE / 2], [0, 0, 1]])
+        return Camera("tinydepth", RIG_SIZE, RIG_SIZE, K, np.eye(4)[None])
+
+    def modalities(self, world) -> tuple[str, ...]:
+        return ("rgb", "depth")
+
+    @torch.no_grad()
+    def __call__(self, frame: dict, world) -> dict:
+        from tinydepth.predict import prepare_input
+        from worldgen.sensors.tof import measure
+
+        rgb = linear_to_srgb(torch.from_numpy(np.ascontiguousarray(frame["rgb"])).permute(2, 0, 1).float())
+        m = measure(frame["depth"], self.tof)  # the ToF shares the camera's pixels: its zones are 8x8 blocks
+        valid = (m["returned"] >= self.tof.min_returns) & (m["value"] > 0)
+        reading = (torch.from_numpy(np.where(valid, m["value"], 0.0)).float(), torch.from_numpy(valid))
+        previous, self._previous = self._previous or (rgb, reading), (rgb, reading)
+        x = prepare_input(rgb, previous[0], reading, previous[1], RIG_SIZE)
+        return {"depth": ranged(self.model(x)[0, 0].numpy())}
+
+
+def make_perception(name: str, checkpoint: str | Path | None = None):
+    """A perception: ``modalities(world)`` it needs rendered, ``(frame, world) -> observation``; with a
+    ``camera(world)`` method, rendered by that camera of the rig instead of the scene's."""
     if name == "gt":
         return GroundTruth()
     if name in ("ajna", "dis_medium"):
         return FlowUncertainty(name)
+    if name == "tinydepth":
+        return TinyDepthPerception(checkpoint)
     raise ValueError(f"--perception: one of {', '.join(PERCEPTIONS)}, got {name!r}")
 
 

@@ -18,7 +18,7 @@ from worldgen.format import FormatError
 from worldgen.spec import SpecError, load_spec
 
 from .agents import PERCEPTIONS, POLICIES
-from .episode import TIMEOUT
+from .episode import LATENCY, MAX_LATENCY, TIMEOUT
 from .runner import SUMMARY_FILE, run_benchmark, summarise, table
 
 
@@ -32,6 +32,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--policy", choices=POLICIES, required=True)
     r.add_argument("--episodes", type=int, help="number of episodes (sets dataset.scenes)")
     r.add_argument("--timeout", type=float, default=TIMEOUT, help="simulated seconds per forest episode")
+    r.add_argument("--latency", type=float, default=LATENCY,
+                   help=f"simulated seconds from a frame's capture to the decision on it (default {LATENCY:g}: "
+                        "the thesis's ~8 Hz pipeline; 0: the policy sees the present)")
+    r.add_argument("--checkpoint", help="TinyDepth weights for --perception tinydepth (default: tinydepth's "
+                                        "shipped consumers/tinydepth/weights/tinydepth-s.pt)")
+    r.add_argument("--renderer", choices=("raycast", "cycles"),
+                   help="what the perception sees (sets render.renderer; the spec's [render.cycles] samples "
+                        "apply, e.g. --set render.cycles.samples=4); truth and scoring stay ray-cast")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="spec override, as worldgen")
     r.add_argument("--quiet", action="store_true", help="no progress bar or table")
     s = sub.add_parser("summary", help="print the table of finished benchmarks")
@@ -56,14 +64,22 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "run":
+            import torch
+
+            # one core per vehicle, as the thesis's companion computers run it; intra-op threads on a
+            # shared machine made TinyDepth-S ~200x slower per frame (4 ms -> 0.8-2.4 s on 2 loaded cores)
+            torch.set_num_threads(1)
             if args.episodes is not None and args.episodes < 1:
                 raise ValueError(f"--episodes: must be >= 1, got {args.episodes}")
             if not args.timeout > 0:
                 raise ValueError(f"--timeout: must be > 0 s, got {args.timeout}")
-            sets = list(args.set) + ([f"dataset.scenes={args.episodes}"] if args.episodes else [])
+            if not 0 <= args.latency <= MAX_LATENCY:
+                raise ValueError(f"--latency: must be in [0, {MAX_LATENCY:g}] s, got {args.latency}")
+            sets = list(args.set) + ([f"dataset.scenes={args.episodes}"] if args.episodes else []) \
+                + ([f"render.renderer={args.renderer}"] if args.renderer else [])
             spec = load_spec(args.spec, sets)
             summary = run_benchmark(spec, args.out, args.perception, args.policy, args.timeout,
-                                    progress=not args.quiet)
+                                    progress=not args.quiet, latency=args.latency, checkpoint=args.checkpoint)
             if not args.quiet:
                 print(table([summary]))
             return 0

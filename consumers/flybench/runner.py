@@ -16,9 +16,10 @@ from tqdm import tqdm
 from worldgen.format import SHARDS_DIR, atomic_write_bytes, shard_name
 from worldgen.generators import generate_scene
 from worldgen.randomness import scene_rng
+from worldgen.renderers import make_renderer
 from worldgen.spec import Spec
 
-from .episode import TIMEOUT, fly
+from .episode import LATENCY, TIMEOUT, fly
 from .plot import draw_paths
 from .store import open_benchmark, read_episode, read_latency, run_config, write_episode
 from .world import KINDS as TASKS, TaskWorld
@@ -32,25 +33,26 @@ def vehicle_seed(spec: Spec, index: int) -> int:
 
 
 def fly_episode(spec: Spec, index: int, perception: str, policy: str, timeout: float = TIMEOUT,
-                keep_depth: bool = False):
+                keep_depth: bool = False, latency: float = LATENCY, checkpoint=None):
     """(world, episode) of episode ``index``: in memory, nothing written."""
-    world = TaskWorld(generate_scene(spec, index))
-    return world, fly(world, perception, policy, vehicle_seed(spec, index), timeout, keep_depth)
+    world = TaskWorld(generate_scene(spec, index), None if spec.render.renderer == "raycast" else make_renderer(spec))
+    return world, fly(world, perception, policy, vehicle_seed(spec, index), timeout, keep_depth, latency, checkpoint)
 
 
 def run_benchmark(spec: Spec, out: str | Path, perception: str, policy: str, timeout: float = TIMEOUT,
-                  progress: bool = True) -> dict:
+                  progress: bool = True, latency: float = LATENCY, checkpoint=None) -> dict:
     """Fly every unfinished episode into ``out``, then write and return the summary."""
     out = Path(out)
     if spec.generator.kind not in TASKS:
         raise ValueError(f"generator.kind: flybench flies {', '.join(TASKS)} scenes, got {spec.generator.kind!r}")
-    config = run_config(spec, perception, policy, timeout)
+    config = run_config(spec, perception, policy, timeout, latency, checkpoint)
     episodes = spec.dataset.scenes
     todo = open_benchmark(out, spec, config, episodes)
     bar = tqdm(total=episodes, initial=episodes - len(todo), unit="episode", disable=not progress,
                desc=f"{spec.dataset.name} {perception}/{policy}")
     for i in todo:
-        world, ep = fly_episode(spec, i, perception, policy, timeout, keep_depth=True)
+        world, ep = fly_episode(spec, i, perception, policy, timeout, keep_depth=True, latency=latency,
+                                checkpoint=checkpoint)
         write_episode(out, world, ep, config)
         bar.set_postfix_str(ep.outcome)
         bar.update()

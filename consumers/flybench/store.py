@@ -38,9 +38,20 @@ LATENCY_DIR = "latency"
 PERCEPTION_HZ = RATE_HZ / PERCEPTION_EVERY
 
 
-def run_config(spec: Spec, perception: str, policy: str, timeout: float) -> dict:
-    """What an episode is a function of, besides its index: a benchmark folder holds one configuration."""
+def run_config(spec: Spec, perception: str, policy: str, timeout: float, latency: float,
+               checkpoint: str | Path | None = None) -> dict:
+    """What an episode is a function of, besides its index: a benchmark folder holds one configuration
+    (a learned perception's weights by their sha256)."""
+    weights = None
+    if perception == "tinydepth":
+        from .agents import default_tinydepth_checkpoint
+
+        path = Path(checkpoint) if checkpoint else default_tinydepth_checkpoint()
+        if not path.is_file():
+            raise FileNotFoundError(f"--checkpoint: {path}: no TinyDepth checkpoint")
+        weights = sha256_file(path)
     return {"spec_sha256": spec.sha256(), "perception": perception, "policy": policy, "timeout": timeout,
+            "latency": latency, "takeoff": "LOITER", "weights_sha256": weights,
             "override_hz": RATE_HZ, "perception_hz": PERCEPTION_HZ, "trajectory_columns": list(TRAJECTORY_COLUMNS)}
 
 
@@ -71,7 +82,7 @@ def open_benchmark(out: Path, spec: Spec, config: dict, episodes: int) -> list[i
 def _episode_scene(world: TaskWorld, ep: Episode) -> Scene:
     """The scene as flown: one frame per perception step, the vehicle's camera, objects at those times."""
     s, cam = world.scene, world.scene.cameras[0]
-    frames = [world.frame_at(t) for t in ep.decisions[:, 0]]
+    frames = [world.frame_at(t) for t in ep.captured]
     objects = [dataclasses.replace(o, poses=o.poses[frames], visible=None if o.visible is None else o.visible[frames])
                for o in s.objects]
     camera = dataclasses.replace(cam, name=CAMERA, poses=ep.poses, K_frames=None, K=cam.intrinsics(0))
@@ -94,7 +105,7 @@ def write_episode(out: Path, world: TaskWorld, ep: Episode, config: dict) -> dic
             samples.append(sample_entry(meta, names))
             seal(names)
         (tmp / "episode.npz").write_bytes(npz_bytes({"trajectory": ep.trajectory, "decisions": ep.decisions,
-                                                     "safe_points": ep.safe_points,
+                                                     "safe_points": ep.safe_points, "captured": ep.captured,
                                                      "trajectory_columns": np.array(TRAJECTORY_COLUMNS)}))
         (tmp / "episode.json").write_text(json.dumps(ep.metrics, indent=1, sort_keys=True) + "\n")
         return samples

@@ -18,7 +18,7 @@ import numpy as np
 
 from worldgen.collision import CollisionWorld
 from worldgen.renderers.raycast import RaycastRenderer
-from worldgen.scene import Scene
+from worldgen.scene import Camera, Scene
 from worldgen.tasks.masks import task_frame
 
 
@@ -45,7 +45,7 @@ KINDS = ("forest", "dodge", "gap")
 class TaskWorld:
     """One generated task scene (forest, dodge or gap) with its start, goal and robot radius."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, seen_renderer=None):
         task = scene.task
         kind = getattr(task, "kind", None)
         if kind not in KINDS:
@@ -80,7 +80,8 @@ class TaskWorld:
             forward = scene.cameras[0].poses[0][:3, 2]
             self.start_yaw = math.atan2(forward[1], forward[0])  # facing where the scene's camera looks
         self.duration = (scene.frames - 1) / scene.fps if kind == "dodge" else None
-        self.renderer = RaycastRenderer()
+        self.renderer = RaycastRenderer()  # the exact truth: scoring, the stored depth
+        self.seen_renderer = seen_renderer or self.renderer  # what the perception sees (Cycles when asked)
         self._worlds: dict[int, CollisionWorld] = {}
 
     def frame_at(self, t: float) -> int:
@@ -94,13 +95,14 @@ class TaskWorld:
         """The vehicle's initial NED position and yaw: at the start, facing the task."""
         return (0.0, 0.0, -float(self.start[2])), -self.start_yaw
 
-    def view(self, pose: np.ndarray, t: float) -> Scene:
-        """The scene at time ``t`` as one frame, seen by the vehicle's camera at ``pose``."""
+    def view(self, pose: np.ndarray, t: float, camera: Camera | None = None) -> Scene:
+        """The scene at time ``t`` as one frame, seen by the vehicle's camera at ``pose`` (the scene's
+        first camera's intrinsics, or ``camera``'s: another camera of the vehicle's rig at the same pose)."""
         f = self.frame_at(t)
-        s, cam = self.scene, self.scene.cameras[0]
+        s, cam = self.scene, camera or self.scene.cameras[0]
         objects = [dataclasses.replace(o, poses=o.poses[f:f + 1],
                                        visible=None if o.visible is None else o.visible[f:f + 1]) for o in s.objects]
-        camera = dataclasses.replace(cam, poses=pose[None], K_frames=None, K=cam.intrinsics(f))
+        camera = dataclasses.replace(cam, poses=pose[None], K_frames=None, K=cam.intrinsics(f if camera is None else 0))
         return dataclasses.replace(s, frames=1, objects=objects, cameras=[camera])
 
     #: what the loop renders besides the perception's needs: depth (kept in the shard) and, for the
@@ -116,8 +118,12 @@ class TaskWorld:
         out = task_frame(self.view(pose, t), 0, 0, frame["depth"], frame["instance"])
         return np.asarray(out.get("safe_point", np.full(2, np.nan)), np.float64)
 
-    def render(self, pose: np.ndarray, t: float, modalities=("depth",)) -> dict[str, np.ndarray]:
-        return self.renderer.render(self.view(pose, t), 0, set(modalities))[0]
+    def render(self, pose: np.ndarray, t: float, modalities=("depth",), camera: Camera | None = None,
+               seen: bool = False) -> dict[str, np.ndarray]:
+        """The frame at ``pose`` and time ``t``: by the exact ray caster, or with ``seen`` by the renderer
+        the perception looks through."""
+        renderer = self.seen_renderer if seen else self.renderer
+        return renderer.render(self.view(pose, t, camera), 0, set(modalities))[0]
 
     def clearance(self, position: np.ndarray, t: float) -> tuple[float, int]:
         """(signed distance of the robot sphere to the nearest obstacle, that obstacle's instance id)."""
@@ -141,9 +147,9 @@ class TaskWorld:
                     best = c
         return best
 
-    def goal_pixel(self, pose: np.ndarray) -> np.ndarray:
+    def goal_pixel(self, pose: np.ndarray, camera: Camera | None = None) -> np.ndarray:
         """Where the goal projects into the image (the image centre when there is no goal or it is behind)."""
-        cam = self.scene.cameras[0]
+        cam = camera or self.scene.cameras[0]
         centre = np.array([cam.width / 2, cam.height / 2])
         if self.goal is None:
             return centre

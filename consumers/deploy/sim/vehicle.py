@@ -64,6 +64,7 @@ class SimVehicle:
         self.last_override_wall: float | None = None
         self.gcs_heartbeat_t: float | None = None  # sim time of the last GCS heartbeat
         self.gcs_heartbeats = 0
+        self.heartbeats_sent = 0  # own HEARTBEATs sent (a lock-stepped caller waits for the next one)
         #: called as ``on_override(msg, wall_time)`` for every accepted RC_CHANNELS_OVERRIDE
         self.on_override: Callable | None = None
         self._next = {"HEARTBEAT": 0.0, "SYS_STATUS": 0.0, "TELEMETRY": 0.0}
@@ -301,6 +302,7 @@ class SimVehicle:
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        self.heartbeats_sent += 1
         self.conn.mav.heartbeat_send(self.mav_type, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
                                      self.modes[self.mode], status)
 

@@ -74,6 +74,73 @@ def test_ground_truth_depth_succeeds_in_a_solvable_forest():
         assert 0 <= ep.metrics["safe_point_error"] < 64 and np.isfinite(ep.safe_points[:, 2:]).any()
 
 
+def test_the_vehicle_takes_off_over_mavlink_before_the_task():
+    spec = _forest()
+    world, ep = fly_episode(spec, 0, "gt", "straight", timeout=1.0)
+    tr = ep.trajectory
+    climb = tr[tr[:, 0] < 0]
+    assert len(climb) > 10 and climb[0, 3] == 0.0  # on the ground at the start, below it
+    assert np.isnan(climb[:, 8]).all() and climb[:, 3].max() < world.start[2] + 0.2  # no task yet, no overshoot
+    at_start = tr[tr[:, 0] >= 0][0]
+    assert abs(at_start[3] - world.start[2]) < 0.03 and np.allclose(at_start[1:3], world.start[:2], atol=1e-6)
+    assert ep.metrics["takeoff_time"] == pytest.approx(-tr[0, 0]) and ep.metrics["takeoff_time"] > 0.5
+
+
+def test_latency_delays_what_the_policy_sees():
+    spec = _forest("generator.forest.density=0.3")
+    _, late = fly_episode(spec, 1, "gt", "depth", timeout=3.0)
+    _, now = fly_episode(spec, 1, "gt", "depth", timeout=3.0, latency=0.0)
+    assert np.allclose(now.captured, now.decisions[:, 0]) and np.allclose(late.captured[1:], late.decisions[1:, 0] - 1 / 8)
+    assert late.trajectory.tobytes() != now.trajectory.tobytes()
+
+
+def test_tinydepth_flies_from_a_checkpoint_on_the_vehicle_rig(tmp_path):
+    from tinydepth.model import build
+    from tinydepth.train import save_model
+
+    import flybench.agents as agents
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(0)
+    ckpt = tmp_path / "td.pt"
+    save_model(ckpt, build("tinydepth-s"))  # untrained: the adapter, not the network, is under test
+    seen = []
+    real = agents.TinyDepthPerception.__call__
+
+    def spy(self, frame, world):
+        seen.append(frame)
+        return real(self, frame, world)
+    agents.TinyDepthPerception.__call__ = spy
+    try:
+        spec = _forest("generator.forest.density=0.3")
+        _, a = fly_episode(spec, 0, "tinydepth", "depth", timeout=1.0, checkpoint=ckpt)
+        _, b = fly_episode(spec, 0, "tinydepth", "depth", timeout=1.0, checkpoint=ckpt)
+    finally:
+        agents.TinyDepthPerception.__call__ = real
+    assert len(a.decisions) == 8 and a.trajectory.tobytes() == b.trajectory.tobytes()  # t = 0 .. 7/8 s
+    assert seen[0]["rgb"].shape == (agents.RIG_SIZE, agents.RIG_SIZE, 3)  # the rig's own square camera
+    assert a.depth == [] and np.isfinite(a.safe_points[:, :2]).all()  # the policy's point, mapped to the scene camera
+    assert np.abs(a.decisions[:, 4]).max() > 0  # it steered on what the network predicted
+    out = tmp_path / "missing"
+    assert main(["run", str(SPECS / "forest.toml"), "--perception", "tinydepth", "--policy", "depth",
+                 "--checkpoint", str(tmp_path / "nope.pt"), "--out", str(out), "--quiet"]) == 1
+    assert not out.exists()
+
+
+def test_cycles_renders_what_the_perception_sees(monkeypatch):
+    from worldgen.renderers.cycles import CyclesRenderer
+
+    calls = []
+    real = CyclesRenderer.render
+    monkeypatch.setattr(CyclesRenderer, "render", lambda self, scene, c, mods: calls.append(set(mods)) or
+                        real(self, scene, c, mods))
+    spec = load_spec(SPECS / "dodge.toml", ["camera.resolution=[32,24]", "render.renderer=cycles",
+                                            "render.cycles.samples=2"])
+    world, ep = fly_episode(spec, 0, "dis_medium", "dodge", keep_depth=True)
+    assert calls and len(calls) == len(ep.decisions) and all(m == {"rgb"} for m in calls)  # perception only
+    truth = world.render(ep.poses[2], ep.captured[2], ("depth",))["depth"]  # the stored depth stays ray-cast
+    assert np.array_equal(truth, ep.depth[2])
+
+
 class _Killed(Exception):
     pass
 
@@ -118,9 +185,12 @@ def test_episodes_are_shards_the_loader_and_inspect_read(tmp_path):
     assert len(refs) == len(arrays["decisions"]) and metrics["outcome"] == "timeout"
     s = reader.read(refs[4])
     assert s["depth"].shape == (1, 48, 64) and float(s["timestamp"]) == pytest.approx(4 / 8)
-    # the stored camera pose is the flown one: the vehicle's position at that decision
+    # the stored camera pose is the flown one the decision acted on: the vehicle's position one
+    # perception latency (1/8 s, 3 ticks at 24 Hz) before the decision
     tick = int(np.searchsorted(arrays["trajectory"][:, 0], arrays["decisions"][4, 0]))
-    assert np.allclose(s["camera_to_world"][:3, 3].numpy(), arrays["trajectory"][tick, 1:4])
+    assert arrays["captured"][4] == pytest.approx(arrays["decisions"][4, 0] - 1 / 8)
+    assert np.allclose(s["camera_to_world"][:3, 3].numpy(), arrays["trajectory"][tick - 3, 1:4])
+    assert not np.allclose(s["camera_to_world"][:3, 3].numpy(), arrays["trajectory"][tick, 1:4])
     assert (out / "paths.png").read_bytes()[:4] == b"\x89PNG"
     cli = [sys.executable, "-m", "worldgen.cli.main", "inspect", str(out), "--verify"]
     assert subprocess.run(cli, capture_output=True).returncode == 0
@@ -134,7 +204,7 @@ def test_episodes_are_shards_the_loader_and_inspect_read(tmp_path):
 
 
 def _gap(*extra):
-    return load_spec(SPECS / "gap.toml", [*SMALL, *extra])
+    return load_spec(SPECS / "gap.toml", ["camera.resolution=[160,120]", *extra])  # 8 cm to spare: 64x48 is too coarse
 
 
 def _through_a_hole(task, p: np.ndarray, r: float) -> bool:
