@@ -8,8 +8,9 @@ heads for as the free region's centre (NaN for policies without one), scored aga
 
 - ``gt``: the exact ray-cast depth of the scene at the vehicle's pose (the upper bound) and, where
   the scene has moving obstacles, their exact mask (``obstacle``, the dodge scene's ``imo_mask``).
-- ``ajna`` / ``dis_medium``: the ``obstacle`` mask from Ajna's flow uncertainty (the shipped CPU-trained
-  checkpoint) or OpenCV DIS's forward-backward inconsistency over consecutive ray-cast RGB frames.
+- ``ajna`` / ``dis_medium``: the ``score`` map of Ajna's flow uncertainty (the shipped CPU-trained
+  checkpoint) or OpenCV DIS's forward-backward inconsistency over consecutive RGB frames (one
+  perception period apart) and the ``obstacle`` mask thresholded from it.
 - ``tinydepth``: TinyDepth-S (thesis ch. 5) on the vehicle's default TinyDepth rig (:data:`RIG_SIZE`
   pixels square, 45°, level along the heading, with a co-located 45° 8x8 ToF — tinydepth_pile.toml's
   sensors): views C1 = the current frame, C2 = the previous perception frame, the two ToF readings
@@ -25,6 +26,9 @@ heads for as the free region's centre (NaN for policies without one), scored aga
   ``NavigationController`` to bring x_s to the image centre while approaching slowly, the nearer
   the better centred (:data:`GAP_ALIGN`); once the gap fills the view, straight on. With no gap in
   view it holds position.
+- ``uncertainty``: mavdeploy's ``navigate_uncertainty`` (thesis eq. 2.22-2.25) on the flow-uncertainty
+  ``score`` (Ajna's, or DIS's inconsistency) in the neighbourhood N around the goal pixel, through the
+  same yaw controller as ``depth``.
 - ``dodge``: mavdeploy's ``dodge_direction`` over the obstacle mask's last centroids (thesis 2.3.3):
   full stick across the obstacle's predicted image path, neutral while nothing is seen.
 """
@@ -47,16 +51,17 @@ from ajna.data import stack_frames
 from tinydepth.data import linear_to_srgb
 from worldgen.scene import Camera
 from mavdeploy.policies import (PID, NavigationController, centroid, dodge_direction, dodge_sticks, image_error,
-                                image_velocity, largest_blob, navigate_depth)
+                                image_velocity, largest_blob, navigate_depth, navigate_uncertainty)
 
 PERCEPTIONS = ("gt", "ajna", "dis_medium", "tinydepth")
-POLICIES = ("hold", "straight", "depth", "dodge", "gap")
+POLICIES = ("hold", "straight", "depth", "uncertainty", "dodge", "gap")
 NO_POINT = np.full(2, np.nan)
 DODGE_HISTORY = 3  # centroids the image velocity is fitted to (thesis 2.3.3)
 FORWARD = 0.2  # forward stick: 1 m/s at ArduCopter's default LOIT_SPEED of 5 m/s (1.5 m/s: half the forests hit with the 1/8 s latency)
 YAW_GAIN = 2.5  # yaw stick per unit of horizontal image error (tuned on forest scenes at 0.3 obstacles/m^2)
 MAX_RANGE = 20.0  # metres: what every perception reports where it sees nothing nearer
 Z_SAFE = 3.0  # metres: depth policy's safe distance (eq. 5.9)
+NEIGHBOURHOOD = 0.25  # uncertainty policy's N around the goal pixel: radius, fraction of the width (the forest spec's)
 GAP_FORWARD = 0.16  # forward stick through a gap: 0.8 m/s, time to centre before the wall
 GAP_GAIN = 0.6  # roll / throttle stick per unit of image error to the safe point
 GAP_ALIGN = 0.3  # image error (half-widths) to the safe point at which the approach stops
@@ -110,9 +115,10 @@ class FlowUncertainty:
     def __call__(self, frame: dict, world) -> dict:
         rgb = linear_to_srgb(torch.from_numpy(np.ascontiguousarray(frame["rgb"])).permute(2, 0, 1).float())
         previous, self._previous = self._previous, rgb
-        if previous is None:
-            return {"obstacle": np.zeros(rgb.shape[1:], dtype=bool)}
-        return {"obstacle": imo_mask(self.score(stack_frames(previous, rgb)))}
+        if previous is None:  # no pair yet: nothing seen, uniformly
+            return {"obstacle": np.zeros(rgb.shape[1:], dtype=bool), "score": np.ones(rgb.shape[1:])}
+        score = self.score(stack_frames(previous, rgb))
+        return {"obstacle": imo_mask(score), "score": score}
 
 
 RIG_SIZE = 64  # TinyDepth rig camera, pixels square: the shipped TinyDepth-S is trained at 64
@@ -268,6 +274,14 @@ def make_policy(name: str, z_safe: float | None = None) -> Callable:
             depth = obs["depth"]
             direction = navigate_depth(depth, goal, z_safe=Z_SAFE if z_safe is None else z_safe)
             return ctl.update(direction, depth.shape, dt), np.asarray(direction.local, np.float64)
+        return decide
+    if name == "uncertainty":
+        ctl = NavigationController(PID(YAW_GAIN, 0.0, 0.1, output_limit=1.0), None, lateral="yaw", forward=FORWARD)
+
+        def decide(obs, goal, dt):
+            score = obs["score"]
+            direction = navigate_uncertainty(score, goal, radius=NEIGHBOURHOOD * score.shape[1])
+            return ctl.update(direction, score.shape, dt), np.asarray(direction.local, np.float64)
         return decide
     if name == "gap":
         ctl = NavigationController(PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0), PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0),

@@ -265,3 +265,10 @@ def test_flow_uncertainty_perceptions_fly_and_write(tmp_path, perception):
     _, arrays = store.read_episode(tmp_path / perception, 0)
     assert len(arrays["decisions"]) == len(ShardReader(tmp_path / perception).shards["000000"])
     assert not arrays["decisions"][0, 1:].any()  # the first frame has no pair: nothing seen, neutral sticks
+
+
+def test_forest_navigation_from_flow_uncertainty_steers():
+    spec = _forest("generator.forest.density=0.3", "camera.resolution=[96,72]")
+    _, ep = fly_episode(spec, 0, "dis_medium", "uncertainty", timeout=2.0)
+    assert ep.outcome in ("timeout", "collision") and len(ep.decisions) > 4
+    assert np.abs(ep.decisions[1:, 4]).max() > 0 and np.isfinite(ep.safe_points[1:, 0]).all()  # v_free taken
