@@ -57,7 +57,9 @@ PERCEPTIONS = ("gt", "ajna", "dis_medium", "tinydepth")
 POLICIES = ("hold", "straight", "depth", "uncertainty", "dodge", "gap")
 NO_POINT = np.full(2, np.nan)
 DODGE_HISTORY = 3  # centroids the image velocity is fitted to (thesis 2.3.3)
-FORWARD = 0.2  # forward stick: 1 m/s at ArduCopter's default LOIT_SPEED of 5 m/s (1.5 m/s: half the forests hit with the 1/8 s latency)
+# forward stick: 1 m/s at ArduCopter's default LOIT_SPEED of 5 m/s (at 1.5 m/s, half the forests were hit
+# with the 1/8 s latency)
+FORWARD = 0.2
 YAW_GAIN = 2.5  # yaw stick per unit of horizontal image error (tuned on forest scenes at 0.3 obstacles/m^2)
 MAX_RANGE = 20.0  # metres: what every perception reports where it sees nothing nearer
 Z_SAFE = 3.0  # metres: depth policy's safe distance (eq. 5.9)
@@ -65,7 +67,7 @@ NEIGHBOURHOOD = 0.25  # uncertainty policy's N around the goal pixel: radius, fr
 GAP_FORWARD = 0.16  # forward stick through a gap: 0.8 m/s, time to centre before the wall
 GAP_GAIN = 0.6  # roll / throttle stick per unit of image error to the safe point
 GAP_ALIGN = 0.3  # image error (half-widths) to the safe point at which the approach stops
-GAP_MARGIN = 0.2  # metres behind the wall's (near class's 90th percentile) depth a pixel must lie to be seen through a gap
+GAP_MARGIN = 0.2  # metres behind the wall (the near class's 90th percentile depth): seen through a gap
 GAP_BEHIND = 0.5  # metres the gap's median depth must lie beyond its surroundings' to be a gap
 
 
@@ -284,8 +286,8 @@ def make_policy(name: str, z_safe: float | None = None) -> Callable:
             return ctl.update(direction, score.shape, dt), np.asarray(direction.local, np.float64)
         return decide
     if name == "gap":
-        ctl = NavigationController(PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0), PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0),
-                                   lateral="roll", forward=GAP_FORWARD)
+        ctl = NavigationController(PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0),
+                                   PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0), lateral="roll", forward=GAP_FORWARD)
 
         track = GapTracker()
 

@@ -5,19 +5,21 @@ The vehicle is mavdeploy's simulated ArduCopter on a real UDP socket on 127.0.0.
 ground below the task's start, facing the task; the deploy link sets LOITER and arms it (COMMAND_LONG,
 confirmed by COMMAND_ACK and HEARTBEAT) and the Pilot takes off with the throttle stick to the start
 height (:func:`_take_off`). The task's clock starts in that hover (trajectory rows of the take-off
-have t < 0 and no clearance; the metrics leave them out). Then, in
-lock-step: every control tick (``RATE_HZ``) the Pilot sends one RC_CHANNELS_OVERRIDE, the vehicle
+have t < 0 and no clearance; the metrics leave them out). Then, in lock-step: every control tick (``RATE_HZ``) the Pilot sends one RC_CHANNELS_OVERRIDE, the vehicle
 waits until it has parsed it, and only then advances by one tick. Perception and the policy run
 every ``PERCEPTION_EVERY`` ticks (8 Hz); between them the Pilot repeats the latest sticks (the
 thesis's robots: perception ~8 Hz, overrides >= 10 Hz). The policy acts on the frame captured
 ``latency`` earlier (default 1/8 s, the thesis's ~8 Hz pipeline: a decision lags its frame by one
-perception period): the camera pose and scene time of the tick ``latency`` ago are rendered. Nothing reads the wall clock, so the
-trajectory is a function of (scene, perception, policy, seed) alone: the same bytes every run.
+perception period): the camera pose and scene time of the tick ``latency`` ago are rendered.
+Nothing reads the wall clock, so the trajectory is a function of (scene, perception, policy, latency,
+seed) alone: the same bytes every run.
 
 After every tick the robot sphere (the task's radius) is checked against the scene's exact
-distance query (in moving scenes also at every scene frame time since the last tick); the episode ends on the goal (forest: past the goal plane; gap: wholly behind the wall, having crossed its face inside its outline, so through a hole — or ``around`` it past its edge), a collision
+distance query (in moving scenes also at every scene frame time since the last tick); the episode
+ends on the goal (forest: past the goal plane; gap: wholly behind the wall, having crossed its face
+inside its outline, so through a hole — or ``around`` it past its edge), a collision
 (clearance <= 0) or the timeout (dodge: the end of the scene's throws). A static scene's clearance is
-sampled at the ticks (at 1.5 m/s, every 6.3 cm of path).
+sampled at the ticks (at 1 m/s, every 4.2 cm of path).
 """
 
 from __future__ import annotations

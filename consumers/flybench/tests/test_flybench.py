@@ -90,7 +90,8 @@ def test_latency_delays_what_the_policy_sees():
     spec = _forest("generator.forest.density=0.3")
     _, late = fly_episode(spec, 1, "gt", "depth", timeout=3.0)
     _, now = fly_episode(spec, 1, "gt", "depth", timeout=3.0, latency=0.0)
-    assert np.allclose(now.captured, now.decisions[:, 0]) and np.allclose(late.captured[1:], late.decisions[1:, 0] - 1 / 8)
+    assert np.allclose(now.captured, now.decisions[:, 0])
+    assert np.allclose(late.captured[1:], late.decisions[1:, 0] - 1 / 8)
     assert late.trajectory.tobytes() != now.trajectory.tobytes()
 
 
