@@ -53,7 +53,7 @@ ALLOWED: dict[str, list[str]] = {
     # the closed loop flies vehicles through generated scenes and publishes episodes as shards (ARCHITECTURE.md)
     "flybench": ["flybench", "mavdeploy", "trainkit", "tinydepth", "ajna", *CONSUMER_API, "worldgen.spec", "worldgen.validate",
                  "worldgen.scene", "worldgen.randomness", "worldgen.collision", "worldgen.tasks.masks",
-                 "worldgen.renderers.raycast", "worldgen.writer"],
+                 "worldgen.renderers", "worldgen.sensors.tof", "worldgen.writer"],
 }
 OURS = ("worldgen", *CONSUMERS)
 

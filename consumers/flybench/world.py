@@ -18,8 +18,14 @@ import numpy as np
 
 from worldgen.collision import CollisionWorld
 from worldgen.renderers.raycast import RaycastRenderer
-from worldgen.scene import Scene
+from worldgen.scene import Camera, Scene
 from worldgen.tasks.masks import task_frame
+
+
+def trimesh_bounds_world(bounds: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """The 8 corners of an axis-aligned box ``bounds`` (2, 3) under ``pose``, world (8, 3)."""
+    corners = np.array([[bounds[i][0], bounds[j][1], bounds[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    return corners @ pose[:3, :3].T + pose[:3, 3]
 
 
 def camera_pose(position: np.ndarray, yaw_world: float) -> np.ndarray:
@@ -33,16 +39,32 @@ def camera_pose(position: np.ndarray, yaw_world: float) -> np.ndarray:
     return P
 
 
-class TaskWorld:
-    """One generated task scene (forest or dodge) with its start, goal and robot radius."""
+KINDS = ("forest", "dodge", "gap")
 
-    def __init__(self, scene: Scene):
+
+class TaskWorld:
+    """One generated task scene (forest, dodge or gap) with its start, goal and robot radius."""
+
+    def __init__(self, scene: Scene, seen_renderer=None):
         task = scene.task
         kind = getattr(task, "kind", None)
-        if kind not in ("forest", "dodge"):
-            raise ValueError(f"flybench: scene {scene.index} is a {kind!r} scene; the loop flies forest and dodge")
+        if kind not in KINDS:
+            raise ValueError(f"flybench: scene {scene.index} is a {kind!r} scene; the loop flies {', '.join(KINDS)}")
         self.scene, self.kind = scene, kind
-        if kind == "forest":
+        self.wall_far = None
+        if kind == "gap":
+            self.start = np.asarray(task.start, np.float64)
+            self.goal = np.asarray(task.goal, np.float64)  # the widest hole's safest point (any hole will do)
+            self.robot_radius = float(task.robot_radius)
+            self.exclude: tuple[int, ...] = ()  # the floor, both walls and the holes' rims all count
+            self.movers = ()
+            heading = -np.asarray(task.wall_normal, np.float64)
+            self.start_yaw = math.atan2(heading[1], heading[0])  # facing the wall
+            wall = next(o for o in scene.objects if o.instance_id == task.wall_id)
+            corners = trimesh_bounds_world(wall.mesh.bounds, wall.poses[0])
+            n = np.asarray(task.wall_normal, np.float64)
+            self.wall_far = float(-(corners @ n).min() + np.dot(n, task.wall_origin))  # depth of the back face
+        elif kind == "forest":
             self.start = np.asarray(task.start, np.float64)
             self.goal = np.asarray(task.goal, np.float64)
             self.robot_radius = float(task.robot_radius)
@@ -58,7 +80,8 @@ class TaskWorld:
             forward = scene.cameras[0].poses[0][:3, 2]
             self.start_yaw = math.atan2(forward[1], forward[0])  # facing where the scene's camera looks
         self.duration = (scene.frames - 1) / scene.fps if kind == "dodge" else None
-        self.renderer = RaycastRenderer()
+        self.renderer = RaycastRenderer()  # the exact truth: scoring, the stored depth
+        self.seen_renderer = seen_renderer or self.renderer  # what the perception sees (Cycles when asked)
         self._worlds: dict[int, CollisionWorld] = {}
 
     def frame_at(self, t: float) -> int:
@@ -72,30 +95,35 @@ class TaskWorld:
         """The vehicle's initial NED position and yaw: at the start, facing the task."""
         return (0.0, 0.0, -float(self.start[2])), -self.start_yaw
 
-    def view(self, pose: np.ndarray, t: float) -> Scene:
-        """The scene at time ``t`` as one frame, seen by the vehicle's camera at ``pose``."""
+    def view(self, pose: np.ndarray, t: float, camera: Camera | None = None) -> Scene:
+        """The scene at time ``t`` as one frame, seen by the vehicle's camera at ``pose`` (the scene's
+        first camera's intrinsics, or ``camera``'s: another camera of the vehicle's rig at the same pose)."""
         f = self.frame_at(t)
-        s, cam = self.scene, self.scene.cameras[0]
+        s, cam = self.scene, camera or self.scene.cameras[0]
         objects = [dataclasses.replace(o, poses=o.poses[f:f + 1],
                                        visible=None if o.visible is None else o.visible[f:f + 1]) for o in s.objects]
-        camera = dataclasses.replace(cam, poses=pose[None], K_frames=None, K=cam.intrinsics(f))
+        camera = dataclasses.replace(cam, poses=pose[None], K_frames=None, K=cam.intrinsics(f if camera is None else 0))
         return dataclasses.replace(s, frames=1, objects=objects, cameras=[camera])
 
     #: what the loop renders besides the perception's needs: depth (kept in the shard) and, for the
     #: forest's ideal safe point, instance ids
     @property
     def truth_modalities(self) -> tuple[str, ...]:
-        return ("depth", "instance") if self.kind == "forest" else ("depth",)
+        return ("depth",) if self.kind == "dodge" else ("depth", "instance")
 
     def ideal_safe_point(self, pose: np.ndarray, t: float, frame: dict) -> np.ndarray:
         """The task's ideal safe point (docs/FORMAT.md "Task scenes") in this view; NaN where undefined."""
-        if self.kind != "forest":
+        if self.kind == "dodge":
             return np.full(2, np.nan)
         out = task_frame(self.view(pose, t), 0, 0, frame["depth"], frame["instance"])
         return np.asarray(out.get("safe_point", np.full(2, np.nan)), np.float64)
 
-    def render(self, pose: np.ndarray, t: float, modalities=("depth",)) -> dict[str, np.ndarray]:
-        return self.renderer.render(self.view(pose, t), 0, set(modalities))[0]
+    def render(self, pose: np.ndarray, t: float, modalities=("depth",), camera: Camera | None = None,
+               seen: bool = False) -> dict[str, np.ndarray]:
+        """The frame at ``pose`` and time ``t``: by the exact ray caster, or with ``seen`` by the renderer
+        the perception looks through."""
+        renderer = self.seen_renderer if seen else self.renderer
+        return renderer.render(self.view(pose, t, camera), 0, set(modalities))[0]
 
     def clearance(self, position: np.ndarray, t: float) -> tuple[float, int]:
         """(signed distance of the robot sphere to the nearest obstacle, that obstacle's instance id)."""
@@ -119,9 +147,9 @@ class TaskWorld:
                     best = c
         return best
 
-    def goal_pixel(self, pose: np.ndarray) -> np.ndarray:
+    def goal_pixel(self, pose: np.ndarray, camera: Camera | None = None) -> np.ndarray:
         """Where the goal projects into the image (the image centre when there is no goal or it is behind)."""
-        cam = self.scene.cameras[0]
+        cam = camera or self.scene.cameras[0]
         centre = np.array([cam.width / 2, cam.height / 2])
         if self.goal is None:
             return centre
@@ -131,6 +159,33 @@ class TaskWorld:
         uv = (cam.K @ (p[:3] / p[2]))[:2]
         return np.clip(uv, [0, 0], [cam.width, cam.height])
 
-    def reached(self, position: np.ndarray) -> bool:
-        """Forest: past the goal's plane (x >= goal x). Dodge has no goal."""
-        return self.goal is not None and position[0] >= self.goal[0]
+    def crossing(self, p0: np.ndarray, p1: np.ndarray) -> bool | None:
+        """Gap: whether the step from ``p0`` to ``p1`` crosses the wall's face plane inside the wall's
+        outline (True) or beside it (False); None when it does not cross (and in other tasks)."""
+        if self.kind != "gap":
+            return None
+        task = self.scene.task
+        n = np.asarray(task.wall_normal, np.float64)
+        a, b = np.dot(n, p0 - task.wall_origin), np.dot(n, p1 - task.wall_origin)
+        if not a > 0 >= b:
+            return None
+        u, v = np.asarray(task.wall_axes, np.float64) @ (p0 + (p1 - p0) * (a / (a - b)) - task.wall_origin)
+        hw, hh = task.wall_half_size
+        return bool(abs(u) < hw and abs(v) < hh)
+
+    def finished(self, position: np.ndarray, crossed: bool | None) -> str | None:
+        """The outcome the episode ends with at ``position``, None while it goes on.
+
+        Forest: ``"goal"`` past the goal's plane (x >= goal x). Gap: once the robot sphere is wholly
+        behind the wall's back face, ``"goal"`` if the path crossed the face plane inside the wall's
+        outline (``crossed``, from :meth:`crossing`) — without contact, which ends the episode first, so
+        through a hole — and ``"around"`` if it went past the wall's edge. Dodge has no goal."""
+        if self.kind == "forest":
+            return "goal" if position[0] >= self.goal[0] else None
+        if self.kind != "gap":
+            return None
+        task = self.scene.task
+        behind = -float(np.dot(task.wall_normal, position - task.wall_origin))
+        if behind < self.wall_far + self.robot_radius:
+            return None
+        return "goal" if crossed else "around"

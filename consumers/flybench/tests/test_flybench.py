@@ -74,6 +74,74 @@ def test_ground_truth_depth_succeeds_in_a_solvable_forest():
         assert 0 <= ep.metrics["safe_point_error"] < 64 and np.isfinite(ep.safe_points[:, 2:]).any()
 
 
+def test_the_vehicle_takes_off_over_mavlink_before_the_task():
+    spec = _forest()
+    world, ep = fly_episode(spec, 0, "gt", "straight", timeout=1.0)
+    tr = ep.trajectory
+    climb = tr[tr[:, 0] < 0]
+    assert len(climb) > 10 and climb[0, 3] == 0.0  # on the ground at the start, below it
+    assert np.isnan(climb[:, 8]).all() and climb[:, 3].max() < world.start[2] + 0.2  # no task yet, no overshoot
+    at_start = tr[tr[:, 0] >= 0][0]
+    assert abs(at_start[3] - world.start[2]) < 0.03 and np.allclose(at_start[1:3], world.start[:2], atol=1e-6)
+    assert ep.metrics["takeoff_time"] == pytest.approx(-tr[0, 0]) and ep.metrics["takeoff_time"] > 0.5
+
+
+def test_latency_delays_what_the_policy_sees():
+    spec = _forest("generator.forest.density=0.3")
+    _, late = fly_episode(spec, 1, "gt", "depth", timeout=3.0)
+    _, now = fly_episode(spec, 1, "gt", "depth", timeout=3.0, latency=0.0)
+    assert np.allclose(now.captured, now.decisions[:, 0])
+    assert np.allclose(late.captured[1:], late.decisions[1:, 0] - 1 / 8)
+    assert late.trajectory.tobytes() != now.trajectory.tobytes()
+
+
+def test_tinydepth_flies_from_a_checkpoint_on_the_vehicle_rig(tmp_path):
+    from tinydepth.model import build
+    from tinydepth.train import save_model
+
+    import flybench.agents as agents
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(0)
+    ckpt = tmp_path / "td.pt"
+    save_model(ckpt, build("tinydepth-s"))  # untrained: the adapter, not the network, is under test
+    seen = []
+    real = agents.TinyDepthPerception.__call__
+
+    def spy(self, frame, world):
+        seen.append(frame)
+        return real(self, frame, world)
+    agents.TinyDepthPerception.__call__ = spy
+    try:
+        spec = _forest("generator.forest.density=0.3")
+        _, a = fly_episode(spec, 0, "tinydepth", "depth", timeout=1.0, checkpoint=ckpt)
+        _, b = fly_episode(spec, 0, "tinydepth", "depth", timeout=1.0, checkpoint=ckpt)
+    finally:
+        agents.TinyDepthPerception.__call__ = real
+    assert len(a.decisions) == 8 and a.trajectory.tobytes() == b.trajectory.tobytes()  # t = 0 .. 7/8 s
+    assert seen[0]["rgb"].shape == (agents.RIG_SIZE, agents.RIG_SIZE, 3)  # the rig's own square camera
+    assert a.depth == [] and np.isfinite(a.safe_points[:, :2]).all()  # the policy's point, mapped to the scene camera
+    assert np.abs(a.decisions[:, 4]).max() > 0  # it steered on what the network predicted
+    out = tmp_path / "missing"
+    assert main(["run", str(SPECS / "forest.toml"), "--perception", "tinydepth", "--policy", "depth",
+                 "--checkpoint", str(tmp_path / "nope.pt"), "--out", str(out), "--quiet"]) == 1
+    assert not out.exists()
+
+
+def test_cycles_renders_what_the_perception_sees(monkeypatch):
+    from worldgen.renderers.cycles import CyclesRenderer
+
+    calls = []
+    real = CyclesRenderer.render
+    monkeypatch.setattr(CyclesRenderer, "render", lambda self, scene, c, mods: calls.append(set(mods)) or
+                        real(self, scene, c, mods))
+    spec = load_spec(SPECS / "dodge.toml", ["camera.resolution=[32,24]", "render.renderer=cycles",
+                                            "render.cycles.samples=2"])
+    world, ep = fly_episode(spec, 0, "dis_medium", "dodge", keep_depth=True)
+    assert calls and len(calls) == len(ep.decisions) and all(m == {"rgb"} for m in calls)  # perception only
+    truth = world.render(ep.poses[2], ep.captured[2], ("depth",))["depth"]  # the stored depth stays ray-cast
+    assert np.array_equal(truth, ep.depth[2])
+
+
 class _Killed(Exception):
     pass
 
@@ -118,9 +186,12 @@ def test_episodes_are_shards_the_loader_and_inspect_read(tmp_path):
     assert len(refs) == len(arrays["decisions"]) and metrics["outcome"] == "timeout"
     s = reader.read(refs[4])
     assert s["depth"].shape == (1, 48, 64) and float(s["timestamp"]) == pytest.approx(4 / 8)
-    # the stored camera pose is the flown one: the vehicle's position at that decision
+    # the stored camera pose is the flown one the decision acted on: the vehicle's position one
+    # perception latency (1/8 s, 3 ticks at 24 Hz) before the decision
     tick = int(np.searchsorted(arrays["trajectory"][:, 0], arrays["decisions"][4, 0]))
-    assert np.allclose(s["camera_to_world"][:3, 3].numpy(), arrays["trajectory"][tick, 1:4])
+    assert arrays["captured"][4] == pytest.approx(arrays["decisions"][4, 0] - 1 / 8)
+    assert np.allclose(s["camera_to_world"][:3, 3].numpy(), arrays["trajectory"][tick - 3, 1:4])
+    assert not np.allclose(s["camera_to_world"][:3, 3].numpy(), arrays["trajectory"][tick, 1:4])
     assert (out / "paths.png").read_bytes()[:4] == b"\x89PNG"
     cli = [sys.executable, "-m", "worldgen.cli.main", "inspect", str(out), "--verify"]
     assert subprocess.run(cli, capture_output=True).returncode == 0
@@ -133,11 +204,45 @@ def test_episodes_are_shards_the_loader_and_inspect_read(tmp_path):
         store.read_episode(out, 0)
 
 
+def _gap(*extra):
+    return load_spec(SPECS / "gap.toml", ["camera.resolution=[160,120]", *extra])  # 8 cm to spare: 64x48 is too coarse
+
+
+def _through_a_hole(task, p: np.ndarray, r: float) -> bool:
+    """Independently of the loop: the point p on the wall's face is a robot-clearing point of a hole."""
+    from shapely.geometry import Point, Polygon
+    uv = np.asarray(task.wall_axes) @ (p - task.wall_origin)
+    return any(Polygon(o).contains(Point(uv).buffer(r) if r > 0 else Point(uv)) for o in task.outlines)
+
+
+def test_ground_truth_depth_flies_through_the_gap():
+    spec = _gap()
+    for index in range(3):
+        world, ep = fly_episode(spec, index, "gt", "gap")
+        assert ep.outcome == "goal", f"scene {index}: {ep.metrics}"
+        tr = ep.trajectory
+        assert ep.metrics["min_clearance"] > 0 and tr[-1, 2] > world.scene.task.wall_origin[1]
+        k = int(np.argmax(tr[:, 2] >= world.scene.task.wall_origin[1]))  # the first tick behind the face
+        assert _through_a_hole(world.scene.task, tr[k, 1:4], 0.0)
+        assert ep.metrics["safe_point_error"] is not None  # scored against eq. 5.12's ideal point
+
+
+def test_flying_straight_at_the_gap_wall_crashes_where_no_hole_is():
+    spec = _gap()
+    for index in range(2):
+        world, ep = fly_episode(spec, index, "gt", "straight")
+        start, task = world.start, world.scene.task
+        ahead = np.array([start[0], task.wall_origin[1], start[2]])  # where the straight line meets the face
+        assert not _through_a_hole(task, ahead, world.robot_radius)
+        assert ep.outcome == "collision" and ep.hit_id == task.wall_id
+        assert abs(ep.trajectory[-1, 2] - (task.wall_origin[1] - world.robot_radius)) < 0.1
+
+
 def test_cli_errors_are_one_line_and_write_nothing(tmp_path, capsys):
-    out = tmp_path / "gap"
-    assert main(["run", str(SPECS / "gap.toml"), "--policy", "depth", "--out", str(out), "--quiet"]) == 1
+    out = tmp_path / "pile"
+    assert main(["run", str(SPECS / "pile.toml"), "--policy", "depth", "--out", str(out), "--quiet"]) == 1
     err = capsys.readouterr().err.strip()
-    assert err == "flybench: generator.kind: flybench flies forest and dodge scenes, got 'gap'"
+    assert err == "flybench: generator.kind: flybench flies forest, dodge, gap scenes, got 'pile'"
     assert not out.exists()
     assert main(["run", str(SPECS / "forest.toml"), "--policy", "depth", "--out", str(out), "--episodes", "0"]) == 1
     assert capsys.readouterr().err.strip() == "flybench: --episodes: must be >= 1, got 0"
@@ -161,3 +266,10 @@ def test_flow_uncertainty_perceptions_fly_and_write(tmp_path, perception):
     _, arrays = store.read_episode(tmp_path / perception, 0)
     assert len(arrays["decisions"]) == len(ShardReader(tmp_path / perception).shards["000000"])
     assert not arrays["decisions"][0, 1:].any()  # the first frame has no pair: nothing seen, neutral sticks
+
+
+def test_forest_navigation_from_flow_uncertainty_steers():
+    spec = _forest("generator.forest.density=0.3", "camera.resolution=[96,72]")
+    _, ep = fly_episode(spec, 0, "dis_medium", "uncertainty", timeout=2.0)
+    assert ep.outcome in ("timeout", "collision") and len(ep.decisions) > 4
+    assert np.abs(ep.decisions[1:, 4]).max() > 0 and np.isfinite(ep.safe_points[1:, 0]).all()  # v_free taken
