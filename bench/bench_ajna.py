@@ -82,8 +82,10 @@ def main() -> None:
     ds = AjnaPairs(args.data) if args.data else None
     trained = load_model(args.checkpoint)[0] if args.checkpoint else None
     print(f"torch {torch.__version__}, 1 thread, quantised engine {torch.backends.quantized.engine}, input 320x240")
-    print(f"{'model':<8}{'params':>11}{'GFLOPs':>8}{'float MB':>10}{'int8 MB':>9}{'float ms':>10}{'int8 ms':>9}"
-          f"{'int8/float':>11}")
+    print(
+        f"{'model':<8}{'params':>11}{'GFLOPs':>8}{'float MB':>10}{'int8 MB':>9}{'float ms':>10}{'int8 ms':>9}"
+        f"{'int8/float':>11}"
+    )
     for name, cfg in CONFIGS.items():
         model = trained if trained is not None and trained.config == cfg else Ajna(cfg)
         model.eval()
@@ -98,15 +100,19 @@ def main() -> None:
             size = path.stat().st_size
             q_ts = Predictor.from_torchscript(path).model
         t_f, t_q = interleaved_ms([model, q_ts], x, args.repeats)
-        print(f"{name:<8}{parameter_count(model):>11,}{flops(model) / 1e9:>8.2f}{float_bytes(model) / 1e6:>10.2f}"
-              f"{size / 1e6:>9.2f}{t_f:>10.1f}{t_q:>9.1f}{t_q / t_f:>11.2f}")
+        print(
+            f"{name:<8}{parameter_count(model):>11,}{flops(model) / 1e9:>8.2f}{float_bytes(model) / 1e6:>10.2f}"
+            f"{size / 1e6:>9.2f}{t_f:>10.1f}{t_q:>9.1f}{t_q / t_f:>11.2f}"
+        )
         if trained is not None and model is trained and ds is not None:
             sub = torch.utils.data.Subset(ds, list(range(min(args.max_pairs, len(ds)))))
             _, loss = load_model(args.checkpoint)
             f_epe = epe(Predictor(model, loss, cfg.multiple), sub)
             q_epe = epe(Predictor(q, loss, cfg.multiple), sub)
-            print(f"  trained {name} on {args.data} ({len(sub)} pairs, valid pixels): EPE float {f_epe:.3f} px, "
-                  f"int8 {q_epe:.3f} px ({q_epe - f_epe:+.3f})")
+            print(
+                f"  trained {name} on {args.data} ({len(sub)} pairs, valid pixels): EPE float {f_epe:.3f} px, "
+                f"int8 {q_epe:.3f} px ({q_epe - f_epe:+.3f})"
+            )
     print("thesis: Ajna 2.72 M parameters, 6.3 GFLOPs, 10.4 MB; 140.7 ms Intel i9 CPU, 49 ms Jetson TX2")
 
 

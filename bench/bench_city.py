@@ -49,16 +49,20 @@ def main(argv: list[str]) -> int:
         out = subprocess.run([sys.executable, "-c", CHILD, str(r)], capture_output=True, text=True, check=True)
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
     base = None
-    print(f"{'crop':>8} {'bldgs':>6} {'objects':>7} {'tris':>8} {'parse s':>7} {'map s':>6} {'scene s':>7} "
-          f"{'render s':>8} {'peak MiB':>8} {'build s/bldg (rel)':>18}")
+    print(
+        f"{'crop':>8} {'bldgs':>6} {'objects':>7} {'tris':>8} {'parse s':>7} {'map s':>6} {'scene s':>7} "
+        f"{'render s':>8} {'peak MiB':>8} {'build s/bldg (rel)':>18}"
+    )
     for row in rows:
         build = row["map"] + row["scene"]
         per = build / max(row["buildings"], 1)
         base = base or per
         crop = "whole" if row["radius"] == 0 else f"r={row['radius']:.0f}m"
-        print(f"{crop:>8} {row['buildings']:>6} {row['objects']:>7} {row['triangles']:>8} {row['parse']:>7.2f} "
-              f"{row['map']:>6.2f} {row['scene']:>7.2f} {row['render']:>8.2f} {row['peak_mib']:>8.0f} "
-              f"{per * 1000:>10.2f} ms ({per / base:.2f})")
+        print(
+            f"{crop:>8} {row['buildings']:>6} {row['objects']:>7} {row['triangles']:>8} {row['parse']:>7.2f} "
+            f"{row['map']:>6.2f} {row['scene']:>7.2f} {row['render']:>8.2f} {row['peak_mib']:>8.0f} "
+            f"{per * 1000:>10.2f} ms ({per / base:.2f})"
+        )
     return 0
 
 

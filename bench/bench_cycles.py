@@ -45,8 +45,10 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     a = p.parse_args()
     w, h = (int(x) for x in a.resolution.split("x"))
-    spec = load_spec(ROOT / "scenespecs" / "pile_cycles.toml",
-                     [f"camera.resolution=[{w},{h}]", f"dataset.frames={a.frames}", f"render.cycles.samples={a.samples}"])
+    spec = load_spec(
+        ROOT / "scenespecs" / "pile_cycles.toml",
+        [f"camera.resolution=[{w},{h}]", f"dataset.frames={a.frames}", f"render.cycles.samples={a.samples}"],
+    )
     scene = generate_scene(spec, 0)
     renderer = make_renderer(spec)
     modalities = set(MODALITIES)

@@ -16,7 +16,8 @@ all alike):
 
 Rates: the pilot at each ``--rates`` value for ``--seconds`` (the policy commanding at 8 Hz),
 overrides received per second (first to last receipt), and what a tight ``send_override`` loop
-delivers (the simulator's thread, not the link, is then the bottleneck). Medians and 95th percentiles are printed with the
+delivers (the simulator's thread, not the link, is then the bottleneck). Medians and 95th percentiles are printed
+with the
 ratio to the raw baseline.
 """
 
@@ -120,8 +121,10 @@ def main() -> None:
         print(f"command latency, {args.trials} interleaved trials per path (ms; shared host, one process)")
         print(f"{'path':<12}{'median':>9}{'p95':>9}{'max':>9}{'lost':>6}{'median/raw':>12}")
         for path, xs in lat.items():
-            print(f"{path:<12}{statistics.median(xs):>9.3f}{_pct(xs, 0.95):>9.3f}{max(xs):>9.3f}{lost[path]:>6}"
-                  f"{statistics.median(xs) / base:>12.2f}")
+            print(
+                f"{path:<12}{statistics.median(xs):>9.3f}{_pct(xs, 0.95):>9.3f}{max(xs):>9.3f}{lost[path]:>6}"
+                f"{statistics.median(xs) / base:>12.2f}"
+            )
 
         print(f"\nsustained override rate ({args.seconds:g} s each)")
         print(f"{'requested Hz':<14}{'received Hz':>12}{'received/requested':>20}")
@@ -144,8 +147,10 @@ def main() -> None:
             link.send_override(fields)
             sent += 1
         time.sleep(0.2)
-        print(f"tight send_override loop: {sent} sent in 1 s, {rec.count - n0} received "
-              f"({(rec.count - n0) / sent:.3f} delivered)")
+        print(
+            f"tight send_override loop: {sent} sent in 1 s, {rec.count - n0} received "
+            f"({(rec.count - n0) / sent:.3f} delivered)"
+        )
     finally:
         raw.close()
         link.close()

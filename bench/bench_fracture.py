@@ -38,7 +38,7 @@ def main():
     mug, _ = make("mug", 0)
     for n in (8, 16, 32, 64):
         seeds = inside_points(mug, n, np.random.default_rng(0))
-        t = best(lambda: fracture(mug, seeds))
+        t = best(lambda seeds=seeds: fracture(mug, seeds))
         print(f"fracture mug into {n:3d} cells       {t * 1e3:8.1f} ms  ({t / base:.2f})")
     t = best(lambda: generate_scene(frag, 0))
     print(f"fragmentation scene 0 (12 frames) {t * 1e3:8.1f} ms  ({t / base:.2f})")

@@ -35,9 +35,16 @@ WANTED = ["rgb", "depth", "flow_fw"]
 
 
 def render(spec_path: str, out: Path, width: int, height: int, frames: int, codec: str, half: bool) -> None:
-    spec = load_spec(spec_path, ["dataset.scenes=1", f"dataset.frames={frames}",
-                                 f"camera.resolution=[{width},{height}]", f'outputs.compression="{codec}"',
-                                 f"outputs.half_float={str(half).lower()}"])
+    spec = load_spec(
+        spec_path,
+        [
+            "dataset.scenes=1",
+            f"dataset.frames={frames}",
+            f"camera.resolution=[{width},{height}]",
+            f'outputs.compression="{codec}"',
+            f"outputs.half_float={str(half).lower()}",
+        ],
+    )
     writer.prepare(out, writer.dataset_metadata(spec))
     writer.write_shard(spec, 0, out)
 
@@ -55,13 +62,20 @@ def main() -> None:
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--codecs", default=",".join(["none", "none+half", "zip", "zip+half", "zips", "piz", "rle"]
-                                                 + (["zstd"] if "zstd" in COMPRESSIONS else [])))
+    ap.add_argument(
+        "--codecs",
+        default=",".join(
+            ["none", "none+half", "zip", "zip+half", "zips", "piz", "rle"]
+            + (["zstd"] if "zstd" in COMPRESSIONS else [])
+        ),
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     w, h = map(int, args.resolution.split("x"))
-    print(f"loader: {'+'.join(WANTED)} at {w}x{h}, {args.frames} samples, 1 core, medians of {args.repeats} "
-          f"alternating repeats (shared machine: ratios are the figure)")
+    print(
+        f"loader: {'+'.join(WANTED)} at {w}x{h}, {args.frames} samples, 1 core, medians of {args.repeats} "
+        f"alternating repeats (shared machine: ratios are the figure)"
+    )
     with tempfile.TemporaryDirectory(prefix="worldgen-bench-loader-") as tmp:
         tmp = Path(tmp)
         roots = {}
@@ -83,8 +97,11 @@ def main() -> None:
             return [np.load(npy / f"{i}-{m}.npy") for m in WANTED]
 
         every = [m["name"] for m in ref.reader.meta["modalities"] if MODALITIES[m["name"]].file == "exr"]
-        arrays = {m: t.numpy().transpose(1, 2, 0).squeeze(-1) if t.shape[0] == 1 else t.numpy().transpose(1, 2, 0)
-                  for m, t in WorldGenDataset(roots[next(iter(roots))], every)[0].items() if m in every}
+        arrays = {
+            m: t.numpy().transpose(1, 2, 0).squeeze(-1) if t.shape[0] == 1 else t.numpy().transpose(1, 2, 0)
+            for m, t in WorldGenDataset(roots[next(iter(roots))], every)[0].items()
+            if m in every
+        }
         arrays = {m: a.astype(MODALITIES[m].dtype) for m, a in arrays.items()}
 
         def encode(codec: str, half: bool) -> float:
@@ -93,8 +110,10 @@ def main() -> None:
                 write_exr(tmp / f"enc-{m}.exr", exr_planes(m, a, half=half), codec)
             return time.perf_counter() - t
 
-        print(f"{'codec':10s} {'kB/sample':>9s} {'1st epoch/s':>11s} {'later/s':>9s} {'np.load/s':>9s} {'ratio':>6s} "
-              f"{'encode ms':>9s}")
+        print(
+            f"{'codec':10s} {'kB/sample':>9s} {'1st epoch/s':>11s} {'later/s':>9s} {'np.load/s':>9s} {'ratio':>6s} "
+            f"{'encode ms':>9s}"
+        )
         for name, root in roots.items():
             size = sum(p.stat().st_size for p in root.rglob("*") if p.is_file() and p.suffix in (".exr", ".npz"))
             first = epoch(WorldGenDataset(root, WANTED).__getitem__, n)
@@ -106,8 +125,10 @@ def main() -> None:
                 later.append(epoch(ds.__getitem__, n))
             lt, bt = statistics.median(later), statistics.median(base)
             enc = statistics.median(encode(name.split("+")[0], name.endswith("+half")) for _ in range(args.repeats))
-            print(f"{name:10s} {size / n / 1e3:9.0f} {1 / first:11.0f} {1 / lt:9.0f} {1 / bt:9.0f} {bt / lt:6.2f} "
-                  f"{enc * 1e3:9.1f}")
+            print(
+                f"{name:10s} {size / n / 1e3:9.0f} {1 / first:11.0f} {1 / lt:9.0f} {1 / bt:9.0f} {bt / lt:6.2f} "
+                f"{enc * 1e3:9.1f}"
+            )
 
 
 if __name__ == "__main__":

@@ -108,8 +108,9 @@ def pool(spec, out: Path, client, shards: list | None = None) -> float:
     elapsed = time.perf_counter() - t0
     assert not report.failed, report.failed
     if shards is not None:
-        shards.extend(sum(s["stop"] - s["start"] for s in t["startstops"] if s["action"] == "compute")
-                      for t in stream.data)
+        shards.extend(
+            sum(s["stop"] - s["start"] for s in t["startstops"] if s["action"] == "compute") for t in stream.data
+        )
     return elapsed
 
 
@@ -163,15 +164,22 @@ def main() -> None:
         overrides.append(f'outputs.compression="{args.compression}"')
     spec = load_spec(args.spec, overrides)
     n = spec.dataset.scenes * spec.dataset.frames
-    print(f"spec {Path(args.spec).name}: {spec.dataset.scenes} scenes x {spec.dataset.frames} frames at {w}x{h}, "
-          f"compression {spec.outputs.compression}{' + half' if spec.outputs.half_float else ''}, "
-          f"modalities {', '.join(spec.outputs.modalities())}; medians of {args.repeats} alternating repeats "
-          f"(shared machine: ratios are the figure); load average {load_average()}")
+    print(
+        f"spec {Path(args.spec).name}: {spec.dataset.scenes} scenes x {spec.dataset.frames} frames at {w}x{h}, "
+        f"compression {spec.outputs.compression}{' + half' if spec.outputs.half_float else ''}, "
+        f"modalities {', '.join(spec.outputs.modalities())}; medians of {args.repeats} alternating repeats "
+        f"(shared machine: ratios are the figure); load average {load_average()}"
+    )
     runs: dict[str, list[float]] = {"bare": [], "files": [], "pool1": [], "pool2": []}
     cpu: dict[str, list[float]] = {k: [] for k in runs}
     tasks: dict[str, list[list[float]]] = {"pool1": [], "pool2": []}  # per repeat: seconds of each shard task
-    with tempfile.TemporaryDirectory(prefix="worldgen-bench-") as tmp, local_cluster(1) as lc1, Client(lc1) as c1, \
-            local_cluster(2) as lc2, Client(lc2) as c2:
+    with (
+        tempfile.TemporaryDirectory(prefix="worldgen-bench-") as tmp,
+        local_cluster(1) as lc1,
+        Client(lc1) as c1,
+        local_cluster(2) as lc2,
+        Client(lc2) as c2,
+    ):
         tmp = Path(tmp)
         warm = load_spec(args.spec, overrides + ["dataset.scenes=2", "dataset.frames=1"])
         for c in (c1, c2):  # imports, asset loading and caches are start-up, not rendering
@@ -179,16 +187,18 @@ def main() -> None:
             shutil.rmtree(tmp / "warm")
         for r in range(args.repeats):
             frames = []
-            wall, used = timed(lambda: frames.extend(in_process(spec)[1]))
+            wall, used = timed(lambda frames=frames: frames.extend(in_process(spec)[1]))
             runs["bare"].append(wall)
             cpu["bare"].append(used)
             tasks["pool1"].append([])
             tasks["pool2"].append([])
-            for key, fn, client in (("files", lambda o: in_process_files(spec, o), None),
-                                    ("pool1", lambda o: pool(spec, o, c1, tasks["pool1"][-1]), c1),
-                                    ("pool2", lambda o: pool(spec, o, c2, tasks["pool2"][-1]), c2)):
+            for key, fn, client in (
+                ("files", lambda o: in_process_files(spec, o), None),
+                ("pool1", lambda o: pool(spec, o, c1, tasks["pool1"][-1]), c1),
+                ("pool2", lambda o: pool(spec, o, c2, tasks["pool2"][-1]), c2),
+            ):
                 out = tmp / f"{key}-{r}"
-                wall, used = timed(lambda: fn(out), client)
+                wall, used = timed(lambda fn=fn, out=out: fn(out), client)
                 runs[key].append(wall)
                 cpu[key].append(used)
                 shutil.rmtree(out)
@@ -197,23 +207,32 @@ def main() -> None:
     mcpu = {k: statistics.median(v) for k, v in cpu.items()}
     print(f"in-process          : {n / med['bare']:6.2f} frames/s (baseline)")
     print(f"in-process + files  : x{med['files'] / med['bare']:.3f} of in-process (cost of writing)")
-    print(f"pool, 1 worker      : x{med['pool1'] / med['bare']:.3f} of in-process "
-          f"(x{med['pool1'] / med['files']:.3f} of in-process + files: cost of Dask)")
+    print(
+        f"pool, 1 worker      : x{med['pool1'] / med['bare']:.3f} of in-process "
+        f"(x{med['pool1'] / med['files']:.3f} of in-process + files: cost of Dask)"
+    )
     print(f"pool, 2 workers     : speed-up over 1 worker x{med['pool1'] / med['pool2']:.2f}")
     busy = [sum(ts) for ts in tasks["pool2"]]
     slow = statistics.median(b / sum(ts1) for b, ts1 in zip(busy, tasks["pool1"]))
     idle = statistics.median(1 - b / (2 * wall) for b, wall in zip(busy, runs["pool2"]))
     bound = statistics.median(b / best_split(ts) for b, ts in zip(busy, tasks["pool2"]))
-    print(f"  taken apart       : shards x{slow:.3f} slower when two run at once, a worker idle {idle:.1%} of the run; "
-          f"the best split of these {len(tasks['pool2'][0])} shards in two allows x{bound:.2f} "
-          f"(x{2 / slow:.2f} at this slow-down without idling)")
-    print(f"CPU time (user+sys) : in-process + files x{mcpu['files'] / mcpu['bare']:.3f}, pool 1 worker "
-          f"x{mcpu['pool1'] / mcpu['bare']:.3f}, pool 2 workers x{mcpu['pool2'] / mcpu['bare']:.3f} of in-process "
-          f"(robust to other jobs on the machine: their load changes wall time, not this work's CPU time)")
+    print(
+        f"  taken apart       : shards x{slow:.3f} slower when two run at once, a worker idle {idle:.1%} of the run; "
+        f"the best split of these {len(tasks['pool2'][0])} shards in two allows x{bound:.2f} "
+        f"(x{2 / slow:.2f} at this slow-down without idling)"
+    )
+    print(
+        f"CPU time (user+sys) : in-process + files x{mcpu['files'] / mcpu['bare']:.3f}, pool 1 worker "
+        f"x{mcpu['pool1'] / mcpu['bare']:.3f}, pool 2 workers x{mcpu['pool2'] / mcpu['bare']:.3f} of in-process "
+        f"(robust to other jobs on the machine: their load changes wall time, not this work's CPU time)"
+    )
     print(f"load average after  : {load_average()}")
     frame = med["bare"] / n
-    print("writing, per frame  : " + ", ".join(f"{k} {v * 1e3:.1f} ms ({v / frame:.1%})" for k, v in parts.items())
-          + f" of a {frame * 1e3:.0f} ms frame")
+    print(
+        "writing, per frame  : "
+        + ", ".join(f"{k} {v * 1e3:.1f} ms ({v / frame:.1%})" for k, v in parts.items())
+        + f" of a {frame * 1e3:.0f} ms frame"
+    )
 
 
 if __name__ == "__main__":

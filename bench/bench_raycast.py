@@ -138,13 +138,17 @@ def main() -> None:
     identical = all(np.array_equal(x[k], y[k]) and x[k].dtype == y[k].dtype for x, y in zip(first, again) for k in x)
     depth_err, flow_err = precision(w, h)
     n_faces = sum(len(o.mesh.faces) for o in scene.objects)
-    print(f"scene {a.scene} of pile.toml: {len(scene.objects)} objects, {n_faces} faces, {w}x{h}, {frames} frames, "
-          f"{a.repeats} alternating repeats (medians)")
+    print(
+        f"scene {a.scene} of pile.toml: {len(scene.objects)} objects, {n_faces} faces, {w}x{h}, {frames} frames, "
+        f"{a.repeats} alternating repeats (medians)"
+    )
     print(f"bare embreex cast : {b * 1000:8.1f} ms/frame wall, {b_cpu * 1000:8.1f} ms/frame CPU")
     print(f"exact GT (all)    : {e * 1000:8.1f} ms/frame wall, {e_cpu * 1000:8.1f} ms/frame CPU")
     print(f"ratio exact / bare = {e / b:.2f} wall, {e_cpu / b_cpu:.2f} CPU   (target <= 4)")
-    print(f"precision: depth max rel error {depth_err:.1e} (<= 1e-5), flow max error {flow_err:.1e} px (<= 1e-3); "
-          f"rerun byte-identical: {identical}")
+    print(
+        f"precision: depth max rel error {depth_err:.1e} (<= 1e-5), flow max error {flow_err:.1e} px (<= 1e-3); "
+        f"rerun byte-identical: {identical}"
+    )
 
 
 if __name__ == "__main__":

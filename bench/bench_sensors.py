@@ -57,8 +57,18 @@ def main() -> None:
         "plain camera (baseline)": [cam],
         "+ tof 8x8": [cam, {"kind": "tof", "name": "l5", "attach": "c"}],
         "+ tof 8x8, realistic": [cam, {"kind": "tof", "name": "l5", "attach": "c", "realistic": {"ambient": 0.05}}],
-        "+ lens (barrel, CA, noise)": [{**cam, "lens": {"k1": -0.2, "chromatic_aberration": 0.003, "vignetting": 0.5,
-                                                        "full_well": 2000.0, "read_noise": 3.0}}],
+        "+ lens (barrel, CA, noise)": [
+            {
+                **cam,
+                "lens": {
+                    "k1": -0.2,
+                    "chromatic_aberration": 0.003,
+                    "vignetting": 0.5,
+                    "full_well": 2000.0,
+                    "read_noise": 3.0,
+                },
+            }
+        ],
         "+ events (adaptive)": [{**cam, "events": {"voxel_bins": 5}}],
     }
     base = None

@@ -43,8 +43,13 @@ def one_round(name: str) -> dict[str, float]:
     pts = np.random.default_rng(0).uniform([-1, -2, 0.2], [8, 8, 2.5], (10_000, 3))
     world.distance(pts, 0.1)
     t4 = time.perf_counter()
-    return {"generate": t1 - t0, "render": t2 - t1, "task_truth": t3 - t2, "collision_10k": t4 - t3,
-            "frames": scene.frames}
+    return {
+        "generate": t1 - t0,
+        "render": t2 - t1,
+        "task_truth": t3 - t2,
+        "collision_10k": t4 - t3,
+        "frames": scene.frames,
+    }
 
 
 def main() -> None:
@@ -56,12 +61,16 @@ def main() -> None:
     for _ in range(args.repeats):  # interleaved: every task once per round
         for t in args.tasks:
             rounds[t].append(one_round(t))
-    print(f"{'task':8} {'frames':>6} {'generate':>9} {'render':>8} {'task_truth':>10} {'ratio':>7} {'collision_10k':>13}")
+    print(
+        f"{'task':8} {'frames':>6} {'generate':>9} {'render':>8} {'task_truth':>10} {'ratio':>7} {'collision_10k':>13}"
+    )
     for t, rs in rounds.items():
         med = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
         ratio = statistics.median(r["task_truth"] / r["render"] for r in rs)
-        print(f"{t:8} {int(med['frames']):6d} {med['generate']:9.3f} {med['render']:8.3f} {med['task_truth']:10.3f} "
-              f"{ratio:7.3f} {med['collision_10k']:13.3f}")
+        print(
+            f"{t:8} {int(med['frames']):6d} {med['generate']:9.3f} {med['render']:8.3f} {med['task_truth']:10.3f} "
+            f"{ratio:7.3f} {med['collision_10k']:13.3f}"
+        )
 
 
 if __name__ == "__main__":

@@ -69,11 +69,15 @@ def main() -> None:
         q = load_exported(export(quantize_int8(model, calib), calib[0]))
         int8_bytes = len(export(quantize_int8(model, calib), x320))
         t_f, t_q = latency_ms(model, x320, args.repeats), latency_ms(q, x320, args.repeats)
-        print(f"{name:<12}{count_parameters(model):>11,}{float_size_bytes(model) / 1e6:>10.2f}{int8_bytes / 1e6:>9.3f}"
-              f"{t_f:>10.1f}{t_q:>9.1f}{t_q / t_f:>11.2f}")
+        print(
+            f"{name:<12}{count_parameters(model):>11,}{float_size_bytes(model) / 1e6:>10.2f}{int8_bytes / 1e6:>9.3f}"
+            f"{t_f:>10.1f}{t_q:>9.1f}{t_q / t_f:>11.2f}"
+        )
         rows.append((name, model, q, ck))
-    print("thesis Table 5.1: TinyDepth 15.782 M / 61 MB / 17.9 ms (RTX 2070 GPU); "
-          "TinyDepth-S 0.156 M / 0.644 MB int8 / 4.3 ms (GPU), 4.3-4.5 Hz on a Raspberry Pi 4 core")
+    print(
+        "thesis Table 5.1: TinyDepth 15.782 M / 61 MB / 17.9 ms (RTX 2070 GPU); "
+        "TinyDepth-S 0.156 M / 0.644 MB int8 / 4.3 ms (GPU), 4.3-4.5 Hz on a Raspberry Pi 4 core"
+    )
 
     if ds is not None:
         loader = DataLoader(ds, batch_size=1)
@@ -83,15 +87,19 @@ def main() -> None:
                 continue
             f = evaluate(model, loader, torch.device("cpu"), baseline=False)["tinydepth"]
             i = evaluate(q, loader, torch.device("cpu"), baseline=False)["tinydepth"]
-            print(f"  {name}: float RMSE {f['rmse']:.4f} REL {f['rel']:.4f} d1 {f['delta1']:.4f} | "
-                  f"int8 RMSE {i['rmse']:.4f} REL {i['rel']:.4f} d1 {i['delta1']:.4f} | "
-                  f"int8 - float: RMSE {i['rmse'] - f['rmse']:+.4f}, d1 {i['delta1'] - f['delta1']:+.4f}")
+            print(
+                f"  {name}: float RMSE {f['rmse']:.4f} REL {f['rel']:.4f} d1 {f['delta1']:.4f} | "
+                f"int8 RMSE {i['rmse']:.4f} REL {i['rel']:.4f} d1 {i['delta1']:.4f} | "
+                f"int8 - float: RMSE {i['rmse'] - f['rmse']:+.4f}, d1 {i['delta1'] - f['delta1']:+.4f}"
+            )
     else:
         with torch.no_grad():
             for name, model, q, _ in rows:
                 d = (model(x320) - q(x320)).abs()
-                print(f"{name}: untrained weights, |int8 - float| mean {float(d.mean()):.4f} m, "
-                      f"max {float(d.max()):.4f} m (give --checkpoint* and --data for metrics)")
+                print(
+                    f"{name}: untrained weights, |int8 - float| mean {float(d.mean()):.4f} m, "
+                    f"max {float(d.max()):.4f} m (give --checkpoint* and --data for metrics)"
+                )
 
 
 if __name__ == "__main__":

@@ -39,12 +39,16 @@ def checks(domain: str, reading: str, r: dict) -> list[tuple[str, bool]]:
     net, l5, q = r["tinydepth"], r["l5_smooth"], r["int8"]
     out = [("int8 RMSE within 2 % of float", abs(q["rmse"] - net["rmse"]) <= 0.02 * net["rmse"])]
     if domain == "out of domain" and reading == "realistic":
-        out += [("RMSE >= 30 % below L5-smooth", net["rmse"] <= 0.7 * l5["rmse"]),
-                ("REL >= 30 % below L5-smooth", net["rel"] <= 0.7 * l5["rel"])]
+        out += [
+            ("RMSE >= 30 % below L5-smooth", net["rmse"] <= 0.7 * l5["rmse"]),
+            ("REL >= 30 % below L5-smooth", net["rel"] <= 0.7 * l5["rel"]),
+        ]
     if domain == "out of domain" and reading == "exact":
-        out += [("RMSE no worse than L5-smooth (2 %)", net["rmse"] <= 1.02 * l5["rmse"]),
-                ("REL no worse than L5-smooth (2 %)", net["rel"] <= 1.02 * l5["rel"]),
-                ("edge delta1 above L5-smooth", net["edge_delta1"] > l5["edge_delta1"])]
+        out += [
+            ("RMSE no worse than L5-smooth (2 %)", net["rmse"] <= 1.02 * l5["rmse"]),
+            ("REL no worse than L5-smooth (2 %)", net["rel"] <= 1.02 * l5["rel"]),
+            ("edge delta1 above L5-smooth", net["edge_delta1"] > l5["edge_delta1"]),
+        ]
     if domain == "in domain":
         out += [("REL <= 0.10", net["rel"] <= 0.10)]
     return out
@@ -69,8 +73,10 @@ def main() -> None:
             r = run(model, q, root, args.size, reading)
             for name, key in (("tinydepth-s", "tinydepth"), ("int8", "int8"), ("L5-smooth", "l5_smooth")):
                 m = r[key]
-                print(f"{domain:<15}{reading:<11}{name:<12}{m['rmse']:>7.3f}{m['rel']:>7.3f}{m['delta1']:>7.3f}"
-                      f"{m['edge_rmse']:>10.3f}{m['edge_delta1']:>8.3f}")
+                print(
+                    f"{domain:<15}{reading:<11}{name:<12}{m['rmse']:>7.3f}{m['rel']:>7.3f}{m['delta1']:>7.3f}"
+                    f"{m['edge_rmse']:>10.3f}{m['edge_delta1']:>8.3f}"
+                )
             table.append({"domain": domain, "data": root, "reading": reading, "results": r})
             verdicts += [(domain, reading, what, ok) for what, ok in checks(domain, reading, r)]
     print("\ntargets:")
@@ -78,9 +84,16 @@ def main() -> None:
         print(f"  {'MET ' if ok else 'MISSED'}  {domain}, {reading}: {what}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"size": args.size, "checkpoint": args.checkpoint, "table": table,
-                       "targets": [{"domain": d, "reading": r, "target": w, "met": ok} for d, r, w, ok in verdicts]},
-                      f, indent=1)
+            json.dump(
+                {
+                    "size": args.size,
+                    "checkpoint": args.checkpoint,
+                    "table": table,
+                    "targets": [{"domain": d, "reading": r, "target": w, "met": ok} for d, r, w, ok in verdicts],
+                },
+                f,
+                indent=1,
+            )
 
 
 if __name__ == "__main__":

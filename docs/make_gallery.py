@@ -24,8 +24,11 @@ IMAGES = "gallery"  # folder of the PNGs, next to gallery.md
 CITY = "city.toml"
 PICTURES = {  # name -> (spec, overrides, caption)
     "pile": ("pile.toml", ['render.cycles.lighting.preset="midday"'], "the settled pile (flagship spec)"),
-    "pile_falling": ("pile_falling.toml", ['render.cycles.lighting.preset="midday"'],
-                     "objects in flight (falling variant, frame 0)"),
+    "pile_falling": (
+        "pile_falling.toml",
+        ['render.cycles.lighting.preset="midday"'],
+        "objects in flight (falling variant, frame 0)",
+    ),
     "pile_cycles": ("pile_cycles.toml", [], "procedural and photo textures with variational relief"),
     "fragmentation": ("fragmentation.toml", ['render.cycles.lighting.preset="midday"'], "a projectile and its target"),
     "rig": ("rig.toml", ['render.cycles.lighting.preset="midday"'], "the rig spec's first camera"),
@@ -33,17 +36,37 @@ PICTURES = {  # name -> (spec, overrides, caption)
     "tinydepth_pile": ("tinydepth_pile.toml", ['render.cycles.lighting.preset="midday"'], "TinyDepth's pile"),
     "gap": ("gap.toml", ['render.cycles.lighting.preset="midday"'], "a wall with holes of unknown shape (task scene)"),
     "forest": ("forest.toml", ['render.cycles.lighting.preset="midday"'], "an obstacle field (task scene)"),
-    "dodge": ("dodge.toml", ['render.cycles.lighting.preset="midday"'], "objects thrown at a hovering camera (task scene)"),
+    "dodge": (
+        "dodge.toml",
+        ['render.cycles.lighting.preset="midday"'],
+        "objects thrown at a hovering camera (task scene)",
+    ),
     "city_midday": (CITY, ['render.cycles.lighting.preset="midday"'], "city, midday"),
-    "city_sunset": (CITY, ['render.cycles.lighting.preset="sunset"', 'render.cycles.lighting.sky="sky_texture"'],
-                    "city, sunset (sky texture)"),
+    "city_sunset": (
+        CITY,
+        ['render.cycles.lighting.preset="sunset"', 'render.cycles.lighting.sky="sky_texture"'],
+        "city, sunset (sky texture)",
+    ),
     "city_night": (CITY, ['render.cycles.lighting.preset="night"'], "city, night: street lamps and lit windows"),
-    "city_fog": (CITY, ['render.cycles.lighting.preset="midday"', 'render.cycles.lighting.weather="fog"'],
-                 "city, fog (scaled to the scene)"),
-    "city_rain": (CITY, ['render.cycles.lighting.preset="midday"', 'render.cycles.lighting.weather="rain"',
-                         "render.cycles.lighting.rain_drops=3000"], "city, rain: streaks, wet surfaces, grey sky"),
-    "city_street": (CITY, ['render.cycles.lighting.preset="midday"', 'generator.city.camera.preset="street"'],
-                    "city, street-level camera"),
+    "city_fog": (
+        CITY,
+        ['render.cycles.lighting.preset="midday"', 'render.cycles.lighting.weather="fog"'],
+        "city, fog (scaled to the scene)",
+    ),
+    "city_rain": (
+        CITY,
+        [
+            'render.cycles.lighting.preset="midday"',
+            'render.cycles.lighting.weather="rain"',
+            "render.cycles.lighting.rain_drops=3000",
+        ],
+        "city, rain: streaks, wet surfaces, grey sky",
+    ),
+    "city_street": (
+        CITY,
+        ['render.cycles.lighting.preset="midday"', 'generator.city.camera.preset="street"'],
+        "city, street-level camera",
+    ),
 }
 
 
@@ -55,8 +78,16 @@ def render_picture(name: str, size: tuple[int, int], samples: int):
     from worldgen.spec import load_spec
 
     spec_name, overrides, _ = PICTURES[name]
-    spec = load_spec(SPECS / spec_name, ['render.renderer="cycles"', f"camera.resolution=[{size[0]},{size[1]}]",
-                                         f"render.cycles.samples={samples}", "dataset.frames=1", *overrides])
+    spec = load_spec(
+        SPECS / spec_name,
+        [
+            'render.renderer="cycles"',
+            f"camera.resolution=[{size[0]},{size[1]}]",
+            f"render.cycles.samples={samples}",
+            "dataset.frames=1",
+            *overrides,
+        ],
+    )
     scene = generate_scene(spec, 0)
     return rgb_to_display(make_renderer(spec).render(scene, 0, {"rgb"})[0]["rgb"])
 
@@ -67,22 +98,34 @@ def small_png(rgb) -> bytes:
 
     from PIL import Image
 
-    image = Image.fromarray(rgb).quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.FLOYDSTEINBERG)
+    image = Image.fromarray(rgb).quantize(
+        colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.FLOYDSTEINBERG
+    )
     buf = io.BytesIO()
     image.save(buf, format="PNG", optimize=True)
     return buf.getvalue()
 
 
 def write_page(out: Path, size, samples) -> None:
-    lines = ["# Gallery", "",
-             "One Cycles frame (scene 0, frame 0) of every shipped spec, and the city under every lighting",
-             f"preset and weather; {size[0]}x{size[1]} pixels, {samples} samples, denoised. Made by",
-             "`python docs/make_gallery.py` (rerun it to refresh every picture; `--only NAME` for one).", ""]
+    lines = [
+        "# Gallery",
+        "",
+        "One Cycles frame (scene 0, frame 0) of every shipped spec, and the city under every lighting",
+        f"preset and weather; {size[0]}x{size[1]} pixels, {samples} samples, denoised. Made by",
+        "`python docs/make_gallery.py` (rerun it to refresh every picture; `--only NAME` for one).",
+        "",
+    ]
     for name, (spec, overrides, caption) in PICTURES.items():
         if (out / IMAGES / f"{name}.png").is_file():
             sets = " ".join(f"--set '{o}'" for o in overrides)
-            lines += [f"### {name}: {caption}", "", f"![{name}]({IMAGES}/{name}.png)", "",
-                      f"`scenespecs/{spec}` {sets}".rstrip(), ""]
+            lines += [
+                f"### {name}: {caption}",
+                "",
+                f"![{name}]({IMAGES}/{name}.png)",
+                "",
+                f"`scenespecs/{spec}` {sets}".rstrip(),
+                "",
+            ]
     (out / "gallery.md").write_text("\n".join(lines))
 
 

@@ -38,8 +38,9 @@ EXACT_OCCLUSION_ABS_TOL = 1e-6  # metres
 class RayCaster(Protocol):
     """What the flow code needs of a frame's geometry (see ``raycast._FrameGeometry``)."""
 
-    def first_hit(self, origin: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
+    def first_hit(
+        self, origin: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """First surface before ``tfar`` along each ray (origin (3,) or (3, N), directions (3, N)): face
         (-1 on a miss) and its exact float64 ray parameter t (inf on a miss)."""
         ...

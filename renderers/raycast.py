@@ -37,8 +37,8 @@ from embreex import rtcore, rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from worldgen.camera_models import RANGE_DEPTH, pixel_centres, unproject
-from worldgen.renderers.common import MODALITIES, gather, motion_transforms, occlusion_boundary, still_objects
 from worldgen.renderers import texture
+from worldgen.renderers.common import MODALITIES, gather, motion_transforms, occlusion_boundary, still_objects
 from worldgen.renderers.flow import EXACT_OCCLUSION_ABS_TOL, EXACT_OCCLUSION_REL_TOL, reproject
 from worldgen.scene import Camera, Scene
 from worldgen.transforms import transform_points
@@ -104,8 +104,9 @@ class _FrameGeometry:
     is then recomputed in float64 on the supporting plane of the triangle it found.
     """
 
-    def __init__(self, scene: Scene, frame: int, device: rtcore.EmbreeDevice | None = None,
-                 include: np.ndarray | None = None):
+    def __init__(
+        self, scene: Scene, frame: int, device: rtcore.EmbreeDevice | None = None, include: np.ndarray | None = None
+    ):
         include = visibility(scene, frame) if include is None else include
         vertices, faces, face_obj, vertex_normals = [], [], [], []
         offset = 0
@@ -132,7 +133,8 @@ class _FrameGeometry:
         self.faces = np.concatenate(faces) if faces else np.zeros((0, 3), dtype=np.int64)
         self.face_obj = np.concatenate(face_obj) if face_obj else np.zeros(0, dtype=np.int64)
         self._vertex_normals = np.ascontiguousarray(
-            (np.concatenate(vertex_normals) if vertex_normals else np.zeros((0, 3))).T)
+            (np.concatenate(vertex_normals) if vertex_normals else np.zeros((0, 3))).T
+        )
         instance_of_obj = np.array([o.instance_id for o in scene.objects], dtype=np.int64)
         self.face_instance = instance_of_obj[self.face_obj] if len(instance_of_obj) else np.zeros(0, np.int64)
         self.smooth_of_obj = np.array([o.smooth for o in scene.objects], dtype=bool)
@@ -153,8 +155,9 @@ class _FrameGeometry:
             # one query builds the BVH now, before threads share the scene
             self._embree.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
 
-    def first_hit(self, origin: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
+    def first_hit(
+        self, origin: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """First surface along each ray: Embree finds the triangle, its plane in float64 gives t.
 
         Args:
@@ -172,8 +175,9 @@ class _FrameGeometry:
         face[hit], t[hit] = face_hit, t_hit
         return face, t
 
-    def hits(self, origin: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def hits(
+        self, origin: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`first_hit` for the rays that hit only: (ray index, face, t, directions (3, M)) of each hit."""
         n = directions.shape[1]
         if self.empty or n == 0:
@@ -223,8 +227,9 @@ class _FrameGeometry:
         if len(smooth):
             fs = face[smooth]
             o = origin if origin.ndim == 1 else gather(origin, smooth)
-            _, b1, b2 = intersect_triangles(o, gather(directions, smooth), gather(self._v0, fs),
-                                            gather(self._e1, fs), gather(self._e2, fs))
+            _, b1, b2 = intersect_triangles(
+                o, gather(directions, smooth), gather(self._v0, fs), gather(self._e1, fs), gather(self._e2, fs)
+            )
             b0 = 1.0 - b1 - b2
             c0, c1, c2 = self.faces[fs].T
             interp = np.stack([b0 * vn[c0] + b1 * vn[c1] + b2 * vn[c2] for vn in self._vertex_normals])
@@ -266,8 +271,11 @@ class _GeometryCache:
                     self._by_frame[key] = geometry
                     break
             else:
-                self._by_frame[key] = (_FrameGeometry(self.scene, frame, self.device) if include is None
-                                       else _FrameGeometry(self.scene, frame, self.device, include=mask))
+                self._by_frame[key] = (
+                    _FrameGeometry(self.scene, frame, self.device)
+                    if include is None
+                    else _FrameGeometry(self.scene, frame, self.device, include=mask)
+                )
         return self._by_frame[key]
 
     def keep(self, frames: range) -> None:
@@ -295,8 +303,9 @@ def camera_rays(camera: Camera, frame: int) -> tuple[np.ndarray, np.ndarray, np.
     if camera.model == "pinhole":
         rays = pixel_rays(camera, camera.intrinsics(frame))
         return np.zeros_like(rays), rays, np.ones(len(rays), dtype=bool)
-    return unproject(camera.model, camera.intrinsics(frame), pixel_centres(camera.width, camera.height),
-                     camera.max_angle)
+    return unproject(
+        camera.model, camera.intrinsics(frame), pixel_centres(camera.width, camera.height), camera.max_angle
+    )
 
 
 class _Successor:
@@ -320,13 +329,15 @@ class _Successor:
         self.visible_g = cache.visible(g)
         gone = cache.visible(f) & ~self.visible_g
         names = [o.name for o in scene.objects]
-        self.parent_of = np.array([names.index(o.parent) if o.parent in names else -1 for o in scene.objects],
-                                  dtype=np.int64)
+        self.parent_of = np.array(
+            [names.index(o.parent) if o.parent in names else -1 for o in scene.objects], dtype=np.int64
+        )
         children = (self.parent_of >= 0) & self.visible_g & np.isin(self.parent_of, np.flatnonzero(gone))
         self.children = cache.get(f, children) if children.any() else None  # built now, not inside a block
 
-    def movers(self, obj: np.ndarray, origin: np.ndarray, directions: np.ndarray, t: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray | None]:
+    def movers(
+        self, obj: np.ndarray, origin: np.ndarray, directions: np.ndarray, t: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """(object index whose motion carries each hit point, ``exact`` mask or None) for hits on
         objects ``obj`` along primary rays (origin (3,) or (3, N), directions (3, N)) at parameters t."""
         gone = ~self.visible_g[obj]
@@ -381,8 +392,16 @@ class RaycastRenderer:
                 if not modalities:
                     out.append({})
                     continue
-                frame = _Frame(scene, cam, f, modalities, cache, rays if rays is not None
-                               else _component_first(camera_rays(cam, f)), centres, self.textures)
+                frame = _Frame(
+                    scene,
+                    cam,
+                    f,
+                    modalities,
+                    cache,
+                    rays if rays is not None else _component_first(camera_rays(cam, f)),
+                    centres,
+                    self.textures,
+                )
                 blocks = range(0, cam.width * cam.height, _CHUNK)
                 if pool is None or len(blocks) == 1:
                     for block in blocks:
@@ -397,17 +416,28 @@ class _Frame:
     """One frame's outputs, filled block by block of pixels (every pixel is independent of the others
     until the boundary, which is computed from the whole depth and instance images at the end)."""
 
-    def __init__(self, scene: Scene, cam: Camera, f: int, modalities: frozenset[str], cache: _GeometryCache,
-                 camera_frame_rays: tuple[np.ndarray, np.ndarray, np.ndarray], pixel_centres_t: np.ndarray,
-                 textures: str = "none"):
+    def __init__(
+        self,
+        scene: Scene,
+        cam: Camera,
+        f: int,
+        modalities: frozenset[str],
+        cache: _GeometryCache,
+        camera_frame_rays: tuple[np.ndarray, np.ndarray, np.ndarray],
+        pixel_centres_t: np.ndarray,
+        textures: str = "none",
+    ):
         self.scene, self.cam, self.modalities, self.f, self.textures = scene, cam, modalities, f, textures
         self.ray_origins, self.rays, self.ray_valid = camera_frame_rays  # (3, H*W), (3, H*W), (H*W,)
         self.pixel_centres = pixel_centres_t  # (2, H*W): u = j + 0.5, v = i + 0.5
         pose = cam.poses[f]
         self.R, self.centre = pose[:3, :3], pose[:3, 3]
         self.geometry = cache.get(f)  # built here, before any block runs
-        self.flows = {key: _Successor(scene, cache, f, g) for key, g in (("flow_fw", f + 1), ("flow_bw", f - 1))
-                      if key in modalities and 0 <= g < scene.frames}
+        self.flows = {
+            key: _Successor(scene, cache, f, g)
+            for key, g in (("flow_fw", f + 1), ("flow_bw", f - 1))
+            if key in modalities and 0 <= g < scene.frames
+        }
         self.semantic_of_obj = np.array([o.semantic_class for o in scene.objects], dtype=np.uint32)
         n = cam.width * cam.height
         m = modalities
@@ -476,16 +506,29 @@ class _Frame:
         for key, successor in self.flows.items():
             mover, exact = successor.movers(obj, o_hit, d_hit, t_hit)
             g = successor.g
-            uv, ok = reproject(points, mover, successor.motions, cam.poses[g], cam.intrinsics(g), cam.width,
-                               cam.height, successor.geometry, cam.model, cam.max_angle, exact, successor.still)
+            uv, ok = reproject(
+                points,
+                mover,
+                successor.motions,
+                cam.poses[g],
+                cam.intrinsics(g),
+                cam.width,
+                cam.height,
+                successor.geometry,
+                cam.model,
+                cam.max_angle,
+                exact,
+                successor.still,
+            )
             seen = pixel[ok]
             flow = out[key]
             flow[:, 0][seen] = uv[:, 0][ok] - self.pixel_centres[0][seen]
             flow[:, 1][seen] = uv[:, 1][ok] - self.pixel_centres[1][seen]
             out[key + "_valid"][seen] = True
 
-    def _albedo(self, face: np.ndarray, obj: np.ndarray, o_hit: np.ndarray, d_hit: np.ndarray, t_hit: np.ndarray
-                ) -> np.ndarray:
+    def _albedo(
+        self, face: np.ndarray, obj: np.ndarray, o_hit: np.ndarray, d_hit: np.ndarray, t_hit: np.ndarray
+    ) -> np.ndarray:
         """(3, N) textured albedo of the hits (:mod:`worldgen.renderers.texture`)."""
         g = self.geometry
         _, b1, b2 = intersect_triangles(o_hit, d_hit, gather(g._v0, face), gather(g._e1, face), gather(g._e2, face))
@@ -499,8 +542,9 @@ class _Frame:
             if key != "instance" or "instance" in self.modalities:
                 result[key] = value.reshape((H, W) + value.shape[1:])
         if "boundary" in self.modalities:
-            result["boundary"] = occlusion_boundary(self.out["instance"].reshape(H, W), self.depth64.reshape(H, W),
-                                                    boundary_depth_jump)
+            result["boundary"] = occlusion_boundary(
+                self.out["instance"].reshape(H, W), self.depth64.reshape(H, W), boundary_depth_jump
+            )
         return result
 
 

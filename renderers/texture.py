@@ -59,7 +59,9 @@ def bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
 def _lattice(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, seed: np.ndarray) -> np.ndarray:
     """A value in [0, 1) per integer lattice point and seed (a splitmix64 finaliser of the packed key)."""
     with np.errstate(over="ignore"):
-        h = (ix.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)) ^ (iy.astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F))
+        h = (ix.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)) ^ (
+            iy.astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
+        )
         h ^= iz.astype(np.uint64) * np.uint64(0x165667B19E3779F9)
         h ^= seed.astype(np.uint64) * np.uint64(0xD6E8FEB86659FD93)
         h ^= h >> np.uint64(30)
@@ -92,8 +94,16 @@ def value_noise(points: np.ndarray, seed: np.ndarray) -> np.ndarray:
     return total
 
 
-def albedo(scene, mode: str, obj: np.ndarray, face_local: np.ndarray, b1: np.ndarray, b2: np.ndarray,
-           points: np.ndarray, frame: int) -> np.ndarray:
+def albedo(
+    scene,
+    mode: str,
+    obj: np.ndarray,
+    face_local: np.ndarray,
+    b1: np.ndarray,
+    b2: np.ndarray,
+    points: np.ndarray,
+    frame: int,
+) -> np.ndarray:
     """(3, N) albedo of hits on objects ``obj`` (N,), at local faces ``face_local`` with barycentric weights
     ``b1``, ``b2`` of vertices 1 and 2, world hit points (3, N) at ``frame``."""
     base = np.array([o.material.base_color for o in scene.objects], dtype=np.float64).reshape(-1, 3)

@@ -11,9 +11,8 @@ import pytest
 import trimesh
 
 from worldgen import assets
-from worldgen.assets import files
 from worldgen.asset_library import FAMILIES, make
-from worldgen.assets import AssetError, list_source, load_source
+from worldgen.assets import AssetError, files, list_source, load_source
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -40,7 +39,8 @@ def test_families_are_closed_normalised_and_seeded(family):
     assert again.mesh.vertices.tobytes() == b.mesh.vertices.tobytes()  # variant k is always the same mesh
     if family != "block":  # blocks pick one of five shapes: variants may coincide
         assert not np.array_equal(a.mesh.vertices[:10], b.mesh.vertices[:10]) or len(a.mesh.vertices) != len(
-            b.mesh.vertices)
+            b.mesh.vertices
+        )
 
 
 def test_default_variant_count_and_bad_names():
@@ -76,7 +76,9 @@ def test_shapenet_layout(recwarn):
         ("mug_5e6f7a8b", "mug"),
     ]
     assert [r.name for r in list_source(f"shapenet:{DATA / 'shapenet' / '03797390'}", Path("/"))] == [
-        "mug_1a2b3c4d", "mug_5e6f7a8b"]
+        "mug_1a2b3c4d",
+        "mug_5e6f7a8b",
+    ]
     (one,) = list_source(f"shapenet:{DATA / 'shapenet' / '03797390' / '1a2b3c4d'}", Path("/"))
     asset = one.load()
     # the file's box is 0.3 x 0.5 (y, up) x 0.3: turned z-up and scaled to a 1 m longest side
@@ -133,7 +135,9 @@ def test_invalid_meshes_warn_and_fall_back_to_the_hull(tmp_path):
     b = trimesh.creation.box()
     b.apply_translation([1.0, 1.0, 0.0])  # touches a along one edge: four faces there, non-manifold
     trimesh.util.concatenate([a, b]).export(tmp_path / "bowtie.ply")
-    with pytest.warns(UserWarning, match=r"bowtie.ply: not a closed 2-manifold \(.*non-manifold edges.*\); .*convex hull"):
+    with pytest.warns(
+        UserWarning, match=r"bowtie.ply: not a closed 2-manifold \(.*non-manifold edges.*\); .*convex hull"
+    ):
         (asset,) = load_source("bowtie.ply", tmp_path)
     assert not asset.collision_ok
     phys = PhysicsSpec(collision="convex_decomposition")
@@ -161,7 +165,7 @@ kind = "pile"
 
 [generator.pile]
 count = 5
-assets = ["library:rock:2", "library:mug:2", "shapenet:{DATA / 'shapenet'}", "gso:{DATA / 'gso'}"]
+assets = ["library:rock:2", "library:mug:2", "shapenet:{DATA / "shapenet"}", "gso:{DATA / "gso"}"]
 size = 0.2
 
 [camera]

@@ -8,13 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from conftest import SPECS
 
 from worldgen.assets import load_source
 from worldgen.generators import bodies, generate_scene
 from worldgen.generators.bodies import solid_volume
 from worldgen.spec import load_spec
-
-from conftest import SPECS
 
 DENSITY = 400.0
 
@@ -79,8 +78,14 @@ def test_a_closed_non_convex_body_weighs_its_mesh_volume_not_its_collision_hull(
 
 
 def test_the_fragmentation_target_and_the_pile_share_the_rule(simulated):
-    spec = load_spec(SPECS / "fragmentation.toml", ["dataset.frames=1", "generator.fragmentation.physics.density=400.0",
-                                                    "generator.fragmentation.targets=['library:mug:1']"])
+    spec = load_spec(
+        SPECS / "fragmentation.toml",
+        [
+            "dataset.frames=1",
+            "generator.fragmentation.physics.density=400.0",
+            "generator.fragmentation.targets=['library:mug:1']",
+        ],
+    )
     scene = generate_scene(spec, 0)
     target = next(b for b, o in zip(simulated[0], scene.objects) if o.name == "mug")
     assert target.mass == pytest.approx(DENSITY * target.mesh.volume, rel=1e-12)
@@ -95,8 +100,9 @@ def test_an_open_mesh_encloses_no_volume_so_it_weighs_its_hull():
 
 def test_closedness_is_judged_on_the_geometry_not_on_seam_split_vertices():
     box = trimesh.creation.box(extents=(1.0, 2.0, 0.5))
-    split = trimesh.Trimesh(box.vertices[box.faces].reshape(-1, 3), np.arange(3 * len(box.faces)).reshape(-1, 3),
-                            process=False)  # every face its own three vertices, as at UV seams
+    split = trimesh.Trimesh(
+        box.vertices[box.faces].reshape(-1, 3), np.arange(3 * len(box.faces)).reshape(-1, 3), process=False
+    )  # every face its own three vertices, as at UV seams
     assert not split.is_watertight
     ell = trimesh.boolean.union([box, trimesh.creation.box(extents=(1.0, 0.5, 2.0))], engine="manifold")
     assert solid_volume(split) == pytest.approx(1.0, rel=1e-12)

@@ -46,16 +46,19 @@ def render_checksums(case: str) -> dict[str, dict[str, str]]:
     spec = load_spec(ROOT / "scenespecs" / name, SMALL + extra)
     with tempfile.TemporaryDirectory(prefix=f"worldgen-golden-{case}-") as tmp:
         out = render_in_process(spec, Path(tmp))
-        return {folder.name: {f: e["sha256"] for f, e in sorted(load_manifest(folder)["files"].items())}
-                for folder in sorted((out / SHARDS_DIR).iterdir())}
+        return {
+            folder.name: {f: e["sha256"] for f, e in sorted(load_manifest(folder)["files"].items())}
+            for folder in sorted((out / SHARDS_DIR).iterdir())
+        }
 
 
 def _golden() -> dict:
     return json.loads(GOLDEN.read_text())
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if slow else c
-                                  for c, (_, _, slow) in CASES.items()])
+@pytest.mark.parametrize(
+    "case", [pytest.param(c, marks=pytest.mark.slow) if slow else c for c, (_, _, slow) in CASES.items()]
+)
 def test_shipped_spec_bytes_match_golden(case):
     golden = _golden()
     assert case in golden, f"no golden checksums for {case}: run python tests/test_byte_identity.py {case}"

@@ -118,8 +118,15 @@ def test_unknown_model_is_one_clear_error():
 
 
 def _scene(objects, cam: Camera) -> Scene:
-    return Scene(index=0, seed=0, fps=10.0, frames=len(cam.poses), objects=objects, cameras=[cam],
-                 class_names=["background", "thing"])
+    return Scene(
+        index=0,
+        seed=0,
+        fps=10.0,
+        frames=len(cam.poses),
+        objects=objects,
+        cameras=[cam],
+        class_names=["background", "thing"],
+    )
 
 
 def _obj(name, mesh, frames, instance_id=1, pose=None):
@@ -136,8 +143,10 @@ def test_orthographic_top_view_of_a_plane():
     cam = Camera("top", W, H, K_of(fx), np.stack([down, step]), model="orthographic")
     ground = trimesh.creation.box(extents=(40, 40, 0.01))
     box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
-    scene = _scene([_obj("ground", ground, 2, 1, pose_matrix((0, 0, -0.005))),
-                    _obj("box", box, 2, 2, pose_matrix((0, 0, 0.5)))], cam)
+    scene = _scene(
+        [_obj("ground", ground, 2, 1, pose_matrix((0, 0, -0.005))), _obj("box", box, 2, 2, pose_matrix((0, 0, 0.5)))],
+        cam,
+    )
     out = RaycastRenderer().render(scene, 0, {"depth", "instance", "flow_fw"})[0]
     inst, depth = out["instance"], out["depth"]
     assert (inst == 2).sum() == pytest.approx(fx * fx, abs=0)  # 1 m x 1 m at 8 px/m: 64 pixels
@@ -229,8 +238,11 @@ def test_per_frame_intrinsics_zoom_flow():
 def _spec(**camera):
     from worldgen.spec import validate_data
 
-    data = {"dataset": {"name": "t", "seed": 1, "scenes": 1, "frames": 5}, "generator": {"kind": "pile"},
-            "camera": {"resolution": [40, 30], "motion": "static", **camera}}
+    data = {
+        "dataset": {"name": "t", "seed": 1, "scenes": 1, "frames": 5},
+        "generator": {"kind": "pile"},
+        "camera": {"resolution": [40, 30], "motion": "static", **camera},
+    }
     return validate_data(data, "t.toml")
 
 
@@ -249,13 +261,16 @@ def test_spec_camera_models_give_closed_form_intrinsics():
     assert make_camera(_spec(), 0).K_frames is None
 
 
-@pytest.mark.parametrize("camera, message", [
-    ({"model": "pinhole", "metres_per_pixel": 0.1}, "metres_per_pixel is for model = 'orthographic'"),
-    ({"model": "equirectangular", "fisheye_fov": 180}, "fisheye_fov is for the fisheye models"),
-    ({"fov": 50, "fov_keyframes": [{"frame": 0, "fov": 40}]}, "fov_keyframes needs model = 'pinhole'"),
-    ({"fstop": 2.8}, "fstop and focus_distance must be given together"),
-    ({"model": "kaleidoscope"}, "camera.model"),
-])
+@pytest.mark.parametrize(
+    "camera, message",
+    [
+        ({"model": "pinhole", "metres_per_pixel": 0.1}, "metres_per_pixel is for model = 'orthographic'"),
+        ({"model": "equirectangular", "fisheye_fov": 180}, "fisheye_fov is for the fisheye models"),
+        ({"fov": 50, "fov_keyframes": [{"frame": 0, "fov": 40}]}, "fov_keyframes needs model = 'pinhole'"),
+        ({"fstop": 2.8}, "fstop and focus_distance must be given together"),
+        ({"model": "kaleidoscope"}, "camera.model"),
+    ],
+)
 def test_spec_camera_errors_are_one_line(camera, message):
     from worldgen.spec import SpecError
 

@@ -25,8 +25,8 @@ from worldgen.renderers.cycles.lighting import LightingOptions  # noqa: E402
 from worldgen.renderers.raycast import MODALITIES, RaycastRenderer  # noqa: E402
 from worldgen.scene import Camera, Light, Material, Scene, SceneObject  # noqa: E402
 from worldgen.spec import load_spec  # noqa: E402
-from worldgen.validate import load_checked_spec  # noqa: E402
 from worldgen.transforms import look_at, pose_matrix  # noqa: E402
+from worldgen.validate import load_checked_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ALL = set(MODALITIES)
@@ -36,8 +36,10 @@ FAST = CyclesSettings(samples=2, denoiser="none")
 @pytest.fixture(scope="module")
 def pile():
     """Scene 0 of the shipped Cycles pile at 64x48, 3 frames, rendered once by each renderer."""
-    spec = load_spec(ROOT / "scenespecs" / "pile_cycles.toml",
-                     ["camera.resolution=[64,48]", "dataset.frames=3", "render.cycles.samples=2"])
+    spec = load_spec(
+        ROOT / "scenespecs" / "pile_cycles.toml",
+        ["camera.resolution=[64,48]", "dataset.frames=3", "render.cycles.samples=2"],
+    )
     scene = generate_scene(spec, 0)
     ref = RaycastRenderer().render(scene, 0, ALL)
     cyc = make_renderer(spec).render(scene, 0, ALL)
@@ -134,13 +136,23 @@ def _cam(W=48, H=36, f=40.0, cx=None, cy=None, poses=None, **kw) -> Camera:
 
 
 def _scene(objects, cameras, frames=2) -> Scene:
-    return Scene(index=3, seed=7, fps=10.0, frames=frames, objects=objects, cameras=cameras,
-                 lights=[Light("sun", direction=(-0.3, 0.2, -1.0))], class_names=["background", "a", "b"])
+    return Scene(
+        index=3,
+        seed=7,
+        fps=10.0,
+        frames=frames,
+        objects=objects,
+        cameras=cameras,
+        lights=[Light("sun", direction=(-0.3, 0.2, -1.0))],
+        class_names=["background", "a", "b"],
+    )
 
 
 def _box(name, iid, centre, size=0.5, frames=2, step=(0.0, 0.0, 0.0), cls=1):
     poses = np.stack([pose_matrix(np.asarray(centre) + f * np.asarray(step)) for f in range(frames)])
-    return SceneObject(name, trimesh.creation.box(extents=(size,) * 3), poses, iid, cls, Material(name, (0.7, 0.3, 0.2)))
+    return SceneObject(
+        name, trimesh.creation.box(extents=(size,) * 3), poses, iid, cls, Material(name, (0.7, 0.3, 0.2))
+    )
 
 
 def _ground(iid=1, frames=2):
@@ -254,8 +266,10 @@ def test_missing_hdri_is_one_clear_error(tmp_path):
 
 
 def test_spec_selects_cycles_with_its_settings():
-    spec = load_spec(ROOT / "scenespecs" / "pile.toml",
-                     ["render.renderer=cycles", "render.cycles.samples=3", "render.cycles.fast_gi=true"])
+    spec = load_spec(
+        ROOT / "scenespecs" / "pile.toml",
+        ["render.renderer=cycles", "render.cycles.samples=3", "render.cycles.fast_gi=true"],
+    )
     r = make_renderer(spec)
     assert r.name == "cycles" and r.settings.samples == 3 and r.settings.fast_gi
     assert math.isclose(r.boundary_depth_jump, spec.outputs.boundary_depth_jump)
@@ -267,13 +281,21 @@ def test_camera_models_match_the_exact_path(model):
     from worldgen import camera_models as cm
 
     W, H = 40, 28
-    Ks = {"orthographic": np.array([[8.0, 0, 21.0], [0, 8.0, 13.5], [0, 0, 1]]),
-          "equirectangular": cm.full_panorama_K(W, H)}
+    Ks = {
+        "orthographic": np.array([[8.0, 0, 21.0], [0, 8.0, 13.5], [0, 0, 1]]),
+        "equirectangular": cm.full_panorama_K(W, H),
+    }
     K = Ks.get(model, cm.fisheye_K(model, W, H, math.radians(180)) if model != "orthographic" else None)
     poses = np.stack([look_at((0.05 * f, -1.0, 0.8), (0.3, 1.0, 0.5)) for f in range(2)])
     cam = Camera("c", W, H, K, poses, model=model, max_angle=math.pi / 2 if "fisheye" in model else math.pi)
-    room = SceneObject("room", trimesh.creation.box(extents=(6, 6, 4)), np.repeat(pose_matrix((0, 0, 1.0))[None], 2, 0),
-                       1, 1, Material("room"))
+    room = SceneObject(
+        "room",
+        trimesh.creation.box(extents=(6, 6, 4)),
+        np.repeat(pose_matrix((0, 0, 1.0))[None], 2, 0),
+        1,
+        1,
+        Material("room"),
+    )
     scene = _scene([room, _box("box", 2, (0.5, 1.2, 0.3), size=0.6, step=(0.05, 0, 0))], [cam])
     mods = {"depth", "instance", "flow_fw"}
     ref = RaycastRenderer().render(scene, 0, mods)[0]
@@ -299,14 +321,17 @@ def test_variational_texture_mapping_gives_structurally_different_variants():
     rng = np.random.default_rng(0)
     h1, h2 = materials.height_map(rng, 32, 0.1), materials.height_map(rng, 32, 0.1)
     assert h1.shape == (32, 32) and not np.allclose(h1, h2)
-    noise = materials.height_map(np.random.default_rng(1), 32, 0.5) - materials.height_map(np.random.default_rng(1), 32, 0.0)
+    noise = materials.height_map(np.random.default_rng(1), 32, 0.5) - materials.height_map(
+        np.random.default_rng(1), 32, 0.0
+    )
     assert 0.4 < noise.std() < 0.6  # the additive white Gaussian noise has the requested sigma
 
     cam = _cam(W=40, H=30, f=45.0, poses=np.stack([look_at((0, -1.6, 0.9), (0, 0, 0.25))] * 2))
     scene = _scene([_ground(), _box("a", 2, (-0.32, 0, 0.25)), _box("b", 3, (0.32, 0, 0.25))], [cam])
     plain = CyclesRenderer(FAST).render(scene, 0, {"rgb", "depth", "instance"})[0]
-    opts = MaterialOptions(displacement=(0.005, 0.02), normal_strength=(0.3, 1.0), noise_sigma=0.2, photo=0.5,
-                           procedural=0.5)
+    opts = MaterialOptions(
+        displacement=(0.005, 0.02), normal_strength=(0.3, 1.0), noise_sigma=0.2, photo=0.5, procedural=0.5
+    )
     renderer = CyclesRenderer(CyclesSettings(samples=2, denoiser="none", materials=opts))
     out = renderer.render(scene, 0, {"rgb", "depth", "instance"})[0]
     assert np.array_equal(out["instance"], plain["instance"])
@@ -350,14 +375,17 @@ def test_sun_keyframes():  # night street lights: tests/test_pictures.py
     assert f1[..., 0].mean() / f1[..., 2].mean() > f0[..., 0].mean() / f0[..., 2].mean()  # warmer at 3000 K
 
 
-@pytest.mark.parametrize("override, message", [
-    ("render.cycles.denoiser=optix", "render.cycles: denoiser = 'optix' needs an NVIDIA device"),
-    ("render.cycles.lighting.sky=hdri", "render.cycles.lighting: sky = 'hdri' and hdri = FILE go together"),
-    ("render.cycles.lighting.hdri=\"nope.exr\"", "render.cycles.lighting"),
-    ("render.cycles.materials.photo=0.8", "procedural \\+ photo must be <= 1"),
-    ("render.cycles.samples=0", "render.cycles.samples"),
-    ("render.cycles.colour=1", "render.cycles.colour: unknown key"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("render.cycles.denoiser=optix", "render.cycles: denoiser = 'optix' needs an NVIDIA device"),
+        ("render.cycles.lighting.sky=hdri", "render.cycles.lighting: sky = 'hdri' and hdri = FILE go together"),
+        ('render.cycles.lighting.hdri="nope.exr"', "render.cycles.lighting"),
+        ("render.cycles.materials.photo=0.8", "procedural \\+ photo must be <= 1"),
+        ("render.cycles.samples=0", "render.cycles.samples"),
+        ("render.cycles.colour=1", "render.cycles.colour: unknown key"),
+    ],
+)
 def test_cycles_spec_errors_are_one_line(override, message):
     from worldgen.spec import SpecError
 
@@ -370,8 +398,10 @@ def test_missing_hdri_file_fails_validation(tmp_path):
     from worldgen.spec import SpecError
 
     with pytest.raises(SpecError, match="render.cycles.lighting.hdri: no such file"):
-        load_checked_spec(ROOT / "scenespecs" / "pile_cycles.toml",
-                  ["render.cycles.lighting.sky=hdri", f"render.cycles.lighting.hdri=\"{tmp_path / 'sky.exr'}\""])
+        load_checked_spec(
+            ROOT / "scenespecs" / "pile_cycles.toml",
+            ["render.cycles.lighting.sky=hdri", f'render.cycles.lighting.hdri="{tmp_path / "sky.exr"}"'],
+        )
 
 
 def test_dynamic_focal_length_matches_the_exact_path():
@@ -401,7 +431,9 @@ def test_hdri_world_lights_and_shows_in_the_background(tmp_path):
     colour = np.array([0.2, 0.4, 0.8], np.float32)  # linear RGB
     cv2.imwrite(str(hdr), np.tile(colour[::-1], (8, 16, 1)))  # OpenCV writes BGR
     scene = _scene([_box("box", 2, (0, 0, 0.25))], [_cam(W=24, H=18, f=20.0)])
-    s = CyclesSettings(samples=2, denoiser="none", lighting=LightingOptions(sky="hdri", hdri=str(hdr), hdri_strength=2.0))
+    s = CyclesSettings(
+        samples=2, denoiser="none", lighting=LightingOptions(sky="hdri", hdri=str(hdr), hdri_strength=2.0)
+    )
     out = CyclesRenderer(s).render(scene, 0, {"rgb", "instance"})[0]
     np.testing.assert_allclose(out["rgb"][out["instance"] == 0].mean(axis=0), 2.0 * colour, rtol=0.02)
 
@@ -454,9 +486,15 @@ def test_fragmentation_instances_match_the_exact_path():
     the fragments' ids after it, the same in both renderers in every frame."""
     from conftest import SPECS
 
-    shot = ["generator.fragmentation.physics.gravity=0", "generator.fragmentation.projectile.speed=15",
-            "generator.fragmentation.targets=['library:can:1']", "generator.fragmentation.projectile.aim=[0,0,0]",
-            "generator.fragmentation.projectile.start=[-0.6,0,0.06]", "dataset.frames=5", "camera.resolution=[64,48]"]
+    shot = [
+        "generator.fragmentation.physics.gravity=0",
+        "generator.fragmentation.projectile.speed=15",
+        "generator.fragmentation.targets=['library:can:1']",
+        "generator.fragmentation.projectile.aim=[0,0,0]",
+        "generator.fragmentation.projectile.start=[-0.6,0,0.06]",
+        "dataset.frames=5",
+        "camera.resolution=[64,48]",
+    ]
     scene = generate_scene(load_spec(SPECS / "fragmentation.toml", shot), 0)
     frags = [o for o in scene.objects if o.parent is not None]
     d = frags[0].detached_from

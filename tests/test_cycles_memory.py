@@ -9,19 +9,18 @@ import pytest
 
 pytest.importorskip("bpy")
 
+from conftest import SPECS  # noqa: E402
+
 from worldgen.generators import generate_scene  # noqa: E402
 from worldgen.renderers.cycles import CyclesRenderer, CyclesSettings  # noqa: E402
 from worldgen.renderers.cycles.process import rss_bytes  # noqa: E402
 from worldgen.spec import load_spec  # noqa: E402
 
-from conftest import SPECS  # noqa: E402
-
 SCENES = 50
 
 
 def test_resident_memory_stays_flat_over_many_scenes():
-    spec = load_spec(SPECS / "pile.toml", ["camera.resolution=[16,12]", "dataset.frames=2",
-                                          f"dataset.scenes={SCENES}"])
+    spec = load_spec(SPECS / "pile.toml", ["camera.resolution=[16,12]", "dataset.frames=2", f"dataset.scenes={SCENES}"])
     scenes = [generate_scene(spec, i % 5) for i in range(5)]  # distinct scenes, generated once
     renderer = CyclesRenderer(CyclesSettings(samples=1, denoiser="none"))
     rss = []

@@ -13,8 +13,11 @@ from worldgen.spec import load_spec
 
 RNG = np.random.default_rng(0)
 PLANES = {
-    "float32": {"B": RNG.random((5, 7), np.float32), "G": np.full((5, 7), np.inf, np.float32),
-                "R": RNG.normal(size=(5, 7)).astype(np.float32)},
+    "float32": {
+        "B": RNG.random((5, 7), np.float32),
+        "G": np.full((5, 7), np.inf, np.float32),
+        "R": RNG.normal(size=(5, 7)).astype(np.float32),
+    },
     "float16": {"normals.X": RNG.random((5, 7)).astype(np.float16), "normals.Y": np.zeros((5, 7), np.float16)},
     "uint32": {"instance.ID": np.array([[0, 1, 255, 256, 65536, 2**31, 2**32 - 1]] * 5, np.uint32)},
 }
@@ -52,8 +55,15 @@ def test_loader_reads_every_codec_and_half_floats(tiny_spec_path, tmp_path):
     """Depth (float), ids (uint) and masks are identical across codecs; half rgb/normals are within 2^-11."""
     reads = {}
     for codec, half in (("none", False), ("zip", False), ("piz", True)):
-        spec = load_spec(tiny_spec_path, ["dataset.scenes=1", "dataset.frames=2", f'outputs.compression="{codec}"',
-                                          f"outputs.half_float={str(half).lower()}"])
+        spec = load_spec(
+            tiny_spec_path,
+            [
+                "dataset.scenes=1",
+                "dataset.frames=2",
+                f'outputs.compression="{codec}"',
+                f"outputs.half_float={str(half).lower()}",
+            ],
+        )
         out = tmp_path / f"{codec}-{half}"
         writer.prepare(out, writer.dataset_metadata(spec))
         writer.write_shard(spec, 0, out)
@@ -65,7 +75,7 @@ def test_loader_reads_every_codec_and_half_floats(tiny_spec_path, tmp_path):
             assert b["rgb"].dtype == torch.float32 and b["normals"].dtype == torch.float32
             for m in ("depth", "instance", "flow_fw", "flow_fw_valid", "K"):
                 assert torch.equal(a[m].nan_to_num(), b[m].nan_to_num()), (key, m)
-            tol = 2.0 ** -11 if key[1] else 0.0
+            tol = 2.0**-11 if key[1] else 0.0
             for m in ("rgb", "normals"):
                 assert torch.allclose(a[m], b[m], rtol=tol, atol=tol * 1e-3), (key, m)
     assert not torch.equal(base[0]["rgb"], reads[("piz", True)][0]["rgb"])  # half really is stored
@@ -89,8 +99,9 @@ def test_codecs_the_docs_call_portable_open_in_opencv_and_blender(tmp_path):
         paths.append(tmp_path / "zstd.exr")
         write_exr(paths[-1], {c: rgb[..., k] for k, c in enumerate("RGB")}, "zstd")
     script = Path(__file__).with_name("other_readers.py")
-    subprocess.run([sys.executable, str(script), str(tmp_path / "r.npz"), *map(str, paths)], check=True,
-                   capture_output=True)
+    subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "r.npz"), *map(str, paths)], check=True, capture_output=True
+    )
     read = np.load(tmp_path / "r.npz")
     for k, (codec, half) in enumerate(cases):
         expected = rgb.astype(np.float16).astype(np.float32) if half else rgb

@@ -8,6 +8,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from conftest import SPECS
 from scipy.optimize import brentq
 from scipy.spatial import ConvexHull
 
@@ -17,15 +18,19 @@ from worldgen.spec import load_spec
 from worldgen.transforms import invert
 from worldgen.writer import frame_metadata
 
-from conftest import SPECS
-
 FPS = 60.0
 SPEED = 15.0
 MASS = 0.008
 DENSITY = 2300.0  # the shipped spec's
-SHOT = ["generator.fragmentation.physics.gravity=0", f"generator.fragmentation.projectile.speed={SPEED}",
-        "generator.fragmentation.targets=['library:can:1']", "generator.fragmentation.projectile.aim=[0,0,0]",
-        "generator.fragmentation.projectile.start=[-0.6,0,0.06]", "dataset.frames=8", "camera.resolution=[32,24]"]
+SHOT = [
+    "generator.fragmentation.physics.gravity=0",
+    f"generator.fragmentation.projectile.speed={SPEED}",
+    "generator.fragmentation.targets=['library:can:1']",
+    "generator.fragmentation.projectile.aim=[0,0,0]",
+    "generator.fragmentation.projectile.start=[-0.6,0,0.06]",
+    "dataset.frames=8",
+    "camera.resolution=[32,24]",
+]
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +60,7 @@ def test_break_happens_at_the_impact_frame(shot):
     start = proj.poses[0][:3, 3]
     velocity = (proj.poses[1][:3, 3] - start) * FPS
     assert abs(np.linalg.norm(velocity) - SPEED) < 1e-6
+
     def gap(t):  # distance from the sphere's centre to the hull (exact where the nearest feature is a facet)
         return float(((start + t * velocity) @ hull.equations[:, :3].T + hull.equations[:, 3]).max())
 
@@ -179,8 +185,9 @@ def rendered():
 
     spec = load_spec(SPECS / "fragmentation.toml", [*SHOT, "camera.resolution=[128,96]"])
     scene = generate_scene(spec, 0)
-    tiled = dataclasses.replace(scene, objects=[
-        dataclasses.replace(o, visible=None) for o in scene.objects if o.name != "can"])
+    tiled = dataclasses.replace(
+        scene, objects=[dataclasses.replace(o, visible=None) for o in scene.objects if o.name != "can"]
+    )
     r = RaycastRenderer()
     return scene, r.render(scene, 0, ALL_GT), r.render(tiled, 0, ALL_GT)
 

@@ -15,12 +15,11 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from conftest import SPECS, TINY
 from pydantic import BaseModel
 
 from worldgen.cli.main import main
 from worldgen.spec import load_spec
-
-from conftest import SPECS, TINY
 
 PY = sys.executable
 # pile first: a field shared by several specs is tried where its table is live
@@ -128,9 +127,23 @@ CASES = generated_cases()
 def test_table_is_large_and_covers_every_part_of_the_spec():
     fields = {c[0] for c in CASES}
     assert len(CASES) >= 60 and len(fields) >= 100, (len(CASES), len(fields))
-    for table in ("DatasetSpec", "CameraSpec", "OrbitMotion", "PileSpec", "PhysicsSpec", "LightSpec", "CyclesSpec",
-                  "CitySpec", "FragmentationSpec", "ProjectileSpec", "TofSensor", "LensSpec", "EventSpec",
-                  "ObjectSpec", "FlyThroughMotion"):
+    for table in (
+        "DatasetSpec",
+        "CameraSpec",
+        "OrbitMotion",
+        "PileSpec",
+        "PhysicsSpec",
+        "LightSpec",
+        "CyclesSpec",
+        "CitySpec",
+        "FragmentationSpec",
+        "ProjectileSpec",
+        "TofSensor",
+        "LensSpec",
+        "EventSpec",
+        "ObjectSpec",
+        "FlyThroughMotion",
+    ):
         assert any(f.startswith(table + ".") for f in fields), table
 
 
@@ -145,8 +158,9 @@ def test_hostile_number_is_refused(field, spec_file, override, key, kind, bad, t
 
 
 def _run(*args, **kw):
-    return subprocess.run([PY, "-m", "worldgen.cli.main", *map(str, args)], capture_output=True, text=True,
-                          timeout=120, **kw)
+    return subprocess.run(
+        [PY, "-m", "worldgen.cli.main", *map(str, args)], capture_output=True, text=True, timeout=120, **kw
+    )
 
 
 def _one_line(r, *needles):
@@ -166,10 +180,14 @@ def tiny(tmp_path) -> Path:
 
 def test_in_a_real_process_no_traceback(tiny, tmp_path):
     out = tmp_path / "out"
-    _one_line(_run("render", tiny, "--out", out, "--set", "camera.orbit.radius=nan", "--set", "camera.fov=true"),
-              "camera.fov: expected a number, got a boolean (true) (and 1 more)")
-    _one_line(_run("render", tiny, "--out", out, "--set", "dataset.scenes=1000000000000"),
-              "dataset.scenes: Input should be less than or equal to 1000000 (got 1000000000000)")
+    _one_line(
+        _run("render", tiny, "--out", out, "--set", "camera.orbit.radius=nan", "--set", "camera.fov=true"),
+        "camera.fov: expected a number, got a boolean (true) (and 1 more)",
+    )
+    _one_line(
+        _run("render", tiny, "--out", out, "--set", "dataset.scenes=1000000000000"),
+        "dataset.scenes: Input should be less than or equal to 1000000 (got 1000000000000)",
+    )
     assert not out.exists()
 
 
@@ -199,8 +217,21 @@ def test_bad_values_and_absurd_sizes(tiny, tmp_path, capsys, override, needle):
 
 
 def test_shard_sample_bound(tiny, capsys, tmp_path):
-    assert main(["validate", str(tiny), "--set", "dataset.scenes=20", "--set", "dataset.frames=10000",
-                 "--set", "dataset.scenes_per_shard=20"]) == 1
+    assert (
+        main(
+            [
+                "validate",
+                str(tiny),
+                "--set",
+                "dataset.scenes=20",
+                "--set",
+                "dataset.frames=10000",
+                "--set",
+                "dataset.scenes_per_shard=20",
+            ]
+        )
+        == 1
+    )
     assert "holds 200000 samples, more than 100000: lower scenes_per_shard" in capsys.readouterr().err
 
 
@@ -208,8 +239,9 @@ def test_tof_range_overflow(capsys):
     rig = SPECS / "rig.toml"
     assert main(["validate", str(rig), "--set", "sensors[4].max_range=inf"]) == 1
     assert "sensors[4].max_range: Input should be a finite number (got inf)" in capsys.readouterr().err
-    assert main(["validate", str(rig), "--set", "sensors[4].max_range=1e300",
-                 "--set", "sensors[4].bin_width=1e-300"]) == 1
+    assert (
+        main(["validate", str(rig), "--set", "sensors[4].max_range=1e300", "--set", "sensors[4].bin_width=1e-300"]) == 1
+    )
     assert "sensors[4]: max_range / bin_width = inf histogram bins, more than 65536" in capsys.readouterr().err
 
 
@@ -223,8 +255,10 @@ def test_deep_nesting_is_one_line(tiny, tmp_path):
     deep = tmp_path / "deep.toml"
     deep.write_text(tiny.read_text() + "\n[extra]\na = " + "[" * 100_000 + "]" * 100_000 + "\n")
     _one_line(_run("validate", deep), f"{deep}: invalid TOML: arrays or tables nested too deeply")
-    _one_line(_run("validate", tiny, "--set", "camera.fov=" + "[" * 50_000 + "]" * 50_000),  # argv: < 128 kB
-              "--set camera.fov: value is nested too deeply")
+    _one_line(
+        _run("validate", tiny, "--set", "camera.fov=" + "[" * 50_000 + "]" * 50_000),  # argv: < 128 kB
+        "--set camera.fov: value is nested too deeply",
+    )
 
 
 def test_50_mb_of_unknown_keys_is_refused_at_once(tiny, tmp_path, capsys):
@@ -278,6 +312,7 @@ def test_out_on_a_read_only_filesystem(tiny, tmp_path):
     mnt = tmp_path / "ro"
     mnt.mkdir()
     script = f"mount -t tmpfs -o ro,size=1m none {mnt} && exec {PY} -m worldgen.cli.main render {tiny} --out {mnt}/out"
-    r = subprocess.run(["unshare", "-r", "-m", "sh", "-c", script], capture_output=True, text=True, timeout=120,
-                       env=dict(os.environ))
+    r = subprocess.run(
+        ["unshare", "-r", "-m", "sh", "-c", script], capture_output=True, text=True, timeout=120, env=dict(os.environ)
+    )
     _one_line(r, f"{mnt}/out: Read-only file system")

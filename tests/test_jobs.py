@@ -11,13 +11,12 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import render_in_process, tree_bytes
 
 from worldgen import pipeline, writer
 from worldgen.format import SHARDS_DIR
 from worldgen.jobs import render_dataset
 from worldgen.spec import load_spec
-
-from conftest import render_in_process, tree_bytes
 
 PY = sys.executable
 
@@ -55,8 +54,10 @@ def test_failed_scene_is_reported_after_the_retries_that_can_help(tiny_spec_path
         return real(spec, index)
 
     monkeypatch.setattr(pipeline, "generate_scene", flaky)
-    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as lc, \
-            Client(lc) as client:
+    with (
+        LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as lc,
+        Client(lc) as client,
+    ):
         report = render_dataset(spec, tmp_path, retries=2, progress=False, client=client)
     assert report.rendered == [0, 2]
     assert [f.shard for f in report.failed] == [1] and report.failed[0].scenes == [1]
@@ -71,9 +72,22 @@ def test_cli_exit_status_on_failure(tmp_path):
     """A shard that fails at render time (an asset list edited after validation) exits 1 and names its scenes."""
     (tmp_path / "a.txt").write_text("# empty\n")
     (tmp_path / "s.toml").write_text((Path(__file__).parent.parent / "scenespecs" / "pile.toml").read_text())
-    r = subprocess.run(worldgen_cmd("render", tmp_path / "s.toml", "--out", tmp_path / "o", "--quiet", "--retries", "0",
-                                    "--set", "generator.pile.assets=['list:a.txt']"),
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        worldgen_cmd(
+            "render",
+            tmp_path / "s.toml",
+            "--out",
+            tmp_path / "o",
+            "--quiet",
+            "--retries",
+            "0",
+            "--set",
+            "generator.pile.assets=['list:a.txt']",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 1
     assert "a.txt" in r.stderr
 
@@ -82,8 +96,10 @@ def test_cli_exit_status_on_failure(tmp_path):
 def test_kill_and_resume_is_identical(tiny_spec_path, tmp_path):
     spec_args = ["--set", "dataset.scenes=6", "--set", "camera.resolution=[96,72]"]
     out = tmp_path / "killed"
-    proc = subprocess.Popen(worldgen_cmd("render", tiny_spec_path, "--out", out, "--workers", "1", "--quiet",
-                                         *spec_args), start_new_session=True)
+    proc = subprocess.Popen(
+        worldgen_cmd("render", tiny_spec_path, "--out", out, "--workers", "1", "--quiet", *spec_args),
+        start_new_session=True,
+    )
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / SHARDS_DIR).glob("0*"))) < 2:
         time.sleep(0.05)
@@ -91,8 +107,12 @@ def test_kill_and_resume_is_identical(tiny_spec_path, tmp_path):
     proc.wait()
     done = len(list((out / SHARDS_DIR).glob("0*")))
     assert 2 <= done < 6, f"kill came too late ({done} shards)"
-    r = subprocess.run(worldgen_cmd("render", tiny_spec_path, "--out", out, "--workers", "2", *spec_args),
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        worldgen_cmd("render", tiny_spec_path, "--out", out, "--workers", "2", *spec_args),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     assert f"{6 - done} shards rendered, {done} already finished" in r.stdout
     spec = load_spec(tiny_spec_path, [a for a in spec_args if a != "--set"])
@@ -103,9 +123,25 @@ def test_kill_and_resume_is_identical(tiny_spec_path, tmp_path):
 def test_external_scheduler_and_two_workers(tiny_spec_path, tmp_path):
     sched_file = tmp_path / "scheduler.json"
     env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
-    procs = [subprocess.Popen([PY, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
-                               "--no-dashboard", "--scheduler-file", str(sched_file)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)]
+    procs = [
+        subprocess.Popen(
+            [
+                PY,
+                "-m",
+                "distributed.cli.dask_scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(sched_file),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
+    ]
     try:
         deadline = time.time() + 60
         while not sched_file.exists() and time.time() < deadline:
@@ -113,15 +149,36 @@ def test_external_scheduler_and_two_workers(tiny_spec_path, tmp_path):
         address = json.loads(sched_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         for name in ("w1", "w2"):
-            procs.append(subprocess.Popen([PY, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
-                                           "--name", name, "--no-dashboard", "--host", "127.0.0.1"],
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+            procs.append(
+                subprocess.Popen(
+                    [
+                        PY,
+                        "-m",
+                        "distributed.cli.dask_worker",
+                        address,
+                        "--nthreads",
+                        "1",
+                        "--name",
+                        name,
+                        "--no-dashboard",
+                        "--host",
+                        "127.0.0.1",
+                    ],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    env=env,
+                )
+            )
         from distributed import Client
 
         with Client(address, timeout="30s") as c:
             c.wait_for_workers(2, timeout=60)
-            r = subprocess.run(worldgen_cmd("render", tiny_spec_path, "--out", tmp_path / "ext", "--scheduler",
-                                            address, "--quiet"), capture_output=True, text=True, timeout=300)
+            r = subprocess.run(
+                worldgen_cmd("render", tiny_spec_path, "--out", tmp_path / "ext", "--scheduler", address, "--quiet"),
+                capture_output=True,
+                text=True,
+                timeout=300,
+            )
             assert r.returncode == 0, r.stderr
             executed = c.run(lambda dask_worker: dask_worker.state.executed_count)
             assert len(executed) == 2 and all(n >= 1 for n in executed.values()), executed
@@ -135,10 +192,20 @@ def test_external_scheduler_and_two_workers(tiny_spec_path, tmp_path):
 
 
 def test_print_job_script_slurm(tiny_spec_path):
-    env = dict(os.environ, DASK_JOBQUEUE__SLURM__CORES="4", DASK_JOBQUEUE__SLURM__MEMORY="16GB",
-               DASK_JOBQUEUE__SLURM__QUEUE="gpu", DASK_JOBQUEUE__SLURM__WALLTIME="02:00:00")
-    r = subprocess.run(worldgen_cmd("render", tiny_spec_path, "--out", "unused", "--cluster", "slurm",
-                                    "--print-job-script"), capture_output=True, text=True, env=env, timeout=120)
+    env = dict(
+        os.environ,
+        DASK_JOBQUEUE__SLURM__CORES="4",
+        DASK_JOBQUEUE__SLURM__MEMORY="16GB",
+        DASK_JOBQUEUE__SLURM__QUEUE="gpu",
+        DASK_JOBQUEUE__SLURM__WALLTIME="02:00:00",
+    )
+    r = subprocess.run(
+        worldgen_cmd("render", tiny_spec_path, "--out", "unused", "--cluster", "slurm", "--print-job-script"),
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     assert "#SBATCH -p gpu" in r.stdout and "#SBATCH -t 02:00:00" in r.stdout
     assert "#SBATCH --cpus-per-task=4" in r.stdout and "#SBATCH --mem=15G" in r.stdout
@@ -149,8 +216,13 @@ def test_print_job_script_slurm(tiny_spec_path):
 def test_job_script_needs_configuration(tiny_spec_path, tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("DASK_JOBQUEUE")}
     env["DASK_CONFIG"] = str(tmp_path)  # no jobqueue.yaml here
-    r = subprocess.run(worldgen_cmd("render", tiny_spec_path, "--out", tmp_path / "o", "--cluster", "pbs",
-                                    "--print-job-script"), capture_output=True, text=True, env=env, timeout=120)
+    r = subprocess.run(
+        worldgen_cmd("render", tiny_spec_path, "--out", tmp_path / "o", "--cluster", "pbs", "--print-job-script"),
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert r.returncode == 1
     assert r.stderr.strip().splitlines() == [r.stderr.strip()]
     assert "set jobqueue.pbs.cores and jobqueue.pbs.memory" in r.stderr
@@ -166,11 +238,15 @@ def test_embedded_pool_workers_keep_glibc_dynamic_mmap_threshold(monkeypatch):
 
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     with local_cluster(1) as lc, Client(lc) as client:
-        env = client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OMP_NUM_THREADS"),
-                                  __import__("dask").config.get("distributed.worker.profile.enabled")))
+        env = client.run(
+            lambda: (
+                os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+                os.environ.get("OMP_NUM_THREADS"),
+                __import__("dask").config.get("distributed.worker.profile.enabled"),
+            )
+        )
     assert list(env.values()) == [(None, "1", False)]  # Dask's thread limits stay; no profiler
     assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # nothing leaked into this process either
-
 
 
 _QUEUED_BEHIND = []  # per shard: how many other tasks waited in its worker's own queue while it ran
@@ -198,8 +274,10 @@ def test_pool_hands_a_shard_only_to_a_free_worker(tiny_spec_path, tmp_path, monk
     monkeypatch.setattr(jobs, "write_shard", _write_shard_noting_worker_queue)
     _QUEUED_BEHIND.clear()
     spec = load_spec(tiny_spec_path, ["dataset.scenes=6"])
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
-            Client(lc) as client:
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0") as lc,
+        Client(lc) as client,
+    ):
         report = render_dataset(spec, tmp_path, progress=False, client=client)
     assert report.rendered == list(range(6)) and not report.failed
     assert _QUEUED_BEHIND == [0] * 6
@@ -232,11 +310,14 @@ def test_pool_gives_shards_to_a_worker_that_joins_while_it_runs(tiny_spec_path, 
     _STARTED.clear()
     _RELEASE_SHARD_0.clear()
     spec = load_spec(tiny_spec_path)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
-            Client(lc) as client:
+    with (
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc,
+        Client(lc) as client,
+    ):
         reports = []
-        run = threading.Thread(target=lambda: reports.append(render_dataset(spec, tmp_path, progress=False,
-                                                                            client=client)))
+        run = threading.Thread(
+            target=lambda: reports.append(render_dataset(spec, tmp_path, progress=False, client=client))
+        )
         run.start()
         try:
             deadline = time.monotonic() + 60

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import subprocess
-from pathlib import Path
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -58,8 +58,13 @@ def test_velocities_and_inertial_frame():
     ant = load_source("pyvista:ant", Path("."))[0].mesh  # asymmetric: rotated principal axes
     R0 = Rotation.from_euler("xyz", [0.3, -0.5, 1.1])
     still = RigidBody(ant.copy(), pose_matrix((1, 2, 3), R0), collision="convex_hull")
-    spin = RigidBody(trimesh.creation.box(), pose_matrix((0, 0, 0)), angular_velocity=(0, 0, 1.0),
-                     linear_velocity=(0.5, 0, 0), angular_damping=0.0)
+    spin = RigidBody(
+        trimesh.creation.box(),
+        pose_matrix((0, 0, 0)),
+        angular_velocity=(0, 0, 1.0),
+        linear_velocity=(0.5, 0, 0),
+        angular_damping=0.0,
+    )
     poses = simulate([still, spin], PhysicsSettings(gravity=(0, 0, 0)), 5, 4.0)
     np.testing.assert_allclose(poses[0], np.broadcast_to(still.pose, poses[0].shape), atol=1e-9)
     t = 1.0

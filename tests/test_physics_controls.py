@@ -21,8 +21,7 @@ from worldgen import forcefields as ff
 from worldgen.asset_library import make
 from worldgen.assets import normalise
 from worldgen.generators import generate_scene
-from worldgen.physics import (KinematicPath, PhysicsError, PhysicsSettings, Push, RigidBody, Settle, run,
-                              simulate)
+from worldgen.physics import KinematicPath, PhysicsError, PhysicsSettings, Push, RigidBody, Settle, run, simulate
 from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.spec import SpecError, load_spec
 from worldgen.transforms import pose_matrix, transform_points
@@ -31,13 +30,15 @@ G = 9.81
 
 
 def ground(**kw):
-    return RigidBody(trimesh.creation.box(extents=(6.0, 6.0, 1.0)), pose_matrix((0, 0, -0.5)), dynamic=False,
-                     collision="box", **kw)
+    return RigidBody(
+        trimesh.creation.box(extents=(6.0, 6.0, 1.0)), pose_matrix((0, 0, -0.5)), dynamic=False, collision="box", **kw
+    )
 
 
 def ball(pos, radius=0.05, **kw):
-    return RigidBody(trimesh.creation.icosphere(subdivisions=3, radius=radius), pose_matrix(pos), collision="sphere",
-                     **kw)
+    return RigidBody(
+        trimesh.creation.icosphere(subdivisions=3, radius=radius), pose_matrix(pos), collision="sphere", **kw
+    )
 
 
 @pytest.mark.parametrize("timestep, substeps", [(1 / 240, 1), (1 / 240, 4), (1 / 100, 5)])
@@ -77,18 +78,25 @@ def test_wind_blows_a_light_body_along_its_direction_as_quadratic_drag():
 def test_drag_vortex_and_attractor_closed_forms():
     m, c = 0.5, 0.2
     drag = ff.Drag(strength=ff.Keyed.constant(c))
-    p = simulate([ball((0, 0, 0), mass=m, linear_velocity=(1.0, 0, 0))],
-                 PhysicsSettings(gravity=(0, 0, 0), timestep=1 / 2000, fields=(drag,)), 11, 10.0)
+    p = simulate(
+        [ball((0, 0, 0), mass=m, linear_velocity=(1.0, 0, 0))],
+        PhysicsSettings(gravity=(0, 0, 0), timestep=1 / 2000, fields=(drag,)),
+        11,
+        10.0,
+    )
     t = np.arange(11) / 10.0
     np.testing.assert_allclose(p[0, :, 0, 3], m / c * (1 - np.exp(-c * t / m)), rtol=2e-3)  # integral of v0 e^(-ct/m)
     # an attractor at 2 m pulls with a constant 1.5 m/s^2: x = a t^2 / 2 (semi-implicit Euler: n(n+1)/2 h^2)
     pull = ff.Attractor(point=(2.0, 0.0, 0.0), strength=ff.Keyed.constant(1.5))
-    q = simulate([ball((0, 0, 0), mass=m)], PhysicsSettings(gravity=(0, 0, 0), timestep=1 / 1000, fields=(pull,)),
-                 6, 10.0)
+    q = simulate(
+        [ball((0, 0, 0), mass=m)], PhysicsSettings(gravity=(0, 0, 0), timestep=1 / 1000, fields=(pull,)), 6, 10.0
+    )
     n = np.arange(6) * 100
     np.testing.assert_allclose(q[0, :, 0, 3], 1.5 * 1e-6 * n * (n + 1) / 2, atol=1e-9)
     # a repeller (negative strength) pushes away; a region outside the body does nothing
-    far = ff.Attractor(point=(2.0, 0, 0), strength=ff.Keyed.constant(-1.5), region=ff.Region("sphere", (2.0, 0, 0), 0.5))
+    far = ff.Attractor(
+        point=(2.0, 0, 0), strength=ff.Keyed.constant(-1.5), region=ff.Region("sphere", (2.0, 0, 0), 0.5)
+    )
     push = ff.Attractor(point=(2.0, 0, 0), strength=ff.Keyed.constant(-1.5))
     r = simulate([ball((0, 0, 0)), ball((0, 1.0, 0))], PhysicsSettings(gravity=(0, 0, 0), fields=(far,)), 3, 10.0)
     np.testing.assert_array_equal(r[:, -1, :3, 3], [[0, 0, 0], [0, 1.0, 0]])
@@ -108,7 +116,9 @@ def test_keyed_strength_and_turbulence():
     u = gusty.air_velocity(pts, 0.7)
     assert np.all(np.isfinite(u)) and np.std(u[:, 0]) > 0.1  # varies in space
     assert abs(np.mean(u[:, 0]) - 5.0) < 1.0  # around the mean wind
-    np.testing.assert_array_equal(u, ff.Wind(strength=ff.Keyed.constant(5.0), turbulence=0.3, seed=4).air_velocity(pts, 0.7))
+    np.testing.assert_array_equal(
+        u, ff.Wind(strength=ff.Keyed.constant(5.0), turbulence=0.3, seed=4).air_velocity(pts, 0.7)
+    )
 
 
 def test_impulse_at_a_point_gives_exact_linear_and_angular_velocity():
@@ -116,8 +126,9 @@ def test_impulse_at_a_point_gives_exact_linear_and_angular_velocity():
     m = 2.0
     J, r = np.array([0.0, 1.0, 0.0]), np.array([0.2, 0.0, 0.0])  # at the +x face centre, sideways
     body = RigidBody(box, np.eye(4), mass=m, angular_damping=0.0)
-    res = run([body], PhysicsSettings(gravity=(0, 0, 0), timestep=1 / 1000, pushes=(Push(0, 0, tuple(J), tuple(r)),)),
-              3, 10.0)
+    res = run(
+        [body], PhysicsSettings(gravity=(0, 0, 0), timestep=1 / 1000, pushes=(Push(0, 0, tuple(J), tuple(r)),)), 3, 10.0
+    )
     Izz = m / 12 * (0.4**2 + 0.2**2)
     w = np.cross(r, J)[2] / Izz
     for k in (1, 2):
@@ -129,10 +140,20 @@ def test_impulse_at_a_point_gives_exact_linear_and_angular_velocity():
 
 def test_kinematic_pusher_follows_its_path_and_pushes():
     path = KinematicPath(np.array([0.0, 1.0]), np.array([[-0.5, 0.0, 0.05], [0.3, 0.0, 0.05]]))
-    pusher = RigidBody(trimesh.creation.box(extents=(0.1, 0.3, 0.1)), pose_matrix((-0.5, 0.0, 0.05)), mass=1000.0,
-                       collision="box", path=path)
-    box = RigidBody(trimesh.creation.box(extents=(0.1, 0.1, 0.1)), pose_matrix((0.0, 0.0, 0.05 + 1e-3)), mass=0.2,
-                    collision="box", friction=0.3)
+    pusher = RigidBody(
+        trimesh.creation.box(extents=(0.1, 0.3, 0.1)),
+        pose_matrix((-0.5, 0.0, 0.05)),
+        mass=1000.0,
+        collision="box",
+        path=path,
+    )
+    box = RigidBody(
+        trimesh.creation.box(extents=(0.1, 0.1, 0.1)),
+        pose_matrix((0.0, 0.0, 0.05 + 1e-3)),
+        mass=0.2,
+        collision="box",
+        friction=0.3,
+    )
     poses = simulate([ground(), pusher, box], PhysicsSettings(timestep=1 / 480), 21, 20.0)
     t = np.arange(21) / 20.0
     np.testing.assert_allclose(poses[1, :, 0, 3], -0.5 + 0.8 * np.clip(t, 0, 1), atol=1e-9)  # exactly on its path
@@ -142,8 +163,11 @@ def test_kinematic_pusher_follows_its_path_and_pushes():
 
 
 def test_settle_then_record():
-    bodies = [ground(), ball((0, 0, 0.5), restitution=0.5, rolling_friction=0.01),
-              ball((0.3, 0, 0.8), restitution=0.5, rolling_friction=0.01)]
+    bodies = [
+        ground(),
+        ball((0, 0, 0.5), restitution=0.5, rolling_friction=0.01),
+        ball((0.3, 0, 0.8), restitution=0.5, rolling_friction=0.01),
+    ]
     s = PhysicsSettings(timestep=1 / 240, settle=Settle(speed=0.01, angular_speed=0.1, hold=0.2, timeout=5.0))
     res = run(bodies, s, 3, 24.0)
     assert res.settled and res.start_step > 0.5 * 240  # the bounces take a while
@@ -158,8 +182,11 @@ def _rest_height(collision):
     cup, _ = make("cup", 0)
     cup = normalise(cup, 0.3, "cup")
     lowest = -cup.vertices[:, 2].min()
-    bodies = [ground(), RigidBody(cup, pose_matrix((0, 0, lowest + 1e-3)), dynamic=False, collision=collision),
-              ball((0.0, 0.0, 0.6), radius=0.03, restitution=0.0)]
+    bodies = [
+        ground(),
+        RigidBody(cup, pose_matrix((0, 0, lowest + 1e-3)), dynamic=False, collision=collision),
+        ball((0.0, 0.0, 0.6), radius=0.03, restitution=0.0),
+    ]
     poses = simulate(bodies, PhysicsSettings(timestep=1 / 480), 13, 8.0)
     return poses[2, -1, 2, 3], float(cup.vertices[:, 2].max() + lowest)
 
@@ -172,15 +199,23 @@ def test_concave_collision_lets_a_ball_fall_into_a_cup():
     cup = normalise(cup, 0.3, "cup")
     lowest = -cup.vertices[:, 2].min()
     dyn = RigidBody(cup, pose_matrix((0, 0, lowest + 2e-3)), mass=1.0, collision="convex_decomposition")
-    poses = simulate([ground(), dyn, ball((0, 0, 0.6), radius=0.03, restitution=0.0, mass=0.01)],
-                     PhysicsSettings(timestep=1 / 480), 13, 8.0)
+    poses = simulate(
+        [ground(), dyn, ball((0, 0, 0.6), radius=0.03, restitution=0.0, mass=0.01)],
+        PhysicsSettings(timestep=1 / 480),
+        13,
+        8.0,
+    )
     assert poses[2, -1, 2, 3] < 0.5 * (cup.vertices[:, 2].max() + lowest)  # V-HACD parts: the ball is inside
 
 
 def test_cylinder_shape_rests_on_its_base():
     mesh = trimesh.creation.cylinder(radius=0.1, height=0.3, sections=16)
-    poses = simulate([ground(), RigidBody(mesh, pose_matrix((0, 0, 0.2)), collision="cylinder")],
-                     PhysicsSettings(timestep=1 / 480), 9, 8.0)
+    poses = simulate(
+        [ground(), RigidBody(mesh, pose_matrix((0, 0, 0.2)), collision="cylinder")],
+        PhysicsSettings(timestep=1 / 480),
+        9,
+        8.0,
+    )
     assert abs(poses[1, -1, 2, 3] - 0.15) < 2e-3
 
 
@@ -255,9 +290,11 @@ def test_pile_is_deterministic_in_process_and_across_processes(tmp_path):
     b = np.stack([o.poses for o in generate_scene(spec, 0).objects])
     assert a.tobytes() == b.tobytes()
     out = tmp_path / "poses.npy"
-    code = ("import numpy as np; from worldgen.spec import load_spec; from worldgen.generators import generate_scene; "
-            f"s = generate_scene(load_spec({str(tmp_path / 'pile.toml')!r}), 0); "
-            f"np.save({str(out)!r}, np.stack([o.poses for o in s.objects]))")
+    code = (
+        "import numpy as np; from worldgen.spec import load_spec; from worldgen.generators import generate_scene; "
+        f"s = generate_scene(load_spec({str(tmp_path / 'pile.toml')!r}), 0); "
+        f"np.save({str(out)!r}, np.stack([o.poses for o in s.objects]))"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)
     assert np.load(out).tobytes() == a.tobytes()
 

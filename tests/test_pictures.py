@@ -31,9 +31,17 @@ def _wall_scene(distance: float) -> Scene:
     K = np.array([[20.0, 0, W / 2], [0, 20.0, H / 2], [0, 0, 1.0]])
     wall = trimesh.creation.box(extents=(distance * 2, distance * 0.01, distance * 2))
     obj = SceneObject("wall", wall, pose_matrix((0.0, distance * 1.005, h))[None], 1, 1, Material("wall", (0, 0, 0)))
-    return Scene(index=0, seed=1, fps=10.0, frames=1, objects=[obj], cameras=[Camera("cam", W, H, K, cam_pose[None])],
-                 lights=[Light("sun", direction=(0.2, 0.3, -1.0))], class_names=["background", "wall"],
-                 background_color=(0.0, 0.0, 0.0))
+    return Scene(
+        index=0,
+        seed=1,
+        fps=10.0,
+        frames=1,
+        objects=[obj],
+        cameras=[Camera("cam", W, H, K, cam_pose[None])],
+        lights=[Light("sun", direction=(0.2, 0.3, -1.0))],
+        class_names=["background", "wall"],
+        background_color=(0.0, 0.0, 0.0),
+    )
 
 
 def _emission_seen(scene: Scene, settings: CyclesSettings) -> np.ndarray:
@@ -66,14 +74,16 @@ def test_fog_attenuates_as_exp_minus_sigma_d_at_every_scale(distance):
     assert foggy.mean() == pytest.approx(np.exp(-sigma * path).mean(), rel=0.1)
     near, far = path < np.median(path), path >= np.median(path)  # and it falls with distance, as exp(-sigma d)
     assert foggy[far].mean() / foggy[near].mean() == pytest.approx(
-        np.exp(-sigma * path[far]).mean() / np.exp(-sigma * path[near]).mean(), rel=0.1)
+        np.exp(-sigma * path[far]).mean() / np.exp(-sigma * path[near]).mean(), rel=0.1
+    )
 
 
 def test_fog_density_from_the_spec_is_absolute():
     scene = _wall_scene(20.0)
     assert fog_sigma(scene, 0, LightingOptions(weather="fog", fog_density=0.3)) == 0.3
     assert fog_sigma(_wall_scene(200.0), 0, LightingOptions()) == pytest.approx(
-        fog_sigma(_wall_scene(2.0), 0, LightingOptions()) / 100, rel=1e-6)
+        fog_sigma(_wall_scene(2.0), 0, LightingOptions()) / 100, rel=1e-6
+    )
 
 
 def _black_surfaces(spec_path: Path, weather: str) -> list[str]:
@@ -82,17 +92,28 @@ def _black_surfaces(spec_path: Path, weather: str) -> list[str]:
     from worldgen.renderers import make_renderer
     from worldgen.spec import load_spec
 
-    spec = load_spec(spec_path, ['render.renderer="cycles"', "dataset.frames=1", "camera.resolution=[64,48]",
-                                 "render.cycles.samples=4", 'render.cycles.denoiser="none"',
-                                 'render.cycles.lighting.preset="midday"',
-                                 f'render.cycles.lighting.weather="{weather}"'])
+    spec = load_spec(
+        spec_path,
+        [
+            'render.renderer="cycles"',
+            "dataset.frames=1",
+            "camera.resolution=[64,48]",
+            "render.cycles.samples=4",
+            'render.cycles.denoiser="none"',
+            'render.cycles.lighting.preset="midday"',
+            f'render.cycles.lighting.weather="{weather}"',
+        ],
+    )
     scene = generate_scene(spec, 0)
     out = make_renderer(spec).render(scene, 0, {"rgb", "instance"})[0]
     black = out["rgb"].max(axis=-1) < 0.01
     names = {o.instance_id: o.name for o in scene.objects}
     ids, counts = np.unique(out["instance"], return_counts=True)
-    return [f"{names[i]}: {black[out['instance'] == i].mean():.0%} of {n} px"
-            for i, n in zip(ids, counts) if i and n >= 4 and black[out["instance"] == i].mean() > 0.5]
+    return [
+        f"{names[i]}: {black[out['instance'] == i].mean():.0%} of {n} px"
+        for i, n in zip(ids, counts)
+        if i and n >= 4 and black[out["instance"] == i].mean() > 0.5
+    ]
 
 
 SHIPPED = sorted((ROOT / "scenespecs").glob("*.toml"))
@@ -117,12 +138,27 @@ def test_night_street_light_is_a_lamp_on_a_pole():
     K = np.array([[40.0, 0, W / 2], [0, 40.0, H / 2], [0, 0, 1.0]])
     below = Camera("below", W, H, K, look_at((1.1, -2.5, 1.5), (1.1, 0.0, 5.8))[None])
     above = Camera("above", W, H, K, look_at((8.0, -8.0, 9.0), (1.1, 0.0, 0.0))[None])
-    ground = SceneObject("ground", trimesh.creation.box(extents=(40, 40, 0.1)), pose_matrix((0, 0, -0.05))[None],
-                         1, 2, Material("ground", (0.5, 0.5, 0.5)))
-    lamp = SceneObject("lamp", street_light_mesh(), pose_matrix((0.0, 0.0, 0.0))[None], 2, 1,
-                       Material("lamp", (0.35, 0.36, 0.38)))
-    scene = Scene(index=0, seed=1, fps=10.0, frames=1, objects=[ground, lamp], cameras=[below, above],
-                  lights=[Light("sun")], class_names=["background", "street_light", "ground"])
+    ground = SceneObject(
+        "ground",
+        trimesh.creation.box(extents=(40, 40, 0.1)),
+        pose_matrix((0, 0, -0.05))[None],
+        1,
+        2,
+        Material("ground", (0.5, 0.5, 0.5)),
+    )
+    lamp = SceneObject(
+        "lamp", street_light_mesh(), pose_matrix((0.0, 0.0, 0.0))[None], 2, 1, Material("lamp", (0.35, 0.36, 0.38))
+    )
+    scene = Scene(
+        index=0,
+        seed=1,
+        fps=10.0,
+        frames=1,
+        objects=[ground, lamp],
+        cameras=[below, above],
+        lights=[Light("sun")],
+        class_names=["background", "street_light", "ground"],
+    )
     s = CyclesSettings(samples=16, lighting=LightingOptions(preset="night"))
     out = CyclesRenderer(s).render(scene, 0, {"rgb", "instance"})[0]
     lum, mask = out["rgb"].mean(axis=-1), out["instance"] == 2
@@ -145,9 +181,28 @@ def test_quiet_cycles_render_prints_nothing(tiny_spec_path, tmp_path):
     import subprocess
     import sys
 
-    cmd = [sys.executable, "-m", "worldgen.cli.main", "render", str(tiny_spec_path), "--out", str(tmp_path / "o"),
-           "--quiet", "--workers", "1", "--renderer", "cycles", "--set", "render.cycles.samples=1",
-           "--set", "dataset.scenes=1", "--set", "dataset.frames=1", "--set", "camera.resolution=[16,12]"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "worldgen.cli.main",
+        "render",
+        str(tiny_spec_path),
+        "--out",
+        str(tmp_path / "o"),
+        "--quiet",
+        "--workers",
+        "1",
+        "--renderer",
+        "cycles",
+        "--set",
+        "render.cycles.samples=1",
+        "--set",
+        "dataset.scenes=1",
+        "--set",
+        "dataset.frames=1",
+        "--set",
+        "camera.resolution=[16,12]",
+    ]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     assert "CUEW" not in run.stdout + run.stderr
@@ -161,16 +216,27 @@ def _facade_profile(storey: float, preset: str) -> np.ndarray:
     cam = Camera("cam", W, H, K, look_at((0.0, -30.0, 6.0), (0.0, 0.0, 6.0))[None])
     walls = trimesh.creation.box(extents=(20, 10, 12))
     walls.apply_translation((0, 0, 6))
-    building = SceneObject("b", walls, pose_matrix((0, 0, 0))[None], 1, 1,
-                           Material("building", (0.7, 0.6, 0.5), storey_height=storey))
-    ground = SceneObject("g", trimesh.creation.box(extents=(100, 100, 0.1)), pose_matrix((0, 0, -0.05))[None], 2, 2,
-                         Material("g"))
-    scene = Scene(index=0, seed=0, fps=10.0, frames=1, objects=[building, ground], cameras=[cam],
-                  lights=[Light("sun", direction=(0.3, 0.8, -0.6))], class_names=["background", "building", "ground"])
+    building = SceneObject(
+        "b", walls, pose_matrix((0, 0, 0))[None], 1, 1, Material("building", (0.7, 0.6, 0.5), storey_height=storey)
+    )
+    ground = SceneObject(
+        "g", trimesh.creation.box(extents=(100, 100, 0.1)), pose_matrix((0, 0, -0.05))[None], 2, 2, Material("g")
+    )
+    scene = Scene(
+        index=0,
+        seed=0,
+        fps=10.0,
+        frames=1,
+        objects=[building, ground],
+        cameras=[cam],
+        lights=[Light("sun", direction=(0.3, 0.8, -0.6))],
+        class_names=["background", "building", "ground"],
+    )
     out = CyclesRenderer(CyclesSettings(samples=8, lighting=LightingOptions(preset=preset))).render(
-        scene, 0, {"rgb", "instance"})[0]
+        scene, 0, {"rgb", "instance"}
+    )[0]
     rows = np.nonzero((out["instance"] == 1)[:, W // 2])[0]
-    return out["rgb"].mean(axis=-1)[rows.min():rows.max() + 1, 8:56].mean(axis=1)
+    return out["rgb"].mean(axis=-1)[rows.min() : rows.max() + 1, 8:56].mean(axis=1)
 
 
 def _dark_bands(profile: np.ndarray) -> int:

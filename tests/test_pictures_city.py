@@ -34,6 +34,7 @@ def test_no_two_area_surfaces_of_a_layer_overlap_in_the_shipped_city():
 
 def test_lane_markings_are_dashes_on_the_roads():
     from shapely.geometry import MultiPoint
+
     from worldgen.generators.city import build_city
 
     spec = load_spec(SPECS / "city.toml", ["dataset.frames=1"])
@@ -45,8 +46,9 @@ def test_lane_markings_are_dashes_on_the_roads():
     roads = unary_union([_footprint(o) for o in scene.objects if o.name.startswith("road_") and o is not paint])
     assert roads.buffer(0.05).contains(MultiPoint(xy))  # painted on the asphalt
     top = {round(float(z), 4) for z in paint.mesh.vertices[:, 2] + paint.poses[0][2, 3]}
-    road_top = max(float(o.mesh.vertices[:, 2].max()) for o in scene.objects if o.name.startswith("road_")
-                   and o is not paint)
+    road_top = max(
+        float(o.mesh.vertices[:, 2].max()) for o in scene.objects if o.name.startswith("road_") and o is not paint
+    )
     assert top == {round(road_top + 0.004, 4)}  # just above the road surface: never coincident with it
     assert 5.0 < paint.mesh.area < 0.15 * roads.area  # thin dashes, not the whole road
 
@@ -64,6 +66,7 @@ def test_storey_height_follows_building_levels():
     city = load_spec(SPECS / "city.toml").generator.city
     rng = np.random.default_rng(0)
     assert building_shape(box(0, 0, 20, 10), {"building": "yes", "building:levels": "5"}, city, rng).storey == 3.0
-    tall = building_shape(box(0, 0, 20, 10), {"building": "yes", "building:levels": "4", "height": "14",
-                                              "roof:shape": "flat"}, city, rng)
+    tall = building_shape(
+        box(0, 0, 20, 10), {"building": "yes", "building:levels": "4", "height": "14", "roof:shape": "flat"}, city, rng
+    )
     assert tall.storey == 14 / 4

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from worldgen.cli.main import main
-from worldgen.preview import (COLUMNS, event_frame_to_display, parse_frames, sheet_columns, tof_overlay)
+from worldgen.preview import COLUMNS, event_frame_to_display, parse_frames, sheet_columns, tof_overlay
 
 SPECS = Path(__file__).resolve().parents[1] / "scenespecs"
 
@@ -51,8 +51,25 @@ def test_sheet_columns_follow_the_sensors():
 
 def test_preview_of_a_spec_picks_scene_camera_frames_and_shows_the_tof(tmp_path, capsys):
     sheet = tmp_path / "s.png"
-    assert main(["preview", str(SPECS / "sensors.toml"), "--out", str(sheet), "--scene", "1", "--camera", "wide",
-                 "--frames", "0,2", "--set", "camera.resolution=[64,48]"]) == 0
+    assert (
+        main(
+            [
+                "preview",
+                str(SPECS / "sensors.toml"),
+                "--out",
+                str(sheet),
+                "--scene",
+                "1",
+                "--camera",
+                "wide",
+                "--frames",
+                "0,2",
+                "--set",
+                "camera.resolution=[64,48]",
+            ]
+        )
+        == 0
+    )
     assert "scene 1 wide frame 0" in capsys.readouterr().out
     img = cv2.imread(str(sheet))
     assert img.shape == (18 + 2 * 48 + 2, 6 * 64 + 5 * 2, 3)  # 2 rows; rgb .. instance + tof
@@ -62,8 +79,12 @@ def test_preview_of_a_spec_picks_scene_camera_frames_and_shows_the_tof(tmp_path,
 
 def test_preview_of_a_dataset_picks_a_scene_and_frames(tiny_spec_path, tmp_path, capsys):
     ds = tmp_path / "ds"
-    assert main(["render", str(tiny_spec_path), "--out", str(ds), "--workers", "1", "--quiet",
-                 "--set", "dataset.scenes=2"]) == 0
+    assert (
+        main(
+            ["render", str(tiny_spec_path), "--out", str(ds), "--workers", "1", "--quiet", "--set", "dataset.scenes=2"]
+        )
+        == 0
+    )
     sheet = tmp_path / "d.png"
     assert main(["preview", str(ds), "--out", str(sheet), "--scene", "1", "--frames", "1:3"]) == 0
     assert "scene 1 cam0 frame 1" in capsys.readouterr().out

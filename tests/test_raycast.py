@@ -534,8 +534,9 @@ def test_flow_on_a_2_km_plane_where_float32_alone_would_self_occlude():
     embree = rtcore_scene.EmbreeScene()
     TriangleMesh(embree, (np.asarray(ground.vertices) @ R.T).astype(np.float32), np.asarray(ground.faces, np.int32))
     C1 = cam.poses[1][:3, 3]
-    t32 = embree.run(np.tile(C1.astype(np.float32), (inside.sum(), 1)), (X[inside] - C1).astype(np.float32),
-                     query="DISTANCE")
+    t32 = embree.run(
+        np.tile(C1.astype(np.float32), (inside.sum(), 1)), (X[inside] - C1).astype(np.float32), query="DISTANCE"
+    )
     assert np.mean(t32 < 1.0 - 1e-5) > 0.9
 
 
@@ -640,10 +641,8 @@ def test_a_broken_objects_points_move_with_the_fragment_that_holds_them():
     cam = camera(64, 48, np.repeat(np.eye(4)[None], 2, axis=0))
     wall = obj("wall", quad(20.0), pose_matrix([0, 0, 3]), 1, frames=2)
     p = _card("p", 2, _track([(0, 0), (0, 0)]), [True, False], size=(0.4, 0.4))
-    left = _card("p/l", 3, _track([(0, 0), (-0.02, 0)]), [False, True], size=(0.2, 0.4), parent="p",
-                 centre=(-0.1, 0.0))
-    right = _card("p/r", 4, _track([(0, 0), (0, 0.02)]), [False, True], size=(0.2, 0.4), parent="p",
-                  centre=(0.1, 0.0))
+    left = _card("p/l", 3, _track([(0, 0), (-0.02, 0)]), [False, True], size=(0.2, 0.4), parent="p", centre=(-0.1, 0.0))
+    right = _card("p/r", 4, _track([(0, 0), (0, 0.02)]), [False, True], size=(0.2, 0.4), parent="p", centre=(0.1, 0.0))
     out = render(scene([wall, p, left, right], cam), {"instance", "depth", "flow_fw", "flow_bw"})
     u, _ = pixel_centres(64, 48)
     on_p = out[0]["instance"] == 2

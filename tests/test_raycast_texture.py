@@ -8,13 +8,12 @@ import numpy as np
 import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
+from test_raycast import camera, obj, quad, scene
 
 from worldgen.renderers.raycast import MODALITIES, RaycastRenderer
 from worldgen.scene import Light, Material, SceneObject
 from worldgen.spec import RenderSpec
 from worldgen.transforms import pose_matrix
-
-from test_raycast import camera, obj, quad, scene
 
 SUN_UNIT = [Light("sun", direction=(0.0, 0.0, 1.0), power=2.25)]  # head-on: ambient 0.25 + 0.75 = factor 1
 
@@ -30,8 +29,14 @@ def textured_quad(tmp_path, size: float = 0.4) -> SceneObject:
     path = tmp_path / "four.png"
     cv2.imwrite(str(path), np.repeat(np.repeat(img, 8, 0), 8, 1)[..., ::-1])
     # camera looks down +z with image y down; flip the quad so local +y (v up) is image up
-    return SceneObject("tex", mesh, pose_matrix([0, 0, 2.0], Rotation.from_euler("x", 180.0, degrees=True))[None], 1, 1,
-                       Material("tex", base_color=(0.5, 0.5, 0.5), texture=str(path)))
+    return SceneObject(
+        "tex",
+        mesh,
+        pose_matrix([0, 0, 2.0], Rotation.from_euler("x", 180.0, degrees=True))[None],
+        1,
+        1,
+        Material("tex", base_color=(0.5, 0.5, 0.5), texture=str(path)),
+    )
 
 
 def test_uv_mode_shows_the_image_at_the_hit_uv(tmp_path):

@@ -10,8 +10,14 @@ from worldgen.scene import Material, SceneObject
 
 
 def _object(**kw) -> SceneObject:
-    args = dict(name="box", mesh=trimesh.creation.box(), poses=np.eye(4)[None].repeat(2, axis=0), instance_id=1,
-                semantic_class=1, material=Material("m", (0.5, 0.5, 0.5)))
+    args = dict(
+        name="box",
+        mesh=trimesh.creation.box(),
+        poses=np.eye(4)[None].repeat(2, axis=0),
+        instance_id=1,
+        semantic_class=1,
+        material=Material("m", (0.5, 0.5, 0.5)),
+    )
     args.update(kw)
     return SceneObject(**args)
 

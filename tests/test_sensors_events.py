@@ -21,8 +21,9 @@ QUIET = dict(sigma_thres=0.0, refractory_period_s=0.0, leak_rate_hz=0.0, shot_no
 
 def plate(name, iid, color, poses, x_range=(-50.0, 50.0)) -> SceneObject:
     x0, x1 = x_range
-    mesh = trimesh.Trimesh([[x0, -50, 0], [x1, -50, 0], [x1, 50, 0], [x0, 50, 0]], [[0, 1, 2], [0, 2, 3]],
-                           process=False)
+    mesh = trimesh.Trimesh(
+        [[x0, -50, 0], [x1, -50, 0], [x1, 50, 0], [x0, 50, 0]], [[0, 1, 2], [0, 2, 3]], process=False
+    )
     return SceneObject(name, mesh, poses, iid, 1, Material(name, base_color=(color,) * 3))
 
 
@@ -100,8 +101,9 @@ def test_refractory_period_is_respected():
             last = tc
     assert np.allclose(t, expected) and len(t) == 25
     assert np.diff(t).min() >= R - 1e-12
-    free = ev.EventSimulator(e.model_copy(update={"refractory_period_s": 0.0}), np.zeros((1, 1)), 0.0,
-                             np.random.default_rng(0))
+    free = ev.EventSimulator(
+        e.model_copy(update={"refractory_period_s": 0.0}), np.zeros((1, 1)), 0.0, np.random.default_rng(0)
+    )
     assert len(free.step(np.full((1, 1), 2.0), 1e-3)[2]) == 10  # without it: every crossing
 
 

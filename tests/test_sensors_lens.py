@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import cv2
 import numpy as np
 import pytest
@@ -11,8 +10,8 @@ import trimesh
 from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.scene import Camera, Material, Scene, SceneObject
 from worldgen.sensors import noise
-from worldgen.spec.sensors import LensSpec
 from worldgen.sensors.lens import LensMapping, pixel_grid
+from worldgen.spec.sensors import LensSpec
 
 W, H = 96, 72
 K = np.array([[80.0, 0, W / 2], [0, 80.0, H / 2], [0, 0, 1]])
@@ -39,8 +38,13 @@ def undistort_ref(pd, lens: LensSpec, K=K):
         jx = (distort_ref(p + [h, 0], lens, K) - distort_ref(p - [h, 0], lens, K)) / (2 * h)
         jy = (distort_ref(p + [0, h], lens, K) - distort_ref(p - [0, h], lens, K)) / (2 * h)
         det = jx[..., 0] * jy[..., 1] - jy[..., 0] * jx[..., 1]
-        p = p - np.stack([(jy[..., 1] * r[..., 0] - jy[..., 0] * r[..., 1]) / det,
-                          (-jx[..., 1] * r[..., 0] + jx[..., 0] * r[..., 1]) / det], -1)
+        p = p - np.stack(
+            [
+                (jy[..., 1] * r[..., 0] - jy[..., 0] * r[..., 1]) / det,
+                (-jx[..., 1] * r[..., 0] + jx[..., 0] * r[..., 1]) / det,
+            ],
+            -1,
+        )
     assert np.abs(distort_ref(p, lens, K) - pd).max() < 1e-9
     return p
 
@@ -126,8 +130,9 @@ def test_depth_of_a_rendered_tilted_plane_matches_the_closed_form():
     Wp, Hp, Kp = m.render_size()
     n = np.array([0.3, -0.2, -1.0]) / np.linalg.norm([0.3, -0.2, -1.0])  # camera at the origin looking +z
     d = -2.0  # plane n . X = d through (0, 0, 2 / |n_z|)...
-    mesh = trimesh.Trimesh([[-20, -20, 0], [20, -20, 0], [20, 20, 0], [-20, 20, 0]], [[0, 1, 2], [0, 2, 3]],
-                           process=False)
+    mesh = trimesh.Trimesh(
+        [[-20, -20, 0], [20, -20, 0], [20, 20, 0], [-20, 20, 0]], [[0, 1, 2], [0, 2, 3]], process=False
+    )
     z_axis = n
     x_axis = np.cross([0, 1, 0], z_axis)
     x_axis /= np.linalg.norm(x_axis)
@@ -136,8 +141,9 @@ def test_depth_of_a_rendered_tilted_plane_matches_the_closed_form():
     pose[:3, 3] = z_axis * d
     plane = SceneObject("plane", mesh, pose[None], 1, 1, Material("p"))
     cam = Camera("c", Wp, Hp, Kp, np.eye(4)[None])
-    arrays = RaycastRenderer().render(Scene(0, 0, 1.0, 1, [plane], [cam], class_names=["bg", "p"]), 0,
-                                      {"depth", "instance"})[0]
+    arrays = RaycastRenderer().render(
+        Scene(0, 0, 1.0, 1, [plane], [cam], class_names=["bg", "p"]), 0, {"depth", "instance"}
+    )[0]
     out = m.apply(arrays)
     pu = undistort_ref(pixel_grid(W, H), lens)
     rays = np.concatenate([(pu - K[:2, 2]) / [K[0, 0], K[1, 1]], np.ones((H, W, 1))], -1)

@@ -6,13 +6,12 @@ import json
 
 import numpy as np
 import torch
+from conftest import SPECS, tree_bytes
 
 from worldgen import writer
 from worldgen.data import WorldGenDataset
 from worldgen.format import SHARDS_DIR, read_npz
 from worldgen.spec import load_spec
-
-from conftest import SPECS, tree_bytes
 
 SMALL = ["dataset.scenes=1", "dataset.frames=3", "camera.resolution=[48,36]"]
 

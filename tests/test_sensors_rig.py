@@ -8,6 +8,7 @@ import tomllib
 import numpy as np
 import pytest
 import torch
+from conftest import TINY
 
 from worldgen import writer
 from worldgen.data import WorldGenDataset
@@ -16,8 +17,6 @@ from worldgen.generators import generate_scene
 from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.sensors import pipeline
 from worldgen.spec import SpecError, validate_data
-
-from conftest import TINY
 
 RIG = [
     {"kind": "stereo", "name": "front", "baseline": 0.1, "position": [-0.05, 0.0, 0.0]},
@@ -126,16 +125,19 @@ def test_dataset_json_files_and_loader_pairs(tmp_path):
         WorldGenDataset(out, ["disparity"], cameras=["back"])
 
 
-@pytest.mark.parametrize("sensors, message", [
-    ([{"kind": "tof", "name": "l5", "attach": "nope"}], r"sensors: \[0\]\.attach: no camera named 'nope'"),
-    ([{"kind": "camera", "name": "a"}, {"kind": "camera", "name": "a"}], "name 'a' is used twice"),
-    ([{"kind": "stereo", "name": "s", "baseline": 0.1}, {"kind": "camera", "name": "s_left"}], "used twice"),
-    ([{"kind": "camera", "name": "bad-name"}], r"sensors\[0\]\.name: String should match"),
-    ([{"kind": "stereo", "name": "s", "baseline": 0.0}], r"sensors\[0\]\.baseline: Input should be greater than 0"),
-    ([{"kind": "tof", "name": "a"}, {"kind": "tof", "name": "b"}], "already carries ToF 'a'"),
-    ([{"kind": "tof", "name": "a", "max_range": 4.01}], "not a whole number of bin_width"),
-    ([{"kind": "lidar", "name": "a"}], "does not match any of the expected tags"),
-])
+@pytest.mark.parametrize(
+    "sensors, message",
+    [
+        ([{"kind": "tof", "name": "l5", "attach": "nope"}], r"sensors: \[0\]\.attach: no camera named 'nope'"),
+        ([{"kind": "camera", "name": "a"}, {"kind": "camera", "name": "a"}], "name 'a' is used twice"),
+        ([{"kind": "stereo", "name": "s", "baseline": 0.1}, {"kind": "camera", "name": "s_left"}], "used twice"),
+        ([{"kind": "camera", "name": "bad-name"}], r"sensors\[0\]\.name: String should match"),
+        ([{"kind": "stereo", "name": "s", "baseline": 0.0}], r"sensors\[0\]\.baseline: Input should be greater than 0"),
+        ([{"kind": "tof", "name": "a"}, {"kind": "tof", "name": "b"}], "already carries ToF 'a'"),
+        ([{"kind": "tof", "name": "a", "max_range": 4.01}], "not a whole number of bin_width"),
+        ([{"kind": "lidar", "name": "a"}], "does not match any of the expected tags"),
+    ],
+)
 def test_bad_sensor_tables_fail_with_one_line(sensors, message):
     with pytest.raises(SpecError, match=message) as e:
         rig_spec(sensors)

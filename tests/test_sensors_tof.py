@@ -18,8 +18,9 @@ from worldgen.transforms import pose_matrix
 def plate(name: str, iid: int, z: float, x_range=(-50.0, 50.0), frames: int = 1) -> SceneObject:
     """A fronto-parallel rectangle at depth z (the test cameras look along world +z), spanning x_range."""
     x0, x1 = x_range
-    mesh = trimesh.Trimesh([[x0, -50, 0], [x1, -50, 0], [x1, 50, 0], [x0, 50, 0]], [[0, 1, 2], [0, 2, 3]],
-                           process=False)
+    mesh = trimesh.Trimesh(
+        [[x0, -50, 0], [x1, -50, 0], [x1, 50, 0], [x0, 50, 0]], [[0, 1, 2], [0, 2, 3]], process=False
+    )
     return SceneObject(name, mesh, np.repeat(pose_matrix((0, 0, z))[None], frames, 0), iid, 1, Material(name))
 
 
@@ -83,8 +84,9 @@ def test_zone_half_near_half_far_reports_the_stronger_return():
     assert np.allclose(out["tof_depth"][:, 3], near, atol=0.02)
     h = out["tof_histogram"][:, 3]
     assert np.allclose(h[:, int(near / 0.04)], 0.5 / near**2) and np.allclose(h[:, int(far / 0.04)], 0.5 / far**2)
-    assert np.allclose(out["tof_depth"][:, :3], near, atol=0.02) and np.allclose(out["tof_depth"][:, 4:], far,
-                                                                                   atol=0.02)
+    assert np.allclose(out["tof_depth"][:, :3], near, atol=0.02) and np.allclose(
+        out["tof_depth"][:, 4:], far, atol=0.02
+    )
     # counting rays instead, the larger area wins: 3/4 of column 3 on the far plate
     objs = [plate("far", 1, far), plate("near", 2, near, (-50.0, _split_x(near, 0.25)))]
     out, _ = reading(objs, sensor(inverse_square=False))
@@ -132,6 +134,7 @@ def test_zone_rectangles_on_a_wider_camera_and_a_rotated_tof():
     assert right_half.min() == math.ceil(u_centre - 0.5)  # first pixel centre at or right of the axis
     left = row[: math.ceil(u_centre - 0.5)]
     assert np.all((left < 0) | (left % 4 < 2))
+
 
 def test_noise_and_dropout_follow_the_spec_and_are_reproducible():
     t = sensor()

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 import trimesh
+from conftest import SPECS
 from pydantic import ValidationError
 from scipy.spatial.transform import Rotation
 
@@ -17,18 +18,18 @@ from worldgen.data import WorldGenDataset
 from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.scene import Camera, Material, Scene, SceneObject
 from worldgen.sensors import rig, tof
-from worldgen.spec.sensors import RealisticTof, TofSensor
 from worldgen.spec import load_spec
+from worldgen.spec.sensors import RealisticTof, TofSensor
 from worldgen.transforms import pose_matrix
 
-from conftest import SPECS
 
-
-def plate(iid: int, z: float, color=(1.0, 1.0, 1.0), x_range=(-50.0, 50.0), metallic=0.0, roughness=0.5,
-          tilt_deg=0.0) -> SceneObject:
+def plate(
+    iid: int, z: float, color=(1.0, 1.0, 1.0), x_range=(-50.0, 50.0), metallic=0.0, roughness=0.5, tilt_deg=0.0
+) -> SceneObject:
     x0, x1 = x_range
-    mesh = trimesh.Trimesh([[x0, -50, 0], [x1, -50, 0], [x1, 50, 0], [x0, 50, 0]], [[0, 1, 2], [0, 2, 3]],
-                           process=False)
+    mesh = trimesh.Trimesh(
+        [[x0, -50, 0], [x1, -50, 0], [x1, 50, 0], [x0, 50, 0]], [[0, 1, 2], [0, 2, 3]], process=False
+    )
     pose = pose_matrix((0, 0, z), Rotation.from_euler("y", tilt_deg, degrees=True))
     return SceneObject(f"p{iid}", mesh, pose[None], iid, 1, Material(f"m{iid}", color, roughness, metallic))
 
@@ -42,8 +43,9 @@ def render(objects, t: TofSensor):
     cam = rig.tof_camera(t, host)
     scene = Scene(0, 0, 10.0, 1, objects, [cam], class_names=["background", "thing"])
     a = RaycastRenderer().render(scene, 0, {"depth", "normals", "instance"})[0]
-    gain = tof.ray_gain(a["normals"], a["instance"], {o.instance_id: o.material for o in objects}, cam.K,
-                        t.realistic.specular_ratio)
+    gain = tof.ray_gain(
+        a["normals"], a["instance"], {o.instance_id: o.material for o in objects}, cam.K, t.realistic.specular_ratio
+    )
     return a["depth"], gain, cam
 
 
@@ -70,12 +72,18 @@ def test_signal_photons_follow_reflectance_incidence_and_inverse_square(distance
 
 def test_range_noise_grows_with_distance_and_falls_with_reflectance_and_ambient():
     t = sensor(pulse_width=0.5, max_sigma=10.0)  # wide pulses: the noise dominates the 4 cm quantum
+
     def spread(z, grey, ambient):
         depth, gain, _ = render([plate(1, z, (grey,) * 3)], t)
-        vals = np.stack([tof.read_realistic(depth, gain, t, ambient, 0, 0, np.random.default_rng(s))["tof_depth"]
-                         for s in range(40)])
+        vals = np.stack(
+            [
+                tof.read_realistic(depth, gain, t, ambient, 0, 0, np.random.default_rng(s))["tof_depth"]
+                for s in range(40)
+            ]
+        )
         sig = tof.read_realistic(depth, gain, t, ambient, 0, 0, np.random.default_rng(0))["tof_sigma"][3, 3, 0]
         return float(vals[:, 3, 3].std()), float(sig)
+
     near, s_near = spread(1.0, 0.8, 0.0)
     far, s_far = spread(2.0, 0.8, 0.0)
     dark, s_dark = spread(1.0, 0.2, 0.0)
@@ -122,8 +130,10 @@ def test_metal_returns_only_near_normal_incidence():
     facing = render([plate(1, 1.0, (0.9,) * 3, metallic=1.0, roughness=0.05)], t)
     tilted = render([plate(1, 1.0, (0.9,) * 3, metallic=1.0, roughness=0.05, tilt_deg=40.0)], t)
     diffuse = render([plate(1, 1.0, (0.9,) * 3, tilt_deg=40.0)], t)
-    status = {k: tof.read_realistic(d, g, t, 0.0, 0, 0, np.random.default_rng(0))["tof_status"]
-              for k, (d, g, _) in {"facing": facing, "tilted": tilted, "diffuse": diffuse}.items()}
+    status = {
+        k: tof.read_realistic(d, g, t, 0.0, 0, 0, np.random.default_rng(0))["tof_status"]
+        for k, (d, g, _) in {"facing": facing, "tilted": tilted, "diffuse": diffuse}.items()
+    }
     assert status["facing"][3:5, 3:5].min() == tof.STATUS_VALID  # the axis sees the mirror
     assert (status["tilted"] == tof.STATUS_NO_TARGET).all()
     assert (status["diffuse"] == tof.STATUS_VALID).all()
@@ -152,8 +162,10 @@ SMALL = ["dataset.scenes=1", "dataset.frames=3", "camera.resolution=[64,64]"]
 
 def test_realistic_end_to_end_keeps_the_exact_reading_as_ground_truth(tmp_path):
     exact_spec = load_spec(SPECS / "tinydepth_pile.toml", SMALL + ["outputs.flow_fw=false", "outputs.flow_bw=false"])
-    real_spec = load_spec(SPECS / "tinydepth_pile.toml", SMALL + ["outputs.flow_fw=false", "outputs.flow_bw=false",
-                                                                  "sensors[0].realistic.ambient=0.02"])
+    real_spec = load_spec(
+        SPECS / "tinydepth_pile.toml",
+        SMALL + ["outputs.flow_fw=false", "outputs.flow_bw=false", "sensors[0].realistic.ambient=0.02"],
+    )
     roots = {}
     for name, spec in {"exact": exact_spec, "real": real_spec}.items():
         root = tmp_path / name

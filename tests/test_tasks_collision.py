@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
+from conftest import SPECS
 
 from worldgen.collision import BoxShape, CollisionWorld, CylinderShape, MeshShape
 from worldgen.generators import generate_scene
 from worldgen.spec import load_spec
-
-from conftest import SPECS
 
 
 def cylinder_distance(p, base, r, h):
@@ -27,9 +26,13 @@ def test_forest_cylinders_match_the_analytic_distance():
     task = scene.task
     world = CollisionWorld.from_scene(scene, 0, exclude=(task.ground_id,))
     rng = np.random.default_rng(0)
-    pts = np.concatenate([rng.uniform([-1, -3, -0.5], [8, 3, 2.5], (400, 3)),
-                          # points right next to, on and inside the surfaces
-                          *[np.array(o.position) + rng.normal(0, 0.3, (20, 3)) + [0, 0, 0.9] for o in task.obstacles]])
+    pts = np.concatenate(
+        [
+            rng.uniform([-1, -3, -0.5], [8, 3, 2.5], (400, 3)),
+            # points right next to, on and inside the surfaces
+            *[np.array(o.position) + rng.normal(0, 0.3, (20, 3)) + [0, 0, 0.9] for o in task.obstacles],
+        ]
+    )
     got, ids = world.nearest(pts, 0.1)
     for p, d, i in zip(pts, got, ids):
         ref = min(cylinder_distance(p, o.position, o.radius, o.height) for o in task.obstacles) - 0.1
@@ -39,14 +42,23 @@ def test_forest_cylinders_match_the_analytic_distance():
 
 
 def test_boxes_match_their_exact_mesh_distance():
-    scene = generate_scene(load_spec(SPECS / "forest.toml", ['generator.forest.obstacles="boxes"', "dataset.frames=1",
-                                                             "camera.resolution=[32,24]"]), 0)
+    scene = generate_scene(
+        load_spec(
+            SPECS / "forest.toml",
+            ['generator.forest.obstacles="boxes"', "dataset.frames=1", "camera.resolution=[32,24]"],
+        ),
+        0,
+    )
     task = scene.task
     analytic = CollisionWorld.from_scene(scene, 0, exclude=(task.ground_id,))
     assert all(isinstance(s, BoxShape) for s in analytic.shapes)
     rng = np.random.default_rng(1)
-    pts = np.concatenate([rng.uniform([-1, -3, -0.2], [8, 3, 1.5], (300, 3)),
-                          *[np.array(o.position) + rng.normal(0, 0.2, (10, 3)) + [0, 0, 0.1] for o in task.obstacles]])
+    pts = np.concatenate(
+        [
+            rng.uniform([-1, -3, -0.2], [8, 3, 1.5], (300, 3)),
+            *[np.array(o.position) + rng.normal(0, 0.2, (10, 3)) + [0, 0, 0.1] for o in task.obstacles],
+        ]
+    )
     for o in task.obstacles:  # each box alone: analytic signed distance vs trimesh's exact triangle distance
         obj = scene.objects[o.instance_id - 1]
         mesh = obj.mesh.copy()
@@ -61,8 +73,9 @@ def test_primitives_by_hand():
     p = np.array([[1.0, 0.0, 1.0], [0.0, 0.0, 2.83], [0.24 + 0.3, 0.0, 1.83 + 0.4], [0.0, 0.1, 1.0]])
     assert np.allclose(cyl.signed_distance(p), [0.76, 1.0, 0.5, -0.14], atol=1e-12)
     box = BoxShape(2, np.eye(4), np.array([0.6, 0.6, 0.6]))
-    assert np.allclose(box.signed_distance(np.array([[1.3, 0, 0], [0.0, 0.0, 0.0], [0.6, 0.7, 0.3]])),
-                       [1.0, -0.3, 0.5], atol=1e-12)
+    assert np.allclose(
+        box.signed_distance(np.array([[1.3, 0, 0], [0.0, 0.0, 0.0], [0.6, 0.7, 0.3]])), [1.0, -0.3, 0.5], atol=1e-12
+    )
     world = CollisionWorld([cyl, box])
     assert abs(world.distance(np.array([2.0, 0.0, 0.5]), robot_radius=0.2) - (np.hypot(1.7, 0.2) - 0.2)) < 1e-12  # box
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import SPECS
 
 from worldgen.generators import generate_scene
 from worldgen.renderers.raycast import RaycastRenderer
@@ -13,15 +14,15 @@ from worldgen.spec import load_spec
 from worldgen.tasks import add_task_outputs
 from worldgen.tasks.throws import AimError, aim, closest_approach
 
-from conftest import SPECS
-
 OBJECTS = ["ball", "car", "airplane", "quadrotor"]
 
 
 def _spec(*extra):
     throws = ", ".join(f'{{object="{o}", launch_time={0.1 * k:.1f}}}' for k, o in enumerate(OBJECTS))
-    return load_spec(SPECS / "dodge.toml", [f"generator.dodge.throws=[{throws}]", "dataset.frames=45",
-                                            "camera.resolution=[64,48]", *extra])
+    return load_spec(
+        SPECS / "dodge.toml",
+        [f"generator.dodge.throws=[{throws}]", "dataset.frames=45", "camera.resolution=[64,48]", *extra],
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -52,8 +53,12 @@ def test_every_throw_hits_a_still_camera(seed):
 def test_real_sizes():
     from worldgen.generators.dodge import builtin_mesh
 
-    sizes = {"ball": (0.14, 0.14, 0.14), "car": (0.185, 0.095, 0.045), "airplane": (0.27, 0.25, 0.16),
-             "quadrotor": (0.44, 0.37, 0.16)}
+    sizes = {
+        "ball": (0.14, 0.14, 0.14),
+        "car": (0.185, 0.095, 0.045),
+        "airplane": (0.27, 0.25, 0.16),
+        "quadrotor": (0.44, 0.37, 0.16),
+    }
     for name, ext in sizes.items():
         assert np.allclose(sorted(builtin_mesh(name).extents), sorted(ext), atol=0.003), name
 

@@ -6,14 +6,13 @@ from collections import deque
 
 import numpy as np
 import pytest
+from conftest import SPECS
 
 from worldgen.collision import CollisionWorld
 from worldgen.generators import generate_scene
 from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.spec import load_spec
 from worldgen.tasks import add_task_outputs
-
-from conftest import SPECS
 
 CELL = 0.1  # metres
 
@@ -54,8 +53,12 @@ def reachable(scene, y_half: float = 2.5, cell: float = CELL) -> bool:
 @pytest.mark.parametrize("obstacles,density", [("cylinders", 1.5), ("boxes", 1.0)])
 def test_solvable_forest_leaves_a_corridor(obstacles, density):
     for seed in range(3):
-        spec = _spec(f'generator.forest.obstacles="{obstacles}"', f"generator.forest.density={density}",
-                     f"dataset.seed={seed}", "generator.forest.min_spacing=0.05")
+        spec = _spec(
+            f'generator.forest.obstacles="{obstacles}"',
+            f"generator.forest.density={density}",
+            f"dataset.seed={seed}",
+            "generator.forest.min_spacing=0.05",
+        )
         scene = generate_scene(spec, 0)
         assert len(scene.task.obstacles) >= 15
         assert reachable(scene)
@@ -68,8 +71,13 @@ def test_grid_search_detects_a_blocked_forest():
     """Without the option, a dense field blocks some layouts: the check above can fail."""
     blocked = 0
     for seed in range(4):
-        spec = _spec('generator.forest.camera="spec"', "generator.forest.solvable=false",
-                     "generator.forest.density=2.0", "generator.forest.min_spacing=0.05", f"dataset.seed={seed}")
+        spec = _spec(
+            'generator.forest.camera="spec"',
+            "generator.forest.solvable=false",
+            "generator.forest.density=2.0",
+            "generator.forest.min_spacing=0.05",
+            f"dataset.seed={seed}",
+        )
         blocked += not reachable(generate_scene(spec, 0))
     assert blocked >= 1
 
@@ -82,7 +90,9 @@ def test_solvable_trees_leave_a_corridor():
 
 
 def test_trees_stand_on_uneven_ground():
-    spec = _spec('generator.forest.obstacles="trees"', "generator.forest.density=0.2", "generator.forest.ground_relief=0.3")
+    spec = _spec(
+        'generator.forest.obstacles="trees"', "generator.forest.density=0.2", "generator.forest.ground_relief=0.3"
+    )
     scene = generate_scene(spec, 0)
     ground = scene.objects[0].mesh
     assert np.ptp(ground.vertices[:, 2]) > 0.1

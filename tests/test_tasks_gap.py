@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 import shapely
+from conftest import SPECS
 from shapely.geometry import Point, Polygon
 from skimage.draw import polygon as raster_polygon
 
@@ -14,8 +15,6 @@ from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.spec import HoleSpec, load_spec
 from worldgen.tasks import add_task_outputs
 from worldgen.tasks.holes import inscribed_circle, outline
-
-from conftest import SPECS
 
 SHAPES = ["star", "superellipse", "egg", "infinity", "rectangle", "cartoon", "polygon", "mask"]
 
@@ -33,9 +32,16 @@ def _hole(shape: str, tmp_path) -> str:
 
 
 def _spec(tmp_path, shape: str, camera: str = "explore", extra=()):
-    return load_spec(SPECS / "gap.toml", [f"generator.gap.holes=[{_hole(shape, tmp_path)}]",
-                                          f'generator.gap.camera="{camera}"', "dataset.frames=2",
-                                          "camera.resolution=[160,120]", *extra])
+    return load_spec(
+        SPECS / "gap.toml",
+        [
+            f"generator.gap.holes=[{_hole(shape, tmp_path)}]",
+            f'generator.gap.camera="{camera}"',
+            "dataset.frames=2",
+            "camera.resolution=[160,120]",
+            *extra,
+        ],
+    )
 
 
 def rasterise(scene, frame: int) -> np.ndarray:
@@ -128,8 +134,11 @@ def test_textures_modes(tmp_path):
 def test_holes_that_do_not_fit_fail_with_the_hole_named(tmp_path):
     from worldgen.generators.gap import GapLayoutError
 
-    spec = _spec(tmp_path, "star", extra=["generator.gap.holes=[{size=0.8, position=[0.0, 0.0]}, "
-                                          "{size=0.8, position=[0.1, 0.0]}]"])
+    spec = _spec(
+        tmp_path,
+        "star",
+        extra=["generator.gap.holes=[{size=0.8, position=[0.0, 0.0]}, {size=0.8, position=[0.1, 0.0]}]"],
+    )
     with pytest.raises(GapLayoutError, match=r"generator.gap.holes\[1\]"):
         generate_scene(spec, 0)
 

@@ -27,8 +27,12 @@ def test_view_of_a_rig_spec_draws_every_camera_and_tof_along_the_trajectory(tmp_
 
 def test_view_of_a_dataset_regenerates_its_scene(tiny_spec_path, tmp_path, capsys):
     ds = tmp_path / "ds"
-    assert main(["render", str(tiny_spec_path), "--out", str(ds), "--workers", "1", "--quiet",
-                 "--set", "dataset.scenes=1"]) == 0
+    assert (
+        main(
+            ["render", str(tiny_spec_path), "--out", str(ds), "--workers", "1", "--quiet", "--set", "dataset.scenes=1"]
+        )
+        == 0
+    )
     png = tmp_path / "v.png"
     assert main(["view", str(ds), "--out", str(png)]) == 0
     assert "3 camera frustums" in capsys.readouterr().out  # one camera, 3 frames

@@ -32,8 +32,12 @@ def _m2t(m: manifold3d.Manifold) -> trimesh.Trimesh:
 
 
 def _t2m(t: trimesh.Trimesh) -> manifold3d.Manifold:
-    return manifold3d.Manifold(manifold3d.Mesh64(vert_properties=np.ascontiguousarray(t.vertices, dtype=np.float64),
-                                                 tri_verts=np.ascontiguousarray(t.faces, dtype=np.uint64)))
+    return manifold3d.Manifold(
+        manifold3d.Mesh64(
+            vert_properties=np.ascontiguousarray(t.vertices, dtype=np.float64),
+            tri_verts=np.ascontiguousarray(t.faces, dtype=np.uint64),
+        )
+    )
 
 
 def _revolve(profile: list[tuple[float, float]]) -> manifold3d.Manifold:
@@ -91,8 +95,14 @@ def grass(rng: np.random.Generator):
 
 def _vessel(rng, radius_bottom, radius_top, height, wall, base):
     """Open-topped container by revolving its wall profile (outer side up, rim, inner side down)."""
-    profile = [(0.0, 0.0), (radius_bottom, 0.0), (radius_top, height), (radius_top - wall, height),
-               (radius_bottom - wall * (radius_bottom / radius_top), base), (0.0, base)]
+    profile = [
+        (0.0, 0.0),
+        (radius_bottom, 0.0),
+        (radius_top, height),
+        (radius_top - wall, height),
+        (radius_bottom - wall * (radius_bottom / radius_top), base),
+        (0.0, base),
+    ]
     return _revolve(profile)
 
 
@@ -110,8 +120,9 @@ def mug(rng: np.random.Generator):
 def cup(rng: np.random.Generator):
     """A tapered drinking cup (wider at the top), no handle."""
     rb, h = rng.uniform(0.25, 0.32), rng.uniform(0.8, 1.0)
-    return _m2t(_vessel(rng, rb, rb * rng.uniform(1.25, 1.5), h, 0.035, 0.04)), \
-        _hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.5), rng.uniform(0.7, 0.98))
+    return _m2t(_vessel(rng, rb, rb * rng.uniform(1.25, 1.5), h, 0.035, 0.04)), _hsv(
+        rng.uniform(0, 1), rng.uniform(0.0, 0.5), rng.uniform(0.7, 0.98)
+    )
 
 
 def bowl(rng: np.random.Generator):
@@ -129,8 +140,11 @@ def bottle(rng: np.random.Generator):
     r, h = rng.uniform(0.16, 0.22), rng.uniform(0.55, 0.7)
     neck, top = rng.uniform(0.05, 0.07), 1.0
     shoulder = [(neck + (r - neck) * math.cos(a), h + 0.18 * math.sin(a)) for a in np.linspace(0, np.pi / 2, 8)]
-    profile = [(0.0, 0.0), (r, 0.0)] + shoulder + [(neck, top - 0.06), (neck * 1.15, top - 0.06), (neck * 1.15, top),
-                                                   (0.0, top)]
+    profile = (
+        [(0.0, 0.0), (r, 0.0)]
+        + shoulder
+        + [(neck, top - 0.06), (neck * 1.15, top - 0.06), (neck * 1.15, top), (0.0, top)]
+    )
     return _m2t(_revolve(profile)), _hsv(rng.uniform(0.25, 0.6), rng.uniform(0.3, 0.9), rng.uniform(0.3, 0.8))
 
 
@@ -161,14 +175,25 @@ def block(rng: np.random.Generator):
         mesh = _m2t(manifold3d.Manifold.extrude(tri, 0.6))
     else:
         arch = manifold3d.Manifold.cube((1.0, 0.4, 0.6)) - manifold3d.Manifold.cylinder(
-            0.4, 0.28, 0.28, _SEGMENTS).rotate((90.0, 0.0, 0.0)).translate((0.5, 0.4, 0.0))
+            0.4, 0.28, 0.28, _SEGMENTS
+        ).rotate((90.0, 0.0, 0.0)).translate((0.5, 0.4, 0.0))
         mesh = _m2t(arch)
     palette = [(0.85, 0.1, 0.1), (0.1, 0.3, 0.85), (0.95, 0.8, 0.1), (0.1, 0.65, 0.2), (0.95, 0.5, 0.05)]
     return mesh, palette[int(rng.integers(len(palette)))]
 
 
-FAMILIES = {"rock": rock, "moss": moss, "grass": grass, "mug": mug, "cup": cup, "bowl": bowl, "bottle": bottle,
-            "can": can, "box": box, "block": block}
+FAMILIES = {
+    "rock": rock,
+    "moss": moss,
+    "grass": grass,
+    "mug": mug,
+    "cup": cup,
+    "bowl": bowl,
+    "bottle": bottle,
+    "can": can,
+    "box": box,
+    "block": block,
+}
 SMOOTH = {"rock", "moss", "mug", "cup", "bowl", "bottle", "can"}
 
 

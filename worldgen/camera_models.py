@@ -44,8 +44,9 @@ def _normalised(K: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (uv[:, 0] - K[0, 2]) / K[0, 0], (uv[:, 1] - K[1, 2]) / K[1, 1]
 
 
-def unproject(model: str, K: np.ndarray, uv: np.ndarray, max_angle: float = math.pi
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def unproject(
+    model: str, K: np.ndarray, uv: np.ndarray, max_angle: float = math.pi
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Camera-frame rays through image points ``uv`` (N, 2).
 
     Returns ``origins`` (N, 3), ``directions`` (N, 3) and ``valid`` (N,) bool (False where the model
@@ -86,8 +87,7 @@ def unproject(model: str, K: np.ndarray, uv: np.ndarray, max_angle: float = math
     return origins, d, valid
 
 
-def project(model: str, K: np.ndarray, points: np.ndarray, max_angle: float = math.pi
-            ) -> tuple[np.ndarray, np.ndarray]:
+def project(model: str, K: np.ndarray, points: np.ndarray, max_angle: float = math.pi) -> tuple[np.ndarray, np.ndarray]:
     """Image coordinates (N, 2) of camera-frame points (N, 3), and where they are visible to the model.
 
     ``valid`` is False behind a pinhole or orthographic camera (z <= 0), outside a fisheye's
@@ -134,8 +134,9 @@ def depth_of(model: str, points: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p, axis=1) if model in RANGE_DEPTH else p[:, 2].copy()
 
 
-def points_at_depth(model: str, K: np.ndarray, uv: np.ndarray, depth: np.ndarray,
-                    max_angle: float = math.pi) -> np.ndarray:
+def points_at_depth(
+    model: str, K: np.ndarray, uv: np.ndarray, depth: np.ndarray, max_angle: float = math.pi
+) -> np.ndarray:
     """Camera-frame points seen at pixels ``uv`` with the given depth modality: the inverse of :func:`depth_of`."""
     o, d, _ = unproject(model, K, uv, max_angle)
     z = np.asarray(depth, dtype=np.float64).reshape(-1)

@@ -77,10 +77,18 @@ class MeshShape:
         if faces <= SMALL_MESH:  # every point against every triangle, vectorised: faster than the R-tree here
             tri = self.mesh.triangles
             step = max(1, PAIRS // faces)
-            dist = np.concatenate([
-                np.linalg.norm(trimesh.triangles.closest_point(np.tile(tri, (len(q), 1, 1)), np.repeat(q, faces, 0))
-                               - np.repeat(q, faces, 0), axis=1).reshape(len(q), faces).min(axis=1)
-                for q in (p[i:i + step] for i in range(0, len(p), step))])
+            dist = np.concatenate(
+                [
+                    np.linalg.norm(
+                        trimesh.triangles.closest_point(np.tile(tri, (len(q), 1, 1)), np.repeat(q, faces, 0))
+                        - np.repeat(q, faces, 0),
+                        axis=1,
+                    )
+                    .reshape(len(q), faces)
+                    .min(axis=1)
+                    for q in (p[i : i + step] for i in range(0, len(p), step))
+                ]
+            )
         else:
             _, dist, _ = trimesh.proximity.closest_point(self.mesh, p)
         if self.mesh.is_watertight:
@@ -97,14 +105,15 @@ class CollisionWorld:
         self.shapes = shapes
 
     @classmethod
-    def from_scene(cls, scene: Scene, frame: int = 0, exclude: tuple[int, ...] = ()) -> "CollisionWorld":
+    def from_scene(cls, scene: Scene, frame: int = 0, exclude: tuple[int, ...] = ()) -> CollisionWorld:
         """Every object visible at ``frame`` (except instance ids in ``exclude``), posed at that frame."""
         analytic = {}
         task = getattr(scene, "task", None)
         for o in getattr(task, "obstacles", []):
             if o.kind == "cylinder":
-                analytic[o.instance_id] = CylinderShape(o.instance_id, np.asarray(o.position, np.float64),
-                                                        o.radius, o.height)
+                analytic[o.instance_id] = CylinderShape(
+                    o.instance_id, np.asarray(o.position, np.float64), o.radius, o.height
+                )
             elif o.kind == "box":
                 c, s = np.cos(o.yaw), np.sin(o.yaw)
                 pose = np.eye(4)

@@ -18,9 +18,18 @@ import numpy as np
 import OpenEXR
 
 # `[outputs] compression` names -> OpenEXR codecs (all lossless; ZSTD needs OpenEXR >= 3.4).
-COMPRESSIONS = {name: getattr(OpenEXR, attr) for name, attr in [
-    ("none", "NO_COMPRESSION"), ("rle", "RLE_COMPRESSION"), ("zips", "ZIPS_COMPRESSION"),
-    ("zip", "ZIP_COMPRESSION"), ("piz", "PIZ_COMPRESSION"), ("zstd", "ZSTD_COMPRESSION")] if hasattr(OpenEXR, attr)}
+COMPRESSIONS = {
+    name: getattr(OpenEXR, attr)
+    for name, attr in [
+        ("none", "NO_COMPRESSION"),
+        ("rle", "RLE_COMPRESSION"),
+        ("zips", "ZIPS_COMPRESSION"),
+        ("zip", "ZIP_COMPRESSION"),
+        ("piz", "PIZ_COMPRESSION"),
+        ("zstd", "ZSTD_COMPRESSION"),
+    ]
+    if hasattr(OpenEXR, attr)
+}
 
 _MAGIC = 20000630
 _PIXEL_TYPES = {0: np.dtype("<u4"), 1: np.dtype("<f2"), 2: np.dtype("<f4")}  # EXR UINT, HALF, FLOAT
@@ -93,10 +102,13 @@ def _header(raw: bytes):
         name_end = raw.index(b"\0", pos)
         type_end = raw.index(b"\0", name_end + 1)
         (size,) = struct.unpack_from("<i", raw, type_end + 1)
-        attrs[raw[pos:name_end]] = raw[type_end + 5:type_end + 5 + size]
+        attrs[raw[pos:name_end]] = raw[type_end + 5 : type_end + 5 + size]
         pos = type_end + 5 + size
-    if attrs.get(b"compression") != b"\0" or attrs.get(b"lineOrder") != b"\0" or \
-            attrs.get(b"type", b"scanlineimage") != b"scanlineimage":
+    if (
+        attrs.get(b"compression") != b"\0"
+        or attrs.get(b"lineOrder") != b"\0"
+        or attrs.get(b"type", b"scanlineimage") != b"scanlineimage"
+    ):
         return None
     channels, chlist, k = [], attrs[b"channels"], 0
     while chlist[k] != 0:

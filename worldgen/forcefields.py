@@ -104,7 +104,14 @@ class Wind:
 
     def force(self, s: BodyState, t: float) -> np.ndarray:
         rel = self.air_velocity(s.position, t) - s.velocity
-        f = 0.5 * AIR_DENSITY * self.drag_coefficient * s.area[:, None] * np.linalg.norm(rel, axis=1, keepdims=True) * rel
+        f = (
+            0.5
+            * AIR_DENSITY
+            * self.drag_coefficient
+            * s.area[:, None]
+            * np.linalg.norm(rel, axis=1, keepdims=True)
+            * rel
+        )
         return np.where(self.region.contains(s.position)[:, None], f, 0.0)
 
 

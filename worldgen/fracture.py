@@ -36,11 +36,16 @@ def to_manifold(mesh: trimesh.Trimesh, name: str = "mesh") -> manifold3d.Manifol
     """The mesh as a float64 manifold3d solid; a mesh that is not a closed, oriented 2-manifold is refused."""
     geo = mesh.copy()
     geo.merge_vertices(merge_tex=True, merge_norm=True)  # UV/normal seams would open the surface
-    solid = manifold3d.Manifold(manifold3d.Mesh64(
-        vert_properties=np.ascontiguousarray(geo.vertices, dtype=np.float64),
-        tri_verts=np.ascontiguousarray(geo.faces, dtype=np.uint64)))
+    solid = manifold3d.Manifold(
+        manifold3d.Mesh64(
+            vert_properties=np.ascontiguousarray(geo.vertices, dtype=np.float64),
+            tri_verts=np.ascontiguousarray(geo.faces, dtype=np.uint64),
+        )
+    )
     if solid.status() != manifold3d.Error.NoError or solid.is_empty():
-        raise FractureError(f"{name}: not a closed solid ({solid.status().name}); only watertight meshes can be fractured")
+        raise FractureError(
+            f"{name}: not a closed solid ({solid.status().name}); only watertight meshes can be fractured"
+        )
     if solid.volume() <= 0:
         raise FractureError(f"{name}: mesh encloses no volume (inside-out or flat)")
     return solid
@@ -48,12 +53,20 @@ def to_manifold(mesh: trimesh.Trimesh, name: str = "mesh") -> manifold3d.Manifol
 
 def from_manifold(solid: manifold3d.Manifold) -> trimesh.Trimesh:
     m = solid.to_mesh64()
-    return trimesh.Trimesh(np.asarray(m.vert_properties, dtype=np.float64)[:, :3],
-                           np.asarray(m.tri_verts, dtype=np.int64), process=False)
+    return trimesh.Trimesh(
+        np.asarray(m.vert_properties, dtype=np.float64)[:, :3], np.asarray(m.tri_verts, dtype=np.int64), process=False
+    )
 
 
-def inside_points(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator, mode: str = "uniform",
-                  impact: np.ndarray | None = None, spread: float = 0.25, max_rounds: int = 200) -> np.ndarray:
+def inside_points(
+    mesh: trimesh.Trimesh,
+    n: int,
+    rng: np.random.Generator,
+    mode: str = "uniform",
+    impact: np.ndarray | None = None,
+    spread: float = 0.25,
+    max_rounds: int = 200,
+) -> np.ndarray:
     """``n`` seed points strictly inside ``mesh``.
 
     ``uniform``: uniform in the solid (rejection from its bounding box). ``impact``: Gaussian
@@ -111,16 +124,18 @@ def voronoi_cells(seeds: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[man
             # keep {x : (x - m) . (s_i - s_j) >= 0}; for (j, i) this plane is the exact negation
             normal = s - seeds[j]
             mid = (s + seeds[j]) * 0.5
-            cell = cell.trim_by_plane(tuple(map(float, normal / np.linalg.norm(normal))),
-                                      float(np.dot(normal / np.linalg.norm(normal), mid)))
+            cell = cell.trim_by_plane(
+                tuple(map(float, normal / np.linalg.norm(normal))), float(np.dot(normal / np.linalg.norm(normal), mid))
+            )
             if cell.is_empty():
                 break
         cells.append(cell)
     return cells
 
 
-def fracture(mesh: trimesh.Trimesh, seeds: np.ndarray, split_disconnected: bool = True,
-             name: str = "mesh") -> list[Fragment]:
+def fracture(
+    mesh: trimesh.Trimesh, seeds: np.ndarray, split_disconnected: bool = True, name: str = "mesh"
+) -> list[Fragment]:
     """The pieces of ``mesh`` cut by the Voronoi cells of ``seeds`` (same frame as ``mesh``).
 
     A cell that cuts the solid into disconnected parts (e.g. a cup's handle and the wall beside
@@ -140,7 +155,7 @@ def fracture(mesh: trimesh.Trimesh, seeds: np.ndarray, split_disconnected: bool 
         piece = solid ^ cell
         if piece.is_empty():
             continue
-        for part in (piece.decompose() if split_disconnected else [piece]):
+        for part in piece.decompose() if split_disconnected else [piece]:
             vol = part.volume()
             if vol > tiny:
                 out.append(Fragment(from_manifold(part), i, float(vol)))

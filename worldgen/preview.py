@@ -89,8 +89,9 @@ def ids_to_display(ids: np.ndarray) -> np.ndarray:
     """A fixed pseudo-random colour per id (id 0 black), stable across frames."""
     ids = ids.astype(np.uint64)
     h = (ids * np.uint64(2654435761)) & np.uint64(0xFFFFFF)
-    out = np.stack([(h >> np.uint64(16)) & np.uint64(255), (h >> np.uint64(8)) & np.uint64(255),
-                    h & np.uint64(255)], -1).astype(np.uint8)
+    out = np.stack(
+        [(h >> np.uint64(16)) & np.uint64(255), (h >> np.uint64(8)) & np.uint64(255), h & np.uint64(255)], -1
+    ).astype(np.uint8)
     out[ids == 0] = 0
     return out
 
@@ -164,8 +165,12 @@ def frame_row(arrays: dict[str, np.ndarray], columns: tuple[str, ...] = COLUMNS)
     return np.concatenate(row, axis=1)
 
 
-def write_contact_sheet(frames: list[dict[str, np.ndarray]], path: str | Path, columns: tuple[str, ...] | None = None,
-                        labels: list[str] | None = None) -> None:
+def write_contact_sheet(
+    frames: list[dict[str, np.ndarray]],
+    path: str | Path,
+    columns: tuple[str, ...] | None = None,
+    labels: list[str] | None = None,
+) -> None:
     """Write the PNG atomically; header labels name the columns (default: :func:`sheet_columns`).
 
     ``labels`` (one per frame, e.g. "scene 2 cam0 frame 3") are written into each row's first tile.
@@ -248,7 +253,9 @@ def dataset_frames(root, scene: int | None = None, camera: str | int | None = No
     meta = load_dataset_json(root)
     names = [c["name"] for c in meta["cameras"]]
     cam = names[_camera_index(names, camera)]
-    held = [m["name"] for m in next(c for c in meta["cameras"] if c["name"] == cam).get("modalities", meta["modalities"])]
+    held = [
+        m["name"] for m in next(c for c in meta["cameras"] if c["name"] == cam).get("modalities", meta["modalities"])
+    ]
     wanted = [m for m in (*SHEET_MODALITIES, *SENSOR_MODALITIES, *TASK_MODALITIES) if m in held]
     ds = WorldGenDataset(root, wanted, cameras=[cam])
     scenes = sorted({r.scene for r in ds.items})

@@ -126,7 +126,7 @@ def _parse(value: Any, integer: bool):
         shown = repr(value) if len(repr(value)) <= 24 else f"{repr(value)[:12]}...({len(repr(value))} digits)"
         raise ValueError(f"must be a {'64-bit integer' if integer else 'finite number'}, got {shown}")
     if isinstance(value, dict) and len(value) == 1:
-        (key, v), = value.items()
+        ((key, v),) = value.items()
         if key == "choice":
             if not (isinstance(v, list) and v and all(_is_number(x, integer) for x in v)):
                 raise ValueError(f"{{ choice = [...] }} needs a non-empty list of {_kind(integer)}, got {v!r}")
@@ -221,8 +221,12 @@ def _schema(integer: bool) -> dict:
     options = [
         {"type": "integer" if integer else "number"},
         {"type": "object", "properties": {"int": pair}, "required": ["int"], "additionalProperties": False},
-        {"type": "object", "properties": {"choice": {"type": "array", "minItems": 1}}, "required": ["choice"],
-         "additionalProperties": False},
+        {
+            "type": "object",
+            "properties": {"choice": {"type": "array", "minItems": 1}},
+            "required": ["choice"],
+            "additionalProperties": False,
+        },
     ]
     if not integer:
         options += [

@@ -65,8 +65,10 @@ class SceneObject:
         if self.visible is not None:
             self.visible = np.asarray(self.visible)
             if self.visible.dtype != bool or self.visible.shape != (len(self.poses),):
-                raise ValueError(f"object {self.name!r}: visible must be a bool array of shape ({len(self.poses)},), "
-                                 f"got {self.visible.dtype} {self.visible.shape}")
+                raise ValueError(
+                    f"object {self.name!r}: visible must be a bool array of shape ({len(self.poses)},), "
+                    f"got {self.visible.dtype} {self.visible.shape}"
+                )
 
     def visible_at(self, frame: int) -> bool:
         """Whether the object is in the scene at ``frame``."""

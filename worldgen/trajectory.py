@@ -39,8 +39,9 @@ def camera_poses(cam: CameraSpec, frames: int, fps: float, rng: np.random.Genera
         fixed = None if p.look_at is None else np.array(draw(p.look_at, rng))
         direction = end - start
         s = np.linspace(0.0, 1.0, frames) if frames > 1 else np.zeros(1)
-        return np.stack([look_at(start + si * direction, fixed if fixed is not None else start + (si + 1) * direction)
-                         for si in s])
+        return np.stack(
+            [look_at(start + si * direction, fixed if fixed is not None else start + (si + 1) * direction) for si in s]
+        )
     if cam.motion == "hover":
         eye, target = np.array(draw(p.position, rng)), np.array(draw(p.look_at, rng))
         sigma, look_sigma = draw(p.jitter, rng), draw(p.look_jitter, rng)

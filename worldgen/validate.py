@@ -25,16 +25,22 @@ def load_checked_spec(path: str | Path, overrides: Sequence[str] = ()) -> Spec:
 
 def check_spec_files(spec: Spec, source: str) -> None:
     """Load every asset the spec names, so a missing or broken file fails before any rendering."""
-    checks = [(f"generator.pile.assets[{i}]", s) for i, s in enumerate(spec.generator.pile.assets)
-              if spec.generator.kind == "pile"]
+    checks = [
+        (f"generator.pile.assets[{i}]", s)
+        for i, s in enumerate(spec.generator.pile.assets)
+        if spec.generator.kind == "pile"
+    ]
     if spec.generator.kind == "fragmentation":
         frag = spec.generator.fragmentation or FragmentationSpec()
         checks += [(f"generator.fragmentation.targets[{i}]", s) for i, s in enumerate(frag.targets)]
         checks += [("generator.fragmentation.projectile.mesh", frag.shot().mesh)] if frag.shot() else []
     checks += [(f"objects[{i}].mesh", o.mesh) for i, o in enumerate(spec.objects)]
     if spec.generator.kind == "dodge":
-        checks += [(f"generator.dodge.throws[{i}].object", t.object) for i, t in enumerate(spec.generator.task().throws)
-                   if t.object not in ("ball", "car", "airplane", "quadrotor")]
+        checks += [
+            (f"generator.dodge.throws[{i}].object", t.object)
+            for i, t in enumerate(spec.generator.task().throws)
+            if t.object not in ("ball", "car", "airplane", "quadrotor")
+        ]
     if spec.generator.kind == "gap":
         for i, hole in enumerate(spec.generator.task().holes):
             try:
@@ -58,8 +64,10 @@ def check_spec_files(spec: Spec, source: str) -> None:
         for i, src in enumerate(frag.targets):  # fracture needs a solid: a first asset that is not one fails now
             first = list_source(src, Path("/"))[0].load()
             if not first.collision_ok:
-                raise SpecError(f"{source}: generator.fragmentation.targets[{i}]: {first.name} is not a closed "
-                                f"solid (fracture needs a watertight mesh)")
+                raise SpecError(
+                    f"{source}: generator.fragmentation.targets[{i}]: {first.name} is not a closed "
+                    f"solid (fracture needs a watertight mesh)"
+                )
     for i, o in enumerate(spec.objects):
         tex = o.material.texture
         if tex is not None and not Path(tex).is_file():

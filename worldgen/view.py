@@ -39,8 +39,10 @@ class ViewSummary:
     footprints: int
 
     def __str__(self) -> str:
-        return (f"{self.target}: {self.meshes} meshes, {self.frustums} camera frustums, {self.tof_frustums} ToF fields "
-                f"of view, {self.paths} object paths, {self.footprints} footprints")
+        return (
+            f"{self.target}: {self.meshes} meshes, {self.frustums} camera frustums, {self.tof_frustums} ToF fields "
+            f"of view, {self.paths} object paths, {self.footprints} footprints"
+        )
 
 
 def frustum_frames(frames: int) -> list[int]:
@@ -126,8 +128,11 @@ def build_plotter(spec, scene: Scene, off_screen: bool, window_size=(800, 600)):
             plotter.add_mesh(_segments(pv, frustum_lines(cam, f, depth)), color=CAMERA_COLOUR, line_width=2)
             frustums += 1
             if tof_cam is not None:
-                plotter.add_mesh(_segments(pv, frustum_lines(tof_cam, f, min(depth * 1.5, tof_sensor.max_range))),
-                                 color=TOF_COLOUR, line_width=2)
+                plotter.add_mesh(
+                    _segments(pv, frustum_lines(tof_cam, f, min(depth * 1.5, tof_sensor.max_range))),
+                    color=TOF_COLOUR,
+                    line_width=2,
+                )
                 tofs += 1
         path = cam.poses[:, :3, 3]
         if scene.frames > 1:
@@ -182,8 +187,15 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def view(source, scene: int = 0, out: str | None = None, html: str | None = None, overrides=(),
-         interactive: bool = False, window_size=(800, 600)) -> ViewSummary:
+def view(
+    source,
+    scene: int = 0,
+    out: str | None = None,
+    html: str | None = None,
+    overrides=(),
+    interactive: bool = False,
+    window_size=(800, 600),
+) -> ViewSummary:
     """Draw scene ``scene`` of ``source``; write ``out`` (PNG, atomically) / ``html``, or open a window."""
     spec, s = scene_and_spec(source, scene, overrides)
     if html is not None:

@@ -53,8 +53,12 @@ from worldgen.format import FormatError, load_dataset_json
 from .baselines import BASELINES, run_baseline
 from .data import full_flow, linear_to_srgb, stack_frames, static_flow
 
-THESIS_TABLE_2_2 = {"dodge": ("DR %", 89.2), "gap": ("DR %", 91.0), "navigate": ("safe pt. err px", 4.1),
-                    "pile": ("IoU", None)}
+THESIS_TABLE_2_2 = {
+    "dodge": ("DR %", 89.2),
+    "gap": ("DR %", 91.0),
+    "navigate": ("safe pt. err px", 4.1),
+    "pile": ("IoU", None),
+}
 MIN_IMO_PIXELS = 20
 
 
@@ -102,6 +106,7 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 
 # ---- dodging (2.3.3) ----
 
+
 def imo_mask(score: np.ndarray) -> np.ndarray:
     """Independently moving object: the largest component of the :func:`outliers` after a closing. No opening: a thrown
     object is often under 30 pixels across its flight, and an opening by the image-scaled kernel erases
@@ -111,9 +116,9 @@ def imo_mask(score: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Track:
-    centroids: list[tuple[float, float]]     # (u, v) of the detection in each of the three pairs
-    predicted: tuple[float, float]           # extrapolated one pair ahead
-    safe_direction: tuple[float, float]      # unit image-plane direction to move in
+    centroids: list[tuple[float, float]]  # (u, v) of the detection in each of the three pairs
+    predicted: tuple[float, float]  # extrapolated one pair ahead
+    safe_direction: tuple[float, float]  # unit image-plane direction to move in
 
 
 def track(masks: list[np.ndarray]) -> Track | None:
@@ -124,9 +129,9 @@ def track(masks: list[np.ndarray]) -> Track | None:
     vel = ((cs[2][0] - cs[0][0]) / 2, (cs[2][1] - cs[0][1]) / 2)
     pred = (cs[2][0] + vel[0], cs[2][1] + vel[1])
     h, w = masks[0].shape
-    away = (w / 2 - pred[0], h / 2 - pred[1])          # from the obstacle's predicted image position to the centre
+    away = (w / 2 - pred[0], h / 2 - pred[1])  # from the obstacle's predicted image position to the centre
     n = math.hypot(*away)
-    if n < 1e-6:                                        # head-on: sideways to the motion
+    if n < 1e-6:  # head-on: sideways to the motion
         away, n = (-vel[1], vel[0]), math.hypot(vel[0], vel[1])
     safe = (away[0] / n, away[1] / n) if n > 1e-6 else (1.0, 0.0)
     return Track(cs, pred, safe)
@@ -134,17 +139,19 @@ def track(masks: list[np.ndarray]) -> Track | None:
 
 # ---- navigation (2.3.4) ----
 
+
 @dataclass
 class NavigationCommand:
     v_free: tuple[float, float] | None  # centre of the largest free region in N (the method's safe point), pixels
     z_close: float
     z_o: float
     w: float
-    direction: tuple[float, float]      # eq. 2.22: (1 - w) v_g + w v_free, pixels
+    direction: tuple[float, float]  # eq. 2.22: (1 - w) v_g + w v_free, pixels
 
 
-def window_bounds(shape: tuple[int, int], centre: tuple[float, float], neighbourhood: float
-                  ) -> tuple[int, int, int, int]:
+def window_bounds(
+    shape: tuple[int, int], centre: tuple[float, float], neighbourhood: float
+) -> tuple[int, int, int, int]:
     """N as docs/FORMAT.md defines it for the forest safe point: rows i0:i1, columns j0:j1 of the pixels within
     ``neighbourhood * W`` of ``centre`` (floor / ceil of the box edges, clipped to the image)."""
     h, w = shape
@@ -155,8 +162,9 @@ def window_bounds(shape: tuple[int, int], centre: tuple[float, float], neighbour
     return i0, i1, j0, j1
 
 
-def navigation_command(score: np.ndarray, goal: tuple[float, float], neighbourhood: float = 0.25,
-                       delta: float = 0.1) -> NavigationCommand:
+def navigation_command(
+    score: np.ndarray, goal: tuple[float, float], neighbourhood: float = 0.25, delta: float = 0.1
+) -> NavigationCommand:
     """Eq. 2.22 and 2.25 with Z = 1 / score (higher score = closer) over N (:func:`window_bounds` around the
     goal direction's pixel ``goal``)."""
     i0, i1, j0, j1 = window_bounds(score.shape, goal, neighbourhood)
@@ -202,6 +210,7 @@ class PID:
 
 # ---- gap (2.3.5) ----
 
+
 def gap_mask(scores: list[np.ndarray]) -> np.ndarray:
     """The gap from the mean score over the exploratory pairs: close, fill holes, open, largest component."""
     k = kernel(scores[0].shape[1])
@@ -218,7 +227,7 @@ def safe_point(gap: np.ndarray, foreground: np.ndarray | None = None) -> tuple[f
     ii, jj = np.nonzero(gap)
     hi, hj = (ii.max() - ii.min() + 1) // 2 + 1, (jj.max() - jj.min() + 1) // 2 + 1
     band = np.zeros_like(gap)
-    band[max(ii.min() - hi, 0):ii.max() + hi + 1, max(jj.min() - hj, 0):jj.max() + hj + 1] = True
+    band[max(ii.min() - hi, 0) : ii.max() + hi + 1, max(jj.min() - hj, 0) : jj.max() + hj + 1] = True
     f = band & (~gap if foreground is None else foreground)
     pts = np.argwhere(f) if f.sum() >= gap.sum() else np.argwhere(gap)
     med = np.median(pts, 0)
@@ -226,6 +235,7 @@ def safe_point(gap: np.ndarray, foreground: np.ndarray | None = None) -> tuple[f
 
 
 # ---- pile (2.3.6) ----
+
 
 def pile_mask(score: np.ndarray) -> np.ndarray:
     """Foreground (the pile) from the score of camera motions about one view (module docstring): the
@@ -251,8 +261,12 @@ def pile_views(before: dict, sample: dict) -> torch.Tensor:
     """The two motions about view f as a batch of network inputs (2 x 6 x H x W): (f, f+1) and (f, f-1), from
     the pairs (f-1, f) = ``before`` and (f, f+1) = ``sample``."""
     f0 = linear_to_srgb(sample["frame0"]["rgb"])
-    return torch.stack([stack_frames(f0, linear_to_srgb(sample["frame1"]["rgb"])),
-                        stack_frames(f0, linear_to_srgb(before["frame0"]["rgb"]))])
+    return torch.stack(
+        [
+            stack_frames(f0, linear_to_srgb(sample["frame1"]["rgb"])),
+            stack_frames(f0, linear_to_srgb(before["frame0"]["rgb"])),
+        ]
+    )
 
 
 # ---- scoring on WorldGen datasets ----
@@ -280,7 +294,7 @@ def dodge_trial(flying: list[bool], ious: list[float]) -> bool | None:
     approach and visible in pair t; ``ious[t]`` = the policy's detection against its pixels. None when the
     throw is never in flight in three consecutive pairs (no trial); else success = IoU >= 0.5 in all three
     pairs of some such window (the three detections the tracker needs to predict where it hits)."""
-    windows = [t for t in range(2, len(flying)) if all(flying[t - 2:t + 1])]
+    windows = [t for t in range(2, len(flying)) if all(flying[t - 2 : t + 1])]
     if not windows:
         return None
     return any(all(ious[j] >= 0.5 for j in (t - 2, t - 1, t)) for t in windows)
@@ -301,10 +315,18 @@ def forest_neighbourhood(root) -> float:
     return float((gen.get("forest") or {}).get("neighbourhood", 0.25))
 
 
-TASK_MODALITIES = {"dodge": ["imo_mask"], "gap": ["gap_mask", "safe_point"], "navigate": ["safe_point"],
-                   "pile": ["flow_bw_valid"]}
-TASK_KEYS = {"dodge": ("throw_ids", "throw_launch_times", "throw_closest_times"), "gap": (),
-             "navigate": ("goal", "obstacle_ids"), "pile": ()}
+TASK_MODALITIES = {
+    "dodge": ["imo_mask"],
+    "gap": ["gap_mask", "safe_point"],
+    "navigate": ["safe_point"],
+    "pile": ["flow_bw_valid"],
+}
+TASK_KEYS = {
+    "dodge": ("throw_ids", "throw_launch_times", "throw_closest_times"),
+    "gap": (),
+    "navigate": ("goal", "obstacle_ids"),
+    "pile": (),
+}
 BASE_MODALITIES = ["rgb", "flow_fw", "flow_fw_valid", "depth", "instance"]
 
 
@@ -326,8 +348,7 @@ def ground_truth_score(task: str, sample: dict) -> np.ndarray:
     return (occluded & finite).astype(np.float64) + 1e-3
 
 
-def _scores(sample: dict, predictor, baselines: bool, task: str, before: dict | None = None
-            ) -> dict[str, np.ndarray]:
+def _scores(sample: dict, predictor, baselines: bool, task: str, before: dict | None = None) -> dict[str, np.ndarray]:
     """Every method's score map of one pair; for the pile, of view f's two motions (``before`` = pair f-1),
     combined by their maximum."""
     if task == "pile":
@@ -346,8 +367,9 @@ def _scores(sample: dict, predictor, baselines: bool, task: str, before: dict | 
 def _dodge_trials(samples: list[dict], scores: list[dict], methods: list[str], per: dict, extra: dict) -> None:
     """:func:`dodge_trial` for every throw of one scene; ``extra`` collects the IoU of every in-flight pair."""
     f = samples[0]["frame0"]
-    for tid, t0, tc in zip(f["throw_ids"].numpy().astype(np.int64), f["throw_launch_times"].numpy(),
-                           f["throw_closest_times"].numpy()):
+    for tid, t0, tc in zip(
+        f["throw_ids"].numpy().astype(np.int64), f["throw_launch_times"].numpy(), f["throw_closest_times"].numpy()
+    ):
         flying, ious = [], {m: [] for m in methods}
         for s, sm in zip(samples, scores):
             fr = s["frame0"]
@@ -366,14 +388,19 @@ def _dodge_trials(samples: list[dict], scores: list[dict], methods: list[str], p
 def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int | None = None) -> dict:
     """Score ``task`` on every scene of ``root``; returns {method: {metric: value}} plus the counts."""
     try:
-        ds = WorldGenDataset(root, BASE_MODALITIES + TASK_MODALITIES[task], pairs=True,
-                             metadata=DEFAULT_METADATA + OBJECT_METADATA + TASK_KEYS[task])
+        ds = WorldGenDataset(
+            root,
+            BASE_MODALITIES + TASK_MODALITIES[task],
+            pairs=True,
+            metadata=DEFAULT_METADATA + OBJECT_METADATA + TASK_KEYS[task],
+        )
         if len(ds):
             ds[0]
     except (ValueError, FormatError) as e:
-        raise ValueError(f"{e} (ajna apply {task} needs a {task if task != 'navigate' else 'forest'} "
-                         f"task dataset with flow_fw{', flow_bw' if task == 'pile' else ''}, depth and instance)"
-                         ) from None
+        raise ValueError(
+            f"{e} (ajna apply {task} needs a {task if task != 'navigate' else 'forest'} "
+            f"task dataset with flow_fw{', flow_bw' if task == 'pile' else ''}, depth and instance)"
+        ) from None
     by_scene: dict[int, list[int]] = {}
     for k, (a, _) in enumerate(ds.items):
         by_scene.setdefault(a.scene, []).append(k)
@@ -384,8 +411,11 @@ def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int
     for sc in scenes:
         samples = [ds[k] for k in sorted(by_scene[sc], key=lambda k: ds.items[k][0].frame)]
         if task == "pile":  # views with both neighbours: (before, sample) = pairs (f-1, f), (f, f+1)
-            views = [(a, b) for a, b in zip(samples, samples[1:])
-                     if int(a["frame0"]["frame"]) + 1 == int(b["frame0"]["frame"])]
+            views = [
+                (a, b)
+                for a, b in zip(samples, samples[1:])
+                if int(a["frame0"]["frame"]) + 1 == int(b["frame0"]["frame"])
+            ]
             samples = [b for _, b in views]
             scores = [_scores(b, predictor, baselines, task, before=a) for a, b in views]
             if not scores:
@@ -420,10 +450,21 @@ def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int
                 truth = pile_truth(s["frame0"])
                 for m in methods:
                     per.setdefault(m, []).append(iou(pile_mask(sm[m]), truth))
-    label, extra_label = {"dodge": ("DR %", "mean IoU"), "gap": ("DR %", "safe pt. err px"),
-                          "navigate": ("safe pt. err px", "found %"), "pile": ("IoU", None)}[task]
-    table = {"task": task, "data": str(root), "scenes": len(scenes), "metric": label, "extra_metric": extra_label,
-             "thesis": THESIS_TABLE_2_2[task][1], "methods": {}}
+    label, extra_label = {
+        "dodge": ("DR %", "mean IoU"),
+        "gap": ("DR %", "safe pt. err px"),
+        "navigate": ("safe pt. err px", "found %"),
+        "pile": ("IoU", None),
+    }[task]
+    table = {
+        "task": task,
+        "data": str(root),
+        "scenes": len(scenes),
+        "metric": label,
+        "extra_metric": extra_label,
+        "thesis": THESIS_TABLE_2_2[task][1],
+        "methods": {},
+    }
     for m, values in per.items():
         row = {"value": float(np.nanmean(values)) if values else float("nan"), "trials": len(values)}
         if extra_label:
@@ -435,10 +476,12 @@ def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int
 
 def format_apply_table(task: str, table: dict) -> str:
     thesis = table["thesis"]
-    lines = [f"{table['data']}: {task}, {table['scenes']} scenes; thesis Table 2.2 (Ajna): "
-             f"{table['metric']} = {thesis if thesis is not None else 'qualitative only'}",
-             f"{'method':<14}{table['metric']:>18}{'trials':>8}" + (f"{table['extra_metric']:>18}"
-                                                                     if table["extra_metric"] else "")]
+    lines = [
+        f"{table['data']}: {task}, {table['scenes']} scenes; thesis Table 2.2 (Ajna): "
+        f"{table['metric']} = {thesis if thesis is not None else 'qualitative only'}",
+        f"{'method':<14}{table['metric']:>18}{'trials':>8}"
+        + (f"{table['extra_metric']:>18}" if table["extra_metric"] else ""),
+    ]
     for m, row in table["methods"].items():
         cell = f"{row['extra']:>18.2f}" if table["extra_metric"] else ""
         lines.append(f"{m:<14}{row['value']:>18.2f}{row['trials']:>8}{cell}")

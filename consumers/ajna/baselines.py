@@ -29,8 +29,10 @@ def farneback(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
 
 
-BASELINES: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {"dis_medium": dis_medium,
-                                                                        "farneback": farneback}
+BASELINES: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
+    "dis_medium": dis_medium,
+    "farneback": farneback,
+}
 
 
 def fb_inconsistency(fw: np.ndarray, bw: np.ndarray) -> np.ndarray:

@@ -31,8 +31,11 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train on the forward flow of a WorldGen dataset")
-    t.add_argument("data", nargs="+", help="WorldGen dataset folder(s) with rgb, flow_fw (and its flow_fw_valid); "
-                   "several are pooled")
+    t.add_argument(
+        "data",
+        nargs="+",
+        help="WorldGen dataset folder(s) with rgb, flow_fw (and its flow_fw_valid); several are pooled",
+    )
     t.add_argument("--out", required=True, help="run folder: config, checkpoints, logs")
     t.add_argument("--val", help="dataset folder evaluated after every epoch (no augmentation)")
     t.add_argument("--model", default="ajna", choices=sorted(CONFIGS))
@@ -57,8 +60,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--threads", type=int)
     e.add_argument("--json", help="also write the metrics to this file")
 
-    r = sub.add_parser("predict", help="flow + uncertainty of two images: PREFIX.npz, PREFIX_flow.png, "
-                                       "PREFIX_uncertainty.png")
+    r = sub.add_parser(
+        "predict", help="flow + uncertainty of two images: PREFIX.npz, PREFIX_flow.png, PREFIX_uncertainty.png"
+    )
     r.add_argument("image1")
     r.add_argument("image2")
     r.add_argument("--out", required=True, help="output prefix")
@@ -72,7 +76,9 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--max-scenes", type=int)
     a.add_argument("--json", help="also write the table to this file")
 
-    x = sub.add_parser("export", help="int8 TorchScript of a checkpoint, calibrated on a dataset (for eval --torchscript)")
+    x = sub.add_parser(
+        "export", help="int8 TorchScript of a checkpoint, calibrated on a dataset (for eval --torchscript)"
+    )
     x.add_argument("data", help="WorldGen dataset folder whose first pairs calibrate the int8 ranges")
     x.add_argument("--out", required=True, help="TorchScript file to write")
     x.add_argument("--checkpoint", help="model.pt from train (default: the shipped checkpoint)")
@@ -102,9 +108,22 @@ def _export(args) -> None:
 def _train(args) -> None:
     from .train import TrainConfig, train
 
-    cfg = TrainConfig(data=args.data[0] if len(args.data) == 1 else args.data, out=args.out, val_data=args.val, model=args.model, crop=args.crop,
-                      epochs=args.epochs, lr_drop_epoch=args.lr_drop_epoch, batch_size=args.batch_size, lr=args.lr,
-                      seed=args.seed, max_pairs=args.max_pairs, loss=args.loss, lam=args.lam, threads=args.threads)
+    cfg = TrainConfig(
+        data=args.data[0] if len(args.data) == 1 else args.data,
+        out=args.out,
+        val_data=args.val,
+        model=args.model,
+        crop=args.crop,
+        epochs=args.epochs,
+        lr_drop_epoch=args.lr_drop_epoch,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        max_pairs=args.max_pairs,
+        loss=args.loss,
+        lam=args.lam,
+        threads=args.threads,
+    )
     print(f"wrote {train(cfg, resume=args.resume)}")
 
 
@@ -127,8 +146,7 @@ def _eval(args) -> None:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    results = evaluate_dataset(args.data, _predictor(args), baselines=not args.no_baselines,
-                               max_pairs=args.max_pairs)
+    results = evaluate_dataset(args.data, _predictor(args), baselines=not args.no_baselines, max_pairs=args.max_pairs)
     print(format_table(results))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
@@ -144,8 +162,9 @@ def _predict(args) -> None:
 def _apply(args) -> None:
     from .apply import format_apply_table, run_task
 
-    table = run_task(args.task, args.data, _predictor(args), baselines=not args.no_baselines,
-                     max_scenes=args.max_scenes)
+    table = run_task(
+        args.task, args.data, _predictor(args), baselines=not args.no_baselines, max_scenes=args.max_scenes
+    )
     print(format_apply_table(args.task, table))
     if args.json:
         Path(args.json).write_text(json.dumps(table, indent=2) + "\n")

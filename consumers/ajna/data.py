@@ -36,16 +36,24 @@ def pixel_grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     return np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
 
 
-def reproject_flow(depth: np.ndarray, instance: np.ndarray, K0: np.ndarray, K1: np.ndarray, c2w0: np.ndarray,
-                   w2c1: np.ndarray, object_ids: np.ndarray, poses0: np.ndarray, poses1: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def reproject_flow(
+    depth: np.ndarray,
+    instance: np.ndarray,
+    K0: np.ndarray,
+    K1: np.ndarray,
+    c2w0: np.ndarray,
+    w2c1: np.ndarray,
+    object_ids: np.ndarray,
+    poses0: np.ndarray,
+    poses1: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Flow (H x W x 2, pixels) of every pixel with a surface by the format's reprojection rule, and the
     mask of pixels where it is defined (finite depth, in front of camera f+1). Pinhole cameras."""
     h, w = depth.shape
     u, v = pixel_grid(h, w)
     z = np.where(np.isfinite(depth), depth, 0.0).astype(np.float64)
     rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K0).T
-    x = np.concatenate([rays * z[..., None], np.ones((h, w, 1))], -1)          # camera f, homogeneous
+    x = np.concatenate([rays * z[..., None], np.ones((h, w, 1))], -1)  # camera f, homogeneous
     xw = x @ c2w0.T
     motion = np.broadcast_to(np.eye(4), (h, w, 4, 4)).copy()
     for oid, p0, p1 in zip(object_ids, poses0, poses1):
@@ -70,9 +78,17 @@ def full_flow(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
     index1 = {int(i): k for k, i in enumerate(f1["object_ids"].numpy().astype(np.int64))}
     keep = [k for k, i in enumerate(ids) if int(i) in index1]
     poses1 = f1["object_poses"].numpy()[[index1[int(ids[k])] for k in keep]]
-    flow, ok = reproject_flow(f0[DEPTH][0].numpy(), f0[INSTANCE][0].numpy(), f0["K"].numpy(), f1["K"].numpy(),
-                              f0["camera_to_world"].numpy(), f1["world_to_camera"].numpy(), ids[keep],
-                              f0["object_poses"].numpy()[keep], poses1)
+    flow, ok = reproject_flow(
+        f0[DEPTH][0].numpy(),
+        f0[INSTANCE][0].numpy(),
+        f0["K"].numpy(),
+        f1["K"].numpy(),
+        f0["camera_to_world"].numpy(),
+        f1["world_to_camera"].numpy(),
+        ids[keep],
+        f0["object_poses"].numpy()[keep],
+        poses1,
+    )
     return torch.from_numpy(flow).permute(2, 0, 1).contiguous(), torch.from_numpy(ok)
 
 
@@ -81,9 +97,17 @@ def static_flow(sample: dict) -> torch.Tensor:
     minus this is zero on the static world and the independent motion of an object where it moves."""
     f0, f1 = sample["frame0"], sample["frame1"]
     none = np.zeros(0, np.int64)
-    flow, _ = reproject_flow(f0[DEPTH][0].numpy(), f0[INSTANCE][0].numpy(), f0["K"].numpy(), f1["K"].numpy(),
-                             f0["camera_to_world"].numpy(), f1["world_to_camera"].numpy(), none,
-                             np.zeros((0, 4, 4)), np.zeros((0, 4, 4)))
+    flow, _ = reproject_flow(
+        f0[DEPTH][0].numpy(),
+        f0[INSTANCE][0].numpy(),
+        f0["K"].numpy(),
+        f1["K"].numpy(),
+        f0["camera_to_world"].numpy(),
+        f1["world_to_camera"].numpy(),
+        none,
+        np.zeros((0, 4, 4)),
+        np.zeros((0, 4, 4)),
+    )
     return torch.from_numpy(flow).permute(2, 0, 1).contiguous()
 
 
@@ -92,8 +116,9 @@ def stack_frames(rgb0: torch.Tensor, rgb1: torch.Tensor) -> torch.Tensor:
     return torch.cat([rgb0, rgb1], 0).float()
 
 
-def augment(item: dict[str, torch.Tensor], crop: tuple[int, int] | None, rng: np.random.Generator
-            ) -> dict[str, torch.Tensor]:
+def augment(
+    item: dict[str, torch.Tensor], crop: tuple[int, int] | None, rng: np.random.Generator
+) -> dict[str, torch.Tensor]:
     """Random crop (W, H), horizontal flip, shared colour jitter, per-frame noise; see the module docstring."""
     x, flow, valid = item["input"], item["flow"], item["valid"]
     h, w = valid.shape
@@ -102,7 +127,11 @@ def augment(item: dict[str, torch.Tensor], crop: tuple[int, int] | None, rng: np
         if cw > w or ch > h:
             raise ValueError(f"crop: {cw}x{ch} is larger than the dataset's {w}x{h} images")
         j0, i0 = int(rng.integers(0, w - cw + 1)), int(rng.integers(0, h - ch + 1))
-        x, flow, valid = x[:, i0:i0 + ch, j0:j0 + cw], flow[:, i0:i0 + ch, j0:j0 + cw], valid[i0:i0 + ch, j0:j0 + cw]
+        x, flow, valid = (
+            x[:, i0 : i0 + ch, j0 : j0 + cw],
+            flow[:, i0 : i0 + ch, j0 : j0 + cw],
+            valid[i0 : i0 + ch, j0 : j0 + cw],
+        )
     if rng.random() < 0.5:
         x, flow, valid = x.flip(-1), flow.flip(-1) * torch.tensor([-1.0, 1.0])[:, None, None], valid.flip(-1)
     gain, contrast = rng.uniform(0.8, 1.2), rng.uniform(0.8, 1.2)
@@ -123,17 +152,26 @@ class AjnaPairs(Dataset):
     from ``default_rng([seed, epoch, index])``; call :meth:`set_epoch` every epoch.
     """
 
-    def __init__(self, root, augment: bool = False, crop: tuple[int, int] | None = None, seed: int = 0,
-                 full: bool = False, verify: bool = True):
+    def __init__(
+        self,
+        root,
+        augment: bool = False,
+        crop: tuple[int, int] | None = None,
+        seed: int = 0,
+        full: bool = False,
+        verify: bool = True,
+    ):
         self.root = str(root)
         names = _modalities(self.root)
         missing = [m for m in (FULL_MODALITIES if full else TRAIN_MODALITIES) if m not in names]
         if missing:
-            raise ValueError(f"{root}: Ajna needs the modalities {missing} (set them in [outputs]); "
-                             f"this dataset has {sorted(names)}")
+            raise ValueError(
+                f"{root}: Ajna needs the modalities {missing} (set them in [outputs]); this dataset has {sorted(names)}"
+            )
         mods = (FULL_MODALITIES + ([BOUNDARY] if BOUNDARY in names else [])) if full else TRAIN_MODALITIES
-        self.pairs = WorldGenDataset(root, mods, pairs=True, verify=verify,
-                                     metadata=DEFAULT_METADATA + (OBJECT_METADATA if full else ()))
+        self.pairs = WorldGenDataset(
+            root, mods, pairs=True, verify=verify, metadata=DEFAULT_METADATA + (OBJECT_METADATA if full else ())
+        )
         if len(self.pairs) == 0:
             raise ValueError(f"{root}: no consecutive frame pairs (needs at least 2 frames per scene)")
         self.augment, self.crop, self.seed, self.full = augment, crop, seed, full
@@ -148,8 +186,11 @@ class AjnaPairs(Dataset):
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         s = self.pairs[i]
         f0, f1 = s["frame0"], s["frame1"]
-        item = {"input": stack_frames(linear_to_srgb(f0[RGB]), linear_to_srgb(f1[RGB])),
-                "flow": f0[FLOW].float(), "valid": f0[VALID][0]}
+        item = {
+            "input": stack_frames(linear_to_srgb(f0[RGB]), linear_to_srgb(f1[RGB])),
+            "flow": f0[FLOW].float(),
+            "valid": f0[VALID][0],
+        }
         if self.augment:
             return augment(item, self.crop, np.random.default_rng([self.seed, self.epoch, i]))
         if self.full:

@@ -55,7 +55,7 @@ def precision_recall(score: np.ndarray, target: np.ndarray) -> dict[str, float]:
         return {"ap": float("nan"), "precision": float("nan"), "recall": float("nan"), "threshold": float("nan")}
     order = np.argsort(-score, kind="stable")
     s, t = score[order], target[order]
-    last = np.r_[s[1:] != s[:-1], True]               # end of each run of equal scores
+    last = np.r_[s[1:] != s[:-1], True]  # end of each run of equal scores
     tp = np.cumsum(t)[last].astype(np.float64)
     fp = np.cumsum(~t)[last].astype(np.float64)
     precision, recall = tp / (tp + fp), tp / positives
@@ -65,14 +65,19 @@ def precision_recall(score: np.ndarray, target: np.ndarray) -> dict[str, float]:
     return {"ap": ap, "precision": float(precision[k]), "recall": float(recall[k]), "threshold": float(s[last][k])}
 
 
-def metrics(epe: np.ndarray, gt_mag: np.ndarray, valid: np.ndarray, boundary: np.ndarray,
-            score: np.ndarray | None) -> dict[str, float]:
+def metrics(
+    epe: np.ndarray, gt_mag: np.ndarray, valid: np.ndarray, boundary: np.ndarray, score: np.ndarray | None
+) -> dict[str, float]:
     """The module docstring's metrics from pooled surface pixels (1-D arrays of equal length)."""
     occ = ~valid
-    out = {"epe_all": float(epe.mean()), "epe_noc": float(epe[valid].mean()),
-           "epe_occ": float(epe[occ].mean()) if occ.any() else float("nan"),
-           "fl_all": 100.0 * float(((epe > 3.0) & (epe > 0.05 * gt_mag)).mean()),
-           "pixels": int(len(epe)), "occluded_pixels": int(occ.sum())}
+    out = {
+        "epe_all": float(epe.mean()),
+        "epe_noc": float(epe[valid].mean()),
+        "epe_occ": float(epe[occ].mean()) if occ.any() else float("nan"),
+        "fl_all": 100.0 * float(((epe > 3.0) & (epe > 0.05 * gt_mag)).mean()),
+        "pixels": int(len(epe)),
+        "occluded_pixels": int(occ.sum()),
+    }
     if score is not None:
         out["pearson"] = float(np.corrcoef(score[valid], epe[valid])[0, 1])
         out["ause"], out["ause_rel"] = ause(score[valid], epe[valid])
@@ -81,8 +86,9 @@ def metrics(epe: np.ndarray, gt_mag: np.ndarray, valid: np.ndarray, boundary: np
     return out
 
 
-def evaluate_dataset(root, predictor, baselines: bool = True, max_pairs: int | None = None,
-                     batch_size: int = 4) -> dict:
+def evaluate_dataset(
+    root, predictor, baselines: bool = True, max_pairs: int | None = None, batch_size: int = 4
+) -> dict:
     """Metrics of ``predictor`` (an :class:`ajna.predict.Predictor`) and the baselines on every pair."""
     ds = AjnaPairs(root, full=True)
     if max_pairs:
@@ -112,8 +118,13 @@ def evaluate_dataset(root, predictor, baselines: bool = True, max_pairs: int | N
     cat = {k: np.concatenate(v) for k, v in common.items()}
     results = {"data": str(root), "pairs": len(ds), "methods": {}}
     for name in names:
-        m = metrics(np.concatenate(pooled[name]["epe"]), cat["gt_mag"], cat["valid"], cat["boundary"],
-                    np.concatenate(pooled[name]["score"]))
+        m = metrics(
+            np.concatenate(pooled[name]["epe"]),
+            cat["gt_mag"],
+            cat["valid"],
+            cat["boundary"],
+            np.concatenate(pooled[name]["score"]),
+        )
         m["ms_per_pair"] = 1000.0 * seconds[name] / len(ds)
         results["methods"][name] = m
     zero = metrics(cat["gt_mag"], cat["gt_mag"], cat["valid"], cat["boundary"], None)
@@ -121,17 +132,31 @@ def evaluate_dataset(root, predictor, baselines: bool = True, max_pairs: int | N
     return results
 
 
-COLUMNS = [("epe_all", "EPE all"), ("epe_noc", "EPE noc"), ("epe_occ", "EPE occ"), ("fl_all", "Fl-all %"),
-           ("pearson", "rho(U,EPE)"), ("ause", "AUSE px"), ("ause_rel", "AUSE rel"), ("occ_ap", "occ AP"),
-           ("occ_precision", "occ P"), ("occ_recall", "occ R"), ("bnd_ap", "bnd AP"), ("bnd_precision", "bnd P"),
-           ("bnd_recall", "bnd R"), ("ms_per_pair", "ms/pair")]
+COLUMNS = [
+    ("epe_all", "EPE all"),
+    ("epe_noc", "EPE noc"),
+    ("epe_occ", "EPE occ"),
+    ("fl_all", "Fl-all %"),
+    ("pearson", "rho(U,EPE)"),
+    ("ause", "AUSE px"),
+    ("ause_rel", "AUSE rel"),
+    ("occ_ap", "occ AP"),
+    ("occ_precision", "occ P"),
+    ("occ_recall", "occ R"),
+    ("bnd_ap", "bnd AP"),
+    ("bnd_precision", "bnd P"),
+    ("bnd_recall", "bnd R"),
+    ("ms_per_pair", "ms/pair"),
+]
 
 
 def format_table(results: dict) -> str:
     any_m = next(iter(results["methods"].values()))
-    lines = [f"{results['data']}: {results['pairs']} pairs, {any_m['pixels']} surface pixels "
-             f"({any_m['occluded_pixels']} occluded or leaving the view)",
-             f"{'method':<18}" + "".join(f"{label:>11}" for _, label in COLUMNS)]
+    lines = [
+        f"{results['data']}: {results['pairs']} pairs, {any_m['pixels']} surface pixels "
+        f"({any_m['occluded_pixels']} occluded or leaving the view)",
+        f"{'method':<18}" + "".join(f"{label:>11}" for _, label in COLUMNS),
+    ]
     for name, m in results["methods"].items():
         cells = "".join(f"{m[k]:>11.3f}" if isinstance(m.get(k), float) else f"{'-':>11}" for k, _ in COLUMNS)
         lines.append(f"{name:<18}{cells}")

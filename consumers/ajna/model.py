@@ -37,10 +37,10 @@ OUT_CHANNELS = 4
 
 @dataclass(frozen=True)
 class ModelConfig:
-    widths: tuple[int, ...]        # stem, then one width per encoder stage
-    blocks: tuple[int, ...]        # residual blocks after each stage's bottleneck
-    slow_levels: int = 0           # decoder levels (from the coarsest) using UpProj; the rest FastUpProj
-    flow_scale: float = 4.0        # pixels per unit of the head's flow output
+    widths: tuple[int, ...]  # stem, then one width per encoder stage
+    blocks: tuple[int, ...]  # residual blocks after each stage's bottleneck
+    slow_levels: int = 0  # decoder levels (from the coarsest) using UpProj; the rest FastUpProj
+    flow_scale: float = 4.0  # pixels per unit of the head's flow output
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -64,10 +64,12 @@ class Ajna(nn.Module):
         self.stem = nn.Sequential(conv_bn(IN_CHANNELS, w[0]), conv_bn(w[0], w[0]))
         self.stages = nn.ModuleList(
             nn.Sequential(Bottleneck(w[i], w[i + 1]), *[BasicBlock(w[i + 1]) for _ in range(config.blocks[i])])
-            for i in range(len(w) - 1))
+            for i in range(len(w) - 1)
+        )
         levels = len(w) - 1
-        self.ups = nn.ModuleList(UpProj(w[i + 1], w[i], fast=(levels - 1 - i) >= config.slow_levels)
-                                 for i in range(levels))
+        self.ups = nn.ModuleList(
+            UpProj(w[i + 1], w[i], fast=(levels - 1 - i) >= config.slow_levels) for i in range(levels)
+        )
         self.fuse = nn.ModuleList(conv_bn(2 * w[i], w[i], 1) for i in range(levels))
         self.head = nn.Conv2d(w[0], OUT_CHANNELS, 3, 1, 1)
         nn.init.normal_(self.head.weight, std=1e-3)

@@ -36,18 +36,20 @@ class Predictor:
         self.model, self.loss, self.multiple, self.name = model.eval(), loss, multiple, name
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path | None = None) -> "Predictor":
+    def from_checkpoint(cls, path: str | Path | None = None) -> Predictor:
         from .train import load_model
 
         path = Path(path) if path else DEFAULT_CHECKPOINT
         if not path.is_file():
-            raise FileNotFoundError(f"{path}: no such checkpoint" +
-                                    ("" if path != DEFAULT_CHECKPOINT else " (the shipped default is missing)"))
+            raise FileNotFoundError(
+                f"{path}: no such checkpoint"
+                + ("" if path != DEFAULT_CHECKPOINT else " (the shipped default is missing)")
+            )
         model, loss = load_model(path)
         return cls(model, loss, model.config.multiple)
 
     @classmethod
-    def from_torchscript(cls, path: str | Path) -> "Predictor":
+    def from_torchscript(cls, path: str | Path) -> Predictor:
         if not Path(path).is_file():
             raise FileNotFoundError(f"{path}: no such file")
         extra = {META_FILE: ""}
@@ -66,8 +68,9 @@ class Predictor:
         return out[:, :2], out[:, 2:], self.loss.std(out[:, 2:])
 
 
-def export_torchscript(model: torch.nn.Module, loss: GeneralizedLoss, multiple: int, example: torch.Tensor,
-                       path: str | Path) -> None:
+def export_torchscript(
+    model: torch.nn.Module, loss: GeneralizedLoss, multiple: int, example: torch.Tensor, path: str | Path
+) -> None:
     """Trace ``model`` (float or int8) and save it with the loss preset inside, atomically."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -124,11 +127,14 @@ def predict_files(predictor: Predictor, image1, image2, prefix) -> list[Path]:
     if not prefix.parent.is_dir():
         raise FileNotFoundError(f"{prefix.parent}: no such folder for --out")
     buf = io.BytesIO()
-    np.savez_compressed(buf, flow=flow.astype(np.float32), uncertainty=std.astype(np.float32),
-                        upsilon=ups.astype(np.float32))
-    files = {prefix.with_name(prefix.name + ".npz"): buf.getvalue(),
-             prefix.with_name(prefix.name + "_flow.png"): _png(flow_to_display(flow)),
-             prefix.with_name(prefix.name + "_uncertainty.png"): _png(uncertainty_to_display(std))}
+    np.savez_compressed(
+        buf, flow=flow.astype(np.float32), uncertainty=std.astype(np.float32), upsilon=ups.astype(np.float32)
+    )
+    files = {
+        prefix.with_name(prefix.name + ".npz"): buf.getvalue(),
+        prefix.with_name(prefix.name + "_flow.png"): _png(flow_to_display(flow)),
+        prefix.with_name(prefix.name + "_uncertainty.png"): _png(uncertainty_to_display(std)),
+    }
     for path, data in files.items():  # everything is encoded before the first byte is written
         _write_atomic(path, data)
     return list(files)

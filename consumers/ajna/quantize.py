@@ -17,8 +17,11 @@ from .model import Ajna
 
 def int8(model: Ajna, calibration: list[torch.Tensor]) -> torch.nn.Module:
     """An int8 copy of ``model`` calibrated on N x 6 x H x W batches (H, W multiples of ``config.multiple``)."""
-    bad = [tuple(x.shape) for x in calibration if x.shape[-1] % model.config.multiple or
-           x.shape[-2] % model.config.multiple]
+    bad = [
+        tuple(x.shape)
+        for x in calibration
+        if x.shape[-1] % model.config.multiple or x.shape[-2] % model.config.multiple
+    ]
     if bad:
         raise ValueError(f"calibration inputs {bad[:2]} are not multiples of {model.config.multiple}")
     return quantize_int8(model, calibration)

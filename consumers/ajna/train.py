@@ -34,20 +34,20 @@ RESUME_KEYS = ("data", "model", "crop", "seed", "batch_size", "max_pairs", "loss
 
 @dataclass
 class TrainConfig:
-    data: str | list[str]                # one dataset folder, or several (their pairs are pooled)
+    data: str | list[str]  # one dataset folder, or several (their pairs are pooled)
     out: str
     val_data: str | None = None
     model: str = "ajna"
     crop: tuple[int, int] | None = None  # random crop (W, H); None: whole images
     epochs: int = 10
-    lr_drop_epoch: int | None = None     # first epoch of the low-rate phase (lr / 10); None: no drop
+    lr_drop_epoch: int | None = None  # first epoch of the low-rate phase (lr / 10); None: no drop
     batch_size: int = 8
     lr: float = 1e-4
     seed: int = 0
     max_pairs: int | None = None
     loss: str = DEFAULT
     lam: float | None = None
-    threads: int | None = None           # torch.set_num_threads; None leaves torch's default
+    threads: int | None = None  # torch.set_num_threads; None leaves torch's default
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -61,8 +61,16 @@ def lr_at(cfg: TrainConfig, epoch: int) -> float:
 
 def save_model(path: Path, model: Ajna, loss: GeneralizedLoss, extra: dict | None = None) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    torch.save({"model_config": model.config.to_dict(), "loss": loss.name, "lam": loss.lam,
-                "state_dict": model.state_dict(), **(extra or {})}, tmp)
+    torch.save(
+        {
+            "model_config": model.config.to_dict(),
+            "loss": loss.name,
+            "lam": loss.lam,
+            "state_dict": model.state_dict(),
+            **(extra or {}),
+        },
+        tmp,
+    )
     tmp.replace(path)
 
 
@@ -122,8 +130,9 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
         saved = json.loads((out / "config.json").read_text())
         for key in RESUME_KEYS:
             if saved.get(key) != cfg.to_dict().get(key):
-                raise ValueError(f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now "
-                                 f"{cfg.to_dict().get(key)!r}")
+                raise ValueError(
+                    f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now {cfg.to_dict().get(key)!r}"
+                )
         ck = torch.load(out / "last.pt", weights_only=False)
         model.load_state_dict(ck["state_dict"])
         opt.load_state_dict(ck["optimizer"])
@@ -134,8 +143,10 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
         raise ValueError(f"{out}: holds a run already (last.pt); pass --resume to continue it or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
-    log(f"{cfg.model}: {parameter_count(model):,} parameters, loss {loss.name} (lambda {loss.lam}); "
-        f"{len(subset)} training pairs, crop {cfg.crop}, {torch.get_num_threads()} threads")
+    log(
+        f"{cfg.model}: {parameter_count(model):,} parameters, loss {loss.name} (lambda {loss.lam}); "
+        f"{len(subset)} training pairs, crop {cfg.crop}, {torch.get_num_threads()} threads"
+    )
 
     for epoch in range(start_epoch, cfg.epochs):
         t0 = time.perf_counter()
@@ -143,8 +154,13 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
             group["lr"] = lr_at(cfg, epoch)
         train_set.set_epoch(epoch)
         order = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
-        loader = DataLoader(subset, batch_size=cfg.batch_size, shuffle=True, generator=order,
-                            drop_last=len(subset) >= 2 * cfg.batch_size)
+        loader = DataLoader(
+            subset,
+            batch_size=cfg.batch_size,
+            shuffle=True,
+            generator=order,
+            drop_last=len(subset) >= 2 * cfg.batch_size,
+        )
         model.train()
         rows = []
         for batch in loader:
@@ -162,9 +178,17 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
             row |= {f"val_{k}": v for k, v in validate(model, val_loader, loss).items()}
         row["seconds"] = time.perf_counter() - t0
         history.append(row)
-        torch.save({"model_config": model.config.to_dict(), "loss": loss.name, "lam": loss.lam,
-                    "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch},
-                   out / "last.pt.tmp")
+        torch.save(
+            {
+                "model_config": model.config.to_dict(),
+                "loss": loss.name,
+                "lam": loss.lam,
+                "state_dict": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "epoch": epoch,
+            },
+            out / "last.pt.tmp",
+        )
         (out / "last.pt.tmp").replace(out / "last.pt")
         _write_logs(out, history)
         log(" ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
@@ -192,8 +216,10 @@ def _training_pairs(cfg: TrainConfig) -> AjnaPairs | _Pooled:
         sizes = [tuple(d.pairs[0]["frame0"]["flow_fw_valid"].shape[-2:]) for d in sets]
         for root, size in zip(cfg.data, sizes):
             if size != sizes[0]:
-                raise ValueError(f"{root}: images are {size[1]}x{size[0]}, {cfg.data[0]}'s {sizes[0][1]}x{sizes[0][0]}; "
-                                 "pass --crop to train on datasets of different sizes")
+                raise ValueError(
+                    f"{root}: images are {size[1]}x{size[0]}, {cfg.data[0]}'s {sizes[0][1]}x{sizes[0][0]}; "
+                    "pass --crop to train on datasets of different sizes"
+                )
     return _Pooled(sets)
 
 

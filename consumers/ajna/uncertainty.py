@@ -90,8 +90,9 @@ class GeneralizedLoss:
             dist = dist.expand_as(a)
         return self.h(a) * dist, self.g(a)
 
-    def __call__(self, pred: Tensor, target: Tensor, upsilon: Tensor, mask: Tensor | None = None
-                 ) -> tuple[Tensor, dict[str, float]]:
+    def __call__(
+        self, pred: Tensor, target: Tensor, upsilon: Tensor, mask: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, float]]:
         """Mean over the valid pixels (``mask`` N x H x W) and both channels; returns (loss, parts)."""
         fit, reg = self.terms(pred, target, upsilon)
         w = torch.ones_like(fit) if mask is None else mask[:, None].to(fit.dtype).expand_as(fit)
@@ -100,42 +101,80 @@ class GeneralizedLoss:
         loss = fit_m + self.lam * reg_m
         with torch.no_grad():
             epe = ((pred - target).norm(dim=1) * w[:, 0]).sum() / w[:, 0].sum().clamp_min(1.0)
-        return loss, {"total": float(loss.detach()), "fit": float(fit_m.detach()), "reg": float(reg_m.detach()),
-                      "epe": float(epe)}
+        return loss, {
+            "total": float(loss.detach()),
+            "fit": float(fit_m.detach()),
+            "reg": float(reg_m.detach()),
+            "epe": float(epe),
+        }
 
     def std(self, upsilon: Tensor) -> Tensor:
         return self.sigma(self.param(upsilon), self.lam)
 
 
 def _ajna(eps: float = EPS_AJNA, lam: float = 1.0) -> GeneralizedLoss:
-    return GeneralizedLoss("ajna", l1, lambda a: 1.0 / F.softplus(a + eps), F.softplus, lam, lambda u: u,
-                           lambda a, lam: math.sqrt(2.0) * lam * F.softplus(a) ** 2)
+    return GeneralizedLoss(
+        "ajna",
+        l1,
+        lambda a: 1.0 / F.softplus(a + eps),
+        F.softplus,
+        lam,
+        lambda u: u,
+        lambda a, lam: math.sqrt(2.0) * lam * F.softplus(a) ** 2,
+    )
 
 
 def _kendall(lam: float = 1.0) -> GeneralizedLoss:
     # a² = exp(Υ): h = exp(-Υ), g = Υ, written through a to stay the table's row
-    return GeneralizedLoss("kendall", l2sq, lambda a: a ** -2, lambda a: torch.log(a ** 2), lam,
-                           lambda u: torch.exp(0.5 * u), lambda a, lam: a * math.sqrt(lam))
+    return GeneralizedLoss(
+        "kendall",
+        l2sq,
+        lambda a: a**-2,
+        lambda a: torch.log(a**2),
+        lam,
+        lambda u: torch.exp(0.5 * u),
+        lambda a, lam: a * math.sqrt(lam),
+    )
 
 
 def _ilg(lam: float = 1.0) -> GeneralizedLoss:
-    return GeneralizedLoss("ilg", l1, lambda a: 1.0 / a, torch.log, lam, torch.exp,
-                           lambda a, lam: math.sqrt(2.0) * lam * a)
+    return GeneralizedLoss(
+        "ilg", l1, lambda a: 1.0 / a, torch.log, lam, torch.exp, lambda a, lam: math.sqrt(2.0) * lam * a
+    )
 
 
 def _huber(lam: float = 2.0) -> GeneralizedLoss:
-    return GeneralizedLoss("huber", huber, lambda a: a ** -2, lambda a: torch.log(a ** 2), lam,
-                           lambda u: torch.exp(0.5 * u), lambda a, lam: a * math.sqrt(2.0 * lam))
+    return GeneralizedLoss(
+        "huber",
+        huber,
+        lambda a: a**-2,
+        lambda a: torch.log(a**2),
+        lam,
+        lambda u: torch.exp(0.5 * u),
+        lambda a, lam: a * math.sqrt(2.0 * lam),
+    )
 
 
 def _normals(lam: float = 1.0) -> GeneralizedLoss:
-    return GeneralizedLoss("normals", angular, lambda a: -a,
-                           lambda a: F.softplus(math.pi * a) - torch.log1p(a ** 2), lam,
-                           lambda u: -F.softplus(u), lambda a, lam: torch.sqrt(2.0 / (-a)), vector=True)
+    return GeneralizedLoss(
+        "normals",
+        angular,
+        lambda a: -a,
+        lambda a: F.softplus(math.pi * a) - torch.log1p(a**2),
+        lam,
+        lambda u: -F.softplus(u),
+        lambda a, lam: torch.sqrt(2.0 / (-a)),
+        vector=True,
+    )
 
 
 PRESETS: dict[str, Callable[..., GeneralizedLoss]] = {
-    "ajna": _ajna, "kendall": _kendall, "ilg": _ilg, "huber": _huber, "normals": _normals}
+    "ajna": _ajna,
+    "kendall": _kendall,
+    "ilg": _ilg,
+    "huber": _huber,
+    "normals": _normals,
+}
 DEFAULT = "ajna"
 
 

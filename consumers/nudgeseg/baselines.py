@@ -26,8 +26,11 @@ def one_nudge(env, flow_source, seed: int, p: Params = Params(), factor: float =
     prev = obs
     obs, _, _, _, info = env.step(big.action())
     est = flow_source(prev, obs, info)
-    hyps = [h for h in (propagate(c, est.flow, valid=est.valid) for c in cluster_flow(est.flow, p.cluster))
-            if h.sum() >= p.cluster.min_area]
+    hyps = [
+        h
+        for h in (propagate(c, est.flow, valid=est.valid) for c in cluster_flow(est.flow, p.cluster))
+        if h.sum() >= p.cluster.min_area
+    ]
     ep.steps.append(Step(big.action(), big.reason, obs, labels(hyps, obs.shape[:2]), est.flow, info["instance"]))
     ep.hypotheses, ep.info, ep.nudges = hyps, info, 1
     return ep

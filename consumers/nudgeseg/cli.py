@@ -34,24 +34,37 @@ def _parser() -> argparse.ArgumentParser:
 
     def common(p):
         p.add_argument("sequence", choices=sorted(SEQUENCES))
-        p.add_argument("--flow", default="gt", choices=["gt", "ajna", "auto"],
-                       help="flow for the policy: noisy ground truth, Ajna, or Ajna when installed")
+        p.add_argument(
+            "--flow",
+            default="gt",
+            choices=["gt", "ajna", "auto"],
+            help="flow for the policy: noisy ground truth, Ajna, or Ajna when installed",
+        )
         p.add_argument("--eps-m", type=float, default=0.0, help="injected magnitude error, percent (Table 3.3)")
         p.add_argument("--eps-a", type=float, default=0.0, help="injected angle error, degrees (Table 3.3)")
         p.add_argument("--resolution", type=_resolution, default=(160, 120), help="W,H (default 160,120)")
         p.add_argument("--color", action="store_true", help="observe RGB instead of the monochrome camera")
-        p.add_argument("--renderer", choices=["raycast", "cycles"], default="raycast",
-                       help="who renders the observed images (the ground truth is always the exact ray cast)")
+        p.add_argument(
+            "--renderer",
+            choices=["raycast", "cycles"],
+            default="raycast",
+            help="who renders the observed images (the ground truth is always the exact ray cast)",
+        )
         p.add_argument("--samples", type=int, default=8, help="Cycles samples per pixel (with --renderer cycles)")
         p.add_argument("--max-nudges", type=int, default=20)
-        p.add_argument("--first-point", choices=["farthest", "closest"], default="farthest",
-                       help="eq. 3.1's argmax (default) or the text's closest point")
+        p.add_argument(
+            "--first-point",
+            choices=["farthest", "closest"],
+            default="farthest",
+            help="eq. 3.1's argmax (default) or the text's closest point",
+        )
 
     run = sub.add_parser("run", help="one seeded episode: write it and its contact sheet")
     common(run)
     run.add_argument("--seed", type=int, default=0)
-    run.add_argument("--out", type=Path, required=True,
-                     help="episode folder (a WorldGen dataset: shards/<seed>, sheets/<seed>.png)")
+    run.add_argument(
+        "--out", type=Path, required=True, help="episode folder (a WorldGen dataset: shards/<seed>, sheets/<seed>.png)"
+    )
 
     ev = sub.add_parser("eval", help="IoU, DR50, DR75, IoU_s and nudges per method next to Table 3.2")
     common(ev)
@@ -79,18 +92,28 @@ def _summarize(a) -> int:
                 groups.setdefault(key, {})[int(r["seed"])] = r
             except (ValueError, KeyError) as exc:
                 raise ValueError(f"{path}:{n}: not an eval --log line ({exc})") from None
-    print("| sequence | eps_M % | eps_A deg | method | episodes | IoU | DR50 % | DR75 % | IoU_s | nudges | objects | "
-          "thesis IoU / DR50 / DR75 (/ IoU_s) |")
+    print(
+        "| sequence | eps_M % | eps_A deg | method | episodes | IoU | DR50 % | DR75 % | IoU_s | nudges | objects | "
+        "thesis IoU / DR50 / DR75 (/ IoU_s) |"
+    )
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    for (seq, em, ea, method), by_seed in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2],
-                                                                                 METHODS.index(kv[0][3]))):
-        seeds = sorted(by_seed)[:a.first] if a.first else sorted(by_seed)
+    for (seq, em, ea, method), by_seed in sorted(
+        groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2], METHODS.index(kv[0][3]))
+    ):
+        seeds = sorted(by_seed)[: a.first] if a.first else sorted(by_seed)
         s = summarise([x for sd in seeds for x in by_seed[sd]["ious"]], [by_seed[sd]["nudges"] for sd in seeds])
-        ref = THESIS_TABLE_3_2.get(seq, {}).get(method) if em == ea == 0 else \
-            THESIS_TABLE_3_3.get((em, ea)) if seq == "grassmoss" and method == "nudgeseg" else None
+        ref = (
+            THESIS_TABLE_3_2.get(seq, {}).get(method)
+            if em == ea == 0
+            else THESIS_TABLE_3_3.get((em, ea))
+            if seq == "grassmoss" and method == "nudgeseg"
+            else None
+        )
         thesis = " / ".join(map(str, ref)) if ref else ""
-        print(f"| {THESIS_NAMES.get(seq, seq)} | {em:g} | {ea:g} | {method} | {len(seeds)} | {s.iou:.2f} | "
-              f"{s.dr50:.1f} | {s.dr75:.1f} | {s.iou_s:.2f} | {s.nudges:.1f} | {s.objects} | {thesis} |")
+        print(
+            f"| {THESIS_NAMES.get(seq, seq)} | {em:g} | {ea:g} | {method} | {len(seeds)} | {s.iou:.2f} | "
+            f"{s.dr50:.1f} | {s.dr75:.1f} | {s.iou_s:.2f} | {s.nudges:.1f} | {s.objects} | {thesis} |"
+        )
     return 0
 
 
@@ -115,13 +138,20 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _meta(a) -> dict:
-    return dict(sequence=a.sequence, flow=a.flow, eps_m=a.eps_m, eps_a=a.eps_a, resolution=list(a.resolution),
-                monochrome=not a.color, renderer=a.renderer, samples=a.samples)
+    return dict(
+        sequence=a.sequence,
+        flow=a.flow,
+        eps_m=a.eps_m,
+        eps_a=a.eps_a,
+        resolution=list(a.resolution),
+        monochrome=not a.color,
+        renderer=a.renderer,
+        samples=a.samples,
+    )
 
 
 def _run(a, params: Params) -> int:
-    env = PileEnv(a.sequence, resolution=a.resolution, monochrome=not a.color, renderer=a.renderer,
-                  samples=a.samples)
+    env = PileEnv(a.sequence, resolution=a.resolution, monochrome=not a.color, renderer=a.renderer, samples=a.samples)
     try:
         config = dict(_meta(a), method="nudgeseg", params=repr(params))
         if a.seed in open_folder(a.out, env, config, [a.seed], params.max_nudges):
@@ -133,10 +163,14 @@ def _run(a, params: Params) -> int:
             return 0
     finally:
         env.close()
-    s = summarise(object_ious(labels(ep.hypotheses, ep.info["instance"].shape), ep.info["instance"],
-                              ep.info["objects"]), [ep.nudges])
-    print(f"{a.sequence} seed {a.seed}: {s.objects} objects, {ep.nudges} nudges, IoU {s.iou:.2f}, "
-          f"DR50 {s.dr50:.1f} %, DR75 {s.dr75:.1f} %  -> {a.out}")
+    s = summarise(
+        object_ious(labels(ep.hypotheses, ep.info["instance"].shape), ep.info["instance"], ep.info["objects"]),
+        [ep.nudges],
+    )
+    print(
+        f"{a.sequence} seed {a.seed}: {s.objects} objects, {ep.nudges} nudges, IoU {s.iou:.2f}, "
+        f"DR50 {s.dr50:.1f} %, DR75 {s.dr75:.1f} %  -> {a.out}"
+    )
     return 0
 
 
@@ -148,10 +182,12 @@ def _eval(a, params: Params) -> int:
 
         def keep(method, seed, ep, env):
             folder = a.record / method
-            if seed in open_folder(folder, env, dict(_meta(a), method=method, params=repr(params)), seeds,
-                                   params.max_nudges):
+            if seed in open_folder(
+                folder, env, dict(_meta(a), method=method, params=repr(params)), seeds, params.max_nudges
+            ):
                 write_episode(folder, env, ep)
                 contact_sheet(ep, sheet_path(folder, seed))
+
     log = None
     if a.log:
         a.log.parent.mkdir(parents=True, exist_ok=True)
@@ -159,9 +195,23 @@ def _eval(a, params: Params) -> int:
         def log(method, seed, ious, nudges):
             with open(a.log, "a") as f:
                 f.write(json.dumps(dict(_meta(a), method=method, seed=seed, ious=ious, nudges=nudges)) + "\n")
+
     out = {"sequence": a.sequence, "episodes": a.episodes, "flow": a.flow}
-    res = evaluate(a.sequence, a.episodes, methods, a.seed, a.eps_m, a.eps_a, a.flow, a.resolution, params,
-                   not a.color, keep, log, dict(renderer=a.renderer, samples=a.samples))
+    res = evaluate(
+        a.sequence,
+        a.episodes,
+        methods,
+        a.seed,
+        a.eps_m,
+        a.eps_a,
+        a.flow,
+        a.resolution,
+        params,
+        not a.color,
+        keep,
+        log,
+        dict(renderer=a.renderer, samples=a.samples),
+    )
     out["results"] = res
     print(table(a.sequence, res))
     if a.noise_study:
@@ -169,11 +219,21 @@ def _eval(a, params: Params) -> int:
         print("\n| eps_M % | eps_A deg | IoU | DR50 % | DR75 % | thesis (GrassMoss) IoU / DR50 / DR75 |")
         print("| --- | --- | --- | --- | --- | --- |")
         for (em, ea), ref in THESIS_TABLE_3_3.items():
-            r = evaluate(a.sequence, a.episodes, ["nudgeseg"], a.seed, em, ea, "gt", a.resolution, params,
-                         not a.color, render=dict(renderer=a.renderer, samples=a.samples))["nudgeseg"]
+            r = evaluate(
+                a.sequence,
+                a.episodes,
+                ["nudgeseg"],
+                a.seed,
+                em,
+                ea,
+                "gt",
+                a.resolution,
+                params,
+                not a.color,
+                render=dict(renderer=a.renderer, samples=a.samples),
+            )["nudgeseg"]
             study[f"{em},{ea}"] = r
-            print(f"| {em} | {ea} | {r['IoU']:.2f} | {r['DR50']:.1f} | {r['DR75']:.1f} | "
-                  f"{' / '.join(map(str, ref))} |")
+            print(f"| {em} | {ea} | {r['IoU']:.2f} | {r['DR50']:.1f} | {r['DR75']:.1f} | {' / '.join(map(str, ref))} |")
         out["noise_study"] = study
     if a.json:
         atomic_write_bytes(a.json, (json.dumps(out, indent=1) + "\n").encode())

@@ -61,8 +61,9 @@ def cluster_points(xy: np.ndarray, flow: np.ndarray, p: ClusterParams = ClusterP
     return DBSCAN(eps=p.tau_d, min_samples=p.min_samples, metric="precomputed").fit_predict(graph)
 
 
-def cluster_flow(flow: np.ndarray, p: ClusterParams = ClusterParams(), region: np.ndarray | None = None
-                 ) -> list[np.ndarray]:
+def cluster_flow(
+    flow: np.ndarray, p: ClusterParams = ClusterParams(), region: np.ndarray | None = None
+) -> list[np.ndarray]:
     """Masks (H, W bool) of the rigid-motion clusters of a flow field, largest first.
 
     Pixels take part when they move faster than ``tau_move`` (and lie in ``region`` when given).

@@ -98,16 +98,32 @@ def active_step(env, flow_source, seed: int, p: Params, ep: Episode):
     """Reset, move the camera, and return (obs, info, pile foreground, first nudge) in the moved view."""
     obs, info = env.reset(seed=seed)
     shape = obs.shape[:2]
-    ep.steps.append(Step({"kind": "reset", "seed": seed}, "reset", obs, np.zeros(shape, np.int32),
-                         np.zeros((*shape, 2)), info["instance"]))
+    ep.steps.append(
+        Step(
+            {"kind": "reset", "seed": seed},
+            "reset",
+            obs,
+            np.zeros(shape, np.int32),
+            np.zeros((*shape, 2)),
+            info["instance"],
+        )
+    )
     prev = obs
     obs, _, _, _, info = env.step({"kind": "move", "move": (p.baseline, 0.0, 0.0)})
     est = flow_source(prev, obs, info)
     # rho and the parallax live on the first view's pixels: warp both into the current view
     pile = propagate(table_parallax(est.flow, p.parallax), est.flow, valid=est.valid)
     rho = warp_values(est.rho, est.flow)
-    ep.steps.append(Step({"kind": "move", "move": (p.baseline, 0.0, 0.0)}, "active", obs,
-                         np.zeros(shape, np.int32), est.flow, info["instance"]))
+    ep.steps.append(
+        Step(
+            {"kind": "move", "move": (p.baseline, 0.0, 0.0)},
+            "active",
+            obs,
+            np.zeros(shape, np.int32),
+            est.flow,
+            info["instance"],
+        )
+    )
     centre = _centre(pile, (shape[1] / 2, shape[0] / 2))
     nudge = first_nudge(rho, p.length, p.first_point)
     if nudge is None:  # no uncertainty blob: push the pile's foreground from its far side
@@ -136,8 +152,11 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
         before = len(hyps)
         refined = refine(hyps, clusters, p.tau_h, p.cluster.min_area, est.flow, est.valid)
         split = len(refined) > before
-        kept = [(h, w) for h, w in ((h, propagate(h, est.flow, valid=est.valid)) for h in refined)
-                if w.sum() >= p.cluster.min_area]
+        kept = [
+            (h, w)
+            for h, w in ((h, propagate(h, est.flow, valid=est.valid)) for h in refined)
+            if w.sum() >= p.cluster.min_area
+        ]
         at_flow = [h for h, _ in kept]  # on the flow's pixels (frame i), for the kappa policy
         hyps = [w for _, w in kept]
         # the clusters are on frame i's pixels like the pile: join them there, then warp both to frame j
@@ -145,7 +164,7 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
         if record:
             ep.steps.append(Step(nudge.action(), nudge.reason, obs, labels(hyps, shape), est.flow, info["instance"]))
         # stability compares the refinement, not the motion: earlier hypotheses are warped along
-        history = [[propagate(h, est.flow, valid=est.valid) for h in hs] for hs in history[-p.stable_n:]]
+        history = [[propagate(h, est.flow, valid=est.valid) for h in hs] for hs in history[-p.stable_n :]]
         history.append(hyps)
         centre = _centre(pile, centre)
         if verify is not None:  # a verification nudge: did its target split?
@@ -172,8 +191,9 @@ def run_episode(env, flow_source, seed: int, p: Params = Params(), record: bool 
                 pt = interior_point(pile_part)
                 nudge = Nudge(pt, away_from(pt, centre), p.length, None, "unexplained")
             elif not stable:
-                nudge = kappa_nudge(at_flow, est.flow, centre, p.length, p.tau_kappa,
-                                    tau_move=p.cluster.tau_move, targets=hyps)
+                nudge = kappa_nudge(
+                    at_flow, est.flow, centre, p.length, p.tau_kappa, tau_move=p.cluster.tau_move, targets=hyps
+                )
             if nudge is None:
                 verify = list(range(len(hyps)))
         verify = None if verify is None else [k for k in verify if k < len(hyps)]  # merges shrink the list

@@ -64,6 +64,7 @@ class AjnaFlow:
 
     def __init__(self, checkpoint: str | None = None):
         import torch  # noqa: F401  (only needed with Ajna)
+
         from ajna.predict import Predictor
 
         self.predictor = Predictor.from_checkpoint(checkpoint)
@@ -77,8 +78,10 @@ class AjnaFlow:
 
         x = torch.cat([tensor(prev_obs), tensor(obs)], 0)[None]
         flow, _, std = self.predictor(x)
-        return FlowEstimate(flow[0].permute(1, 2, 0).numpy().astype(np.float64),
-                            np.linalg.norm(std[0].numpy(), axis=0).astype(np.float64))
+        return FlowEstimate(
+            flow[0].permute(1, 2, 0).numpy().astype(np.float64),
+            np.linalg.norm(std[0].numpy(), axis=0).astype(np.float64),
+        )
 
 
 def flow_source(name: str, eps_m: float = 0.0, eps_a: float = 0.0, seed: int = 0, checkpoint: str | None = None):

@@ -42,8 +42,9 @@ class Scores:
     nudges: float = float("nan")  # mean per episode
 
     def row(self) -> dict:
-        return dict(IoU=self.iou, DR50=self.dr50, DR75=self.dr75, IoU_s=self.iou_s, objects=self.objects,
-                    nudges=self.nudges)
+        return dict(
+            IoU=self.iou, DR50=self.dr50, DR75=self.dr75, IoU_s=self.iou_s, objects=self.objects, nudges=self.nudges
+        )
 
 
 def summarise(ious: list[float], nudges: list[int] | None = None) -> Scores:
@@ -51,6 +52,11 @@ def summarise(ious: list[float], nudges: list[int] | None = None) -> Scores:
     if a.size == 0:
         raise ValueError("no objects to score")
     ok = a >= 0.5
-    return Scores(float(a.mean()), float(100 * ok.mean()), float(100 * (a >= 0.75).mean()),
-                  float(a[ok].mean()) if ok.any() else float("nan"), int(a.size),
-                  float(np.mean(nudges)) if nudges else float("nan"))
+    return Scores(
+        float(a.mean()),
+        float(100 * ok.mean()),
+        float(100 * (a >= 0.75).mean()),
+        float(a[ok].mean()) if ok.any() else float("nan"),
+        int(a.size),
+        float(np.mean(nudges)) if nudges else float("nan"),
+    )

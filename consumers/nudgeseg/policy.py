@@ -46,8 +46,9 @@ def blobs(rho: np.ndarray, threshold: float = 0.5, kernel: int = 3, min_area: in
     return [lab == i for i in range(1, n) if (lab == i).sum() >= min_area]
 
 
-def first_nudge(rho: np.ndarray, length: float, first_point: str = "farthest", threshold: float = 0.5,
-                kernel: int = 5) -> Nudge | None:
+def first_nudge(
+    rho: np.ndarray, length: float, first_point: str = "farthest", threshold: float = 0.5, kernel: int = 5
+) -> Nudge | None:
     """N_1 and its direction from the uncertainty map (module docstring); None when rho has no blob."""
     if first_point not in ("farthest", "closest"):
         raise ValueError(f"first_point: expected 'farthest' or 'closest', got {first_point!r}")
@@ -125,9 +126,16 @@ def away_from(point, centre, axis=None) -> tuple[float, float]:
     return (1.0, 0.0) if n == 0 else (float(out[0] / n), float(out[1] / n))
 
 
-def kappa_nudge(hypotheses: list[np.ndarray], flow: np.ndarray, centre, length: float, tau: float,
-                min_pixels: int = 8, tau_move: float = 0.5, targets: list[np.ndarray] | None = None
-                ) -> Nudge | None:
+def kappa_nudge(
+    hypotheses: list[np.ndarray],
+    flow: np.ndarray,
+    centre,
+    length: float,
+    tau: float,
+    min_pixels: int = 8,
+    tau_move: float = 0.5,
+    targets: list[np.ndarray] | None = None,
+) -> Nudge | None:
     """The kappa policy over the hypotheses that moved in ``flow``; None when none did.
 
     ``hypotheses`` lie on the flow's pixels (where it starts); ``targets`` (default: the same masks)

@@ -21,7 +21,8 @@ import cv2
 import numpy as np
 
 from worldgen.format import atomic_write_bytes, shard_name
-from worldgen.interactive import open_episodes, write_episode as write_shard
+from worldgen.interactive import open_episodes
+from worldgen.interactive import write_episode as write_shard
 
 from .episode import Episode
 
@@ -37,12 +38,24 @@ def open_folder(out: str | Path, env, config: dict, seeds: list[int], max_nudges
 def write_episode(out: str | Path, env, ep: Episode) -> dict:
     """Publish ``ep`` (just run in ``env``) as its shard; returns the manifest."""
     if len(ep.steps) != len(env.frames):
-        raise ValueError(f"nudgeseg: the episode has {len(ep.steps)} steps but the environment logged "
-                         f"{len(env.frames)} frames (run it with record=True and write it before the next reset)")
-    extras = [{"observation": s.obs, "policy_flow": np.asarray(s.flow, np.float32),
-               "hypothesis": np.asarray(s.hypothesis, np.int32)} for s in ep.steps]
-    summary = {"nudges": ep.nudges, "verified": ep.verified, "objects": ep.info["objects"],
-               "reasons": [s.reason for s in ep.steps]}
+        raise ValueError(
+            f"nudgeseg: the episode has {len(ep.steps)} steps but the environment logged "
+            f"{len(env.frames)} frames (run it with record=True and write it before the next reset)"
+        )
+    extras = [
+        {
+            "observation": s.obs,
+            "policy_flow": np.asarray(s.flow, np.float32),
+            "hypothesis": np.asarray(s.hypothesis, np.int32),
+        }
+        for s in ep.steps
+    ]
+    summary = {
+        "nudges": ep.nudges,
+        "verified": ep.verified,
+        "objects": ep.info["objects"],
+        "reasons": [s.reason for s in ep.steps],
+    }
     return write_shard(out, env, extras, summary)
 
 
@@ -69,8 +82,7 @@ def contact_sheet(ep: Episode, path: str | Path) -> Path:
         img = np.ascontiguousarray(img)
         if s.action.get("kind") == "nudge":
             (u, v), (du, dv), L = s.action["point"], s.action["direction"], s.action["length"]
-            cv2.arrowedLine(img, (int(u), int(v)), (int(u + du * L), int(v + dv * L)), (255, 40, 40), 1,
-                            tipLength=0.3)
+            cv2.arrowedLine(img, (int(u), int(v)), (int(u + du * L), int(v + dv * L)), (255, 40, 40), 1, tipLength=0.3)
         gt = s.instance.copy()
         gt[gt <= 1] = 0
         rows.append(np.concatenate([img, _flow_rgb(s.flow), _colour(s.hypothesis), _colour(gt)], 1))

@@ -55,9 +55,15 @@ def propagate(mask: np.ndarray, flow: np.ndarray, close: int = 3, valid: np.ndar
     return out
 
 
-def refine(hypotheses: list[np.ndarray], clusters: list[np.ndarray], tau_h: float = 0.5, min_area: int = 12,
-           flow: np.ndarray | None = None, valid: np.ndarray | None = None, follow: float = 0.5
-           ) -> list[np.ndarray]:
+def refine(
+    hypotheses: list[np.ndarray],
+    clusters: list[np.ndarray],
+    tau_h: float = 0.5,
+    min_area: int = 12,
+    flow: np.ndarray | None = None,
+    valid: np.ndarray | None = None,
+    follow: float = 0.5,
+) -> list[np.ndarray]:
     """Hypotheses updated by one nudge's clusters, all on the same pixels (module docstring).
 
     ``flow`` (H, W, 2, same pixels): the nudge's flow; with it, a hypothesis whose part outside the
@@ -131,8 +137,14 @@ def predict_flow(model: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarra
     return np.column_stack([a * xs - b * ys + tx, b * xs + a * ys + ty])
 
 
-def _left_behind(rest: np.ndarray, cluster: np.ndarray, flow: np.ndarray | None, valid: np.ndarray | None,
-                 min_area: int, follow: float) -> np.ndarray | None:
+def _left_behind(
+    rest: np.ndarray,
+    cluster: np.ndarray,
+    flow: np.ndarray | None,
+    valid: np.ndarray | None,
+    min_area: int,
+    follow: float,
+) -> np.ndarray | None:
     """None when the part of a hypothesis outside ``cluster`` moved with it (the same object), else what
     stays of the hypothesis: the remainder opened by a 3x3 square, since the one- or two-pixel rim a
     mask had over the table is the mask's error, not an object left behind (empty masks are dropped).

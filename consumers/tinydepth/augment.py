@@ -31,13 +31,13 @@ FLIP_X = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=torch.float64))
 
 @dataclass
 class Pair:
-    rgb: torch.Tensor        # 2 x 3 x H x W, display-referred [0, 1]
-    depth: torch.Tensor      # 2 x H x W, metres, inf/nan where no surface
-    l5: torch.Tensor         # 2 x Z x Z, metres (0 where invalid)
-    l5_valid: torch.Tensor   # 2 x Z x Z bool
-    zones: torch.Tensor      # H x W int64, zone index row * Z + col, -1 outside the ToF fov
-    K: torch.Tensor          # 3 x 3 (both views: one camera)
-    T_2_1: torch.Tensor      # 4 x 4, view-1 camera coordinates -> view-2
+    rgb: torch.Tensor  # 2 x 3 x H x W, display-referred [0, 1]
+    depth: torch.Tensor  # 2 x H x W, metres, inf/nan where no surface
+    l5: torch.Tensor  # 2 x Z x Z, metres (0 where invalid)
+    l5_valid: torch.Tensor  # 2 x Z x Z bool
+    zones: torch.Tensor  # H x W int64, zone index row * Z + col, -1 outside the ToF fov
+    K: torch.Tensor  # 3 x 3 (both views: one camera)
+    T_2_1: torch.Tensor  # 4 x 4, view-1 camera coordinates -> view-2
 
     @property
     def size(self) -> tuple[int, int]:
@@ -47,12 +47,12 @@ class Pair:
 @dataclass(frozen=True)
 class AugmentConfig:
     size: int = 320
-    crop_min: float = 0.6             # smallest crop side, as a fraction of the image's shorter side
+    crop_min: float = 0.6  # smallest crop side, as a fraction of the image's shorter side
     scale: tuple[float, float] = (1.0, 1.2)
     jitter: tuple[float, float] = (0.8, 1.2)
     flip_p: float = 0.5
     l5_sigmas: tuple[float, ...] = (0.4, 0.8, 1.2)
-    l5_noise_p: float = 1.0           # probability a pair gets ToF noise at all (thesis: always)
+    l5_noise_p: float = 1.0  # probability a pair gets ToF noise at all (thesis: always)
     l5_drop_p: float = 0.1
     max_depth: float = 4.0
 
@@ -78,11 +78,13 @@ def crop_resize(p: Pair, x0: int, y0: int, side: int, size: int) -> Pair:
     if not (0 <= x0 and 0 <= y0 and side >= 1 and x0 + side <= w and y0 + side <= h):
         raise ValueError(f"crop {side}px at ({x0}, {y0}) does not fit a {w}x{h} image")
     sl = (slice(y0, y0 + side), slice(x0, x0 + side))
-    rgb = F.interpolate(p.rgb[..., sl[0], sl[1]], size=(size, size), mode="bilinear", align_corners=False,
-                        antialias=side > size)
+    rgb = F.interpolate(
+        p.rgb[..., sl[0], sl[1]], size=(size, size), mode="bilinear", align_corners=False, antialias=side > size
+    )
     depth = F.interpolate(p.depth[:, None, sl[0], sl[1]], size=(size, size), mode="nearest-exact")[:, 0]
-    zones = F.interpolate(p.zones[None, None, sl[0], sl[1]].double(), size=(size, size),
-                          mode="nearest-exact")[0, 0].long()
+    zones = F.interpolate(p.zones[None, None, sl[0], sl[1]].double(), size=(size, size), mode="nearest-exact")[
+        0, 0
+    ].long()
     k = size / side
     K = p.K.clone()
     K[0, 0] *= k
@@ -107,8 +109,16 @@ def flip(p: Pair) -> Pair:
     # The ToF is mirrored with the camera: its column c becomes Z - 1 - c, in the grid and in the zone map.
     z = p.l5.shape[-1]
     zones = torch.where(p.zones >= 0, (p.zones // z) * z + (z - 1 - p.zones % z), p.zones).flip(-1)
-    return replace(p, rgb=p.rgb.flip(-1), depth=p.depth.flip(-1), zones=zones, K=K, T_2_1=F4 @ p.T_2_1 @ F4,
-                   l5=p.l5.flip(-1), l5_valid=p.l5_valid.flip(-1))
+    return replace(
+        p,
+        rgb=p.rgb.flip(-1),
+        depth=p.depth.flip(-1),
+        zones=zones,
+        K=K,
+        T_2_1=F4 @ p.T_2_1 @ F4,
+        l5=p.l5.flip(-1),
+        l5_valid=p.l5_valid.flip(-1),
+    )
 
 
 def rescale_world(p: Pair, s: float) -> Pair:

@@ -85,10 +85,10 @@ class FastUpConv(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         xp = F.pad(x, (1, 1, 1, 1))
-        o00 = self.c00(xp)                 # rows i-1..i+1, cols j-1..j+1
-        o01 = self.c01(xp[:, :, :, 1:])    # rows i-1..i+1, cols j..j+1
-        o10 = self.c10(xp[:, :, 1:, :])    # rows i..i+1,   cols j-1..j+1
-        o11 = self.c11(xp[:, :, 1:, 1:])   # rows i..i+1,   cols j..j+1
+        o00 = self.c00(xp)  # rows i-1..i+1, cols j-1..j+1
+        o01 = self.c01(xp[:, :, :, 1:])  # rows i-1..i+1, cols j..j+1
+        o10 = self.c10(xp[:, :, 1:, :])  # rows i..i+1,   cols j-1..j+1
+        o11 = self.c11(xp[:, :, 1:, 1:])  # rows i..i+1,   cols j..j+1
         n, c, h, w = o00.shape
         return F.pixel_shuffle(torch.stack([o00, o01, o10, o11], dim=2).reshape(n, c * 4, h, w), 2)
 

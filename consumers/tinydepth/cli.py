@@ -33,8 +33,11 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train on a WorldGen dataset with a ToF sensor")
-    t.add_argument("data", nargs="+", help="WorldGen dataset folder(s) (rgb, depth and tof modalities); several "
-                                           "are trained on together")
+    t.add_argument(
+        "data",
+        nargs="+",
+        help="WorldGen dataset folder(s) (rgb, depth and tof modalities); several are trained on together",
+    )
     t.add_argument("--out", required=True, help="run folder: config, checkpoints, logs")
     t.add_argument("--val", help="dataset folder evaluated after every epoch (no augmentation)")
     t.add_argument("--model", default="tinydepth", choices=sorted(CONFIGS))
@@ -48,28 +51,53 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--max-pairs", type=int, help="use only the first N training pairs")
     t.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, cuda:1, ...")
     t.add_argument("--loss", default="l2", choices=REGRESSION, help="regression loss L_r")
-    t.add_argument("--weights", type=_floats, default=(0.8, 0.2, 0.2, 0.01),
-                   help="gamma_1..4 for L_r, L_SSIM, L_fb, L_edge (default 0.8,0.2,0.2,0.01)")
+    t.add_argument(
+        "--weights",
+        type=_floats,
+        default=(0.8, 0.2, 0.2, 0.01),
+        help="gamma_1..4 for L_r, L_SSIM, L_fb, L_edge (default 0.8,0.2,0.2,0.01)",
+    )
     t.add_argument("--crop-min", type=float, default=0.6, help="smallest random crop, fraction of the image side")
     t.add_argument("--l5-sigmas", type=_floats, default=(0.4, 0.8, 1.2), help="ToF noise sigmas, metres")
     t.add_argument("--l5-noise-p", type=float, default=1.0, help="probability that a pair gets ToF noise")
     t.add_argument("--l5-drop-p", type=float, default=0.1, help="probability of no ToF signal at all")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
-    t.add_argument("--no-tof-residual", action="store_true",
-                   help="plain sigmoid output instead of a correction of the ToF prior (model.py)")
-    t.add_argument("--val-l5-noise", action="store_true",
-                   help="validate with the training ToF noise (fixed seed, like eval --l5-noise thesis)")
-    t.add_argument("--reading-mix", type=_floats,
-                   help="curriculum: weights of the exact, realistic and thesis-augmented ToF reading per pair "
-                        "(e.g. 1,1,1; realistic needs datasets rendered with [sensors.realistic]); default: the "
-                        "stored reading, every pair thesis-augmented")
-    t.add_argument("--trust-weight", type=float, default=0.0,
-                   help="weight of the prior-trust loss (no error beyond the ToF prior's; losses.trust_loss)")
-    t.add_argument("--val-reading", choices=("stored",) + READINGS, default="stored",
-                   help="ToF reading of the per-epoch validation")
+    t.add_argument(
+        "--no-tof-residual",
+        action="store_true",
+        help="plain sigmoid output instead of a correction of the ToF prior (model.py)",
+    )
+    t.add_argument(
+        "--val-l5-noise",
+        action="store_true",
+        help="validate with the training ToF noise (fixed seed, like eval --l5-noise thesis)",
+    )
+    t.add_argument(
+        "--reading-mix",
+        type=_floats,
+        help="curriculum: weights of the exact, realistic and thesis-augmented ToF reading per pair "
+        "(e.g. 1,1,1; realistic needs datasets rendered with [sensors.realistic]); default: the "
+        "stored reading, every pair thesis-augmented",
+    )
+    t.add_argument(
+        "--trust-weight",
+        type=float,
+        default=0.0,
+        help="weight of the prior-trust loss (no error beyond the ToF prior's; losses.trust_loss)",
+    )
+    t.add_argument(
+        "--val-reading",
+        choices=("stored",) + READINGS,
+        default="stored",
+        help="ToF reading of the per-epoch validation",
+    )
     t.add_argument("--threads", type=int, help="torch CPU threads (default: torch's own)")
-    t.add_argument("--lr-schedule", choices=("constant", "cosine"), default="constant",
-                   help="cosine: the learning rate decays to 0 over --epochs (per epoch)")
+    t.add_argument(
+        "--lr-schedule",
+        choices=("constant", "cosine"),
+        default="constant",
+        help="cosine: the learning rate decays to 0 over --epochs (per epoch)",
+    )
 
     e = sub.add_parser("eval", help="RMSE, REL, delta1-3 of a model and of the ToF alone on a dataset")
     e.add_argument("data", help="WorldGen dataset folder (held out; ideally another generator)")
@@ -81,11 +109,15 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--device", default="auto")
     e.add_argument("--json", help="also write the metrics to this file")
     e.add_argument("--label", default="tinydepth", help="row name for the model in the table")
-    e.add_argument("--l5-noise", choices=("none", "thesis", "realistic"), default="none",
-                   help="ToF reading model: none = the exact simulated reading; thesis = the exact reading with "
-                        "per-zone Gaussian noise, sigma from --l5-sigmas, no signal with p = --l5-drop-p (the same "
-                        "draw for the network's input and the L5 baseline); realistic = the realistic VL53L5CX "
-                        "model's reading (datasets rendered with [sensors.realistic])")
+    e.add_argument(
+        "--l5-noise",
+        choices=("none", "thesis", "realistic"),
+        default="none",
+        help="ToF reading model: none = the exact simulated reading; thesis = the exact reading with "
+        "per-zone Gaussian noise, sigma from --l5-sigmas, no signal with p = --l5-drop-p (the same "
+        "draw for the network's input and the L5 baseline); realistic = the realistic VL53L5CX "
+        "model's reading (datasets rendered with [sensors.realistic])",
+    )
     e.add_argument("--l5-sigmas", type=_floats, default=(0.4, 0.8, 1.2), help="ToF noise sigmas, metres")
     e.add_argument("--l5-drop-p", type=float, default=0.1, help="probability of no ToF signal for a pair")
     e.add_argument("--noise-seed", type=int, default=0, help="seed of the evaluation noise (reproducible)")
@@ -134,14 +166,36 @@ def _train(args) -> None:
     if len(args.weights) != 4:
         raise ValueError(f"--weights: expected 4 numbers, got {len(args.weights)}")
     loss = LossConfig(args.loss, *args.weights, w_trust=args.trust_weight)
-    aug = AugmentConfig(size=args.size, crop_min=args.crop_min, l5_sigmas=args.l5_sigmas, l5_noise_p=args.l5_noise_p,
-                        l5_drop_p=args.l5_drop_p)
+    aug = AugmentConfig(
+        size=args.size,
+        crop_min=args.crop_min,
+        l5_sigmas=args.l5_sigmas,
+        l5_noise_p=args.l5_noise_p,
+        l5_drop_p=args.l5_drop_p,
+    )
     data = args.data[0] if len(args.data) == 1 else list(args.data)
-    cfg = TrainConfig(data=data, out=args.out, val_data=args.val, model=args.model, size=args.size,
-                      epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
-                      seed=args.seed, workers=args.workers, max_pairs=args.max_pairs, device=args.device, loss=loss,
-                      augment=aug, tof_residual=not args.no_tof_residual, val_l5_noise=args.val_l5_noise,
-                      reading_mix=args.reading_mix, val_reading=args.val_reading, lr_schedule=args.lr_schedule)
+    cfg = TrainConfig(
+        data=data,
+        out=args.out,
+        val_data=args.val,
+        model=args.model,
+        size=args.size,
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        seed=args.seed,
+        workers=args.workers,
+        max_pairs=args.max_pairs,
+        device=args.device,
+        loss=loss,
+        augment=aug,
+        tof_residual=not args.no_tof_residual,
+        val_l5_noise=args.val_l5_noise,
+        reading_mix=args.reading_mix,
+        val_reading=args.val_reading,
+        lr_schedule=args.lr_schedule,
+    )
     if args.reading_mix is not None and len(args.reading_mix) != 3:
         raise ValueError(f"--reading-mix: expected 3 weights (exact, realistic, thesis), got {len(args.reading_mix)}")
     if args.threads is not None:
@@ -173,17 +227,34 @@ def _eval(args) -> None:
     results = evaluate(model, DataLoader(ds, batch_size=args.batch_size), device)
     if "tinydepth" in results:
         results = {args.label: results.pop("tinydepth"), **results}
-    noise_text = {"none": "exact ToF", "realistic": "realistic L5 model",
-                  "thesis": f"ToF noise sigma in {list(args.l5_sigmas)} m, no signal p = {args.l5_drop_p}, "
-                            f"seed {args.noise_seed}"}[args.l5_noise]
+    noise_text = {
+        "none": "exact ToF",
+        "realistic": "realistic L5 model",
+        "thesis": f"ToF noise sigma in {list(args.l5_sigmas)} m, no signal p = {args.l5_drop_p}, "
+        f"seed {args.noise_seed}",
+    }[args.l5_noise]
     print(f"{args.data}: {len(ds)} pairs at {args.size}x{args.size}, {noise_text}")
     print(format_table(results, THESIS_TABLE_5_1))
     if args.json:
-        l5_noise = None if noise is None else {"sigmas": list(args.l5_sigmas), "drop_p": args.l5_drop_p,
-                                               "seed": args.noise_seed}
-        Path(args.json).write_text(json.dumps({"data": args.data, "pairs": len(ds), "size": args.size,
-                                               "l5_noise": l5_noise, "reading": reading, "results": results},
-                                              indent=2) + "\n")
+        l5_noise = (
+            None
+            if noise is None
+            else {"sigmas": list(args.l5_sigmas), "drop_p": args.l5_drop_p, "seed": args.noise_seed}
+        )
+        Path(args.json).write_text(
+            json.dumps(
+                {
+                    "data": args.data,
+                    "pairs": len(ds),
+                    "size": args.size,
+                    "l5_noise": l5_noise,
+                    "reading": reading,
+                    "results": results,
+                },
+                indent=2,
+            )
+            + "\n"
+        )
 
 
 def _export(args) -> None:

@@ -25,8 +25,14 @@ from worldgen.format import load_dataset_json
 
 from .augment import AugmentConfig, Pair, augment, center_crop, paint, tof_noise
 
-RGB, DEPTH, TOF_DEPTH, TOF_STATUS, TOF_ZONES, TOF_IMAGE = ("rgb", "depth", "tof_depth", "tof_status", "tof_zones",
-                                                         "tof_image")
+RGB, DEPTH, TOF_DEPTH, TOF_STATUS, TOF_ZONES, TOF_IMAGE = (
+    "rgb",
+    "depth",
+    "tof_depth",
+    "tof_status",
+    "tof_zones",
+    "tof_image",
+)
 TOF_EXACT, TOF_EXACT_STATUS = "tof_exact", "tof_exact_status"  # written by the realistic ToF model only
 TOF_VALID_STATUS = 5  # ST UM2884 target_status "valid" (docs/FORMAT.md)
 MODALITIES = [RGB, DEPTH, TOF_DEPTH, TOF_STATUS, TOF_ZONES, TOF_IMAGE]  # the last one optional
@@ -55,22 +61,25 @@ def zones_from_rectangles(rects: torch.Tensor, height: int, width: int) -> torch
     r = rects.reshape(-1, 4).double()
     u = torch.arange(width, dtype=torch.float64) + 0.5
     v = torch.arange(height, dtype=torch.float64) + 0.5
-    in_u = (u[None, :] >= r[:, 0:1]) & (u[None, :] < r[:, 2:3])        # Z² x W
-    in_v = (v[None, :] >= r[:, 1:2]) & (v[None, :] < r[:, 3:4])        # Z² x H
-    hit = in_v[:, :, None] & in_u[:, None, :]                          # Z² x H x W
+    in_u = (u[None, :] >= r[:, 0:1]) & (u[None, :] < r[:, 2:3])  # Z² x W
+    in_v = (v[None, :] >= r[:, 1:2]) & (v[None, :] < r[:, 3:4])  # Z² x H
+    hit = in_v[:, :, None] & in_u[:, None, :]  # Z² x H x W
     first = hit.to(torch.uint8).argmax(0)
     return torch.where(hit.any(0), first, torch.full_like(first, -1))
 
 
-def check_zones(zones: torch.Tensor, values: torch.Tensor, valid: torch.Tensor, image: torch.Tensor,
-                where: str) -> None:
+def check_zones(
+    zones: torch.Tensor, values: torch.Tensor, valid: torch.Tensor, image: torch.Tensor, where: str
+) -> None:
     """The zone map must reproduce the dataset's own painted ToF image, or the ToF is not aligned as assumed."""
     painted = paint(values[None], valid[None], zones)[0]
     bad = (painted - image).abs() > 1e-4
     if float(bad.float().mean()) > MISMATCH_TOLERANCE:
-        raise ValueError(f"{where}: tof_zones rectangles do not reproduce tof_image on {int(bad.sum())} pixels; "
-                         "TinyDepth needs a ToF whose zones are axis-aligned rectangles in the image "
-                         "(co-located, unrotated, pinhole camera)")
+        raise ValueError(
+            f"{where}: tof_zones rectangles do not reproduce tof_image on {int(bad.sum())} pixels; "
+            "TinyDepth needs a ToF whose zones are axis-aligned rectangles in the image "
+            "(co-located, unrotated, pinhole camera)"
+        )
 
 
 def _reading(f0: dict, f1: dict, value: str, status: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -105,8 +114,12 @@ def sample_to_pair(sample: dict, where: str = "sample", check: bool = True, read
     return Pair(
         rgb=linear_to_srgb(torch.stack([f0[RGB], f1[RGB]]).float()),
         depth=torch.stack([f0[DEPTH][0], f1[DEPTH][0]]).float(),
-        l5=l5.float(), l5_valid=valid, zones=zones,
-        K=f0["K"].double(), T_2_1=sample["T_1_0"].double())
+        l5=l5.float(),
+        l5_valid=valid,
+        zones=zones,
+        K=f0["K"].double(),
+        T_2_1=sample["T_1_0"].double(),
+    )
 
 
 def pair_to_item(p: Pair, max_depth: float = 4.0) -> dict[str, torch.Tensor]:
@@ -117,9 +130,15 @@ def pair_to_item(p: Pair, max_depth: float = 4.0) -> dict[str, torch.Tensor]:
     T = p.T_2_1
     return {
         "input": torch.cat([p.rgb[0], p.rgb[1], l5_image], 0).float(),
-        "rgb": p.rgb.float(), "depth": torch.where(valid, depth, torch.zeros_like(depth)).float(), "valid": valid,
-        "l5": p.l5.float(), "l5_valid": p.l5_valid, "zones": p.zones, "K": p.K.float(),
-        "T_2_1": T.float(), "T_1_2": torch.linalg.inv(T).float(),
+        "rgb": p.rgb.float(),
+        "depth": torch.where(valid, depth, torch.zeros_like(depth)).float(),
+        "valid": valid,
+        "l5": p.l5.float(),
+        "l5_valid": p.l5_valid,
+        "zones": p.zones,
+        "K": p.K.float(),
+        "T_2_1": T.float(),
+        "T_1_2": torch.linalg.inv(T).float(),
     }
 
 
@@ -138,20 +157,38 @@ class TinyDepthPairs(Dataset):
     datasets of one mix.
     """
 
-    def __init__(self, root, size: int = 320, augment_cfg: AugmentConfig | None = None, seed: int = 0,
-                 offset: int = 1, max_depth: float = 4.0, verify: bool = True,
-                 noise_cfg: AugmentConfig | None = None, reading: str = "stored",
-                 reading_mix: tuple[float, float, float] | None = None, stream: int = 0):
+    def __init__(
+        self,
+        root,
+        size: int = 320,
+        augment_cfg: AugmentConfig | None = None,
+        seed: int = 0,
+        offset: int = 1,
+        max_depth: float = 4.0,
+        verify: bool = True,
+        noise_cfg: AugmentConfig | None = None,
+        reading: str = "stored",
+        reading_mix: tuple[float, float, float] | None = None,
+        stream: int = 0,
+    ):
         self.root = root
         if reading not in ("stored",) + READINGS:
             raise ValueError(f"reading: {reading!r} is not one of {('stored',) + READINGS}")
-        if reading_mix is not None and (len(reading_mix) != len(READINGS) or min(reading_mix) < 0
-                                        or sum(reading_mix) <= 0):
-            raise ValueError(f"reading mix: {len(READINGS)} non-negative weights for {'/'.join(READINGS)} "
-                             f"with a positive sum, got {list(reading_mix)}")
+        if reading_mix is not None and (
+            len(reading_mix) != len(READINGS) or min(reading_mix) < 0 or sum(reading_mix) <= 0
+        ):
+            raise ValueError(
+                f"reading mix: {len(READINGS)} non-negative weights for {'/'.join(READINGS)} "
+                f"with a positive sum, got {list(reading_mix)}"
+            )
         self.reading, self.reading_mix, self.stream = reading, reading_mix, stream
-        self.pairs = WorldGenDataset(root, _modalities(root, reading != "stored" or reading_mix is not None),
-                                     pairs=True, offset=offset, verify=verify)
+        self.pairs = WorldGenDataset(
+            root,
+            _modalities(root, reading != "stored" or reading_mix is not None),
+            pairs=True,
+            offset=offset,
+            verify=verify,
+        )
         if len(self.pairs) == 0:
             raise ValueError(f"{root}: no frame pairs {offset} apart (needs at least {offset + 1} frames per scene)")
         self.size, self.seed, self.max_depth = size, seed, max_depth
@@ -197,10 +234,14 @@ def _modalities(root, exact: bool) -> list[str]:
     """What to read from ``root``: the TinyDepth modalities, ``tof_image`` when present, and the exact reading
     of a realistic-model dataset when ``exact``."""
     meta = load_dataset_json(Path(root))
-    names = {m["name"] for m in meta["modalities"]} | {m["name"] for c in meta["cameras"] for m in c.get("modalities", [])}
+    names = {m["name"] for m in meta["modalities"]} | {
+        m["name"] for c in meta["cameras"] for m in c.get("modalities", [])
+    }
     missing = [m for m in MODALITIES[:-1] if m not in names]
     if missing:
-        raise ValueError(f"{root}: TinyDepth needs the modalities {missing}; this dataset has {sorted(names)} "
-                         "(render a spec with a [[sensors]] tof, e.g. scenespecs/tinydepth_pile.toml)")
+        raise ValueError(
+            f"{root}: TinyDepth needs the modalities {missing}; this dataset has {sorted(names)} "
+            "(render a spec with a [[sensors]] tof, e.g. scenespecs/tinydepth_pile.toml)"
+        )
     mods = MODALITIES if TOF_IMAGE in names else MODALITIES[:-1]
     return mods + ([TOF_EXACT, TOF_EXACT_STATUS] if exact and TOF_EXACT in names else [])

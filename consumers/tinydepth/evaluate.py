@@ -22,7 +22,7 @@ from scipy import ndimage
 
 from .augment import paint
 
-THRESHOLDS = (1.25, 1.25 ** 2, 1.25 ** 3)
+THRESHOLDS = (1.25, 1.25**2, 1.25**3)
 
 
 @dataclass
@@ -48,8 +48,14 @@ class DepthMetrics:
 
     def summary(self) -> dict[str, float]:
         if self.n == 0:
-            return {"rmse": math.nan, "rel": math.nan, "delta1": math.nan, "delta2": math.nan, "delta3": math.nan,
-                    "pixels": 0}
+            return {
+                "rmse": math.nan,
+                "rel": math.nan,
+                "delta1": math.nan,
+                "delta2": math.nan,
+                "delta3": math.nan,
+                "pixels": 0,
+            }
         out = {"rmse": math.sqrt(self.sq / self.n), "rel": self.rel / self.n}
         out |= {f"delta{k + 1}": self.within[k] / self.n for k in range(3)}
         return out | {"pixels": self.n}
@@ -97,8 +103,9 @@ def l5_baseline(l5: torch.Tensor, l5_valid: torch.Tensor, zones: torch.Tensor, m
 EDGE_RADIUS, EDGE_JUMP = 3, 0.05  # "at edges": within 3 px of an occlusion boundary (a 5 % relative depth step)
 
 
-def edge_mask(depth: torch.Tensor, valid: torch.Tensor, radius: int = EDGE_RADIUS,
-              jump: float = EDGE_JUMP) -> torch.Tensor:
+def edge_mask(
+    depth: torch.Tensor, valid: torch.Tensor, radius: int = EDGE_RADIUS, jump: float = EDGE_JUMP
+) -> torch.Tensor:
     """(..., H, W) bool: valid pixels within ``radius`` px (Chebyshev) of an occlusion boundary of the ground
     truth -- a 4-neighbour pair with relative depth step |dz| / min(z) > ``jump`` (WorldGen's ``boundary``
     rule without instance ids) or a valid pixel next to one without a surface in range."""
@@ -118,8 +125,9 @@ def edge_mask(depth: torch.Tensor, valid: torch.Tensor, radius: int = EDGE_RADIU
 
 
 @torch.no_grad()
-def evaluate(model: torch.nn.Module | None, loader, device: torch.device, max_depth: float = 4.0,
-             baseline: bool = True) -> dict[str, dict[str, float]]:
+def evaluate(
+    model: torch.nn.Module | None, loader, device: torch.device, max_depth: float = 4.0, baseline: bool = True
+) -> dict[str, dict[str, float]]:
     """Metrics of ``model`` (when given) and of the ToF baseline over every batch of ``loader``.
 
     Batches come from :class:`tinydepth.data.TinyDepthPairs` with a ``zones`` entry per item.
@@ -156,11 +164,15 @@ def format_table(results: dict[str, dict[str, float]], reference: dict[str, dict
     """A plain-text table, with the thesis's numbers alongside when ``reference`` is given."""
     lines = [f"{'method':<34}{'RMSE':>8}{'REL':>8}{'d1':>8}{'d2':>8}{'d3':>8}{'pixels':>11}{'edge d1':>9}"]
     for name, m in results.items():
-        lines.append(f"{name:<34}{m['rmse']:>8.3f}{m['rel']:>8.3f}{m['delta1']:>8.3f}{m['delta2']:>8.3f}"
-                     f"{m['delta3']:>8.3f}{m['pixels']:>11d}{m.get('edge_delta1', math.nan):>9.3f}")
+        lines.append(
+            f"{name:<34}{m['rmse']:>8.3f}{m['rel']:>8.3f}{m['delta1']:>8.3f}{m['delta2']:>8.3f}"
+            f"{m['delta3']:>8.3f}{m['pixels']:>11d}{m.get('edge_delta1', math.nan):>9.3f}"
+        )
     for name, m in (reference or {}).items():
-        lines.append(f"{name:<34}{m['rmse']:>8.3f}{m['rel']:>8.3f}{m['delta1']:>8.3f}{m.get('delta2', math.nan):>8.3f}"
-                     f"{'':>8}{'':>11}")
+        lines.append(
+            f"{name:<34}{m['rmse']:>8.3f}{m['rel']:>8.3f}{m['delta1']:>8.3f}{m.get('delta2', math.nan):>8.3f}"
+            f"{'':>8}{'':>11}"
+        )
     return "\n".join(lines)
 
 

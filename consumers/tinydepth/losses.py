@@ -50,8 +50,14 @@ def berhu(a: torch.Tensor, c: torch.Tensor | float) -> torch.Tensor:
     return torch.where(x <= c, x, (x * x + c * c) / (2 * c))
 
 
-def regression_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, kind: str = "l2",
-                    berhu_fraction: float = 0.2, charbonnier_c: float = 2.0) -> torch.Tensor:
+def regression_loss(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    valid: torch.Tensor,
+    kind: str = "l2",
+    berhu_fraction: float = 0.2,
+    charbonnier_c: float = 2.0,
+) -> torch.Tensor:
     """L_r over the valid pixels; ``target`` may hold inf/nan where ``valid`` is False."""
     if kind not in REGRESSION:
         raise ValueError(f"loss.regression: {kind!r} is not one of {REGRESSION}")
@@ -73,8 +79,9 @@ def regression_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tenso
 # --- geometry: warp one view into the other with predicted depth ---------------------------------
 
 
-def backproject_warp(src: torch.Tensor, depth_tgt: torch.Tensor, K: torch.Tensor,
-                     T_src_tgt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def backproject_warp(
+    src: torch.Tensor, depth_tgt: torch.Tensor, K: torch.Tensor, T_src_tgt: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``src`` resampled into the target view, and where that is defined.
 
     Each target pixel centre (j + 0.5, i + 0.5) with depth z is lifted to X = z K^-1 [u, v, 1],
@@ -87,10 +94,11 @@ def backproject_warp(src: torch.Tensor, depth_tgt: torch.Tensor, K: torch.Tensor
     dtype, dev = depth_tgt.dtype, depth_tgt.device
     K = K.to(dtype).expand(n, 3, 3)
     T = T_src_tgt.to(dtype).expand(n, 4, 4)
-    v, u = torch.meshgrid(torch.arange(h, dtype=dtype, device=dev) + 0.5,
-                          torch.arange(w, dtype=dtype, device=dev) + 0.5, indexing="ij")
-    pix = torch.stack([u, v, torch.ones_like(u)], 0).reshape(1, 3, -1)          # 1 x 3 x HW
-    rays = torch.linalg.solve(K, pix.expand(n, 3, h * w))                       # N x 3 x HW
+    v, u = torch.meshgrid(
+        torch.arange(h, dtype=dtype, device=dev) + 0.5, torch.arange(w, dtype=dtype, device=dev) + 0.5, indexing="ij"
+    )
+    pix = torch.stack([u, v, torch.ones_like(u)], 0).reshape(1, 3, -1)  # 1 x 3 x HW
+    rays = torch.linalg.solve(K, pix.expand(n, 3, h * w))  # N x 3 x HW
     X = rays * depth_tgt.reshape(n, 1, -1)
     Xs = T[:, :3, :3] @ X + T[:, :3, 3:]
     z = Xs[:, 2:3]
@@ -103,7 +111,7 @@ def backproject_warp(src: torch.Tensor, depth_tgt: torch.Tensor, K: torch.Tensor
     return warped, inside.reshape(n, 1, h, w)
 
 
-def ssim(x: torch.Tensor, y: torch.Tensor, c1: float = 0.01 ** 2, c2: float = 0.03 ** 2) -> torch.Tensor:
+def ssim(x: torch.Tensor, y: torch.Tensor, c1: float = 0.01**2, c2: float = 0.03**2) -> torch.Tensor:
     """Per-pixel SSIM over 3x3 windows (Godard et al.'s form used in self-supervised depth)."""
     x, y = F.pad(x, (1, 1, 1, 1), mode="reflect"), F.pad(y, (1, 1, 1, 1), mode="reflect")
     mx, my = F.avg_pool2d(x, 3, 1), F.avg_pool2d(y, 3, 1)
@@ -113,8 +121,14 @@ def ssim(x: torch.Tensor, y: torch.Tensor, c1: float = 0.01 ** 2, c2: float = 0.
     return ((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx * mx + my * my + c1) * (sx + sy + c2))
 
 
-def photometric_ssim_loss(img_tgt: torch.Tensor, img_src: torch.Tensor, depth_tgt: torch.Tensor, K: torch.Tensor,
-                          T_src_tgt: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
+def photometric_ssim_loss(
+    img_tgt: torch.Tensor,
+    img_src: torch.Tensor,
+    depth_tgt: torch.Tensor,
+    K: torch.Tensor,
+    T_src_tgt: torch.Tensor,
+    valid: torch.Tensor | None = None,
+) -> torch.Tensor:
     """(1 - SSIM) / 2 between the target image and the source image warped into it by the target depth."""
     warped, inside = backproject_warp(img_src, depth_tgt, K, T_src_tgt)
     d = ((1 - ssim(img_tgt, warped)) / 2).clamp(0, 1).mean(1, keepdim=True)
@@ -146,7 +160,7 @@ class LossConfig:
     w_edge: float = 0.01
     berhu_fraction: float = 0.2
     charbonnier_c: float = 2.0
-    w_trust: float = 0.0               # weight of the prior-trust term (trust_loss); 0: the thesis's eq. 5.5
+    w_trust: float = 0.0  # weight of the prior-trust term (trust_loss); 0: the thesis's eq. 5.5
 
     def __post_init__(self):
         if self.regression not in REGRESSION:
@@ -166,8 +180,9 @@ def trust_loss(pred: torch.Tensor, prior: torch.Tensor, depth: torch.Tensor, val
     return _masked_mean(excess / depth.clamp_min(1e-3), valid)
 
 
-def total_loss(pred: torch.Tensor, pred_swapped: torch.Tensor | None, batch: dict,
-               cfg: LossConfig = LossConfig()) -> tuple[torch.Tensor, dict[str, float]]:
+def total_loss(
+    pred: torch.Tensor, pred_swapped: torch.Tensor | None, batch: dict, cfg: LossConfig = LossConfig()
+) -> tuple[torch.Tensor, dict[str, float]]:
     """Eq. 5.5 on a batch from :mod:`tinydepth.data`: ``rgb`` N x 2 x 3 x H x W, ``depth``/``valid``
     N x 2 x H x W, ``K`` N x 3 x 3, ``T_2_1``/``T_1_2`` N x 4 x 4. Returns the total and its parts."""
     depth, valid, rgb = batch["depth"], batch["valid"], batch["rgb"]
@@ -176,14 +191,23 @@ def total_loss(pred: torch.Tensor, pred_swapped: torch.Tensor | None, batch: dic
     if cfg.w_ssim:
         parts["ssim"] = 0.5 * (
             photometric_ssim_loss(rgb[:, 0], rgb[:, 1], pred[:, 0:1], batch["K"], batch["T_2_1"])
-            + photometric_ssim_loss(rgb[:, 1], rgb[:, 0], pred[:, 1:2], batch["K"], batch["T_1_2"]))
+            + photometric_ssim_loss(rgb[:, 1], rgb[:, 0], pred[:, 1:2], batch["K"], batch["T_1_2"])
+        )
     else:
         parts["ssim"] = zero
     parts["fb"] = forward_backward_loss(pred, pred_swapped) if (cfg.w_fb and pred_swapped is not None) else zero
-    parts["edge"] = (0.5 * (edge_aware_smoothness(pred[:, 0:1], rgb[:, 0]) + edge_aware_smoothness(pred[:, 1:2], rgb[:, 1]))
-                     if cfg.w_edge else zero)
+    parts["edge"] = (
+        0.5 * (edge_aware_smoothness(pred[:, 0:1], rgb[:, 0]) + edge_aware_smoothness(pred[:, 1:2], rgb[:, 1]))
+        if cfg.w_edge
+        else zero
+    )
     if cfg.w_trust:
         parts["trust"] = trust_loss(pred, ToFPrior(MAX_DEPTH)(batch["input"][:, 6:8]), depth, valid)
-    total = (cfg.w_regression * parts["regression"] + cfg.w_ssim * parts["ssim"] + cfg.w_fb * parts["fb"]
-             + cfg.w_edge * parts["edge"] + cfg.w_trust * parts.get("trust", zero))
+    total = (
+        cfg.w_regression * parts["regression"]
+        + cfg.w_ssim * parts["ssim"]
+        + cfg.w_fb * parts["fb"]
+        + cfg.w_edge * parts["edge"]
+        + cfg.w_trust * parts.get("trust", zero)
+    )
     return total, {k: float(v.detach()) for k, v in parts.items()} | {"total": float(total.detach())}

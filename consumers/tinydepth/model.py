@@ -40,12 +40,12 @@ MAX_DEPTH = 4.0
 
 @dataclass(frozen=True)
 class ModelConfig:
-    widths: tuple[int, ...]        # stem, then one width per encoder stage
-    blocks: tuple[int, ...]        # residual blocks after each stage's bottleneck
-    slow_levels: int = 2           # decoder levels (from the coarsest) using UpProj; the rest FastUpProj
+    widths: tuple[int, ...]  # stem, then one width per encoder stage
+    blocks: tuple[int, ...]  # residual blocks after each stage's bottleneck
+    slow_levels: int = 2  # decoder levels (from the coarsest) using UpProj; the rest FastUpProj
     max_depth: float = MAX_DEPTH
-    tof_residual: bool = False     # predict a correction of the ToF prior (see the module docstring); False
-                                   # is the plain max_depth * sigmoid output of checkpoints saved before it
+    tof_residual: bool = False  # predict a correction of the ToF prior (see the module docstring); False
+    # is the plain max_depth * sigmoid output of checkpoints saved before it
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -81,8 +81,11 @@ class ToFPrior(nn.Module):
         v = torch.where(have > 0, v, torch.where(nc > 0, ns / nc.clamp_min(1e-6), torch.zeros_like(v)))
         have = torch.maximum(have, (nc > 0).to(tof.dtype))
         total = have.sum(dim=(2, 3), keepdim=True)
-        mean = torch.where(total > 0, (v * have).sum(dim=(2, 3), keepdim=True) / total.clamp_min(1.0),
-                           torch.full_like(total, self.max_depth / 2))
+        mean = torch.where(
+            total > 0,
+            (v * have).sum(dim=(2, 3), keepdim=True) / total.clamp_min(1.0),
+            torch.full_like(total, self.max_depth / 2),
+        )
         v = torch.where(have > 0, v, mean)
         return F.interpolate(v, size=tof.shape[-2:], mode="bilinear", align_corners=False)
 
@@ -110,10 +113,12 @@ class TinyDepth(nn.Module):
         self.stem = conv_bn(IN_CHANNELS, w[0], 3, 2)
         self.stages = nn.ModuleList(
             nn.Sequential(Bottleneck(w[i], w[i + 1], 2), *[BasicBlock(w[i + 1]) for _ in range(n)])
-            for i, n in enumerate(config.blocks))
+            for i, n in enumerate(config.blocks)
+        )
         levels = len(config.blocks)
-        self.ups = nn.ModuleList(UpProj(w[i + 1], w[i], fast=(levels - 1 - i) >= config.slow_levels)
-                                 for i in reversed(range(levels)))
+        self.ups = nn.ModuleList(
+            UpProj(w[i + 1], w[i], fast=(levels - 1 - i) >= config.slow_levels) for i in reversed(range(levels))
+        )
         self.head = nn.Conv2d(w[0], 2, 3, 1, 1)
         if config.tof_residual:
             self.prior, self.output = ToFPrior(config.max_depth), ResidualOutput(config.max_depth)

@@ -30,8 +30,10 @@ DEFAULT_INT8 = Path(__file__).parent / "weights" / "tinydepth-s-int8.pt"
 
 def default_checkpoint() -> Path:
     if not DEFAULT_CHECKPOINT.is_file():
-        raise FileNotFoundError(f"{DEFAULT_CHECKPOINT}: the shipped default weights are missing; give --checkpoint "
-                                "(model.pt from tinydepth train) or rerun consumers/tinydepth/recipe.sh")
+        raise FileNotFoundError(
+            f"{DEFAULT_CHECKPOINT}: the shipped default weights are missing; give --checkpoint "
+            "(model.pt from tinydepth train) or rerun consumers/tinydepth/recipe.sh"
+        )
     return DEFAULT_CHECKPOINT
 
 
@@ -50,8 +52,11 @@ def load_reading(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
     """(values, valid), each Z x Z; values 0 where not valid."""
     path = Path(path)
     try:
-        arr = np.load(path) if path.suffix == ".npy" else np.loadtxt(path, delimiter="," if path.suffix == ".csv"
-                                                                      else None, ndmin=2)
+        arr = (
+            np.load(path)
+            if path.suffix == ".npy"
+            else np.loadtxt(path, delimiter="," if path.suffix == ".csv" else None, ndmin=2)
+        )
     except (OSError, ValueError) as e:
         raise ValueError(f"{path}: unreadable ToF reading ({e})") from None
     arr = np.asarray(arr, dtype=np.float64)
@@ -72,10 +77,17 @@ def prepare_input(img1: torch.Tensor, img2: torch.Tensor, reading1, reading2, si
     side = min(h, w)
     y0, x0 = (h - side) // 2, (w - side) // 2
     zones = torch.full((h, w), -1, dtype=torch.long)
-    zones[y0:y0 + side, x0:x0 + side] = regular_zones(side, side, v1.shape[-1])
+    zones[y0 : y0 + side, x0 : x0 + side] = regular_zones(side, side, v1.shape[-1])
     K = torch.eye(3, dtype=torch.float64)  # unused by the network; kept exact by the crop anyway
-    p = Pair(rgb=torch.stack([img1, img2]), depth=torch.zeros(2, h, w), l5=torch.stack([v1, v2]),
-             l5_valid=torch.stack([ok1, ok2]), zones=zones, K=K, T_2_1=torch.eye(4, dtype=torch.float64))
+    p = Pair(
+        rgb=torch.stack([img1, img2]),
+        depth=torch.zeros(2, h, w),
+        l5=torch.stack([v1, v2]),
+        l5_valid=torch.stack([ok1, ok2]),
+        zones=zones,
+        K=K,
+        T_2_1=torch.eye(4, dtype=torch.float64),
+    )
     p = center_crop(p, size)
     return torch.cat([p.rgb[0], p.rgb[1], paint(p.l5, p.l5_valid, p.zones)], 0)[None].float()
 
@@ -91,8 +103,10 @@ def write_outputs(depth: np.ndarray, out: str | Path, max_depth: float = 4.0) ->
     out = Path(out)
     exr, png = out.with_name(out.name + ".exr"), out.with_name(out.name + ".png")
     tmp_exr, tmp_png = exr.with_name(".tmp-" + exr.name), png.with_name(".tmp-" + png.name)
-    write_exr(tmp_exr, {"C1.Z": np.ascontiguousarray(depth[0], np.float32),
-                        "C2.Z": np.ascontiguousarray(depth[1], np.float32)})
+    write_exr(
+        tmp_exr,
+        {"C1.Z": np.ascontiguousarray(depth[0], np.float32), "C2.Z": np.ascontiguousarray(depth[1], np.float32)},
+    )
     sheet = np.concatenate([depth_to_color(depth[0], max_depth), depth_to_color(depth[1], max_depth)], axis=1)
     if not cv2.imwrite(str(tmp_png), sheet, [cv2.IMWRITE_PNG_COMPRESSION, 6]):
         tmp_exr.unlink(missing_ok=True)

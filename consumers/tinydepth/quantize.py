@@ -5,7 +5,8 @@ dynamic quantisation of Conv2d exists (``torch.ao.nn.quantized.dynamic.Conv2d``)
 unusable in torch 2.x (it warns so itself; errors of the order of the output on a two-layer net), so
 we use torch.ao FX *static* post-training quantisation instead: int8 weights (per-channel) *and*
 int8 activations, calibrated on a few real inputs, on the x86 backend. It is the stricter scheme;
-the head (last conv + sigmoid, and the ToF prior and residual output) stays float so the metric depth keeps sub-centimetre resolution.
+the head (last conv + sigmoid, and the ToF prior and residual output) stays float so the metric depth keeps
+sub-centimetre resolution.
 The quantised graph is exported with ``torch.jit.trace`` and saved as a TorchScript file that loads
 without this package (``torch.jit.load``).
 """

@@ -34,7 +34,7 @@ from .model import CONFIGS, ModelConfig, TinyDepth, swap_views
 
 @dataclass
 class TrainConfig:
-    data: str | list[str]              # one dataset folder, or several trained on together (a mix)
+    data: str | list[str]  # one dataset folder, or several trained on together (a mix)
     out: str
     val_data: str | None = None
     model: str = "tinydepth"
@@ -46,17 +46,17 @@ class TrainConfig:
     weight_decay: float = 0.01
     seed: int = 0
     workers: int = 0
-    max_pairs: int | None = None       # use only the first N pairs of the training set (small runs)
+    max_pairs: int | None = None  # use only the first N pairs of the training set (small runs)
     device: str = "auto"
     loss: LossConfig = field(default_factory=LossConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
-    tof_residual: bool = True          # the model corrects the ToF prior (model.py); False: plain sigmoid output
-    val_l5_noise: bool = False         # validation ToF with the training noise model, fixed seed
+    tof_residual: bool = True  # the model corrects the ToF prior (model.py); False: plain sigmoid output
+    val_l5_noise: bool = False  # validation ToF with the training noise model, fixed seed
     # curriculum of ToF reading models: weights of (exact, realistic, thesis) per training pair (data.READINGS);
     # None: the dataset's stored reading with the thesis augmentation on every pair (the original recipe)
     reading_mix: tuple[float, float, float] | None = None
-    val_reading: str = "stored"        # the ToF reading validation sees (data.READINGS or "stored")
-    lr_schedule: str = "constant"      # or "cosine": lr * (1 + cos(pi * epoch / epochs)) / 2, set per epoch
+    val_reading: str = "stored"  # the ToF reading validation sees (data.READINGS or "stored")
+    lr_schedule: str = "constant"  # or "cosine": lr * (1 + cos(pi * epoch / epochs)) / 2, set per epoch
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -72,8 +72,18 @@ def training_set(cfg: TrainConfig) -> torch.utils.data.Dataset:
     roots = [cfg.data] if isinstance(cfg.data, str) else list(cfg.data)
     if not roots:
         raise ValueError("data: no training dataset given")
-    sets = [TinyDepthPairs(root, cfg.size, cfg.augment, cfg.seed, max_depth=cfg.augment.max_depth,
-                           reading_mix=cfg.reading_mix, stream=k) for k, root in enumerate(roots)]
+    sets = [
+        TinyDepthPairs(
+            root,
+            cfg.size,
+            cfg.augment,
+            cfg.seed,
+            max_depth=cfg.augment.max_depth,
+            reading_mix=cfg.reading_mix,
+            stream=k,
+        )
+        for k, root in enumerate(roots)
+    ]
     return sets[0] if len(sets) == 1 else _Mix(sets)
 
 
@@ -144,9 +154,15 @@ def _train(cfg: TrainConfig, resume: bool, log, device: torch.device) -> Path:
     subset = torch.utils.data.Subset(train_set, indices)
     val_loader = None
     if cfg.val_data:
-        val_set = TinyDepthPairs(cfg.val_data, cfg.size, None, cfg.seed, max_depth=cfg.augment.max_depth,
-                                 noise_cfg=cfg.augment if cfg.val_l5_noise or cfg.val_reading == "thesis" else None,
-                                 reading=cfg.val_reading)
+        val_set = TinyDepthPairs(
+            cfg.val_data,
+            cfg.size,
+            None,
+            cfg.seed,
+            max_depth=cfg.augment.max_depth,
+            noise_cfg=cfg.augment if cfg.val_l5_noise or cfg.val_reading == "thesis" else None,
+            reading=cfg.val_reading,
+        )
         val_loader = DataLoader(val_set, batch_size=cfg.batch_size, num_workers=cfg.workers)
 
     start_epoch, history = 0, []
@@ -158,7 +174,9 @@ def _train(cfg: TrainConfig, resume: bool, log, device: torch.device) -> Path:
         saved = json.loads((out / "config.json").read_text())
         for key in ("data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual", "reading_mix"):
             if saved.get(key, False if key == "tof_residual" else None) != cfg.to_dict().get(key):
-                raise ValueError(f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now {cfg.to_dict()[key]!r}")
+                raise ValueError(
+                    f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now {cfg.to_dict()[key]!r}"
+                )
         model.load_state_dict(ck["state_dict"])
         opt.load_state_dict(ck["optimizer"])
         start_epoch = ck["epoch"] + 1
@@ -169,16 +187,24 @@ def _train(cfg: TrainConfig, resume: bool, log, device: torch.device) -> Path:
         raise ValueError(f"{out}: holds a run already (last.pt); pass --resume to continue it or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
-    log(f"{cfg.model}: {sum(p.numel() for p in model.parameters()):,} parameters on {device}; "
-        f"{len(subset)} training pairs at {cfg.size}x{cfg.size}")
+    log(
+        f"{cfg.model}: {sum(p.numel() for p in model.parameters()):,} parameters on {device}; "
+        f"{len(subset)} training pairs at {cfg.size}x{cfg.size}"
+    )
 
     for epoch in range(start_epoch, cfg.epochs):
         t0 = time.perf_counter()
         train_set.set_epoch(epoch)
         torch.manual_seed(cfg.seed * 100_003 + epoch)
         order = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
-        loader = DataLoader(subset, batch_size=cfg.batch_size, shuffle=True, generator=order,
-                            num_workers=cfg.workers, drop_last=len(subset) >= 2 * cfg.batch_size)
+        loader = DataLoader(
+            subset,
+            batch_size=cfg.batch_size,
+            shuffle=True,
+            generator=order,
+            num_workers=cfg.workers,
+            drop_last=len(subset) >= 2 * cfg.batch_size,
+        )
         model.train()
         for group in opt.param_groups:
             group["lr"] = epoch_lr(cfg, epoch)
@@ -203,8 +229,15 @@ def _train(cfg: TrainConfig, resume: bool, log, device: torch.device) -> Path:
                 log("val l5 baseline: " + ", ".join(f"{k} {v:.4g}" for k, v in metrics["l5_smooth"].items()))
         row["seconds"] = time.perf_counter() - t0
         history.append(row)
-        torch.save({"model_config": model.config.to_dict(), "state_dict": model.state_dict(),
-                    "optimizer": opt.state_dict(), "epoch": epoch}, out / "last.pt.tmp")
+        torch.save(
+            {
+                "model_config": model.config.to_dict(),
+                "state_dict": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "epoch": epoch,
+            },
+            out / "last.pt.tmp",
+        )
         (out / "last.pt.tmp").replace(out / "last.pt")
         _write_logs(out, history)
         log(" ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))

@@ -60,19 +60,40 @@ def settings_from_spec(cycles) -> CyclesSettings:
     """CyclesSettings from a validated ``worldgen.spec.CyclesSpec`` (``[render.cycles]``)."""
     lit, mat = cycles.lighting, cycles.materials
     lighting_options = LightingOptions(
-        preset=lit.preset, weather=lit.weather, sky=lit.sky, hdri=lit.hdri, hdri_strength=lit.hdri_strength,
-        fog_density=lit.fog_density, rain_drops=lit.rain_drops,
-        sun_keyframes=tuple(lighting.SunKey(k.frame, k.elevation, k.azimuth, k.power, k.temperature)
-                            for k in lit.sun_keyframes))
+        preset=lit.preset,
+        weather=lit.weather,
+        sky=lit.sky,
+        hdri=lit.hdri,
+        hdri_strength=lit.hdri_strength,
+        fog_density=lit.fog_density,
+        rain_drops=lit.rain_drops,
+        sun_keyframes=tuple(
+            lighting.SunKey(k.frame, k.elevation, k.azimuth, k.power, k.temperature) for k in lit.sun_keyframes
+        ),
+    )
     material_options = MaterialOptions(
-        procedural=mat.procedural, photo=mat.photo, photo_folder=mat.photo_folder,
-        displacement=tuple(mat.displacement), normal_strength=tuple(mat.normal_strength),
-        noise_sigma=mat.noise_sigma, map_size=mat.map_size)
+        procedural=mat.procedural,
+        photo=mat.photo,
+        photo_folder=mat.photo_folder,
+        displacement=tuple(mat.displacement),
+        normal_strength=tuple(mat.normal_strength),
+        noise_sigma=mat.noise_sigma,
+        map_size=mat.map_size,
+    )
     return CyclesSettings(
-        samples=cycles.samples, adaptive_threshold=cycles.adaptive_threshold, denoiser=cycles.denoiser,
-        device=cycles.device, fast_gi=cycles.fast_gi, max_bounces=cycles.max_bounces,
-        filter_width=cycles.filter_width, seed=cycles.seed, motion_blur=cycles.motion_blur, threads=cycles.threads,
-        lighting=lighting_options, materials=material_options)
+        samples=cycles.samples,
+        adaptive_threshold=cycles.adaptive_threshold,
+        denoiser=cycles.denoiser,
+        device=cycles.device,
+        fast_gi=cycles.fast_gi,
+        max_bounces=cycles.max_bounces,
+        filter_width=cycles.filter_width,
+        seed=cycles.seed,
+        motion_blur=cycles.motion_blur,
+        threads=cycles.threads,
+        lighting=lighting_options,
+        materials=material_options,
+    )
 
 
 def select_device(bpy, device: str) -> None:
@@ -151,8 +172,9 @@ class CyclesRenderer:
         lights["street_lamps"] = street_lamps
         sun = lights["suns"][0][1:] if lights["suns"] else None
         lighting.setup_world(bpy, scene, s.lighting, sun)
-        built["weather"] = (lighting.add_rain(bpy, scene, camera, s.lighting, weather_rng)
-                            + lighting.add_fog(bpy, scene, camera, s.lighting))
+        built["weather"] = lighting.add_rain(bpy, scene, camera, s.lighting, weather_rng) + lighting.add_fog(
+            bpy, scene, camera, s.lighting
+        )
         built["lights"] = lights
         self._quality(bpy, scene)
         return built
@@ -191,8 +213,12 @@ class CyclesRenderer:
 
     def _needs_gt_render(self, scene: Scene, camera: int) -> bool:
         s = self.settings
-        return (s.filter_width > GT_FILTER_WIDTH * 1.0001 or s.motion_blur > 0
-                or scene.cameras[camera].fstop is not None or s.lighting.hides_from_ground_truth)
+        return (
+            s.filter_width > GT_FILTER_WIDTH * 1.0001
+            or s.motion_blur > 0
+            or scene.cameras[camera].fstop is not None
+            or s.lighting.hides_from_ground_truth
+        )
 
     @staticmethod
     def _enable_passes(bpy, gt: set[str], high_ids: bool) -> None:
@@ -235,8 +261,14 @@ class CyclesRenderer:
         with process.private_folder() as tmp:
             if gt and self._needs_gt_render(scene, camera):
                 self._enable_passes(bpy, set(), False)
-                rgb_layers = ([passes.read_layers(p)["Combined"] for p in
-                               process.render_animation(bpy, tmp / "rgb", scene.frames)] if "rgb" in modalities else None)
+                rgb_layers = (
+                    [
+                        passes.read_layers(p)["Combined"]
+                        for p in process.render_animation(bpy, tmp / "rgb", scene.frames)
+                    ]
+                    if "rgb" in modalities
+                    else None
+                )
                 self._gt_mode(bpy, built)
                 self._enable_passes(bpy, gt, high_ids)
                 layers = [passes.read_layers(p) for p in process.render_animation(bpy, tmp / "gt", scene.frames)]
@@ -264,8 +296,10 @@ class CyclesRenderer:
                 ids.append(i)
             else:
                 ids.append(None)
-        poses = [np.stack([o.poses[f] for o in scene.objects]) if scene.objects else np.zeros((0, 4, 4))
-                 for f in range(scene.frames)]
+        poses = [
+            np.stack([o.poses[f] for o in scene.objects]) if scene.objects else np.zeros((0, 4, 4))
+            for f in range(scene.frames)
+        ]
         out = []
         for f, layer in enumerate(layers):
             result: dict[str, np.ndarray] = {}
@@ -292,9 +326,21 @@ class CyclesRenderer:
                         motion = motion_transforms(poses[f], poses[g])
                         motions = {o.instance_id: motion[k] for k, o in enumerate(scene.objects)}
                         vector = None if cam.model == "orthographic" else flow  # see passes docstring
-                        flow, valid = passes.flow_valid(vector, depths[f], ids[f], depths[g], ids[g], motions,
-                                                        cam.poses[f], cam.poses[g], cam.model, cam.intrinsics(f),
-                                                        cam.intrinsics(g), cam.max_angle, gone_at(scene, g))
+                        flow, valid = passes.flow_valid(
+                            vector,
+                            depths[f],
+                            ids[f],
+                            depths[g],
+                            ids[g],
+                            motions,
+                            cam.poses[f],
+                            cam.poses[g],
+                            cam.model,
+                            cam.intrinsics(f),
+                            cam.intrinsics(g),
+                            cam.max_angle,
+                            gone_at(scene, g),
+                        )
                     else:
                         valid = np.zeros((H, W), dtype=bool)
                     result[key] = np.where(valid[..., None], flow, 0.0).astype(np.float32)

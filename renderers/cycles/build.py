@@ -17,8 +17,11 @@ from .passes import INDEX_RADIX
 
 CV_TO_BLENDER = np.diag([1.0, -1.0, -1.0, 1.0])
 SENSOR_WIDTH = 36.0  # mm; any value works, intrinsics are set through the lens/sensor ratio
-PANORAMA = {"fisheye_equidistant": "FISHEYE_LENS_POLYNOMIAL", "fisheye_equisolid": "FISHEYE_EQUISOLID",
-            "equirectangular": "EQUIRECTANGULAR"}
+PANORAMA = {
+    "fisheye_equidistant": "FISHEYE_LENS_POLYNOMIAL",
+    "fisheye_equisolid": "FISHEYE_EQUISOLID",
+    "equirectangular": "EQUIRECTANGULAR",
+}
 
 
 def corner_uvs(obj: SceneObject) -> np.ndarray:
@@ -116,8 +119,9 @@ def add_object(bpy, collection, obj: SceneObject, material):
     bobj = bpy.data.objects.new(obj.name, me)
     collection.objects.link(bobj)
     if obj.instance_id >= INDEX_RADIX * INDEX_RADIX:
-        raise ValueError(f"object {obj.name!r}: instance id {obj.instance_id} exceeds the Cycles index passes "
-                         f"(< {INDEX_RADIX ** 2})")
+        raise ValueError(
+            f"object {obj.name!r}: instance id {obj.instance_id} exceeds the Cycles index passes (< {INDEX_RADIX**2})"
+        )
     bobj.pass_index = obj.instance_id % INDEX_RADIX
     material.pass_index = obj.instance_id // INDEX_RADIX
     keyframe_poses(bobj, obj.poses)
@@ -144,8 +148,13 @@ def _fcurves(bid) -> list:
     anim = bid.animation_data
     if anim is None or anim.action is None:
         return []
-    out = [fc for layer in getattr(anim.action, "layers", []) for strip in layer.strips
-           for bag in strip.channelbags for fc in bag.fcurves]
+    out = [
+        fc
+        for layer in getattr(anim.action, "layers", [])
+        for strip in layer.strips
+        for bag in strip.channelbags
+        for fc in bag.fcurves
+    ]
     return out + list(getattr(anim.action, "fcurves", []) or [])
 
 
@@ -154,8 +163,9 @@ def lens_settings(cam: Camera, K: np.ndarray) -> dict[str, float]:
     W, H = cam.width, cam.height
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     if not math.isclose(fx, fy, rel_tol=1e-9) or K[0, 1] != 0.0:
-        raise ValueError(f"camera {cam.name!r}: the Cycles renderer needs square pixels and no skew "
-                         f"(fx = fy, got {fx}, {fy})")
+        raise ValueError(
+            f"camera {cam.name!r}: the Cycles renderer needs square pixels and no skew (fx = fy, got {fx}, {fy})"
+        )
     out = {"shift_x": (W / 2 - cx) / W, "shift_y": (cy - H / 2) / W}
     if cam.model == "pinhole":
         out["lens"] = fx * SENSOR_WIDTH / W

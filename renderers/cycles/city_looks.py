@@ -180,8 +180,12 @@ def apply(bpy, mat, obj: SceneObject, class_name: str, rng: np.random.Generator,
             rough_in.default_value = 0.95
         else:  # rows of tiles along the eaves
             s, z = facade_coords(n, 1.0, 1.0)
-            tiles = n.tex("ShaderNodeTexBrick", n.xyz(s, z), Scale=1.0, **{"Mortar Size": 0.015, "Bias": 0.0,
-                                                                           "Brick Width": 0.3, "Row Height": 0.18})
+            tiles = n.tex(
+                "ShaderNodeTexBrick",
+                n.xyz(s, z),
+                Scale=1.0,
+                **{"Mortar Size": 0.015, "Bias": 0.0, "Brick Width": 0.3, "Row Height": 0.18},
+            )
             n.links.new(tiles.outputs["Color"], col_in)
             tiles.inputs["Color1"].default_value = (*colour, 1.0)
             tiles.inputs["Color2"].default_value = (*(np.asarray(colour) * 0.75), 1.0)
@@ -197,8 +201,12 @@ def apply(bpy, mat, obj: SceneObject, class_name: str, rng: np.random.Generator,
         top = n.math("GREATER_THAN", n.split(n.geometry.outputs["Normal"])[2], 0.5)
         if class_name == "sidewalk":  # square paving slabs on top, light granite kerb stones on the sides
             p = n.split(n.coord.outputs["Object"])
-            slabs = n.tex("ShaderNodeTexBrick", n.xyz(p[0], p[1]), Scale=1.0, **{
-                "Mortar Size": 0.01, "Brick Width": 0.6, "Row Height": 0.6, "offset": 0.0})
+            slabs = n.tex(
+                "ShaderNodeTexBrick",
+                n.xyz(p[0], p[1]),
+                Scale=1.0,
+                **{"Mortar Size": 0.01, "Brick Width": 0.6, "Row Height": 0.6, "offset": 0.0},
+            )
             slabs.inputs["Color1"].default_value = (*colour, 1.0)
             slabs.inputs["Color2"].default_value = (*(np.asarray(colour) * 0.9), 1.0)
             slabs.inputs["Mortar"].default_value = (*(np.asarray(colour) * 0.6), 1.0)
@@ -239,11 +247,16 @@ def _facade(bpy, n: Nodes, bsdf, colour, storey: float, rng: np.random.Generator
     u, v = n.math("DIVIDE", s, bay), n.math("DIVIDE", z, storey)
     wide, tall = float(rng.uniform(0.45, 0.7)), float(rng.uniform(0.4, 0.6))
     vertical = n.math("LESS_THAN", n.math("ABSOLUTE", n.split(n.geometry.outputs["Normal"])[2]), 0.5)
-    window = n.math("MULTIPLY", n.math("MULTIPLY", n.band(u, 0.5 - wide / 2, 0.5 + wide / 2),
-                                       n.band(v, 0.3, 0.3 + tall)), vertical)
+    window = n.math(
+        "MULTIPLY", n.math("MULTIPLY", n.band(u, 0.5 - wide / 2, 0.5 + wide / 2), n.band(v, 0.3, 0.3 + tall)), vertical
+    )
     if rng.uniform() < 0.5:  # brick
-        wall = n.tex("ShaderNodeTexBrick", n.xyz(s, z), Scale=1.0, **{"Mortar Size": 0.01, "Brick Width": 0.25,
-                                                                     "Row Height": 0.075})
+        wall = n.tex(
+            "ShaderNodeTexBrick",
+            n.xyz(s, z),
+            Scale=1.0,
+            **{"Mortar Size": 0.01, "Brick Width": 0.25, "Row Height": 0.075},
+        )
         wall.inputs["Color1"].default_value = (*colour, 1.0)
         wall.inputs["Color2"].default_value = (*(np.asarray(colour) * 0.8), 1.0)
         wall.inputs["Mortar"].default_value = (0.7, 0.7, 0.68, 1.0)
@@ -258,7 +271,10 @@ def _facade(bpy, n: Nodes, bsdf, colour, storey: float, rng: np.random.Generator
     _bump(n, bsdf, n.math("MULTIPLY", relief, n.math("SUBTRACT", 1.0, window)), 0.3, 0.01)
     if night:  # a drawn fraction of the windows is lit, one white-noise value per window cell
         cell = n.xyz(n.math("FLOOR", u), n.math("FLOOR", v), float(rng.uniform(0, 100)))
-        lit = n.math("GREATER_THAN", n.tex("ShaderNodeTexWhiteNoise", cell, noise_dimensions="3D").outputs["Value"],
-                     float(rng.uniform(0.55, 0.85)))
+        lit = n.math(
+            "GREATER_THAN",
+            n.tex("ShaderNodeTexWhiteNoise", cell, noise_dimensions="3D").outputs["Value"],
+            float(rng.uniform(0.55, 0.85)),
+        )
         bsdf.inputs["Emission Color"].default_value = (1.0, 0.78, 0.5, 1.0)
         n._set(bsdf.inputs["Emission Strength"], n.math("MULTIPLY", n.math("MULTIPLY", window, lit), 4.0))

@@ -22,6 +22,7 @@ from worldgen.scene import Light, Scene
 
 from .build import constant_interpolation
 
+
 @dataclass(frozen=True)
 class Preset:
     elevation: float  # degrees (night: the moon)
@@ -361,7 +362,11 @@ def add_rain(bpy, scene: Scene, camera_index: int, options: LightingOptions, rng
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     out = nodes.get("Material Output")
     nodes.remove(nodes.get("Principled BSDF"))
-    glass, clear, mix = nodes.new("ShaderNodeBsdfGlass"), nodes.new("ShaderNodeBsdfTransparent"), nodes.new("ShaderNodeMixShader")
+    glass, clear, mix = (
+        nodes.new("ShaderNodeBsdfGlass"),
+        nodes.new("ShaderNodeBsdfTransparent"),
+        nodes.new("ShaderNodeMixShader"),
+    )
     glass.inputs["IOR"].default_value = 1.33
     glass.inputs["Roughness"].default_value = 0.1
     mix.inputs["Fac"].default_value = 0.4  # 40 % of the light that meets a streak is refracted

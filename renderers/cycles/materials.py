@@ -70,7 +70,16 @@ def photo_pool(folder: str | None) -> list:
         return [str(p) for p in files]
     from skimage import data  # bundled with the wheel: no download
 
-    names = ["astronaut", "coffee", "chelsea", "rocket", "brick", "grass", "gravel", "hubble_deep_field"]  # in the wheel
+    names = [
+        "astronaut",
+        "coffee",
+        "chelsea",
+        "rocket",
+        "brick",
+        "grass",
+        "gravel",
+        "hubble_deep_field",
+    ]  # in the wheel
     return [("skimage", n, _photo_array(getattr(data, n)())) for n in names]
 
 
@@ -85,7 +94,7 @@ def _photo_array(img: np.ndarray, size: int = PHOTO_SIZE) -> np.ndarray:
     scale = size / max(img.shape[:2])
     if scale < 1:
         img = cv2.resize(img, (round(img.shape[1] * scale), round(img.shape[0] * scale)), interpolation=cv2.INTER_AREA)
-    img = img ** 2.2  # sRGB-ish photo -> linear
+    img = img**2.2  # sRGB-ish photo -> linear
     return np.concatenate([img, np.ones(img.shape[:2] + (1,), np.float32)], axis=2)
 
 
@@ -117,13 +126,21 @@ def make_material(bpy, obj: SceneObject, options: MaterialOptions, rng: np.rando
         if draw < options.photo and photos:
             entry = photos[int(rng.integers(len(photos)))]
             tex = nodes.new("ShaderNodeTexImage")
-            tex.image = (load_image(bpy, entry) if isinstance(entry, str)
-                         else image_from_array(bpy, f"photo.{entry[1]}", entry[2]))
+            tex.image = (
+                load_image(bpy, entry)
+                if isinstance(entry, str)
+                else image_from_array(bpy, f"photo.{entry[1]}", entry[2])
+            )
             links.new(uv.outputs["UV"], tex.inputs["Vector"])
             links.new(tex.outputs["Color"], color_socket)
         elif draw < options.photo + options.procedural:
-            kind = ("ShaderNodeTexNoise", "ShaderNodeTexVoronoi", "ShaderNodeTexChecker",
-                    "ShaderNodeTexWave", "ShaderNodeTexBrick")[int(rng.integers(5))]
+            kind = (
+                "ShaderNodeTexNoise",
+                "ShaderNodeTexVoronoi",
+                "ShaderNodeTexChecker",
+                "ShaderNodeTexWave",
+                "ShaderNodeTexBrick",
+            )[int(rng.integers(5))]
             tex = nodes.new(kind)
             tex.inputs["Scale"].default_value = float(rng.uniform(2.0, 12.0))
             ramp = nodes.new("ShaderNodeMix")

@@ -40,8 +40,16 @@ def read_layers(path) -> dict[str, np.ndarray]:
             for name, channel in part.channels.items():
                 _view_layer, layer, component = name.rsplit(".", 2) if name.count(".") >= 2 else ("", *name.split("."))
                 layers.setdefault(layer, {})[component] = np.array(channel.pixels, dtype=np.float32)
-    order = {"Combined": "RGBA", "Noisy Image": "RGBA", "Depth": "Z", "Normal": "XYZ", "Vector": "XYZW",
-             "Object Index": "X", "Material Index": "X", NORMAL_AOV: "RGB"}
+    order = {
+        "Combined": "RGBA",
+        "Noisy Image": "RGBA",
+        "Depth": "Z",
+        "Normal": "XYZ",
+        "Vector": "XYZW",
+        "Object Index": "X",
+        "Material Index": "X",
+        NORMAL_AOV: "RGB",
+    }
     out = {}
     for layer, comps in layers.items():
         keys = order.get(layer, "".join(sorted(comps)))
@@ -63,8 +71,9 @@ def instance_ids(object_index: np.ndarray, material_index: np.ndarray | None = N
     return ids
 
 
-def camera_normals(normal_world: np.ndarray, camera_to_world: np.ndarray, rays: np.ndarray,
-                   hit: np.ndarray) -> np.ndarray:
+def camera_normals(
+    normal_world: np.ndarray, camera_to_world: np.ndarray, rays: np.ndarray, hit: np.ndarray
+) -> np.ndarray:
     """(H, W, 3) float32 OpenCV camera-frame unit normals facing the camera; 0 on background.
 
     ``rays``: (H*W, 3) camera-frame ray directions (to decide which side faces the camera).
@@ -86,10 +95,21 @@ def flows(vector: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return fw.astype(np.float32), bw.astype(np.float32)
 
 
-def flow_valid(flow: np.ndarray | None, depth_f: np.ndarray, ids_f: np.ndarray, depth_g: np.ndarray,
-               ids_g: np.ndarray, motions: dict[int, np.ndarray], cam_pose_f: np.ndarray, cam_pose_g: np.ndarray,
-               model: str, K_f: np.ndarray, K_g: np.ndarray, max_angle: float,
-               gone: dict[int, set[int]] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def flow_valid(
+    flow: np.ndarray | None,
+    depth_f: np.ndarray,
+    ids_f: np.ndarray,
+    depth_g: np.ndarray,
+    ids_g: np.ndarray,
+    motions: dict[int, np.ndarray],
+    cam_pose_f: np.ndarray,
+    cam_pose_g: np.ndarray,
+    model: str,
+    K_f: np.ndarray,
+    K_g: np.ndarray,
+    max_angle: float,
+    gone: dict[int, set[int]] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Where a pass-derived flow is defined (docs/FORMAT.md ``flow_fw_valid``), from the passes of f and g.
 
     The surface point at each pixel is rebuilt from frame f's depth, carried with its object

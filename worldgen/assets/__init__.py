@@ -30,5 +30,18 @@ from .memory import CACHE, AssetCache
 from .model import Asset, AssetError, AssetRef, normalise, validate
 from .sources import PRIMITIVES, PYVISTA_MESHES, check_source, list_source, load_source
 
-__all__ = ["CACHE", "MESH_SUFFIXES", "PRIMITIVES", "PYVISTA_MESHES", "Asset", "AssetCache", "AssetError", "AssetRef",
-           "check_source", "list_source", "load_source", "normalise", "validate"]
+__all__ = [
+    "CACHE",
+    "MESH_SUFFIXES",
+    "PRIMITIVES",
+    "PYVISTA_MESHES",
+    "Asset",
+    "AssetCache",
+    "AssetError",
+    "AssetRef",
+    "check_source",
+    "list_source",
+    "load_source",
+    "normalise",
+    "validate",
+]

@@ -35,9 +35,22 @@ def shapenet(path: Path, source: str) -> list[AssetRef]:
     for m in models:
         synset = m.parent.name
         category = names.get(synset, synset)
-        refs.append(AssetRef(f"{category}_{m.name}", category,
-                             functools.partial(load_file, m / SHAPENET_MODEL, None, f"shapenet:{synset}/{m.name}",
-                                               _Y_UP_TO_Z_UP, None, f"{category}_{m.name}", category)))
+        refs.append(
+            AssetRef(
+                f"{category}_{m.name}",
+                category,
+                functools.partial(
+                    load_file,
+                    m / SHAPENET_MODEL,
+                    None,
+                    f"shapenet:{synset}/{m.name}",
+                    _Y_UP_TO_Z_UP,
+                    None,
+                    f"{category}_{m.name}",
+                    category,
+                ),
+            )
+        )
     return refs
 
 
@@ -63,9 +76,22 @@ def gso(path: Path, source: str) -> list[AssetRef]:
     refs = []
     for m in models:
         category = _gso_category(m) or m.name
-        refs.append(AssetRef(m.name, category,
-                             functools.partial(load_file, m / GSO_MODEL, None, f"gso:{m.name}", None,
-                                               m / "materials" / "textures", m.name, category)))
+        refs.append(
+            AssetRef(
+                m.name,
+                category,
+                functools.partial(
+                    load_file,
+                    m / GSO_MODEL,
+                    None,
+                    f"gso:{m.name}",
+                    None,
+                    m / "materials" / "textures",
+                    m.name,
+                    category,
+                ),
+            )
+        )
     return refs
 
 
@@ -80,5 +106,3 @@ def _gso_category(model: Path) -> str | None:
 
 def _subdirs(path: Path) -> list[Path]:
     return sorted(d for d in path.iterdir() if d.is_dir() and not d.name.startswith("."))
-
-

@@ -24,8 +24,15 @@ MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb")
 _DISK_CACHE_VERSION = "asset-v1"
 
 
-def load_file(path: Path, mtl: Path | None, display: str, transform: np.ndarray | None = None,
-               texture_dir: Path | None = None, name: str | None = None, category: str | None = None) -> Asset:
+def load_file(
+    path: Path,
+    mtl: Path | None,
+    display: str,
+    transform: np.ndarray | None = None,
+    texture_dir: Path | None = None,
+    name: str | None = None,
+    category: str | None = None,
+) -> Asset:
     """Parsed, normalised file asset; re-parsed only when the mesh or its .mtl changes on disk.
 
     ``transform`` (4x4) is applied before normalising (ShapeNet's y-up to z-up); ``texture_dir`` is
@@ -45,9 +52,9 @@ def load_file(path: Path, mtl: Path | None, display: str, transform: np.ndarray 
     return CACHE.get(key, make)
 
 
-
-def _parse_file(path: Path, mtl: Path | None, display: str, transform: np.ndarray | None = None,
-                texture_dir: Path | None = None) -> tuple[Asset, list[Path]]:
+def _parse_file(
+    path: Path, mtl: Path | None, display: str, transform: np.ndarray | None = None, texture_dir: Path | None = None
+) -> tuple[Asset, list[Path]]:
     deps = [path]
     color = texture = None
     if path.suffix.lower() == ".obj":
@@ -71,8 +78,9 @@ def _parse_file(path: Path, mtl: Path | None, display: str, transform: np.ndarra
         warnings.warn(str(message), stacklevel=6)  # the caller of load_file's caller, past the cache
     meta = json.loads(str(arrays["meta"]))
     visual = trimesh.visual.TextureVisuals(uv=arrays["uv"]) if arrays.get("uv") is not None else None
-    mesh = trimesh.Trimesh(arrays["vertices"], arrays["faces"], vertex_normals=arrays["vertex_normals"],
-                           visual=visual, process=False)
+    mesh = trimesh.Trimesh(
+        arrays["vertices"], arrays["faces"], vertex_normals=arrays["vertex_normals"], visual=visual, process=False
+    )
     return Asset(path.stem, path.stem, mesh, color, texture, meta["smooth"], meta["collision_ok"]), deps
 
 
@@ -113,10 +121,7 @@ def _process(path: Path, display: str, transform: np.ndarray | None) -> dict:
     }
 
 
-
 def _looks_smooth(mesh: trimesh.Trimesh) -> bool:
     """Scanned/organic meshes have few creases; CAD-like ones (cubes, nuts) many."""
     angles = mesh.face_adjacency_angles
     return bool(len(angles)) and float(np.mean(angles > np.radians(30.0))) < 0.1
-
-

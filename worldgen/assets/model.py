@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import trimesh
+
 
 class AssetError(ValueError):
     """A bad asset source; the one-line message names the file (and line, for list files)."""
@@ -75,7 +76,6 @@ def normalise(mesh: trimesh.Trimesh, size: float, name: str = "mesh") -> trimesh
     return out
 
 
-
 def validate(mesh: trimesh.Trimesh, name: str = "mesh") -> bool:
     """True for a closed 2-manifold without degenerate faces; otherwise warn that collision uses the convex hull."""
     geo = mesh.copy()
@@ -83,13 +83,22 @@ def validate(mesh: trimesh.Trimesh, name: str = "mesh") -> bool:
     _, counts = np.unique(geo.edges_sorted, axis=0, return_counts=True)
     open_edges, nonmanifold = int((counts == 1).sum()), int((counts > 2).sum())
     degenerate = int((geo.area_faces <= 1e-14 * float(geo.extents.max()) ** 2).sum())
-    problems = [f"{n} {what}" for n, what in ((open_edges, "open edges"), (nonmanifold, "non-manifold edges"),
-                                             (degenerate, "degenerate faces")) if n]
+    problems = [
+        f"{n} {what}"
+        for n, what in (
+            (open_edges, "open edges"),
+            (nonmanifold, "non-manifold edges"),
+            (degenerate, "degenerate faces"),
+        )
+        if n
+    ]
     if problems:
-        warnings.warn(f"{name}: not a closed 2-manifold ({', '.join(problems)}); "
-                      f"its collision shape falls back to the convex hull", stacklevel=2)
+        warnings.warn(
+            f"{name}: not a closed 2-manifold ({', '.join(problems)}); "
+            f"its collision shape falls back to the convex hull",
+            stacklevel=2,
+        )
     return not problems
-
 
 
 def one_line(exc: BaseException) -> str:

@@ -60,4 +60,3 @@ def obj_material(obj: Path, mtl: Path | None, display: str, texture_dir: Path | 
         else:
             warnings.warn(f"{display}: texture {material['map_Kd']!r} not found; ignoring it", stacklevel=3)
     return material.get("Kd"), texture, mtl
-

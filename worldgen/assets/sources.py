@@ -44,8 +44,10 @@ def list_source(source: str, base_dir: Path) -> list[AssetRef]:
             return shapenet(base_dir / rest, source)
         if prefix == "gso":
             return gso(base_dir / rest, source)
-        raise AssetError(f"unknown asset source prefix {prefix!r} in {source!r} (expected primitive:, pyvista:, "
-                         f"library:, shapenet:, gso:, list: or a mesh path)")
+        raise AssetError(
+            f"unknown asset source prefix {prefix!r} in {source!r} (expected primitive:, pyvista:, "
+            f"library:, shapenet:, gso:, list: or a mesh path)"
+        )
     path = base_dir / source
     if not path.is_file():
         raise AssetError(f"no such file: {source}")
@@ -58,7 +60,6 @@ def check_source(source: str, base_dir: Path) -> int:
     refs = list_source(source, base_dir)
     refs[0].load()
     return len(refs)
-
 
 
 def _primitive(name: str) -> Asset:
@@ -158,5 +159,3 @@ def _load_list(rel: str, base_dir: Path) -> list[Asset]:
     if not assets:
         raise AssetError(f"{rel}: asset list is empty")
     return assets
-
-

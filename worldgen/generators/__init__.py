@@ -66,8 +66,14 @@ def _dodge() -> Generator:
 
 
 # generator.kind -> the generator (imported on first use)
-GENERATORS: dict[str, Callable[[], Generator]] = {"pile": _pile, "city": _city, "fragmentation": _fragmentation,
-                                                  "gap": _gap, "forest": _forest, "dodge": _dodge}
+GENERATORS: dict[str, Callable[[], Generator]] = {
+    "pile": _pile,
+    "city": _city,
+    "fragmentation": _fragmentation,
+    "gap": _gap,
+    "forest": _forest,
+    "dodge": _dodge,
+}
 
 
 def generator(spec: Spec) -> Generator:

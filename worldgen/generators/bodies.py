@@ -49,8 +49,14 @@ class Body:
 
     def scene_object(self, poses: np.ndarray, instance_id: int, **overrides) -> SceneObject:
         """The scene's object for this body, moving along ``poses``; ``overrides`` replace any field."""
-        fields = dict(name=self.name, mesh=self.rigid.mesh, semantic_class=self.semantic_class,
-                      material=self.material, dynamic=self.rigid.dynamic, smooth=self.smooth)
+        fields = dict(
+            name=self.name,
+            mesh=self.rigid.mesh,
+            semantic_class=self.semantic_class,
+            material=self.material,
+            dynamic=self.rigid.dynamic,
+            smooth=self.smooth,
+        )
         fields.update(overrides)
         return SceneObject(poses=poses, instance_id=instance_id, **fields)
 
@@ -85,13 +91,21 @@ def explicit_asset(obj: ObjectSpec) -> Asset:
 def ground(size: float, color, phys: PhysicsSpec, rng: np.random.Generator, cls: dict[str, int]) -> Body:
     """The static ground box, its top face at z = 0."""
     mesh = trimesh.creation.box(extents=(size, size, GROUND_THICKNESS))
-    rigid = RigidBody(mesh=mesh, pose=pose_matrix((0.0, 0.0, -GROUND_THICKNESS / 2)), dynamic=False, mass=1.0,
-                      friction=draw(phys.friction, rng), restitution=draw(phys.restitution, rng), collision="box")
+    rigid = RigidBody(
+        mesh=mesh,
+        pose=pose_matrix((0.0, 0.0, -GROUND_THICKNESS / 2)),
+        dynamic=False,
+        mass=1.0,
+        friction=draw(phys.friction, rng),
+        restitution=draw(phys.restitution, rng),
+        collision="box",
+    )
     return Body("ground", rigid, cls["ground"], Material("ground", tuple(color), roughness=0.9), smooth=False)
 
 
-def explicit_bodies(spec: Spec, phys: PhysicsSpec, rng: np.random.Generator, prng: np.random.Generator,
-                    cls: dict[str, int]) -> tuple[list[Body], list[tuple[np.ndarray, float]]]:
+def explicit_bodies(
+    spec: Spec, phys: PhysicsSpec, rng: np.random.Generator, prng: np.random.Generator, cls: dict[str, int]
+) -> tuple[list[Body], list[tuple[np.ndarray, float]]]:
     """Bodies of the spec's [[objects]], and (centre, radius) of each for placing others around them."""
     out: list[Body] = []
     placed: list[tuple[np.ndarray, float]] = []
@@ -103,24 +117,48 @@ def explicit_bodies(spec: Spec, phys: PhysicsSpec, rng: np.random.Generator, prn
         pose = pose_matrix(draw(list(obj.position), rng), rot)
         category = obj.class_name or asset.category
         mass = draw(obj.mass, rng) if obj.mass is not None else draw(phys.density, rng) * solid_volume(mesh)
-        collision = obj.collision or ("mesh" if not obj.dynamic else
-                                      simulation.collision_for(phys, category, asset.collision_ok))
+        collision = obj.collision or (
+            "mesh" if not obj.dynamic else simulation.collision_for(phys, category, asset.collision_ok)
+        )
         if collision == "convex_decomposition" and not asset.collision_ok:
             collision = "convex_hull"
         extra = simulation.body_options(phys, prng)
         friction, restitution = draw(phys.friction, rng), draw(phys.restitution, rng)
         mat = obj.material
-        material = Material(obj.name, tuple(draw(list(mat.color), rng)), draw(mat.roughness, rng),
-                            draw(mat.metallic, rng), mat.texture or asset.texture)
-        rigid = RigidBody(mesh=mesh, pose=pose, dynamic=obj.dynamic, mass=mass, friction=friction,
-                          restitution=restitution, collision=collision, **extra)
+        material = Material(
+            obj.name,
+            tuple(draw(list(mat.color), rng)),
+            draw(mat.roughness, rng),
+            draw(mat.metallic, rng),
+            mat.texture or asset.texture,
+        )
+        rigid = RigidBody(
+            mesh=mesh,
+            pose=pose,
+            dynamic=obj.dynamic,
+            mass=mass,
+            friction=friction,
+            restitution=restitution,
+            collision=collision,
+            **extra,
+        )
         out.append(Body(obj.name, rigid, cls[category], material, smooth=asset.smooth))
         placed.append((pose[:3, 3], float(np.linalg.norm(mesh.bounding_box.extents)) / 2))
     return out, placed
 
 
-def simulate(bodies: list[Body], objects: int, numbered: dict[int, int], phys: PhysicsSpec, where: str, fps: float,
-             frames: int, prng: np.random.Generator, cls: dict[str, int], on_step=None) -> tuple[list[Body], SimResult]:
+def simulate(
+    bodies: list[Body],
+    objects: int,
+    numbered: dict[int, int],
+    phys: PhysicsSpec,
+    where: str,
+    fps: float,
+    frames: int,
+    prng: np.random.Generator,
+    cls: dict[str, int],
+    on_step=None,
+) -> tuple[list[Body], SimResult]:
     """Simulate ``bodies`` with the spec's pushes and pushers; returns (bodies + pushers, result).
 
     ``bodies`` start with the ground and the ``objects`` bodies of the spec's [[objects]]. A push names
@@ -129,11 +167,18 @@ def simulate(bodies: list[Body], objects: int, numbered: dict[int, int], phys: P
     :func:`worldgen.physics.run`'s hook.
     """
     body_of: dict[int | str, int] = dict(numbered)
-    body_of.update({b.name: k for k, b in enumerate(bodies[1:1 + objects], 1)})
+    body_of.update({b.name: k for k, b in enumerate(bodies[1 : 1 + objects], 1)})
     pushes = simulation.pushes(phys, body_of, where, prng)
-    pushers = [Body(f"pusher_{j}", rigid, cls["pusher"], Material(f"pusher_{j}", tuple(phys.pushers[j].color),
-                                                                  roughness=0.6), smooth=False)
-               for j, rigid in enumerate(simulation.pusher_bodies(phys, fps, prng))]
+    pushers = [
+        Body(
+            f"pusher_{j}",
+            rigid,
+            cls["pusher"],
+            Material(f"pusher_{j}", tuple(phys.pushers[j].color), roughness=0.6),
+            smooth=False,
+        )
+        for j, rigid in enumerate(simulation.pusher_bodies(phys, fps, prng))
+    ]
     everything = bodies + pushers
     settings = simulation.settings(phys, prng, pushes)
     return everything, run([b.rigid for b in everything], settings, frames, fps, on_step=on_step)

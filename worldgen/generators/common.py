@@ -28,8 +28,18 @@ def make_camera(spec: Spec, index: int) -> Camera:
         K_frames = np.repeat(K[None], len(focals), axis=0)
         K_frames[:, 0, 0] = K_frames[:, 1, 1] = focals
     max_angle = min(math.pi, math.radians(cam.fisheye_fov or 180.0) / 2) if cam.model.startswith("fisheye") else math.pi
-    return Camera(name="cam0", width=w, height=h, K=K, poses=poses, model=cam.model, max_angle=max_angle,
-                  K_frames=K_frames, fstop=cam.fstop, focus_distance=cam.focus_distance)
+    return Camera(
+        name="cam0",
+        width=w,
+        height=h,
+        K=K,
+        poses=poses,
+        model=cam.model,
+        max_angle=max_angle,
+        K_frames=K_frames,
+        fstop=cam.fstop,
+        focus_distance=cam.focus_distance,
+    )
 
 
 def mount_rig(spec: Spec, scene: Scene) -> Scene:
@@ -52,5 +62,9 @@ def make_sun(spec: Spec, index: int) -> Light:
     rng = scene_rng(spec.dataset.seed, index, STREAM_LIGHT)
     el, az = math.radians(draw(spec.light.elevation, rng)), math.radians(draw(spec.light.azimuth, rng))
     towards_sun = (math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el))
-    return Light(kind="sun", color=tuple(spec.light.color), power=draw(spec.light.power, rng),
-                 direction=tuple(-c for c in towards_sun))
+    return Light(
+        kind="sun",
+        color=tuple(spec.light.color),
+        power=draw(spec.light.power, rng),
+        direction=tuple(-c for c in towards_sun),
+    )

@@ -8,7 +8,8 @@ whose target is out of reach from the drawn elevation is launched from the lowes
 it (plus 0.5°). Launch times are rounded to a frame; before its launch a body waits at its launch point.
 
 The flights are simulated by Bullet (one world per throw, with the ground: a body that falls past the
-camera lands and tumbles; throws do not collide with each other). Bullet integrates semi-implicitly, x_{n+1} = x_n + (v_n + g·dt)·dt, which is
+camera lands and tumbles; throws do not collide with each other). Bullet integrates semi-implicitly, x_{n+1} = x_n +
+(v_n + g·dt)·dt, which is
 the parabola shifted by ½·g·dt·t; the velocity handed to Bullet is therefore v₀ − ½·g·dt, so the
 simulated centre lies on the closed-form parabola that the ground truth reports.
 Instance ids: 1 ground, 2 backdrop (if any), then the throws in order.
@@ -36,7 +37,12 @@ from ..transforms import look_at, pose_matrix
 from .common import STREAM_LAYOUT, make_camera, make_sun
 
 BUILTIN = ("ball", "car", "airplane", "quadrotor")
-COLORS = {"ball": (0.85, 0.2, 0.1), "car": (0.1, 0.3, 0.85), "airplane": (0.9, 0.85, 0.2), "quadrotor": (0.15, 0.15, 0.15)}
+COLORS = {
+    "ball": (0.85, 0.2, 0.1),
+    "car": (0.1, 0.3, 0.85),
+    "airplane": (0.9, 0.85, 0.2),
+    "quadrotor": (0.15, 0.15, 0.15),
+}
 STREAM_HOVER = 20
 
 
@@ -60,14 +66,20 @@ def builtin_mesh(name: str) -> trimesh.Trimesh:
     if name == "ball":  # 140 mm diameter
         m = trimesh.creation.icosphere(subdivisions=3, radius=0.07)
     elif name == "car":  # 185 x 95 x 45 mm
-        m = trimesh.util.concatenate([_box((0.185, 0.095, 0.028), (0, 0, 0.014)),
-                                      _box((0.09, 0.08, 0.017), (-0.015, 0, 0.0365))])
+        m = trimesh.util.concatenate(
+            [_box((0.185, 0.095, 0.028), (0, 0, 0.014)), _box((0.09, 0.08, 0.017), (-0.015, 0, 0.0365))]
+        )
     elif name == "airplane":  # 270 x 250 x 160 mm
         body = trimesh.creation.cylinder(radius=0.022, height=0.27, sections=16)
         body.apply_transform(pose_matrix((0, 0, 0.022), Rotation.from_euler("y", 90, degrees=True)))
-        m = trimesh.util.concatenate([body, _box((0.06, 0.25, 0.01), (0.02, 0, 0.022)),
-                                      _box((0.04, 0.1, 0.008), (-0.115, 0, 0.022)),
-                                      _box((0.05, 0.008, 0.16 - 0.022), (-0.11, 0, 0.022 + 0.069))])
+        m = trimesh.util.concatenate(
+            [
+                body,
+                _box((0.06, 0.25, 0.01), (0.02, 0, 0.022)),
+                _box((0.04, 0.1, 0.008), (-0.115, 0, 0.022)),
+                _box((0.05, 0.008, 0.16 - 0.022), (-0.11, 0, 0.022 + 0.069)),
+            ]
+        )
     else:  # quadrotor, 440 x 370 x 160 mm: body, two crossed arms, four rotor discs, legs
         parts = [_box((0.14, 0.1, 0.06), (0, 0, 0.09))]
         for s in (1, -1):
@@ -114,8 +126,16 @@ def generate(spec: Spec, index: int) -> Scene:
 
     ground_mesh = _box((d.ground_size, d.ground_size, 0.2), (0, 0, -0.1))
     static = lambda P: np.repeat(P[None], frames, axis=0)  # noqa: E731
-    objects = [SceneObject("ground", ground_mesh, static(np.eye(4)), 1, cls["ground"],
-                           Material("ground", tuple(draw(list(d.ground_color), rng)), 0.9))]
+    objects = [
+        SceneObject(
+            "ground",
+            ground_mesh,
+            static(np.eye(4)),
+            1,
+            cls["ground"],
+            Material("ground", tuple(draw(list(d.ground_color), rng)), 0.9),
+        )
+    ]
     if d.backdrop:
         path, mean = photo_texture("brick")
         wall = planar_uv(_box((16.0, 0.1, 6.0), (0, 0, 3.0)), (0, 2), 2.0)
@@ -123,8 +143,9 @@ def generate(spec: Spec, index: int) -> Scene:
         P[:3, :3] = np.stack([-left, fwd, [0.0, 0.0, 1.0]], axis=1)
         P[:3, 3] = hover + 8.0 * fwd
         P[2, 3] = 0.0
-        objects.append(SceneObject("backdrop", wall, static(P), 2, cls["backdrop"],
-                                   Material("backdrop", mean, 0.9, texture=path)))
+        objects.append(
+            SceneObject("backdrop", wall, static(P), 2, cls["backdrop"], Material("backdrop", mean, 0.9, texture=path))
+        )
 
     throws = []
     t_end = (frames - 1) / fps
@@ -141,19 +162,43 @@ def generate(spec: Spec, index: int) -> Scene:
         v, _ = aim(p0, hover, speed, g)
         f0 = int(round(float(draw(t.launch_time, rng)) * fps))
         t0 = f0 / fps
-        heading = Rotation.from_euler("z", math.atan2(v[1], v[0])) if t.object != "ball" else Rotation.random(
-            random_state=rng)
+        heading = (
+            Rotation.from_euler("z", math.atan2(v[1], v[0]))
+            if t.object != "ball"
+            else Rotation.random(random_state=rng)
+        )
         spin = rng.normal(0.0, 4.0, 3) if t.object in ("ball", "car") else np.zeros(3)
         poses = np.repeat(pose_matrix(p0, heading)[None], frames, axis=0)
         if f0 < frames:
             poses[f0:] = _fly(mesh, pose_matrix(p0, heading), v, spin, g, d, frames - f0, fps)
         iid = len(objects) + 1
-        objects.append(SceneObject(f"{t.object if t.object in BUILTIN else 'thrown'}_{k}", mesh, poses, iid,
-                                   cls[_class_of(t.object)], material, dynamic=True, smooth=smooth))
+        objects.append(
+            SceneObject(
+                f"{t.object if t.object in BUILTIN else 'thrown'}_{k}",
+                mesh,
+                poses,
+                iid,
+                cls[_class_of(t.object)],
+                material,
+                dynamic=True,
+                smooth=smooth,
+            )
+        )
         tc, pc, dc = closest_approach(p0, v, g, t0, hover, max(t_end, t0) + 2 * dist / speed)
-        throws.append(Throw(instance_id=iid, name=objects[-1].name, launch_time=t0, launch_position=p0,
-                            launch_velocity=v, gravity=g, closest_time=tc, closest_point=pc, closest_distance=dc,
-                            hit=dc <= d.body_radius))
+        throws.append(
+            Throw(
+                instance_id=iid,
+                name=objects[-1].name,
+                launch_time=t0,
+                launch_position=p0,
+                launch_velocity=v,
+                gravity=g,
+                closest_time=tc,
+                closest_point=pc,
+                closest_distance=dc,
+                hit=dc <= d.body_radius,
+            )
+        )
 
     camera = make_camera(spec, index)
     hrng = scene_rng(ds.seed, index, STREAM_HOVER)
@@ -161,19 +206,40 @@ def generate(spec: Spec, index: int) -> Scene:
     noise = hrng.normal(0.0, 1.0, size=(frames, 2, 3))
     poses = np.stack([look_at(hover + sigma * n[0], target + look_sigma * n[1]) for n in noise])
     truth = DodgeTruth(throws=throws, hover_position=hover, body_radius=d.body_radius)
-    return Scene(index=index, seed=ds.seed, fps=fps, frames=frames, objects=objects,
-                 cameras=[dataclasses.replace(camera, poses=poses)], lights=[make_sun(spec, index)],
-                 class_names=classes, background_color=tuple(spec.render.background), task=truth)
+    return Scene(
+        index=index,
+        seed=ds.seed,
+        fps=fps,
+        frames=frames,
+        objects=objects,
+        cameras=[dataclasses.replace(camera, poses=poses)],
+        lights=[make_sun(spec, index)],
+        class_names=classes,
+        background_color=tuple(spec.render.background),
+        task=truth,
+    )
 
 
 def _fly(mesh, pose, v, spin, g, d, frames: int, fps: float) -> np.ndarray:
     """Bullet poses of one throw from its launch (frame 0 here), with the ground; see the module docstring."""
     steps = max(1, math.ceil((1.0 / fps) / d.timestep - 1e-9))
     dt = 1.0 / fps / steps
-    ground = RigidBody(mesh=_box((d.ground_size, d.ground_size, 0.2), (0, 0, 0)), pose=pose_matrix((0, 0, -0.1)),
-                       dynamic=False, collision="box")
-    body = RigidBody(mesh=mesh, pose=pose, dynamic=True, mass=0.2, collision="convex_hull",
-                     linear_velocity=tuple(v - 0.5 * g * dt), angular_velocity=tuple(spin), angular_damping=0.0,
-                     ccd=True)
+    ground = RigidBody(
+        mesh=_box((d.ground_size, d.ground_size, 0.2), (0, 0, 0)),
+        pose=pose_matrix((0, 0, -0.1)),
+        dynamic=False,
+        collision="box",
+    )
+    body = RigidBody(
+        mesh=mesh,
+        pose=pose,
+        dynamic=True,
+        mass=0.2,
+        collision="convex_hull",
+        linear_velocity=tuple(v - 0.5 * g * dt),
+        angular_velocity=tuple(spin),
+        angular_damping=0.0,
+        ccd=True,
+    )
     settings = PhysicsSettings(gravity=tuple(g), timestep=dt)
     return run([ground, body], settings, frames, fps).poses[1]

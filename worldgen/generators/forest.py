@@ -81,8 +81,9 @@ def _tree(rng: np.random.Generator, H: float, tr: float, cr: float) -> trimesh.T
         L, z = rng.uniform(0.4, 0.9) * cr, rng.uniform(0.5, 0.95) * trunk_h
         b = trimesh.creation.cylinder(radius=tr * 0.3, height=L, sections=8)
         b.apply_translation([0, 0, L / 2])
-        b.apply_transform(pose_matrix((0, 0, z), Rotation.from_euler("zy", [rng.uniform(0, 360), rng.uniform(45, 80)],
-                                                                      degrees=True)))
+        b.apply_transform(
+            pose_matrix((0, 0, z), Rotation.from_euler("zy", [rng.uniform(0, 360), rng.uniform(45, 80)], degrees=True))
+        )
         parts.append(b)
     if rng.uniform() < 0.5:  # conifer: stacked cones
         levels = int(rng.integers(2, 5))
@@ -126,9 +127,16 @@ def generate(spec: Spec, index: int) -> Scene:
     frames = ds.frames
     margin = 6.0
     step = 0.25 if ground.relief > 0 else ax + ay + 2 * margin  # flat: one quad
-    objects = [SceneObject("ground", _ground_mesh(ground, -margin, ax + margin, -ay / 2 - margin, ay / 2 + margin, step),
-                           np.repeat(np.eye(4)[None], frames, 0), 1, cls["ground"],
-                           Material("ground", tuple(draw(list(f.ground_color), rng)), 0.95))]
+    objects = [
+        SceneObject(
+            "ground",
+            _ground_mesh(ground, -margin, ax + margin, -ay / 2 - margin, ay / 2 + margin, step),
+            np.repeat(np.eye(4)[None], frames, 0),
+            1,
+            cls["ground"],
+            Material("ground", tuple(draw(list(f.ground_color), rng)), 0.95),
+        )
+    ]
     obstacles: list[Obstacle] = []
     for _ in range(50 * count):
         if len(obstacles) >= count:
@@ -164,19 +172,48 @@ def generate(spec: Spec, index: int) -> Scene:
         obstacles.append(Obstacle(kind, iid, base, foot, h, extents, yaw))
         pose = pose_matrix(base, Rotation.from_euler("z", yaw))
         tone = rng.uniform(0.6, 1.0)
-        color = {"cylinder": (0.15 * tone, 0.35 * tone, 0.8 * tone), "box": (0.7 * tone, 0.5 * tone, 0.3 * tone),
-                 "tree": (0.25 * tone, 0.45 * tone, 0.2 * tone)}[kind]
-        objects.append(SceneObject(f"{kind}_{len(obstacles) - 1}", mesh, np.repeat(pose[None], frames, 0), iid,
-                                   cls[kind], Material(kind, color, 0.8), smooth=kind == "cylinder"))
+        color = {
+            "cylinder": (0.15 * tone, 0.35 * tone, 0.8 * tone),
+            "box": (0.7 * tone, 0.5 * tone, 0.3 * tone),
+            "tree": (0.25 * tone, 0.45 * tone, 0.2 * tone),
+        }[kind]
+        objects.append(
+            SceneObject(
+                f"{kind}_{len(obstacles) - 1}",
+                mesh,
+                np.repeat(pose[None], frames, 0),
+                iid,
+                cls[kind],
+                Material(kind, color, 0.8),
+                smooth=kind == "cylinder",
+            )
+        )
     camera = make_camera(spec, index)
     if f.camera == "corridor":
         crng = scene_rng(ds.seed, index, STREAM_PRESET)
         camera = dataclasses.replace(camera, poses=_fly(corridor, float(draw(f.speed, crng)), frames, ds.fps))
-    truth = ForestTruth(obstacles=obstacles, ground_id=1, start=start, goal=goal, robot_radius=f.robot_radius,
-                        corridor=corridor, free_distance=f.free_distance, neighbourhood=f.neighbourhood)
-    return Scene(index=index, seed=ds.seed, fps=ds.fps, frames=frames, objects=objects, cameras=[camera],
-                 lights=[make_sun(spec, index)], class_names=class_names(spec),
-                 background_color=tuple(spec.render.background), task=truth)
+    truth = ForestTruth(
+        obstacles=obstacles,
+        ground_id=1,
+        start=start,
+        goal=goal,
+        robot_radius=f.robot_radius,
+        corridor=corridor,
+        free_distance=f.free_distance,
+        neighbourhood=f.neighbourhood,
+    )
+    return Scene(
+        index=index,
+        seed=ds.seed,
+        fps=ds.fps,
+        frames=frames,
+        objects=objects,
+        cameras=[camera],
+        lights=[make_sun(spec, index)],
+        class_names=class_names(spec),
+        background_color=tuple(spec.render.background),
+        task=truth,
+    )
 
 
 def _fly(corridor: np.ndarray, speed: float, frames: int, fps: float) -> np.ndarray:
@@ -191,6 +228,7 @@ def _fly(corridor: np.ndarray, speed: float, frames: int, fps: float) -> np.ndar
     dist = speed * np.arange(frames) / fps
     eyes, ahead = at(dist), at(dist + 1.0)
     end_dir = corridor[-1] - corridor[-2]
-    ahead = np.where(np.linalg.norm(ahead - eyes, axis=1)[:, None] < 1e-6, eyes + end_dir / np.linalg.norm(end_dir),
-                     ahead)
+    ahead = np.where(
+        np.linalg.norm(ahead - eyes, axis=1)[:, None] < 1e-6, eyes + end_dir / np.linalg.norm(end_dir), ahead
+    )
     return np.stack([look_at(e, a) for e, a in zip(eyes, ahead)])

@@ -73,8 +73,17 @@ def class_names(spec: Spec) -> list[str]:
 class _Breaker:
     """The on_step hook: watches the trigger and swaps the target for its fragments."""
 
-    def __init__(self, frag: FragmentationSpec, target: int, projectile: int | None, target_mesh, target_mass: float,
-                 body_kw: dict, frng: np.random.Generator, gravity: float):
+    def __init__(
+        self,
+        frag: FragmentationSpec,
+        target: int,
+        projectile: int | None,
+        target_mesh,
+        target_mass: float,
+        body_kw: dict,
+        frng: np.random.Generator,
+        gravity: float,
+    ):
         self.frag, self.target, self.projectile = frag, target, projectile
         self.mesh, self.mass, self.body_kw, self.frng = target_mesh, target_mass, body_kw, frng
         self.gravity = gravity
@@ -118,9 +127,16 @@ class _Breaker:
             com = p.mesh.center_mass
             local = p.mesh.copy()
             local.apply_translation(-com)
-            body = RigidBody(mesh=local, pose=T @ pose_matrix(com), dynamic=True, mass=self.mass * p.volume / total,
-                             linear_velocity=tuple(v + np.cross(w, R @ com)), angular_velocity=tuple(w),
-                             collision="convex_hull", **self.body_kw)
+            body = RigidBody(
+                mesh=local,
+                pose=T @ pose_matrix(com),
+                dynamic=True,
+                mass=self.mass * p.volume / total,
+                linear_velocity=tuple(v + np.cross(w, R @ com)),
+                angular_velocity=tuple(w),
+                collision="convex_hull",
+                **self.body_kw,
+            )
             self.fragments.append((world.add(body), com, local))
         # The hulls of neighbouring pieces of a curved solid overlap; Bullet would blow them apart.
         # Such pairs ignore each other until their hulls have separated (checked in `__call__`).
@@ -167,8 +183,10 @@ def _target(spec: Spec, rng: np.random.Generator, prng: np.random.Generator, cls
     pool = _targets(spec)
     asset = pool[int(rng.integers(len(pool)))].load()
     if not asset.collision_ok:
-        raise FractureError(f"generator.fragmentation.targets: {asset.name} is not a closed solid; only watertight "
-                            f"meshes can be fractured")
+        raise FractureError(
+            f"generator.fragmentation.targets: {asset.name} is not a closed solid; only watertight "
+            f"meshes can be fractured"
+        )
     mesh = asset.mesh
     mesh.apply_scale(draw(frag.size, rng))
     rot = Rotation.from_euler("z", draw(frag.yaw, rng), degrees=True)
@@ -184,14 +202,28 @@ def _target(spec: Spec, rng: np.random.Generator, prng: np.random.Generator, cls
     friction, restitution = draw(phys.friction, rng), draw(phys.restitution, rng)
     color = asset.base_color if asset.base_color is not None else (0.85, 0.85, 0.8)
     name = asset.category if asset.category not in {o.name for o in spec.objects} else f"{asset.category}_target"
-    rigid = RigidBody(mesh=mesh, pose=pose, dynamic=True, mass=mass, friction=friction, restitution=restitution,
-                      collision=collision, **options)
-    return Body(name, rigid, cls[target_class],
-                Material(asset.category, tuple(color), roughness=0.4, texture=asset.texture), smooth=asset.smooth)
+    rigid = RigidBody(
+        mesh=mesh,
+        pose=pose,
+        dynamic=True,
+        mass=mass,
+        friction=friction,
+        restitution=restitution,
+        collision=collision,
+        **options,
+    )
+    return Body(
+        name,
+        rigid,
+        cls[target_class],
+        Material(asset.category, tuple(color), roughness=0.4, texture=asset.texture),
+        smooth=asset.smooth,
+    )
 
 
-def _projectile(frag: FragmentationSpec, target: RigidBody, rng: np.random.Generator, prng: np.random.Generator,
-                cls: dict[str, int]) -> Body | None:
+def _projectile(
+    frag: FragmentationSpec, target: RigidBody, rng: np.random.Generator, prng: np.random.Generator, cls: dict[str, int]
+) -> Body | None:
     """The shot aimed at the target (None without one): fast, so with continuous collision detection."""
     p = frag.shot()
     if p is None:
@@ -204,22 +236,40 @@ def _projectile(frag: FragmentationSpec, target: RigidBody, rng: np.random.Gener
     if not np.linalg.norm(direction) > 0:
         raise ValueError("generator.fragmentation.projectile.start: the projectile starts at its aim point")
     velocity = draw(p.speed, rng) * direction / np.linalg.norm(direction)
-    rigid = RigidBody(mesh=mesh, pose=pose_matrix(start), dynamic=True, mass=draw(p.mass, rng),
-                      friction=target.friction, restitution=target.restitution, collision=p.collision,
-                      **dict(simulation.body_options(frag.physics, prng), ccd=True, linear_velocity=tuple(velocity)))
-    return Body("projectile", rigid, cls["projectile"],
-                Material("projectile", tuple(p.color), roughness=0.3, metallic=1.0), smooth=True)
+    rigid = RigidBody(
+        mesh=mesh,
+        pose=pose_matrix(start),
+        dynamic=True,
+        mass=draw(p.mass, rng),
+        friction=target.friction,
+        restitution=target.restitution,
+        collision=p.collision,
+        **dict(simulation.body_options(frag.physics, prng), ccd=True, linear_velocity=tuple(velocity)),
+    )
+    return Body(
+        "projectile",
+        rigid,
+        cls["projectile"],
+        Material("projectile", tuple(p.color), roughness=0.3, metallic=1.0),
+        smooth=True,
+    )
 
 
 def _inherited(target: RigidBody) -> dict:
     """RigidBody keywords every fragment inherits from the target (all but mesh, pose, mass, velocities, collision)."""
-    return dict(friction=target.friction, restitution=target.restitution, rolling_friction=target.rolling_friction,
-                linear_damping=target.linear_damping, angular_damping=target.angular_damping,
-                collision_margin=target.collision_margin)
+    return dict(
+        friction=target.friction,
+        restitution=target.restitution,
+        rolling_friction=target.rolling_friction,
+        linear_damping=target.linear_damping,
+        angular_damping=target.angular_damping,
+        collision_margin=target.collision_margin,
+    )
 
 
-def _scene_objects(bodies: list[Body], ti: int, breaker: _Breaker, result: SimResult, frames: int,
-                   fragment_cls: int) -> list[SceneObject]:
+def _scene_objects(
+    bodies: list[Body], ti: int, breaker: _Breaker, result: SimResult, frames: int, fragment_cls: int
+) -> list[SceneObject]:
     """Every body's object, with the target split at the break frame into its intact self and its fragments."""
     objects: list[SceneObject] = []
     for i, b in enumerate(bodies):
@@ -238,10 +288,20 @@ def _scene_objects(bodies: list[Body], ti: int, breaker: _Breaker, result: SimRe
             for k in range(detached):  # before the break: unseen, in place inside the intact target
                 track[k] = whole[k] @ offset
             name = f"{b.name}/fragment_{n:03d}"
-            objects.append(b.scene_object(
-                track, len(objects) + 1, name=name, mesh=piece, semantic_class=fragment_cls, smooth=False,
-                material=Material(name, b.material.base_color, b.material.roughness, texture=b.material.texture),
-                parent=b.name, detached_from=detached, visible=shown >= detached))
+            objects.append(
+                b.scene_object(
+                    track,
+                    len(objects) + 1,
+                    name=name,
+                    mesh=piece,
+                    semantic_class=fragment_cls,
+                    smooth=False,
+                    material=Material(name, b.material.base_color, b.material.roughness, texture=b.material.texture),
+                    parent=b.name,
+                    detached_from=detached,
+                    visible=shown >= detached,
+                )
+            )
     return objects
 
 
@@ -263,12 +323,28 @@ def generate(spec: Spec, index: int) -> Scene:
     projectile = _projectile(frag, target.rigid, rng, prng, cls)
     pi = None if projectile is None else len(bodies)
     bodies += [projectile] if projectile is not None else []
-    breaker = _Breaker(frag, ti, pi, target.mesh, target.rigid.mass, _inherited(target.rigid), frng,
-                       phys.gravity)
+    breaker = _Breaker(frag, ti, pi, target.mesh, target.rigid.mass, _inherited(target.rigid), frng, phys.gravity)
     fragment_cls = cls[fragment_class(classes[target.semantic_class])]
-    bodies, result = simulate(bodies, len(explicit), {0: ti}, phys, "generator.fragmentation.physics", ds.fps,
-                              ds.frames, prng, cls, on_step=breaker)
-    return Scene(index=index, seed=ds.seed, fps=ds.fps, frames=ds.frames,
-                 objects=_scene_objects(bodies, ti, breaker, result, ds.frames, fragment_cls),
-                 cameras=[make_camera(spec, index)], lights=[make_sun(spec, index)], class_names=classes,
-                 background_color=tuple(spec.render.background))
+    bodies, result = simulate(
+        bodies,
+        len(explicit),
+        {0: ti},
+        phys,
+        "generator.fragmentation.physics",
+        ds.fps,
+        ds.frames,
+        prng,
+        cls,
+        on_step=breaker,
+    )
+    return Scene(
+        index=index,
+        seed=ds.seed,
+        fps=ds.fps,
+        frames=ds.frames,
+        objects=_scene_objects(bodies, ti, breaker, result, ds.frames, fragment_cls),
+        cameras=[make_camera(spec, index)],
+        lights=[make_sun(spec, index)],
+        class_names=classes,
+        background_color=tuple(spec.render.background),
+    )

@@ -39,8 +39,9 @@ def class_names(spec: Spec) -> list[str]:
     return list(CLASSES)
 
 
-def _place(outlines: list[np.ndarray], fixed: list, half: tuple[float, float], rng: np.random.Generator
-           ) -> list[np.ndarray]:
+def _place(
+    outlines: list[np.ndarray], fixed: list, half: tuple[float, float], rng: np.random.Generator
+) -> list[np.ndarray]:
     """Outlines moved to their positions: given ones as they are, the others at random in the middle half of
     the wall, 10 cm apart from every other hole and 10 cm inside the wall."""
     hw, hh = half
@@ -49,15 +50,17 @@ def _place(outlines: list[np.ndarray], fixed: list, half: tuple[float, float], r
     inner = box(-hw + 0.1, -hh + 0.1, hw - 0.1, hh - 0.1)
     for k, (pts, pos) in enumerate(zip(outlines, fixed)):
         for _ in range(500):
-            centre = np.asarray(pos, np.float64) if pos is not None else \
-                rng.uniform([-hw / 2, -hh / 2], [hw / 2, hh / 2])
+            centre = (
+                np.asarray(pos, np.float64) if pos is not None else rng.uniform([-hw / 2, -hh / 2], [hw / 2, hh / 2])
+            )
             moved = pts + centre
             poly = Polygon(moved)
             if inner.contains(poly) and all(poly.distance(q) >= 0.1 for q in placed):
                 break
             if pos is not None:
-                raise GapLayoutError(f"generator.gap.holes[{k}]: at {list(pos)} it overlaps another hole or "
-                                     f"leaves the wall")
+                raise GapLayoutError(
+                    f"generator.gap.holes[{k}]: at {list(pos)} it overlaps another hole or leaves the wall"
+                )
         else:
             raise GapLayoutError(f"generator.gap.holes[{k}]: no room on the {2 * hw:g} x {2 * hh:g} m wall")
         placed.append(poly)
@@ -95,23 +98,28 @@ def generate(spec: Spec, index: int) -> Scene:
     rng = scene_rng(ds.seed, index, STREAM_LAYOUT)
     fg, bg = float(draw(g.foreground_distance, rng)), float(draw(g.background_distance, rng))
     if bg <= fg + g.wall_thickness:
-        raise GapLayoutError(f"generator.gap: background_distance {bg:.3f} is not behind the foreground wall "
-                             f"({fg:.3f} + {g.wall_thickness})")
+        raise GapLayoutError(
+            f"generator.gap: background_distance {bg:.3f} is not behind the foreground wall "
+            f"({fg:.3f} + {g.wall_thickness})"
+        )
     w, h = (float(v) for v in draw(list(g.wall_size), rng))
     height = float(draw(g.camera_height, rng))
     shapes = []
-    for k, hole in enumerate(g.holes):
+    for hole in g.holes:
         pts = outline(hole, rng)
         _, r = inscribed_circle(pts)
         need = g.robot_radius + g.min_clearance if g.min_clearance is not None else 0.0
         if r < need:  # scale up about the outline's own centre until the robot clears the rim
             pts = pts * (need / r) * (1 + 1e-6)
         shapes.append(pts)
-    fixed = [None if hole.position is None else tuple(float(v) for v in draw(list(hole.position), rng))
-             for hole in g.holes]
+    fixed = [
+        None if hole.position is None else tuple(float(v) for v in draw(list(hole.position), rng)) for hole in g.holes
+    ]
     outlines = _place(shapes, fixed, (w / 2, h / 2), rng)
     face = Polygon(box(-w / 2, -h / 2, w / 2, h / 2).exterior.coords, [o[::-1] for o in outlines])
-    wall_mesh = planar_uv(trimesh.creation.extrude_polygon(face, g.wall_thickness), (0, 1), float(draw(g.texture_tile, rng)))
+    wall_mesh = planar_uv(
+        trimesh.creation.extrude_polygon(face, g.wall_thickness), (0, 1), float(draw(g.texture_tile, rng))
+    )
     fg_mat, bg_mat = _materials(g, rng)
 
     frames = ds.frames
@@ -140,16 +148,35 @@ def generate(spec: Spec, index: int) -> Scene:
     camera = make_camera(spec, index)
     crng = scene_rng(ds.seed, index, STREAM_PRESET)
     start, poses = _camera_path(g, camera.poses, frames, ds.fps, height, holes[best].centre, crng)
-    truth = GapTruth(wall_id=WALL, wall_origin=origin, wall_axes=axes, wall_normal=np.array([0.0, -1.0, 0.0]),
-                     wall_half_size=(w / 2, h / 2), holes=holes, outlines=outlines, robot_radius=g.robot_radius,
-                     start=start, goal=holes[best].centre)
-    return Scene(index=index, seed=ds.seed, fps=ds.fps, frames=frames, objects=objects,
-                 cameras=[dataclasses.replace(camera, poses=poses)], lights=[make_sun(spec, index)],
-                 class_names=class_names(spec), background_color=tuple(spec.render.background), task=truth)
+    truth = GapTruth(
+        wall_id=WALL,
+        wall_origin=origin,
+        wall_axes=axes,
+        wall_normal=np.array([0.0, -1.0, 0.0]),
+        wall_half_size=(w / 2, h / 2),
+        holes=holes,
+        outlines=outlines,
+        robot_radius=g.robot_radius,
+        start=start,
+        goal=holes[best].centre,
+    )
+    return Scene(
+        index=index,
+        seed=ds.seed,
+        fps=ds.fps,
+        frames=frames,
+        objects=objects,
+        cameras=[dataclasses.replace(camera, poses=poses)],
+        lights=[make_sun(spec, index)],
+        class_names=class_names(spec),
+        background_color=tuple(spec.render.background),
+        task=truth,
+    )
 
 
-def _camera_path(g, spec_poses: np.ndarray, frames: int, fps: float, height: float, goal: np.ndarray,
-                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _camera_path(
+    g, spec_poses: np.ndarray, frames: int, fps: float, height: float, goal: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """(start position, per-frame poses) of the camera preset."""
     if g.camera == "spec":
         return spec_poses[0, :3, 3].copy(), spec_poses

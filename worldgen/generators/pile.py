@@ -16,14 +16,15 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..assets import AssetRef, list_source
+from ..physics import RigidBody
 from ..randomness import draw, scene_rng
 from ..scene import Material, Scene
 from ..spec import Spec
-from ..physics import RigidBody
 from ..transforms import pose_matrix
 from . import simulation
 from .bodies import Body, body_mass, explicit_asset, explicit_bodies, ground, simulate
 from .common import STREAM_LAYOUT, make_camera, make_sun
+
 
 def _pool(spec: Spec) -> list[AssetRef]:
     return [a for src in spec.generator.pile.assets for a in list_source(src, Path("/"))]
@@ -52,8 +53,13 @@ def _drop_height(placed: list[tuple[np.ndarray, float]], xy: np.ndarray, r: floa
     return z
 
 
-def dropped_bodies(spec: Spec, rng: np.random.Generator, prng: np.random.Generator, cls: dict[str, int],
-                   placed: list[tuple[np.ndarray, float]]) -> list[Body]:
+def dropped_bodies(
+    spec: Spec,
+    rng: np.random.Generator,
+    prng: np.random.Generator,
+    cls: dict[str, int],
+    placed: list[tuple[np.ndarray, float]],
+) -> list[Body]:
     """The pile's dropped objects, each placed above ``placed`` (and appended to it) so none starts overlapping."""
     pile = spec.generator.pile
     phys = pile.physics
@@ -74,8 +80,16 @@ def dropped_bodies(spec: Spec, rng: np.random.Generator, prng: np.random.Generat
         mass = body_mass(phys, mesh, rng, prng)
         collision = simulation.collision_for(phys, asset.category, asset.collision_ok)
         friction, restitution = draw(phys.friction, rng), draw(phys.restitution, rng)
-        rigid = RigidBody(mesh=mesh, pose=pose, dynamic=True, mass=mass, friction=friction, restitution=restitution,
-                          collision=collision, **simulation.body_options(phys, prng))
+        rigid = RigidBody(
+            mesh=mesh,
+            pose=pose,
+            dynamic=True,
+            mass=mass,
+            friction=friction,
+            restitution=restitution,
+            collision=collision,
+            **simulation.body_options(phys, prng),
+        )
         material = Material(asset.name, tuple(color), roughness=float(rng.uniform(0.3, 0.9)), texture=asset.texture)
         out.append(Body(f"{asset.name}_{k}", rigid, cls[asset.category], material, smooth=asset.smooth))
     return out
@@ -94,9 +108,18 @@ def generate(spec: Spec, index: int) -> Scene:
     bodies += explicit
     dropped = dropped_bodies(spec, rng, prng, cls, placed)
     numbered = {k: len(bodies) + k for k in range(len(dropped))}  # pushes name dropped objects by number
-    bodies, result = simulate(bodies + dropped, len(explicit), numbered, phys, "generator.pile.physics", ds.fps,
-                              ds.frames, prng, cls)
+    bodies, result = simulate(
+        bodies + dropped, len(explicit), numbered, phys, "generator.pile.physics", ds.fps, ds.frames, prng, cls
+    )
     objects = [b.scene_object(result.poses[i], instance_id=i + 1) for i, b in enumerate(bodies)]
-    return Scene(index=index, seed=ds.seed, fps=ds.fps, frames=ds.frames, objects=objects,
-                 cameras=[make_camera(spec, index)], lights=[make_sun(spec, index)], class_names=classes,
-                 background_color=tuple(spec.render.background))
+    return Scene(
+        index=index,
+        seed=ds.seed,
+        fps=ds.fps,
+        frames=ds.frames,
+        objects=objects,
+        cameras=[make_camera(spec, index)],
+        lights=[make_sun(spec, index)],
+        class_names=classes,
+        background_color=tuple(spec.render.background),
+    )

@@ -17,11 +17,34 @@ Bullet world and its step), :mod:`.runner` (warmup, settling, frame sampling, pu
 :mod:`.bullet` (pybullet, imported on first use).
 """
 
-from .model import (COLLISION_SHAPES, HULL_MARGIN, KinematicPath, PhysicsError, PhysicsSettings, Push, RigidBody,
-                    Settle, SimResult)
+from .model import (
+    COLLISION_SHAPES,
+    HULL_MARGIN,
+    KinematicPath,
+    PhysicsError,
+    PhysicsSettings,
+    Push,
+    RigidBody,
+    Settle,
+    SimResult,
+)
 from .runner import run, simulate
 from .vhacd import VHACD_RESOLUTION, convex_decomposition
 from .world import World
 
-__all__ = ["COLLISION_SHAPES", "HULL_MARGIN", "KinematicPath", "PhysicsError", "PhysicsSettings", "Push", "RigidBody",
-           "Settle", "SimResult", "World", "run", "simulate", "convex_decomposition", "VHACD_RESOLUTION"]
+__all__ = [
+    "COLLISION_SHAPES",
+    "HULL_MARGIN",
+    "KinematicPath",
+    "PhysicsError",
+    "PhysicsSettings",
+    "Push",
+    "RigidBody",
+    "Settle",
+    "SimResult",
+    "World",
+    "run",
+    "simulate",
+    "convex_decomposition",
+    "VHACD_RESOLUTION",
+]

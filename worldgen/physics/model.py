@@ -94,7 +94,6 @@ class SimResult:
     frame_steps: list[int] = field(default_factory=list)  # simulation step of each frame
 
 
-
 def check_body(i: int, b: RigidBody) -> np.ndarray:
     T = np.asarray(b.pose, dtype=np.float64)
     if T.shape != (4, 4) or not np.isfinite(T).all():
@@ -103,7 +102,9 @@ def check_body(i: int, b: RigidBody) -> np.ndarray:
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
         raise PhysicsError(f"body {i}: pose must be rigid (rotation + translation, no scale)")
     if b.collision not in COLLISION_SHAPES:
-        raise PhysicsError(f"body {i}: unknown collision {b.collision!r} (expected one of: {', '.join(COLLISION_SHAPES)})")
+        raise PhysicsError(
+            f"body {i}: unknown collision {b.collision!r} (expected one of: {', '.join(COLLISION_SHAPES)})"
+        )
     if b.collision == "mesh" and b.dynamic:
         raise PhysicsError(f"body {i}: collision='mesh' (concave triangle mesh) is only for static bodies")
     if b.dynamic and not b.mass > 0:
@@ -115,4 +116,3 @@ def check_body(i: int, b: RigidBody) -> np.ndarray:
     if len(b.mesh.faces) == 0:
         raise PhysicsError(f"body {i}: empty mesh")
     return T
-

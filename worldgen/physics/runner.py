@@ -71,7 +71,9 @@ def run(bodies: list[RigidBody], settings: PhysicsSettings, frames: int, fps: fl
                     row.append(world.pose(i))
             recorded.append(row)
             for p in (p for p in pushes if p.frame == k and world.alive(p.body)):  # a removed body: no effect
-                world.apply_impulse(p.body, p.impulse, (world.pose(p.body) @ np.append(np.asarray(p.point, float), 1.0))[:3])
+                world.apply_impulse(
+                    p.body, p.impulse, (world.pose(p.body) @ np.append(np.asarray(p.point, float), 1.0))[:3]
+                )
         n = len(world.bodies)
     out = np.full((n, frames, 4, 4), np.nan)
     for k, row in enumerate(recorded):
@@ -87,4 +89,3 @@ def _whole_steps(interval: float, timestep: float, what: str) -> int:
     if steps < 0 or abs(n - steps) > 1e-9 * max(abs(n), 1.0):
         raise PhysicsError(f"timestep {timestep} must divide {what} ({interval} s) into whole steps")
     return steps
-

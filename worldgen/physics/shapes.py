@@ -36,8 +36,9 @@ def _shape(b: RigidBody, cid: int) -> tuple[int, trimesh.Trimesh | None]:
         centre = (lo + hi) / 2
         r = float(np.linalg.norm(m.vertices[:, :2] - centre[:2], axis=1).max())
         h = float(hi[2] - lo[2])
-        sid = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r, height=h, collisionFramePosition=centre.tolist(),
-                                      physicsClientId=cid)
+        sid = pb.createCollisionShape(
+            pb.GEOM_CYLINDER, radius=r, height=h, collisionFramePosition=centre.tolist(), physicsClientId=cid
+        )
         solid = trimesh.creation.cylinder(radius=r, height=h, sections=64, transform=pose_matrix(centre))
     elif b.collision == "mesh":
         sid = pb.createCollisionShape(
@@ -59,14 +60,13 @@ def _shape(b: RigidBody, cid: int) -> tuple[int, trimesh.Trimesh | None]:
     return sid, solid
 
 
-
 def _inertia(solid: trimesh.Trimesh, mass: float) -> tuple[np.ndarray, np.ndarray]:
     """Principal moments and axes (rotation, det +1) of ``solid`` about the body origin."""
-    I = solid.moment_inertia_frame(np.eye(4)) * (mass / solid.mass)  # trimesh's default density is 1
-    off = np.abs(I - np.diag(np.diag(I))).max()
-    if off <= 1e-9 * np.trace(I):  # already principal: keep the frame exactly the mesh frame
-        return np.diag(I).copy(), np.eye(3)
-    moments, axes = np.linalg.eigh(I)
+    inertia = solid.moment_inertia_frame(np.eye(4)) * (mass / solid.mass)  # trimesh's default density is 1
+    off = np.abs(inertia - np.diag(np.diag(inertia))).max()
+    if off <= 1e-9 * np.trace(inertia):  # already principal: keep the frame exactly the mesh frame
+        return np.diag(inertia).copy(), np.eye(3)
+    moments, axes = np.linalg.eigh(inertia)
     if np.linalg.det(axes) < 0:
         axes[:, 2] *= -1
     return moments, axes
@@ -92,8 +92,9 @@ def add_body(b: RigidBody, T: np.ndarray, cid: int) -> tuple[int, np.ndarray, np
         baseInertialFrameOrientation=Rotation.from_matrix(axes).as_quat().tolist(),
         physicsClientId=cid,
     )
-    dyn = dict(lateralFriction=float(b.friction), restitution=float(b.restitution),
-               rollingFriction=float(b.rolling_friction))
+    dyn = dict(
+        lateralFriction=float(b.friction), restitution=float(b.restitution), rollingFriction=float(b.rolling_friction)
+    )
     if b.collision_margin is not None:
         dyn["collisionMargin"] = float(b.collision_margin)
     if b.dynamic:

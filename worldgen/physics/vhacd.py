@@ -33,8 +33,10 @@ def convex_decomposition(mesh: trimesh.Trimesh, resolution: int = VHACD_RESOLUTI
         src, dst, log = Path(tmp) / "in.obj", Path(tmp) / "out.obj", Path(tmp) / "log.txt"
         src.write_text(data)
         # V-HACD prints its progress on the C-level stdout: run it in a child so ours stays clean
-        code = (f"import pybullet as p; c = p.connect(p.DIRECT); "
-                f"p.vhacd({str(src)!r}, {str(dst)!r}, {str(log)!r}, resolution={int(resolution)}, physicsClientId=c)")
+        code = (
+            f"import pybullet as p; c = p.connect(p.DIRECT); "
+            f"p.vhacd({str(src)!r}, {str(dst)!r}, {str(log)!r}, resolution={int(resolution)}, physicsClientId=c)"
+        )
         proc = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=600)
         if proc.returncode != 0 or not dst.is_file() or dst.stat().st_size == 0:
             raise PhysicsError(f"V-HACD convex decomposition failed: {proc.stderr.decode(errors='replace')[-200:]}")
@@ -43,4 +45,3 @@ def convex_decomposition(mesh: trimesh.Trimesh, resolution: int = VHACD_RESOLUTI
             out = Path(tempfile.mkdtemp()) / f"{key}.obj"
             out.write_bytes(dst.read_bytes())
     return out
-

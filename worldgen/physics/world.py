@@ -109,7 +109,8 @@ class World:
         self.set_velocity(i, v, w)
 
     def contacts(self, i: int, j: int) -> list[tuple]:
-        """Bullet's contact points between bodies i and j after the last step: (pos on i, normal j->i, distance, force)."""
+        """Bullet's contact points between bodies i and j after the last step: (pos on i, normal j->i, distance,
+        force)."""
         pts = pb.getContactPoints(self.uids[i], self.uids[j], physicsClientId=self.cid)
         return [(np.array(p[5]), np.array(p[7]), float(p[8]), float(p[9])) for p in pts]
 
@@ -134,13 +135,18 @@ class World:
             for n, i in enumerate(free):
                 pos[n] = pb.getBasePositionAndOrientation(self.uids[i], physicsClientId=self.cid)[0]
                 vel[n] = pb.getBaseVelocity(self.uids[i], physicsClientId=self.cid)[0]
-            state = BodyState(pos, vel, np.array([self.bodies[i].mass for i in free], dtype=np.float64),
-                              np.array([self._area[i] for i in free]))
+            state = BodyState(
+                pos,
+                vel,
+                np.array([self.bodies[i].mass for i in free], dtype=np.float64),
+                np.array([self._area[i] for i in free]),
+            )
             forces = total_force(self.settings.fields, state, t)
             for n, i in enumerate(free):
                 if forces[n].any():
-                    pb.applyExternalForce(self.uids[i], -1, forces[n].tolist(), pos[n].tolist(), pb.WORLD_FRAME,
-                                          physicsClientId=self.cid)
+                    pb.applyExternalForce(
+                        self.uids[i], -1, forces[n].tolist(), pos[n].tolist(), pb.WORLD_FRAME, physicsClientId=self.cid
+                    )
         for i in kinematic:  # move with the path's velocity during the step (contacts see it) ...
             path = self.bodies[i].path
             self.set_velocity(i, (path.at(t_next) - path.at(t)) / self.dt, (0.0, 0.0, 0.0))
@@ -151,9 +157,12 @@ class World:
             T[:3, 3] = self.bodies[i].path.at(t_next)
             inertial = invert(self._inertial_inv[i])
             W = T @ inertial
-            pb.resetBasePositionAndOrientation(self.uids[i], W[:3, 3].tolist(),
-                                               Rotation.from_matrix(W[:3, :3]).as_quat().tolist(),
-                                               physicsClientId=self.cid)
+            pb.resetBasePositionAndOrientation(
+                self.uids[i],
+                W[:3, 3].tolist(),
+                Rotation.from_matrix(W[:3, :3]).as_quat().tolist(),
+                physicsClientId=self.cid,
+            )
 
     def settled(self, speed: float, angular_speed: float) -> bool:
         for i, u in enumerate(self.uids):

@@ -99,9 +99,12 @@ class EventSimulator:
 
 def to_arrays(x, y, t, p) -> dict[str, np.ndarray]:
     """The NPZ form: ``events_x``/``events_y`` uint16, ``events_t`` int64 microseconds, ``events_p`` int8."""
-    return {"events_x": np.asarray(x, np.uint16), "events_y": np.asarray(y, np.uint16),
-            "events_t": np.round(np.asarray(t, np.float64) * 1e6).astype(np.int64),
-            "events_p": np.asarray(p, np.int8)}
+    return {
+        "events_x": np.asarray(x, np.uint16),
+        "events_y": np.asarray(y, np.uint16),
+        "events_t": np.round(np.asarray(t, np.float64) * 1e6).astype(np.int64),
+        "events_p": np.asarray(p, np.int8),
+    }
 
 
 def event_frame(x, y, p, width: int, height: int) -> np.ndarray:

@@ -52,8 +52,7 @@ def undistort(points: np.ndarray, K: np.ndarray, dist) -> np.ndarray:
 def distort(points: np.ndarray, K: np.ndarray, dist) -> np.ndarray:
     """D(p): distorted pixel coordinates of pinhole pixel coordinates (..., 2), OpenCV's forward model."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    normalised = np.column_stack([(pts[:, 0] - K[0, 2]) / K[0, 0], (pts[:, 1] - K[1, 2]) / K[1, 1],
-                                  np.ones(len(pts))])
+    normalised = np.column_stack([(pts[:, 0] - K[0, 2]) / K[0, 0], (pts[:, 1] - K[1, 2]) / K[1, 1], np.ones(len(pts))])
     out, _ = cv2.projectPoints(normalised, np.zeros(3), np.zeros(3), K, np.asarray(dist, np.float64))
     return out.reshape(np.shape(points))
 
@@ -106,8 +105,9 @@ class LensMapping:
     def _remap(arr: np.ndarray, mx, my, interp) -> np.ndarray:
         arr = np.asarray(arr)
         if arr.ndim == 3 and arr.shape[2] > 4:
-            return np.concatenate([LensMapping._remap(arr[..., i:i + 4], mx, my, interp)
-                                   for i in range(0, arr.shape[2], 4)], axis=-1)
+            return np.concatenate(
+                [LensMapping._remap(arr[..., i : i + 4], mx, my, interp) for i in range(0, arr.shape[2], 4)], axis=-1
+            )
         out = cv2.remap(arr, mx, my, interp, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         return out.reshape(mx.shape + arr.shape[2:])
 
@@ -196,12 +196,12 @@ class LensMapping:
     def _depth(self, depth: np.ndarray, smooth: np.ndarray) -> np.ndarray:
         mx, my = self._maps()
         near = self._remap(np.asarray(depth, np.float32), mx, my, cv2.INTER_NEAREST)
-        outside = ~((mx >= -0.5) & (my >= -0.5) & (mx < self.padded_shape()[1] - 0.5)
-                    & (my < self.padded_shape()[0] - 0.5))
+        outside = ~(
+            (mx >= -0.5) & (my >= -0.5) & (mx < self.padded_shape()[1] - 0.5) & (my < self.padded_shape()[0] - 0.5)
+        )
         near[outside] = np.inf  # beyond the padded render (only past MAX_PAD_FRACTION): nothing seen
         return np.where(smooth, self.continuous(depth, smooth), near).astype(np.float32)
 
     def padded_shape(self) -> tuple[int, int]:
         W, H, _ = self.render_size()
         return H, W
-

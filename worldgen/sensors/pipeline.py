@@ -24,8 +24,15 @@ from .lens import LensMapping
 
 TOF_MODALITIES = ("tof_depth", "tof_status", "tof_histogram", "tof_zones")
 # the realistic model's extra outputs: the exact reading as ground truth, both targets, timing
-TOF_REALISTIC_MODALITIES = ("tof_exact", "tof_exact_status", "tof_targets", "tof_target_status", "tof_sigma",
-                            "tof_signal", "tof_time")
+TOF_REALISTIC_MODALITIES = (
+    "tof_exact",
+    "tof_exact_status",
+    "tof_targets",
+    "tof_target_status",
+    "tof_sigma",
+    "tof_signal",
+    "tof_time",
+)
 EVENT_MODALITIES = ("events_x", "events_y", "events_t", "events_p")
 # sensor_rng purposes
 _TOF_PARAMS, _TOF_FRAME, _LENS_NOISE, _EVENTS = 0, 1, 2, 3
@@ -50,14 +57,21 @@ def camera_modalities(spec, rc: rig.RigCamera, outputs=None) -> list[str]:
 
 def modality_shape(rc: rig.RigCamera, name: str, width: int, height: int) -> list[int]:
     t = rc.tof
-    special = {"tof_depth": lambda: [t.zones, t.zones], "tof_status": lambda: [t.zones, t.zones],
-               "tof_histogram": lambda: [t.zones, t.zones, t.bins], "tof_zones": lambda: [t.zones, t.zones, 4],
-               "tof_exact": lambda: [t.zones, t.zones], "tof_exact_status": lambda: [t.zones, t.zones],
-               "tof_targets": lambda: [t.zones, t.zones, tof.TARGETS],
-               "tof_target_status": lambda: [t.zones, t.zones, tof.TARGETS],
-               "tof_sigma": lambda: [t.zones, t.zones, tof.TARGETS],
-               "tof_signal": lambda: [t.zones, t.zones, tof.TARGETS], "tof_time": lambda: [2],
-               "event_voxel": lambda: [height, width, rc.sensor.events.voxel_bins], "safe_point": lambda: [2]}
+    special = {
+        "tof_depth": lambda: [t.zones, t.zones],
+        "tof_status": lambda: [t.zones, t.zones],
+        "tof_histogram": lambda: [t.zones, t.zones, t.bins],
+        "tof_zones": lambda: [t.zones, t.zones, 4],
+        "tof_exact": lambda: [t.zones, t.zones],
+        "tof_exact_status": lambda: [t.zones, t.zones],
+        "tof_targets": lambda: [t.zones, t.zones, tof.TARGETS],
+        "tof_target_status": lambda: [t.zones, t.zones, tof.TARGETS],
+        "tof_sigma": lambda: [t.zones, t.zones, tof.TARGETS],
+        "tof_signal": lambda: [t.zones, t.zones, tof.TARGETS],
+        "tof_time": lambda: [2],
+        "event_voxel": lambda: [height, width, rc.sensor.events.voxel_bins],
+        "safe_point": lambda: [2],
+    }
     if name in special:
         return special[name]()
     if name in EVENT_MODALITIES:
@@ -71,15 +85,23 @@ def camera_entries(spec) -> list[dict]:
     for rc in rig.rig_cameras(spec):
         w, h = rig.camera_size(spec, rc)
         s = rc.sensor
-        entry = {"name": rc.name, "width": w, "height": h, "camera_to_rig": rc.camera_to_rig.tolist(),
-                 "modalities": [MODALITIES[m].describe(w, h, modality_shape(rc, m, w, h))
-                                for m in camera_modalities(spec, rc)]}
+        entry = {
+            "name": rc.name,
+            "width": w,
+            "height": h,
+            "camera_to_rig": rc.camera_to_rig.tolist(),
+            "modalities": [
+                MODALITIES[m].describe(w, h, modality_shape(rc, m, w, h)) for m in camera_modalities(spec, rc)
+            ],
+        }
         if rc.stereo is not None:
             entry["stereo"] = dict(rc.stereo)
         if rc.tof is not None:
-            entry["tof"] = {**rc.tof.model_dump(mode="json", exclude={"realistic"} if rc.tof.realistic is None
-                                                else None), "bins": rc.tof.bins,
-                            "tof_to_camera": rig.extrinsic(rc.tof.position, rc.tof.rotation).tolist()}
+            entry["tof"] = {
+                **rc.tof.model_dump(mode="json", exclude={"realistic"} if rc.tof.realistic is None else None),
+                "bins": rc.tof.bins,
+                "tof_to_camera": rig.extrinsic(rc.tof.position, rc.tof.rotation).tolist(),
+            }
         if s is not None and s.lens is not None:
             entry["lens"] = s.lens.model_dump(mode="json")
         if s is not None and s.events is not None:
@@ -97,8 +119,10 @@ def _check_lens(cam: Camera, lens) -> None:
     model = getattr(cam, "model", "pinhole")
     optical = lens.geometric or lens.chromatic_aberration or lens.vignetting
     if optical and model != "pinhole":
-        raise ValueError(f"sensors: camera {cam.name!r}: distortion, chromatic aberration and vignetting need a "
-                         f"pinhole camera.model (got {model!r})")
+        raise ValueError(
+            f"sensors: camera {cam.name!r}: distortion, chromatic aberration and vignetting need a "
+            f"pinhole camera.model (got {model!r})"
+        )
     if optical and getattr(cam, "K_frames", None) is not None:
         raise ValueError(f"sensors: camera {cam.name!r}: lens effects need fixed intrinsics (no fov_keyframes)")
 
@@ -181,10 +205,17 @@ def _tof_render_at(scene: Scene, times: np.ndarray, renderer, need: set[str]) ->
         f = min(int(np.floor(x + 1e-9)), scene.frames - 1)
         s = x - f
         if s <= 1e-9 or f == scene.frames - 1:
-            sub = dataclasses.replace(scene, frames=1, objects=[dataclasses.replace(
-                o, poses=o.poses[f:f + 1], visible=None if o.visible is None else o.visible[f:f + 1])
-                for o in scene.objects], cameras=[dataclasses.replace(scene.cameras[0],
-                                                                      poses=scene.cameras[0].poses[f:f + 1])])
+            sub = dataclasses.replace(
+                scene,
+                frames=1,
+                objects=[
+                    dataclasses.replace(
+                        o, poses=o.poses[f : f + 1], visible=None if o.visible is None else o.visible[f : f + 1]
+                    )
+                    for o in scene.objects
+                ],
+                cameras=[dataclasses.replace(scene.cameras[0], poses=scene.cameras[0].poses[f : f + 1])],
+            )
         else:
             sub = timing.interval_scene(scene, 0, f, np.array([s]))
         out.append(renderer.render(sub, 0, need)[0])
@@ -221,8 +252,9 @@ def _add_realistic_tof(spec, scene: Scene, host: Camera, render_cam: Camera, t, 
             arrays["tof_image"] = tof.paint(reading["tof_depth"], index)
 
 
-def event_stream(scene: Scene, ri: int, e, renderer, rng: np.random.Generator, counts: list[int],
-                 mapping: LensMapping | None = None) -> list[tuple[np.ndarray, ...]]:
+def event_stream(
+    scene: Scene, ri: int, e, renderer, rng: np.random.Generator, counts: list[int], mapping: LensMapping | None = None
+) -> list[tuple[np.ndarray, ...]]:
     """Events ``(x, y, t, p)`` of each frame interval [f, f+1] (``counts[f]`` sub-steps), one tuple per frame.
 
     Sub-frames are rendered by ``renderer`` from :func:`timing.interval_scene` (rgb only), seen through the
@@ -253,9 +285,12 @@ def _add_events(spec, scene: Scene, ri: int, cam: Camera, e, mapping, renderer, 
     """Events of each frame interval [f, f+1] go to frame f (the last frame has none)."""
     F = scene.frames
     if e.subframes == "adaptive":  # from the exact flow, after the lens (it can stretch motion)
-        counts = timing.adaptive_counts([a.get("flow_fw") for a in frames[:-1]],
-                                        [a.get("flow_fw_valid") for a in frames[:-1]],
-                                        e.max_pixel_motion, e.max_subframes)
+        counts = timing.adaptive_counts(
+            [a.get("flow_fw") for a in frames[:-1]],
+            [a.get("flow_fw_valid") for a in frames[:-1]],
+            e.max_pixel_motion,
+            e.max_subframes,
+        )
     else:
         counts = [e.subframes] * (F - 1)
     rng = rig.sensor_rng(spec.dataset.seed, scene.index, cam.name, _EVENTS)

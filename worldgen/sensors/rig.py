@@ -51,10 +51,14 @@ def rig_cameras(spec) -> list[RigCamera]:
             left, right = s.camera_names()
             T_left = extrinsic(s.position, s.rotation)
             T_right = T_left @ extrinsic((s.baseline, 0.0, 0.0), (0.0, 0.0, 0.0))
-            out.append(RigCamera(left, s, T_left, {"partner": right, "side": "left", "baseline": s.baseline},
-                                 tofs.get(left)))
-            out.append(RigCamera(right, s, T_right, {"partner": left, "side": "right", "baseline": s.baseline},
-                                 tofs.get(right)))
+            out.append(
+                RigCamera(left, s, T_left, {"partner": right, "side": "left", "baseline": s.baseline}, tofs.get(left))
+            )
+            out.append(
+                RigCamera(
+                    right, s, T_right, {"partner": left, "side": "right", "baseline": s.baseline}, tofs.get(right)
+                )
+            )
         elif isinstance(s, CameraSensor):
             out.append(RigCamera(s.name, s, extrinsic(s.position, s.rotation), None, tofs.get(s.name)))
     return out or [RigCamera(DEFAULT_CAMERA, None, np.eye(4), None, tofs.get(DEFAULT_CAMERA))]
@@ -78,8 +82,10 @@ def sensor_intrinsics(spec, rc: RigCamera) -> tuple[int, int, np.ndarray] | None
     cam = spec.camera
     model = getattr(cam, "model", "pinhole")
     if model != "pinhole":
-        raise ValueError(f"sensors: camera {rc.name!r} overrides resolution/fov, which needs camera.model = "
-                         f"'pinhole' (got {model!r}); mount it with the [camera] intrinsics instead")
+        raise ValueError(
+            f"sensors: camera {rc.name!r} overrides resolution/fov, which needs camera.model = "
+            f"'pinhole' (got {model!r}); mount it with the [camera] intrinsics instead"
+        )
     w, h = rc.sensor.resolution or cam.resolution
     if rc.sensor.fov is not None:
         fov = math.radians(rc.sensor.fov)
@@ -113,8 +119,10 @@ def mount(spec, base: Camera) -> list[Camera]:
             if getattr(cam, "K_frames", None) is not None:
                 cam = dataclasses.replace(cam, K_frames=None)  # own fixed intrinsics replace [camera]'s zoom
         if rc.stereo is not None and getattr(cam, "model", "pinhole") != "pinhole":
-            raise ValueError(f"sensors: stereo camera {rc.name!r} needs a pinhole camera.model (disparity is "
-                             f"defined for a rectified pinhole pair)")
+            raise ValueError(
+                f"sensors: stereo camera {rc.name!r} needs a pinhole camera.model (disparity is "
+                f"defined for a rectified pinhole pair)"
+            )
         cameras.append(cam)
     return cameras
 

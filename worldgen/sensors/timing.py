@@ -59,10 +59,16 @@ def interval_scene(scene: Scene, camera: int, frame: int, s: np.ndarray) -> Scen
     """A scene whose frames are the instants ``frame + s`` (fractions in [0, 1]) seen by ``camera`` alone."""
     s = np.asarray(s, dtype=np.float64)
     # visibility holds from a frame until the next one (s = 1 is the next frame itself)
-    objects = [dataclasses.replace(o, poses=interpolate_poses(o.poses, frame, s, _reference_point(o.mesh)),
-                                   visible=None if o.visible is None else
-                                   np.where(s < 1.0, o.visible[frame], o.visible[min(frame + 1, len(o.visible) - 1)]))
-               for o in scene.objects]
+    objects = [
+        dataclasses.replace(
+            o,
+            poses=interpolate_poses(o.poses, frame, s, _reference_point(o.mesh)),
+            visible=None
+            if o.visible is None
+            else np.where(s < 1.0, o.visible[frame], o.visible[min(frame + 1, len(o.visible) - 1)]),
+        )
+        for o in scene.objects
+    ]
     cam: Camera = scene.cameras[camera]
     changes = {"poses": interpolate_poses(cam.poses, frame, s, np.zeros(3))}
     if getattr(cam, "K_frames", None) is not None:
@@ -71,8 +77,9 @@ def interval_scene(scene: Scene, camera: int, frame: int, s: np.ndarray) -> Scen
     return dataclasses.replace(scene, frames=len(s), objects=objects, cameras=[dataclasses.replace(cam, **changes)])
 
 
-def adaptive_counts(flows: list[np.ndarray | None], valids: list[np.ndarray | None], max_motion: float,
-                    cap: int) -> list[int]:
+def adaptive_counts(
+    flows: list[np.ndarray | None], valids: list[np.ndarray | None], max_motion: float, cap: int
+) -> list[int]:
     """Sub-steps per frame interval so that no pixel moves more than ``max_motion`` px per sub-step.
 
     ``flows[f]`` is the exact forward flow of frame f (H, W, 2) with its validity mask; the largest

@@ -46,8 +46,9 @@ def zone_samples(depth: np.ndarray, zones: int) -> np.ndarray:
     return depth.reshape(zones, s, zones, s).transpose(0, 2, 1, 3).reshape(zones, zones, s * s)
 
 
-def measure(depth: np.ndarray, tof: TofSensor, gain: np.ndarray | None = None,
-            targets: int = 1) -> dict[str, np.ndarray]:
+def measure(
+    depth: np.ndarray, tof: TofSensor, gain: np.ndarray | None = None, targets: int = 1
+) -> dict[str, np.ndarray]:
     """The noise-free reading of one frame from the ToF camera's depth image.
 
     Returns ``histogram`` (Z, Z, bins) float32, ``value`` (Z, Z) float64 (mean depth of the strongest
@@ -74,8 +75,9 @@ def measure(depth: np.ndarray, tof: TofSensor, gain: np.ndarray | None = None,
     occupied = hist > 0
     starts = occupied & ~np.concatenate([np.zeros((Z, Z, 1), bool), occupied[..., :-1]], axis=-1)
     run = np.where(occupied, np.cumsum(starts, axis=-1), 0)  # run id per bin, 0 = empty
-    run_weight = np.bincount((zone * (bins + 1) + run).ravel(), weights=hist.ravel(),
-                             minlength=Z * Z * (bins + 1)).reshape(Z, Z, bins + 1)
+    run_weight = np.bincount(
+        (zone * (bins + 1) + run).ravel(), weights=hist.ravel(), minlength=Z * Z * (bins + 1)
+    ).reshape(Z, Z, bins + 1)
     run_weight[..., 0] = -1.0
     sample_run = np.take_along_axis(run, b, axis=-1)
     values, signals = [], []
@@ -94,8 +96,14 @@ def measure(depth: np.ndarray, tof: TofSensor, gain: np.ndarray | None = None,
     return out
 
 
-def read(depth: np.ndarray, tof: TofSensor, noise_sigma: float, zone_dropout: float, frame_dropout: float,
-         rng: np.random.Generator) -> dict[str, np.ndarray]:
+def read(
+    depth: np.ndarray,
+    tof: TofSensor,
+    noise_sigma: float,
+    zone_dropout: float,
+    frame_dropout: float,
+    rng: np.random.Generator,
+) -> dict[str, np.ndarray]:
     """The sensor's output for one frame: ``tof_depth`` (Z, Z) metres, ``tof_status`` (Z, Z) uint8,
     ``tof_histogram`` (Z, Z, bins). Draws, in this order, the value noise, the zone and the frame dropout."""
     m = measure(depth, tof)
@@ -118,8 +126,9 @@ STATUS_SIGMA_HIGH = 3  # UM2884 target_status 3: sigma estimator too high
 TARGETS = 2  # returns reported per zone by the realistic model (strongest first)
 
 
-def ray_gain(normals: np.ndarray, instance: np.ndarray, materials: dict[int, "Material"], K: np.ndarray,
-             specular_ratio: float) -> np.ndarray:
+def ray_gain(
+    normals: np.ndarray, instance: np.ndarray, materials: dict[int, Material], K: np.ndarray, specular_ratio: float
+) -> np.ndarray:
     """(N, N) each ToF ray's return factor at 940 nm: reflectance x incidence, 0 on background.
 
     Diffuse part: rho (1 - m s) cos(theta), rho = the Rec. 709 luminance of the material's linear base colour
@@ -157,8 +166,15 @@ def exact_reading(depth: np.ndarray, tof: TofSensor) -> dict[str, np.ndarray]:
     return {"tof_exact": value.astype(np.float32), "tof_exact_status": status}
 
 
-def read_realistic(depth: np.ndarray, gain: np.ndarray, tof: TofSensor, ambient: float, zone_dropout: float,
-                   frame_dropout: float, rng: np.random.Generator) -> dict[str, np.ndarray]:
+def read_realistic(
+    depth: np.ndarray,
+    gain: np.ndarray,
+    tof: TofSensor,
+    ambient: float,
+    zone_dropout: float,
+    frame_dropout: float,
+    rng: np.random.Generator,
+) -> dict[str, np.ndarray]:
     """The realistic model's reading of one ToF frame (docs/FORMAT.md): the two strongest returns per zone.
 
     A return of signal weight w per ray holds N = signal_photons * w photons (a reflectance-1 plate at 1 m
@@ -188,10 +204,15 @@ def read_realistic(depth: np.ndarray, gain: np.ndarray, tof: TofSensor, ambient:
     spread_m = np.where(N > 0, np.minimum(sigma, tof.max_range), 0.0)  # beyond max_range the value is invalid
     value = np.clip(np.round((m["values"] + spread_m * noise) / bw) * bw, 0.0, tof.max_range)
     value[status != STATUS_VALID] = 0.0
-    return {"tof_depth": value[..., 0].astype(np.float32), "tof_status": status[..., 0].copy(),
-            "tof_histogram": m["histogram"], "tof_targets": value.astype(np.float32), "tof_target_status": status,
-            "tof_sigma": np.where(N > 0, np.minimum(sigma, tof.max_range), 0.0).astype(np.float32),
-            "tof_signal": N.astype(np.float32)}
+    return {
+        "tof_depth": value[..., 0].astype(np.float32),
+        "tof_status": status[..., 0].copy(),
+        "tof_histogram": m["histogram"],
+        "tof_targets": value.astype(np.float32),
+        "tof_target_status": status,
+        "tof_sigma": np.where(N > 0, np.minimum(sigma, tof.max_range), 0.0).astype(np.float32),
+        "tof_signal": N.astype(np.float32),
+    }
 
 
 def reading_times(frames: int, fps: float, rate: float) -> tuple[np.ndarray, np.ndarray]:

@@ -21,4 +21,3 @@ Unit = Num(ge=0.0, le=1.0)
 
 def canonical_json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
-

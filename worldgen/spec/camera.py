@@ -79,13 +79,18 @@ class CameraSpec(Strict):
     hover: HoverMotion | None = None
     keyframes: KeyframeMotion | None = None
     model: CameraModel = Field("pinhole", description="projection model (docs/FORMAT.md: how K is read per model)")
-    metres_per_pixel: float | None = Field(None, gt=0, description="orthographic: ground sampling distance "
-                                                                     "(default 0.01)")
-    fisheye_fov: float | None = Field(None, gt=0, le=360, description="fisheye: full field of view of the image "
-                                                                       "circle across the width, degrees "
-                                                                       "(default 180)")
-    fov_keyframes: list[FovKeyframe] | None = Field(None, min_length=1, description="pinhole zoom: fov per "
-                                                    "keyframe; the focal length is linear in between")
+    metres_per_pixel: float | None = Field(
+        None, gt=0, description="orthographic: ground sampling distance (default 0.01)"
+    )
+    fisheye_fov: float | None = Field(
+        None,
+        gt=0,
+        le=360,
+        description="fisheye: full field of view of the image circle across the width, degrees (default 180)",
+    )
+    fov_keyframes: list[FovKeyframe] | None = Field(
+        None, min_length=1, description="pinhole zoom: fov per keyframe; the focal length is linear in between"
+    )
     fstop: float | None = Field(None, gt=0, description="aperture f-number: depth of field in the path tracer")
     focus_distance: float | None = Field(None, gt=0, description="metres; with fstop")
 
@@ -155,9 +160,6 @@ class CameraSpec(Strict):
         return out
 
     def motion_params(self):
-        defaults = {"static": StaticMotion, "orbit": OrbitMotion, "fly_through": FlyThroughMotion,
-                    "hover": HoverMotion}
+        defaults = {"static": StaticMotion, "orbit": OrbitMotion, "fly_through": FlyThroughMotion, "hover": HoverMotion}
         params = getattr(self, self.motion)
         return params if params is not None else defaults[self.motion]()
-
-

@@ -19,7 +19,7 @@ class PileSpec(Strict):
         default=["primitive:cube", "primitive:sphere", "primitive:cylinder", "pyvista:ant"],
         min_length=1,
         description="asset sources: primitive:NAME, pyvista:NAME, library:FAMILY[:N], shapenet:ROOT[/SYNSET[/MODEL]], "
-                    "gso:ROOT[/NAME], list:PATH (asset list file) or a mesh path",
+        "gso:ROOT[/NAME], list:PATH (asset list file) or a mesh path",
     )
     size: Num(gt=0.0) = {"uniform": [0.15, 0.35]}
     drop_height: Num(ge=0.0) = {"uniform": [0.4, 1.5]}
@@ -45,11 +45,13 @@ class ProjectileSpec(Strict):
 class FractureSpec(Strict):
     pieces: IntNum(ge=1, le=200) = {"int": [8, 16]}  # Voronoi cells (a cell cut in two gives two pieces)
     seeds: Literal["uniform", "impact"] = Field(
-        "impact", description="seed points: uniform in the solid, or clustered around the impact point")
+        "impact", description="seed points: uniform in the solid, or clustered around the impact point"
+    )
     spread: Num(gt=0.0) = 0.3  # impact seeds: Gaussian sigma as a fraction of the target's size
     trigger: Literal["impact", "field"] = Field(
         "impact",
-        description="break on the projectile's contact, or when the field force on the target exceeds threshold")
+        description="break on the projectile's contact, or when the field force on the target exceeds threshold",
+    )
     threshold: Num(ge=0.0) = 0.0  # impact: contact impulse, N s; field: force, N
 
 
@@ -61,7 +63,8 @@ class FragmentationSpec(Strict):
     class_name: str | None = Field(None, description="semantic class of the target; default: its asset's")
     fracture: FractureSpec = FractureSpec()
     projectile: ProjectileSpec | None = Field(
-        None, description="the body shot at the target; default: a ProjectileSpec() when fracture.trigger = 'impact'")
+        None, description="the body shot at the target; default: a ProjectileSpec() when fracture.trigger = 'impact'"
+    )
     ground_size: float = Field(4.0, gt=0)
     ground_color: tuple[Unit, Unit, Unit] = (0.45, 0.42, 0.38)
     physics: PhysicsSpec = PhysicsSpec()
@@ -77,8 +80,6 @@ class FragmentationSpec(Strict):
         if self.projectile is None and self.fracture.trigger == "impact":
             return ProjectileSpec()
         return self.projectile
-
-
 
 
 class GeneratorSpec(Strict):
@@ -117,5 +118,3 @@ class GeneratorSpec(Strict):
         if self.kind == "fragmentation":
             return "generator.fragmentation.physics", (self.fragmentation or FragmentationSpec()).physics
         return None
-
-

@@ -121,8 +121,10 @@ def read_toml(path: Path) -> dict:
         with open(path, "rb") as f:
             raw = f.read(MAX_SPEC_BYTES + 1)
         if len(raw) > MAX_SPEC_BYTES:
-            raise SpecError(f"{path}: larger than {MAX_SPEC_BYTES >> 20} MiB; a spec describes a dataset, put bulk "
-                            f"data in the files it names")
+            raise SpecError(
+                f"{path}: larger than {MAX_SPEC_BYTES >> 20} MiB; a spec describes a dataset, put bulk "
+                f"data in the files it names"
+            )
         text = raw.decode("utf-8-sig")
     except FileNotFoundError:
         raise SpecError(f"{path}: no such spec file") from None
@@ -174,8 +176,11 @@ def _absolutise(data: dict, base: Path) -> None:
             hole["mask"] = str((base / hole["mask"]).resolve())
     dodge = data.get("generator", {}).get("dodge") if isinstance(data.get("generator"), dict) else None
     for throw in dodge.get("throws", []) if isinstance(dodge, dict) and isinstance(dodge.get("throws"), list) else []:
-        if isinstance(throw, dict) and isinstance(throw.get("object"), str) and \
-                throw["object"] not in ("ball", "car", "airplane", "quadrotor"):
+        if (
+            isinstance(throw, dict)
+            and isinstance(throw.get("object"), str)
+            and throw["object"] not in ("ball", "car", "airplane", "quadrotor")
+        ):
             throw["object"] = fix(throw["object"])
     cyc = data.get("render", {}).get("cycles") if isinstance(data.get("render"), dict) else None
     for table, key in (("lighting", "hdri"), ("materials", "photo_folder")):

@@ -27,12 +27,11 @@ class ObjectSpec(Strict):
     class_name: str | None = Field(None, description="semantic class; defaults to the asset's category")
     mass: Num(gt=0.0) | None = None
     collision: CollisionName | None = Field(
-        None, description="default: the exact mesh for static objects, the physics table's shape for dynamic ones")
+        None, description="default: the exact mesh for static objects, the physics table's shape for dynamic ones"
+    )
 
     @model_validator(mode="after")
     def _check_collision(self):
         if self.dynamic and self.collision == "mesh":
             raise ValueError("collision 'mesh' (exact triangle mesh) is only for static objects")
         return self
-
-

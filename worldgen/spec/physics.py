@@ -24,8 +24,11 @@ class RegionSpec(Strict):
 
 class _FieldBase(Strict):
     keys: list[tuple[float, float]] | None = Field(
-        None, min_length=1, description="[[t, factor], ...]: strength x factor, piecewise linear in seconds since "
-                                        "frame 0 (held outside; before frame 0 the first factor)")
+        None,
+        min_length=1,
+        description="[[t, factor], ...]: strength x factor, piecewise linear in seconds since "
+        "frame 0 (held outside; before frame 0 the first factor)",
+    )
     region: RegionSpec = RegionSpec()
 
     @model_validator(mode="after")
@@ -123,11 +126,13 @@ class PhysicsSpec(Strict):
     angular_damping: Num(ge=0.0, le=1.0) = 0.04
     collision: CollisionName = Field("convex_hull", description="collision shape of dynamic objects")
     collision_by_class: dict[str, CollisionName] = Field(
-        {}, description="per semantic class, e.g. { mug = 'convex_decomposition' }")
+        {}, description="per semantic class, e.g. { mug = 'convex_decomposition' }"
+    )
     collision_margin: Num(ge=0.0) | None = Field(None, description="metres; default: Bullet's per shape")
     fields: list[FieldSpec] = Field([], description="[[...physics.fields]] with type = wind/drag/vortex/attractor")
     record: Literal["warmup", "settled"] = Field(
-        "warmup", description="'settled': frame 0 is the first step after warmup at which everything has settled")
+        "warmup", description="'settled': frame 0 is the first step after warmup at which everything has settled"
+    )
     settle: SettleSpec = SettleSpec()
     pushes: list[PushSpec] = []
     pushers: list[PusherSpec] = []
@@ -137,5 +142,3 @@ class PhysicsSpec(Strict):
         if self.collision == "mesh" or "mesh" in self.collision_by_class.values():
             raise ValueError("collision 'mesh' (exact triangle mesh) is only for static [[objects]]")
         return self
-
-

@@ -27,13 +27,18 @@ class SunKeyframe(Strict):
 
 class CyclesLightingSpec(Strict):
     preset: Literal["scene", "midday", "sunset", "night"] = Field(
-        "scene", description="scene: the [light] sun as drawn; otherwise the preset's elevation, power, colour")
+        "scene", description="scene: the [light] sun as drawn; otherwise the preset's elevation, power, colour"
+    )
     weather: Literal["clear", "cloudy", "fog", "rain"] = "clear"
     sky: Literal["color", "sky_texture", "hdri"] = Field("color", description="color: render.background")
     hdri: str | None = Field(None, description="equirectangular HDR/EXR image file (sky = 'hdri')")
     hdri_strength: float = Field(1.0, ge=0)
-    fog_density: float | None = Field(None, gt=0, description="fog extinction, 1/m; default: 1 / the median "
-                                      "camera-to-object distance, so fog looks alike at every scene scale")
+    fog_density: float | None = Field(
+        None,
+        gt=0,
+        description="fog extinction, 1/m; default: 1 / the median "
+        "camera-to-object distance, so fog looks alike at every scene scale",
+    )
     rain_drops: int = Field(300, ge=1, le=100000)
     sun_keyframes: list[SunKeyframe] = []
 
@@ -74,10 +79,14 @@ class CyclesSpec(Strict):
     device: Literal["cpu", "cuda", "optix"] = "cpu"
     fast_gi: bool = Field(False, description="Cycles' fast GI approximation instead of full global illumination")
     max_bounces: int = Field(8, ge=0, le=1024)
-    filter_width: float = Field(0.01, ge=0.01, le=10,
-                                description="pixel filter (Blackman-Harris) width, pixels; 0.01 renders GT "
-                                "passes at pixel centres in the same render, wider anti-aliases RGB and adds a "
-                                "one-sample GT render")
+    filter_width: float = Field(
+        0.01,
+        ge=0.01,
+        le=10,
+        description="pixel filter (Blackman-Harris) width, pixels; 0.01 renders GT "
+        "passes at pixel centres in the same render, wider anti-aliases RGB and adds a "
+        "one-sample GT render",
+    )
     seed: int = Field(0, ge=0, lt=2**31, description="mixed with the scene seed into Cycles' sampling seed")
     motion_blur: float = Field(0.0, ge=0, le=1, description="shutter in frames; 0 = off")
     threads: int = Field(0, ge=0, description="render threads; 0 = all cores")
@@ -93,8 +102,10 @@ class CyclesSpec(Strict):
 
 class RaycastSpec(Strict):
     textures: Literal["none", "uv", "all"] = Field(
-        "none", description="preview RGB albedo: none = flat base colours; uv = the materials' images at their UVs; "
-                            "all = uv, and solid noise on every other object (worldgen/renderers/texture.py)")
+        "none",
+        description="preview RGB albedo: none = flat base colours; uv = the materials' images at their UVs; "
+        "all = uv, and solid noise on every other object (worldgen/renderers/texture.py)",
+    )
 
 
 class RenderSpec(Strict):
@@ -124,8 +135,10 @@ class OutputsSpec(Strict):
     boundary: bool = True
     boundary_depth_jump: float = Field(0.05, gt=0, description="relative depth step that marks a boundary")
     compression: Literal["none", "rle", "zips", "zip", "piz", "zstd"] = Field(
-        "none", description="EXR codec, all lossless: none reads fastest; zip is ~4x smaller; zstd needs OpenEXR "
-                            ">= 3.4 readers (not OpenCV or Blender 5); docs/FORMAT.md 'Compression'")
+        "none",
+        description="EXR codec, all lossless: none reads fastest; zip is ~4x smaller; zstd needs OpenEXR "
+        ">= 3.4 readers (not OpenCV or Blender 5); docs/FORMAT.md 'Compression'",
+    )
     half_float: bool = Field(False, description="store rgb and normals as 16-bit half floats (lossy: 11-bit mantissa)")
 
     @field_validator("compression")
@@ -140,5 +153,3 @@ class OutputsSpec(Strict):
     def modalities(self) -> list[str]:
         names = ("rgb", "depth", "normals", "instance", "semantic", "flow_fw", "flow_bw", "boundary")
         return [n for n in names if getattr(self, n)]
-
-

@@ -34,8 +34,10 @@ def check_resolution(resolution) -> None:
     if not (1 <= w <= MAX_SIDE and 1 <= h <= MAX_SIDE):
         raise ValueError(f"resolution must be [W, H] with 1 <= W, H <= {MAX_SIDE}, got {list(resolution)}")
     if w * h > MAX_PIXELS:
-        raise ValueError(f"resolution {w}x{h} is {w * h / 1e6:.0f} Mpx, more than one frame may have "
-                         f"({MAX_PIXELS / 1e6:.1f} Mpx: its ground truth must fit in a worker's memory)")
+        raise ValueError(
+            f"resolution {w}x{h} is {w * h / 1e6:.0f} Mpx, more than one frame may have "
+            f"({MAX_PIXELS / 1e6:.1f} Mpx: its ground truth must fit in a worker's memory)"
+        )
 
 
 class LensSpec(_Strict):
@@ -50,8 +52,9 @@ class LensSpec(_Strict):
     k3: float = 0.0
     p1: float = Field(0.0, description="tangential distortion (OpenCV)")
     p2: float = 0.0
-    chromatic_aberration: float = Field(0.0, ge=-0.05, le=0.05, description="lateral CA: red is scaled radially "
-                                        "by 1 + c, blue by 1 - c, green stays")
+    chromatic_aberration: float = Field(
+        0.0, ge=-0.05, le=0.05, description="lateral CA: red is scaled radially by 1 + c, blue by 1 - c, green stays"
+    )
     vignetting: float = Field(0.0, ge=0.0, le=1.0, description="blend towards the cos^4 law: gain = 1 - v + v cos^4")
     bloom: float = Field(0.0, ge=0.0, description="strength of the glow around pixels above bloom_threshold")
     bloom_threshold: float = Field(0.9, ge=0.0, description="linear rgb level where glare starts")
@@ -92,8 +95,10 @@ class EventSpec(_Strict):
     shot_noise_rate_hz: float = Field(0.001, ge=0.0, description="random events per pixel per second, both polarities")
     log_eps: float = Field(0.001, gt=0.0, description="log(I + log_eps): keeps black pixels finite (ESIM)")
     subframes: int | Literal["adaptive"] = Field(
-        "adaptive", description="renders per frame interval, or 'adaptive': enough that no pixel moves more than "
-                                "max_pixel_motion between sub-frames (from the exact flow)")
+        "adaptive",
+        description="renders per frame interval, or 'adaptive': enough that no pixel moves more than "
+        "max_pixel_motion between sub-frames (from the exact flow)",
+    )
     max_pixel_motion: float = Field(1.0, gt=0.0, description="pixels per sub-frame, for subframes = 'adaptive'")
     max_subframes: int = Field(64, ge=1, le=4096, description="cap on adaptive sub-frames per frame interval")
     event_frames: bool = Field(True, description="write event_frame (per-frame ON/OFF counts)")
@@ -151,21 +156,42 @@ class RealisticTof(_Strict):
     Opt-in (a ``[sensors.realistic]`` table): without it the ToF is the exact model and writes the same bytes.
     """
 
-    rate_hz: float | None = Field(None, gt=0.0, description="ranging frequency; default the datasheet maximum: "
-                                                              "15 Hz (8x8), 60 Hz (4x4)")
-    signal_photons: float = Field(1000.0, gt=0.0, description="signal photons per zone and reading from a "
-                                  "Lambertian reflectance-1 target at 1 m, normal incidence, filling the zone")
-    ambient: Num(ge=0.0) = Field(0.0, description="ambient photons per zone and reading, in units of "
-                                 "signal_photons (0 dark room, ~0.05 office light, >= 0.5 daylight); drawn per scene")
-    pulse_width: float = Field(0.1, gt=0.0, description="range spread of one return (pulse and jitter, 1 sigma), "
-                                                        "metres: a return of N photons has range noise "
-                                                        "pulse_width * sqrt(N + ambient) / N")
-    min_snr: float = Field(4.0, gt=0.0, description="a return is a target only when N / sqrt(N + ambient) "
-                                                   "reaches this, else status 255")
-    max_sigma: float = Field(0.25, gt=0.0, description="metres; a target whose range noise exceeds it gets "
-                                                      "status 3 (sigma too high) and no value")
-    specular_ratio: float = Field(1.0, ge=0.0, le=1.0, description="how much of a metallic surface reflects as a "
-                                  "mirror lobe (returns only near normal incidence) instead of diffusely")
+    rate_hz: float | None = Field(
+        None, gt=0.0, description="ranging frequency; default the datasheet maximum: 15 Hz (8x8), 60 Hz (4x4)"
+    )
+    signal_photons: float = Field(
+        1000.0,
+        gt=0.0,
+        description="signal photons per zone and reading from a "
+        "Lambertian reflectance-1 target at 1 m, normal incidence, filling the zone",
+    )
+    ambient: Num(ge=0.0) = Field(
+        0.0,
+        description="ambient photons per zone and reading, in units of "
+        "signal_photons (0 dark room, ~0.05 office light, >= 0.5 daylight); drawn per scene",
+    )
+    pulse_width: float = Field(
+        0.1,
+        gt=0.0,
+        description="range spread of one return (pulse and jitter, 1 sigma), "
+        "metres: a return of N photons has range noise "
+        "pulse_width * sqrt(N + ambient) / N",
+    )
+    min_snr: float = Field(
+        4.0, gt=0.0, description="a return is a target only when N / sqrt(N + ambient) reaches this, else status 255"
+    )
+    max_sigma: float = Field(
+        0.25,
+        gt=0.0,
+        description="metres; a target whose range noise exceeds it gets status 3 (sigma too high) and no value",
+    )
+    specular_ratio: float = Field(
+        1.0,
+        ge=0.0,
+        le=1.0,
+        description="how much of a metallic surface reflects as a "
+        "mirror lobe (returns only near normal incidence) instead of diffusely",
+    )
 
     def rate(self, zones: int) -> float:
         return self.rate_hz if self.rate_hz is not None else TOF_MAX_RATE_HZ[zones]
@@ -187,16 +213,24 @@ class TofSensor(_Strict):
     samples_per_zone: int = Field(16, ge=1, le=128, description="rays per zone side cast to build the histograms")
     max_range: float = Field(4.0, gt=0.0, description="metres; returns beyond are lost")
     bin_width: float = Field(0.04, gt=0.0, description="histogram bin and output quantum, metres")
-    min_returns: float = Field(0.05, ge=0.0, le=1.0, description="fraction of a zone's rays that must return "
-                                                                  "in range, else status 255 (no target)")
-    inverse_square: bool = Field(True, description="weight each return by (1 m / depth)^2, so nearer targets "
-                                                   "are stronger; false counts rays")
+    min_returns: float = Field(
+        0.05,
+        ge=0.0,
+        le=1.0,
+        description="fraction of a zone's rays that must return in range, else status 255 (no target)",
+    )
+    inverse_square: bool = Field(
+        True, description="weight each return by (1 m / depth)^2, so nearer targets are stronger; false counts rays"
+    )
     noise_sigma: Num(ge=0.0) = Field(0.0, description="Gaussian noise on the value, metres (drawn per scene)")
     zone_dropout: Num(ge=0.0, le=1.0) = Field(0.0, description="probability a zone has no signal (status 1)")
     frame_dropout: Num(ge=0.0, le=1.0) = Field(0.0, description="probability a whole reading has no signal")
     image: bool = Field(True, description="write tof_image: each zone's value painted over its pixels")
-    realistic: RealisticTof | None = Field(None, description="the realistic VL53L5CX model (photon counts, "
-                                           "multi-target, sensor timing); absent: the exact model")
+    realistic: RealisticTof | None = Field(
+        None,
+        description="the realistic VL53L5CX model (photon counts, "
+        "multi-target, sensor timing); absent: the exact model",
+    )
 
     @model_validator(mode="after")
     def _check(self):
@@ -207,14 +241,20 @@ class TofSensor(_Strict):
             raise ValueError(f"max_range {self.max_range} is not a whole number of bin_width {self.bin_width}")
         if self.realistic is not None:
             if not self.inverse_square:
-                raise ValueError("inverse_square = false counts rays: the realistic model's photon counts need "
-                                 "the (1 m / z)^2 fall-off")
+                raise ValueError(
+                    "inverse_square = false counts rays: the realistic model's photon counts need "
+                    "the (1 m / z)^2 fall-off"
+                )
             if self.noise_sigma != 0.0:
-                raise ValueError("noise_sigma is the exact model's noise: the realistic model derives its noise "
-                                 "from signal and ambient photons (drop noise_sigma or [sensors.realistic])")
+                raise ValueError(
+                    "noise_sigma is the exact model's noise: the realistic model derives its noise "
+                    "from signal and ambient photons (drop noise_sigma or [sensors.realistic])"
+                )
             if self.realistic.rate(self.zones) > TOF_MAX_RATE_HZ[self.zones]:
-                raise ValueError(f"realistic.rate_hz: a VL53L5CX ranges {self.zones}x{self.zones} zones at most at "
-                                 f"{TOF_MAX_RATE_HZ[self.zones]:g} Hz, got {self.realistic.rate_hz:g}")
+                raise ValueError(
+                    f"realistic.rate_hz: a VL53L5CX ranges {self.zones}x{self.zones} zones at most at "
+                    f"{TOF_MAX_RATE_HZ[self.zones]:g} Hz, got {self.realistic.rate_hz:g}"
+                )
         return self
 
     @property
@@ -267,5 +307,7 @@ def check_rig(camera_model: str, sensors: list) -> None:
             what = "a stereo pair" if stereo else "a resolution/fov override"
             raise ValueError(f"sensors: camera {name!r}: {what} needs camera.model = 'pinhole' (got {camera_model!r})")
         if s.lens is not None and (s.lens.geometric or s.lens.chromatic_aberration or s.lens.vignetting):
-            raise ValueError(f"sensors: camera {name!r}: distortion, chromatic aberration and vignetting need "
-                             f"camera.model = 'pinhole' (got {camera_model!r})")
+            raise ValueError(
+                f"sensors: camera {name!r}: distortion, chromatic aberration and vignetting need "
+                f"camera.model = 'pinhole' (got {camera_model!r})"
+            )

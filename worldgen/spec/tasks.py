@@ -38,7 +38,8 @@ class HoleSpec(Strict):
     exponent: Num(gt=0.0) = {"uniform": [0.6, 4.0]}  # superellipse: |x/a|^n + |y/b|^n = 1
     aspect: Num(gt=0.0, le=1.0) = {"uniform": [0.5, 1.0]}  # superellipse, rectangle, egg: short / long side
     points: list[tuple[float, float]] | None = Field(
-        None, description="polygon: the outline, metres in the wall plane (scaled to size when size is given)")
+        None, description="polygon: the outline, metres in the wall plane (scaled to size when size is given)"
+    )
     mask: str | None = Field(None, description="mask: an image file whose largest bright region is the hole")
 
     @model_validator(mode="after")
@@ -84,13 +85,17 @@ class GapSpec(Strict):
     wall_thickness: float = Field(0.02, gt=0, description="metres; the wall is near-planar")
     camera_height: Num(gt=0.0) = 1.5  # start pose height; the wall's centre is at this height too
     textures: Literal["same", "different", "none"] = Field(
-        "different", description="one photo on both walls, a different photo each, or plain colours (hard parallax)")
+        "different", description="one photo on both walls, a different photo each, or plain colours (hard parallax)"
+    )
     texture_choices: list[WallTexture] = Field(["brick", "gravel", "grass", "coffee", "chelsea"], min_length=1)
     texture_tile: Num(gt=0.0) = 1.5  # metres one copy of the photo covers
     robot_radius: float = Field(0.1, gt=0, description="metres; free_mask and clearance are for this radius")
     min_clearance: float | None = Field(
-        0.08, ge=0, description="holes are scaled up until their inscribed circle exceeds robot_radius by this "
-                                "(thesis: 8 cm); None keeps the drawn sizes")
+        0.08,
+        ge=0,
+        description="holes are scaled up until their inscribed circle exceeds robot_radius by this "
+        "(thesis: 8 cm); None keeps the drawn sizes",
+    )
     camera: Literal["explore", "approach", "spec"] = "explore"
     explore: ExploreView = ExploreView()
     approach: ApproachView = ApproachView()
@@ -111,7 +116,8 @@ class ForestSpec(Strict):
     cylinder_diameter: Num(gt=0.0) = 0.48  # thesis: play tunnels
     cylinder_height: Num(gt=0.0) = 1.83
     box_size: list[tuple[Num(gt=0.0), Num(gt=0.0), Num(gt=0.0)]] = Field(
-        [(0.6, 0.6, 0.6), (1.37, 0.6, 0.2)], min_length=1, description="box extents drawn from (cubes, mats), metres")
+        [(0.6, 0.6, 0.6), (1.37, 0.6, 0.2)], min_length=1, description="box extents drawn from (cubes, mats), metres"
+    )
     tree_height: Num(gt=0.0) = {"uniform": [3.0, 7.0]}
     trunk_radius: Num(gt=0.0) = {"uniform": [0.08, 0.2]}
     crown_radius: Num(gt=0.0) = {"uniform": [0.6, 1.4]}
@@ -121,10 +127,15 @@ class ForestSpec(Strict):
     corridor_waypoints: IntNum(ge=0, le=16) = 2  # random bends of the guaranteed corridor
     flight_height: Num(gt=0.0) = 1.0  # start, goal and the corridor camera's height above z = 0
     free_distance: float = Field(3.0, gt=0, description="free_mask: no obstacle within this range along the ray")
-    neighbourhood: float = Field(0.25, gt=0, le=1, description="safe point: half-size of the window N around "
-                                                               "the goal direction, fraction of the image width")
-    camera: Literal["corridor", "spec"] = Field("corridor", description="fly along the guaranteed corridor "
-                                                "(needs solvable) or use [camera]")
+    neighbourhood: float = Field(
+        0.25,
+        gt=0,
+        le=1,
+        description="safe point: half-size of the window N around the goal direction, fraction of the image width",
+    )
+    camera: Literal["corridor", "spec"] = Field(
+        "corridor", description="fly along the guaranteed corridor (needs solvable) or use [camera]"
+    )
     speed: Num(gt=0.0) = 3.2  # corridor camera, m/s (thesis: 3.2 m/s average)
     ground_color: tuple[Unit, Unit, Unit] = (0.35, 0.32, 0.25)
 
@@ -143,11 +154,15 @@ ThrownName = Literal["ball", "car", "airplane", "quadrotor"]
 class ThrowSpec(Strict):
     """One object thrown (parabolic, under gravity) or flown (linear) at the hovering camera."""
 
-    object: str = Field("ball", description="ball (140 mm), car (185x95x45 mm), airplane (270x250x160 mm), "
-                                            "quadrotor (440x370x160 mm) or any asset source")
+    object: str = Field(
+        "ball",
+        description="ball (140 mm), car (185x95x45 mm), airplane (270x250x160 mm), "
+        "quadrotor (440x370x160 mm) or any asset source",
+    )
     size: Num(gt=0.0) | None = Field(None, description="longest extent for an asset source, metres")
     trajectory: Literal["auto", "parabolic", "linear"] = Field(
-        "auto", description="auto: linear for the quadrotor (it flies), parabolic for the rest")
+        "auto", description="auto: linear for the quadrotor (it flies), parabolic for the rest"
+    )
     speed: Num(gt=0.0) = {"uniform": [4.5, 8.0]}  # launch speed
     distance: Num(gt=0.0) = {"uniform": [4.8, 6.0]}  # launch point to the hover position
     azimuth: Num(ge=-180.0, le=180.0) = {"uniform": [-35.0, 35.0]}  # launch direction off the optical axis

@@ -9,5 +9,16 @@ worldgen.generators.gap / forest / dodge; the collision query is worldgen.collis
 from .masks import NEEDS, TASK_MODALITIES, add_task_outputs, task_frame
 from .truth import DodgeTruth, ForestTruth, GapTruth, Hole, Obstacle, Throw, metadata
 
-__all__ = ["NEEDS", "TASK_MODALITIES", "add_task_outputs", "task_frame", "DodgeTruth", "ForestTruth", "GapTruth",
-           "Hole", "Obstacle", "Throw", "metadata"]
+__all__ = [
+    "NEEDS",
+    "TASK_MODALITIES",
+    "add_task_outputs",
+    "task_frame",
+    "DodgeTruth",
+    "ForestTruth",
+    "GapTruth",
+    "Hole",
+    "Obstacle",
+    "Throw",
+    "metadata",
+]

@@ -1,7 +1,8 @@
 """Hole outlines for the gap task: simple polygons in the wall plane, metres, centred on the origin.
 
 Every outline is a counter-clockwise simple polygon (shapely-valid), rotated in the wall plane and
-scaled so the longer side of its axis-aligned box on the wall is ``size``. The clearance of a hole is the radius of its largest inscribed circle
+scaled so the longer side of its axis-aligned box on the wall is ``size``. The clearance of a hole is the radius of
+its largest inscribed circle
 (:func:`inscribed_circle`, shapely's polylabel-based maximum inscribed circle to 1e-6 m).
 """
 
@@ -18,9 +19,25 @@ from shapely.geometry.polygon import orient
 from ..randomness import draw
 
 # An irregular cartoon silhouette (a cat's head with two ears), unit scale; the thesis's fourth shape.
-CARTOON = np.array([(-0.50, -0.40), (-0.30, -0.52), (0.05, -0.55), (0.35, -0.48), (0.52, -0.25), (0.55, 0.05),
-                    (0.48, 0.30), (0.56, 0.62), (0.30, 0.45), (0.10, 0.50), (-0.12, 0.48), (-0.35, 0.63),
-                    (-0.45, 0.30), (-0.58, 0.05), (-0.60, -0.20)])
+CARTOON = np.array(
+    [
+        (-0.50, -0.40),
+        (-0.30, -0.52),
+        (0.05, -0.55),
+        (0.35, -0.48),
+        (0.52, -0.25),
+        (0.55, 0.05),
+        (0.48, 0.30),
+        (0.56, 0.62),
+        (0.30, 0.45),
+        (0.10, 0.50),
+        (-0.12, 0.48),
+        (-0.35, 0.63),
+        (-0.45, 0.30),
+        (-0.58, 0.05),
+        (-0.60, -0.20),
+    ]
+)
 
 
 GENERATED = ("star", "superellipse", "egg", "infinity", "rectangle", "cartoon")  # what shape = "random" draws from

@@ -31,8 +31,11 @@ from ..camera_models import pixel_centres, project, unproject
 from ..scene import Camera, Scene
 
 # The modalities each task writes per frame (docs/FORMAT.md "Task scenes"); they need depth and instance.
-TASK_MODALITIES = {"gap": ("gap_mask", "free_mask", "safe_point"), "forest": ("free_mask", "safe_point"),
-                   "dodge": ("imo_mask",)}
+TASK_MODALITIES = {
+    "gap": ("gap_mask", "free_mask", "safe_point"),
+    "forest": ("free_mask", "safe_point"),
+    "dodge": ("imo_mask",),
+}
 NEEDS = ("depth", "instance")
 DEPTH_TOLERANCE = 1e-4  # relative: a surface this far behind the wall's face plane is not the face itself
 
@@ -107,7 +110,7 @@ def safe_point(task, scene: Scene, cam: Camera, frame: int, masks: dict, instanc
         i, j = np.nonzero(B)
         hi, hj = (i.max() - i.min() + 1) // 2 + 1, (j.max() - j.min() + 1) // 2 + 1
         band = np.zeros_like(B)
-        band[max(i.min() - hi, 0):i.max() + hi + 1, max(j.min() - hj, 0):j.max() + hj + 1] = True
+        band[max(i.min() - hi, 0) : i.max() + hi + 1, max(j.min() - hj, 0) : j.max() + hj + 1] = True
         F = band & (instance == task.wall_id)
         return _median_uv(F) if F.sum() >= B.sum() else _median_uv(B)
     if task.kind == "forest":

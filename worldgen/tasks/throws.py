@@ -56,8 +56,9 @@ def min_elevation(distance: float, speed: float, g: float) -> float:
     return hi
 
 
-def closest_approach(p0: np.ndarray, v: np.ndarray, g: np.ndarray, t0: float, point: np.ndarray,
-                     t_end: float) -> tuple[float, np.ndarray, float]:
+def closest_approach(
+    p0: np.ndarray, v: np.ndarray, g: np.ndarray, t0: float, point: np.ndarray, t_end: float
+) -> tuple[float, np.ndarray, float]:
     """(time, position, distance) of the flight's closest approach to ``point`` over [t0, t_end].
 
     The squared distance is a quartic in s = t − t0; its minimum is at a real root of the cubic derivative

@@ -61,7 +61,8 @@ class ForestTruth:
 
 @dataclass
 class Throw:
-    """p(t) = launch_position + launch_velocity·(t − launch_time) + ½·gravity·(t − launch_time)² for t >= launch_time."""
+    """p(t) = launch_position + launch_velocity·(t − launch_time) + ½·gravity·(t − launch_time)² for t >=
+    launch_time."""
 
     instance_id: int
     name: str
@@ -95,43 +96,51 @@ def metadata(task) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {"task": np.str_(task.kind)}
     if task.kind == "gap":
         polys = [h.polygon for h in task.holes]
-        out.update({
-            "gap_polygons": np.concatenate(polys).astype(np.float64),
-            "gap_polygon_offsets": np.cumsum([0] + [len(p) for p in polys]).astype(np.int64),
-            "gap_circle_centres": np.array([h.centre for h in task.holes], dtype=np.float64),
-            "gap_circle_radii": np.array([h.radius for h in task.holes], dtype=np.float64),
-            "gap_clearance": np.array([h.radius - task.robot_radius for h in task.holes], dtype=np.float64),
-            "gap_wall_plane": np.append(task.wall_normal, -float(task.wall_normal @ task.wall_origin)),
-            "robot_radius": np.float64(task.robot_radius),
-            "start": np.asarray(task.start, np.float64), "goal": np.asarray(task.goal, np.float64),
-        })
+        out.update(
+            {
+                "gap_polygons": np.concatenate(polys).astype(np.float64),
+                "gap_polygon_offsets": np.cumsum([0] + [len(p) for p in polys]).astype(np.int64),
+                "gap_circle_centres": np.array([h.centre for h in task.holes], dtype=np.float64),
+                "gap_circle_radii": np.array([h.radius for h in task.holes], dtype=np.float64),
+                "gap_clearance": np.array([h.radius - task.robot_radius for h in task.holes], dtype=np.float64),
+                "gap_wall_plane": np.append(task.wall_normal, -float(task.wall_normal @ task.wall_origin)),
+                "robot_radius": np.float64(task.robot_radius),
+                "start": np.asarray(task.start, np.float64),
+                "goal": np.asarray(task.goal, np.float64),
+            }
+        )
     elif task.kind == "forest":
         obs = task.obstacles
-        out.update({
-            "obstacle_kinds": np.array([o.kind for o in obs], dtype=np.str_).reshape(-1),
-            "obstacle_ids": np.array([o.instance_id for o in obs], dtype=np.uint32).reshape(-1),
-            "obstacle_positions": np.array([o.position for o in obs], dtype=np.float64).reshape(-1, 3),
-            "obstacle_radii": np.array([o.radius for o in obs], dtype=np.float64).reshape(-1),
-            "obstacle_heights": np.array([o.height for o in obs], dtype=np.float64).reshape(-1),
-            "obstacle_extents": np.array([o.extents for o in obs], dtype=np.float64).reshape(-1, 3),
-            "obstacle_yaws": np.array([o.yaw for o in obs], dtype=np.float64).reshape(-1),
-            "corridor": np.zeros((0, 3)) if task.corridor is None else np.asarray(task.corridor, np.float64),
-            "robot_radius": np.float64(task.robot_radius),
-            "start": np.asarray(task.start, np.float64), "goal": np.asarray(task.goal, np.float64),
-        })
+        out.update(
+            {
+                "obstacle_kinds": np.array([o.kind for o in obs], dtype=np.str_).reshape(-1),
+                "obstacle_ids": np.array([o.instance_id for o in obs], dtype=np.uint32).reshape(-1),
+                "obstacle_positions": np.array([o.position for o in obs], dtype=np.float64).reshape(-1, 3),
+                "obstacle_radii": np.array([o.radius for o in obs], dtype=np.float64).reshape(-1),
+                "obstacle_heights": np.array([o.height for o in obs], dtype=np.float64).reshape(-1),
+                "obstacle_extents": np.array([o.extents for o in obs], dtype=np.float64).reshape(-1, 3),
+                "obstacle_yaws": np.array([o.yaw for o in obs], dtype=np.float64).reshape(-1),
+                "corridor": np.zeros((0, 3)) if task.corridor is None else np.asarray(task.corridor, np.float64),
+                "robot_radius": np.float64(task.robot_radius),
+                "start": np.asarray(task.start, np.float64),
+                "goal": np.asarray(task.goal, np.float64),
+            }
+        )
     else:
         th = task.throws
-        out.update({
-            "throw_ids": np.array([t.instance_id for t in th], dtype=np.uint32),
-            "throw_launch_times": np.array([t.launch_time for t in th], dtype=np.float64),
-            "throw_launch_positions": np.array([t.launch_position for t in th], dtype=np.float64),
-            "throw_launch_velocities": np.array([t.launch_velocity for t in th], dtype=np.float64),
-            "throw_gravity": np.array([t.gravity for t in th], dtype=np.float64),
-            "throw_closest_times": np.array([t.closest_time for t in th], dtype=np.float64),
-            "throw_closest_points": np.array([t.closest_point for t in th], dtype=np.float64),
-            "throw_closest_distances": np.array([t.closest_distance for t in th], dtype=np.float64),
-            "throw_hit": np.array([t.hit for t in th], dtype=bool),
-            "body_radius": np.float64(task.body_radius),
-            "hover_position": np.asarray(task.hover_position, np.float64),
-        })
+        out.update(
+            {
+                "throw_ids": np.array([t.instance_id for t in th], dtype=np.uint32),
+                "throw_launch_times": np.array([t.launch_time for t in th], dtype=np.float64),
+                "throw_launch_positions": np.array([t.launch_position for t in th], dtype=np.float64),
+                "throw_launch_velocities": np.array([t.launch_velocity for t in th], dtype=np.float64),
+                "throw_gravity": np.array([t.gravity for t in th], dtype=np.float64),
+                "throw_closest_times": np.array([t.closest_time for t in th], dtype=np.float64),
+                "throw_closest_points": np.array([t.closest_point for t in th], dtype=np.float64),
+                "throw_closest_distances": np.array([t.closest_distance for t in th], dtype=np.float64),
+                "throw_hit": np.array([t.hit for t in th], dtype=bool),
+                "body_radius": np.float64(task.body_radius),
+                "hover_position": np.asarray(task.hover_position, np.float64),
+            }
+        )
     return out

@@ -40,9 +40,9 @@ def test_imo_detection_and_tracking():
 def test_navigation_picks_the_free_region_and_weights():
     h, w = 120, 160
     rng = np.random.default_rng(1)
-    score = np.full((h, w), 5.0)        # an obstacle close on the left half of N ...
-    score[:, 80:] = 1.0                 # ... something farther on the right ...
-    score[:, 100:120] = 0.2             # ... and a free band in it
+    score = np.full((h, w), 5.0)  # an obstacle close on the left half of N ...
+    score[:, 80:] = 1.0  # ... something farther on the right ...
+    score[:, 100:120] = 0.2  # ... and a free band in it
     cmd = navigation_command(score * rng.uniform(0.9, 1.1, score.shape), (80.0, 60.0))
     assert 90.0 < cmd.v_free[0] < 120.0 and cmd.v_free[1] == pytest.approx(60.0, abs=2.0)
     assert cmd.z_close == pytest.approx(1 / 5.5, rel=0.05)
@@ -92,7 +92,10 @@ def test_pile_mask_fills_each_object_from_the_slivers_of_two_motions():
     assert not both[:, :3].any()
     assert iou(both, truth) > 0.8 > iou(one, truth) + 0.1
     from scipy import ndimage
-    assert ndimage.label(both)[1] == 2 and not both[60, 82]  # two objects stay two blobs: the table between them is not filled
+
+    assert (
+        ndimage.label(both)[1] == 2 and not both[60, 82]
+    )  # two objects stay two blobs: the table between them is not filled
 
 
 def test_pile_ground_truth_row_segments_a_rendered_pile(render_pile, tmp_path):

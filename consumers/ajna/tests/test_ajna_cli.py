@@ -29,8 +29,20 @@ def test_predict_writes_npz_and_pngs(tmp_path, checkpoint):
     a = (rng.random((30, 41, 3)) * 255).astype(np.uint8)
     cv2.imwrite(str(tmp_path / "a.png"), a)
     cv2.imwrite(str(tmp_path / "b.png"), np.roll(a, 2, axis=1))
-    assert main(["predict", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "--out", str(tmp_path / "p"),
-                 "--checkpoint", str(checkpoint)]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(tmp_path / "a.png"),
+                str(tmp_path / "b.png"),
+                "--out",
+                str(tmp_path / "p"),
+                "--checkpoint",
+                str(checkpoint),
+            ]
+        )
+        == 0
+    )
     npz = np.load(tmp_path / "p.npz")
     assert npz["flow"].shape == (30, 41, 2) and npz["flow"].dtype == np.float32
     assert npz["uncertainty"].shape == (30, 41, 2) and (npz["uncertainty"] > 0).all()
@@ -39,8 +51,20 @@ def test_predict_writes_npz_and_pngs(tmp_path, checkpoint):
 
 
 def test_errors_are_one_line(tmp_path, checkpoint, pile, capsys):
-    assert main(["predict", str(tmp_path / "nope.png"), str(tmp_path / "nope.png"), "--out", str(tmp_path / "x"),
-                 "--checkpoint", str(checkpoint)]) == 1
+    assert (
+        main(
+            [
+                "predict",
+                str(tmp_path / "nope.png"),
+                str(tmp_path / "nope.png"),
+                "--out",
+                str(tmp_path / "x"),
+                "--checkpoint",
+                str(checkpoint),
+            ]
+        )
+        == 1
+    )
     err = capsys.readouterr().err.strip()
     assert err.startswith("ajna predict: error:") and "nope.png" in err and "\n" not in err
     assert not list(tmp_path.glob("x*"))
@@ -66,10 +90,35 @@ def test_eval_and_apply_pile(tmp_path, checkpoint, pile, capsys):
 
 @pytest.mark.slow  # torch.ao FX quantisation and tracing
 def test_export_then_eval_torchscript(tmp_path, checkpoint, pile, capsys):
-    assert main(["export", str(pile), "--checkpoint", str(checkpoint), "--out", str(tmp_path / "q.pt"),
-                 "--calibration", "2"]) == 0
-    assert main(["eval", str(pile), "--torchscript", str(tmp_path / "q.pt"), "--no-baselines",
-                 "--json", str(tmp_path / "m.json")]) == 0
+    assert (
+        main(
+            [
+                "export",
+                str(pile),
+                "--checkpoint",
+                str(checkpoint),
+                "--out",
+                str(tmp_path / "q.pt"),
+                "--calibration",
+                "2",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "eval",
+                str(pile),
+                "--torchscript",
+                str(tmp_path / "q.pt"),
+                "--no-baselines",
+                "--json",
+                str(tmp_path / "m.json"),
+            ]
+        )
+        == 0
+    )
     res = json.loads((tmp_path / "m.json").read_text())
     assert set(res["methods"]) == {"ajna-torchscript", "zero_flow"}
 

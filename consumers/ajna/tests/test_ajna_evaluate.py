@@ -25,14 +25,20 @@ def test_precision_recall():
     pr = precision_recall(score, target)
     assert pr["ap"] == pytest.approx((1 + 1 + 3 / 5) / 3)
     assert (pr["precision"], pr["recall"], pr["threshold"]) == (1.0, pytest.approx(2 / 3), 0.8)
-    m = metrics(np.array([0.0, 4.0, 10.0]), np.array([1.0, 1.0, 1000.0]), np.array([True, True, False]),
-                np.array([False, True, True]), np.array([0.1, 2.0, 5.0]))
+    m = metrics(
+        np.array([0.0, 4.0, 10.0]),
+        np.array([1.0, 1.0, 1000.0]),
+        np.array([True, True, False]),
+        np.array([False, True, True]),
+        np.array([0.1, 2.0, 5.0]),
+    )
     assert m["epe_noc"] == 2.0 and m["epe_occ"] == 10.0 and m["fl_all"] == pytest.approx(100 / 3)
     assert m["occ_ap"] == 1.0 and m["pearson"] == pytest.approx(1.0)
 
 
 class ZeroFlow:
     """A predictor with no opinion: zero flow, constant Υ."""
+
     name = "zero"
     loss = make_loss("ajna")
 

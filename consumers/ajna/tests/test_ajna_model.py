@@ -11,9 +11,9 @@ from ajna.uncertainty import make_loss
 
 def test_sizes():
     big, small = Ajna(CONFIGS["ajna"]), Ajna(CONFIGS["ajna-s"])
-    assert parameter_count(big) == 2_722_012      # thesis: 2.72 M
+    assert parameter_count(big) == 2_722_012  # thesis: 2.72 M
     assert parameter_count(small) == 120_884
-    assert flops(big) == pytest.approx(6.3e9, rel=0.02)   # thesis: ~6.3 GFLOPs at 320x240
+    assert flops(big) == pytest.approx(6.3e9, rel=0.02)  # thesis: ~6.3 GFLOPs at 320x240
     assert flops(small) < 0.15 * flops(big)
 
 

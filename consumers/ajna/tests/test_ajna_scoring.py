@@ -12,8 +12,19 @@ import numpy as np
 import pytest
 import torch
 
-from ajna.apply import (binarize, dodge_trial, gap_detected, goal_pixel, ground_truth_score, imo_mask, iou,
-                        largest_component, navigation_command, safe_point, window_bounds)
+from ajna.apply import (
+    binarize,
+    dodge_trial,
+    gap_detected,
+    goal_pixel,
+    ground_truth_score,
+    imo_mask,
+    iou,
+    largest_component,
+    navigation_command,
+    safe_point,
+    window_bounds,
+)
 from worldgen.cli.main import main
 from worldgen.data import DEFAULT_METADATA, TASK_METADATA, WorldGenDataset
 from worldgen.format import FormatError
@@ -35,7 +46,7 @@ def test_dodge_trial_is_per_throw_and_needs_three_tracked_pairs():
     nan = float("nan")
     # before launch (static, invisible to motion) the pairs are not in flight: they cannot fail the trial
     assert dodge_trial([False] * 5 + [True] * 4, [0.0] * 5 + [0.9, 0.8, 0.7, 0.2]) is True
-    assert dodge_trial([True] * 4, [0.9, 0.2, 0.9, 0.9]) is False      # no three consecutive detections
+    assert dodge_trial([True] * 4, [0.9, 0.2, 0.9, 0.9]) is False  # no three consecutive detections
     assert dodge_trial([True, True, False, True, True], [0.9] * 5) is None  # never three in flight: no trial
     assert dodge_trial([False, True, True, True], [nan, 0.5, 0.6, 0.5]) is True
 
@@ -46,16 +57,23 @@ def _plane_sample(move_object: bool):
     K = torch.tensor([[30.0, 0, 16], [0, 30.0, 12], [0, 0, 1]], dtype=torch.float64)
     c2w0 = torch.eye(4, dtype=torch.float64)
     a = 0.05
-    c2w1 = torch.tensor([[np.cos(a), 0, np.sin(a), 0.3], [0, 1, 0, 0.1], [-np.sin(a), 0, np.cos(a), 0.2],
-                         [0, 0, 0, 1]], dtype=torch.float64)
+    c2w1 = torch.tensor(
+        [[np.cos(a), 0, np.sin(a), 0.3], [0, 1, 0, 0.1], [-np.sin(a), 0, np.cos(a), 0.2], [0, 0, 0, 1]],
+        dtype=torch.float64,
+    )
     inst = torch.ones(1, h, w, dtype=torch.int64)
     inst[0, 8:16, 10:20] = 7
     p0 = torch.eye(4, dtype=torch.float64)[None].repeat(2, 1, 1)
     p1 = p0.clone()
     if move_object:
         p1[1, :3, 3] = torch.tensor([0.4, -0.2, 0.0])
-    common = {"depth": torch.full((1, h, w), 5.0), "instance": inst, "K": K,
-              "object_ids": torch.tensor([1, 7]), "object_classes": torch.tensor([1, 2])}
+    common = {
+        "depth": torch.full((1, h, w), 5.0),
+        "instance": inst,
+        "K": K,
+        "object_ids": torch.tensor([1, 7]),
+        "object_classes": torch.tensor([1, 2]),
+    }
     f0 = dict(common, camera_to_world=c2w0, world_to_camera=torch.linalg.inv(c2w0), object_poses=p0)
     f1 = dict(common, camera_to_world=c2w1, world_to_camera=torch.linalg.inv(c2w1), object_poses=p1)
     return {"frame0": f0, "frame1": f1}, inst[0].numpy() == 7
@@ -64,7 +82,7 @@ def _plane_sample(move_object: bool):
 def test_dodge_ground_truth_is_the_independent_motion_only():
     still, _ = _plane_sample(False)
     s = ground_truth_score("dodge", still)
-    assert np.allclose(s, 1e-3, atol=1e-4)           # ego-motion (translation + rotation) cancels exactly
+    assert np.allclose(s, 1e-3, atol=1e-4)  # ego-motion (translation + rotation) cancels exactly
     moving, obj = _plane_sample(True)
     s = ground_truth_score("dodge", moving)
     assert np.allclose(s[~obj], 1e-3, atol=1e-4) and s[obj].min() > 1.0
@@ -74,15 +92,15 @@ def test_dodge_ground_truth_is_the_independent_motion_only():
 def test_gap_detection_counts_any_hole_and_safe_point_follows_the_format():
     h, w = 120, 160
     small, big = disk(h, w, 40.0, 60.0, 14), disk(h, w, 115.0, 60.0, 16)
-    assert gap_detected(small, small | big)          # the policy picked the other (passable) hole
+    assert gap_detected(small, small | big)  # the policy picked the other (passable) hole
     assert not gap_detected(small | big, small | big) or iou(small | big, big) >= 0.5
     assert not gap_detected(disk(h, w, 80.0, 20.0, 10), small | big)
     rng = np.random.default_rng(0)
     task = SimpleNamespace(kind="gap", wall_id=2)
-    for _ in range(40):                                # the exact rule of worldgen/tasks/masks.py
+    for _ in range(40):  # the exact rule of worldgen/tasks/masks.py
         gap = disk(h, w, *rng.uniform([20, 20], [140, 100]), rng.uniform(3, 25))
         inst = np.where(gap, 3, 2)
-        inst[rng.random((h, w)) < 0.2] = 1             # floor pixels in the band are not wall
+        inst[rng.random((h, w)) < 0.2] = 1  # floor pixels in the band are not wall
         ref = task_masks.safe_point(task, None, None, 0, {"gap_mask": gap}, inst)
         assert safe_point(largest_component(gap), inst == 2) == pytest.approx(tuple(ref))
 
@@ -90,8 +108,8 @@ def test_gap_detection_counts_any_hole_and_safe_point_follows_the_format():
 def test_navigation_window_is_the_formats_and_follows_the_goal():
     assert window_bounds((120, 160), (20.4, 100.6), 0.25) == (60, 120, 0, 61)
     free = np.zeros((120, 160), bool)
-    free[10:40, 110:150] = True                        # free only to the upper right
-    free[70:110, 10:40] = True                         # and lower left
+    free[10:40, 110:150] = True  # free only to the upper right
+    free[70:110, 10:40] = True  # and lower left
     score = np.where(free, 0.01, 1.0)
     cmd = navigation_command(score, (130.0, 25.0), 0.25)
     assert cmd.v_free == pytest.approx((130.0, 25.0))  # N around the goal, not the image centre
@@ -102,9 +120,26 @@ def test_navigation_window_is_the_formats_and_follows_the_goal():
 @pytest.fixture(scope="module")
 def forest(tmp_path_factory):
     out = tmp_path_factory.mktemp("ajna-forest") / "forest"
-    assert main(["render", str(SPECS / "forest.toml"), "--out", str(out), "--quiet", "--workers", "1",
-                 "--set", "dataset.scenes=1",
-                 "--set", "dataset.frames=2", "--set", "camera.resolution=[64,48]"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(SPECS / "forest.toml"),
+                "--out",
+                str(out),
+                "--quiet",
+                "--workers",
+                "1",
+                "--set",
+                "dataset.scenes=1",
+                "--set",
+                "dataset.frames=2",
+                "--set",
+                "camera.resolution=[64,48]",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -128,8 +163,11 @@ def test_loader_task_keys_and_the_datasets_safe_point(forest):
 
 
 def test_goal_pixel_projects_the_scenes_goal():
-    frame = {"K": torch.tensor([[30.0, 0, 16], [0, 30.0, 12], [0, 0, 1]], dtype=torch.float64),
-             "world_to_camera": torch.eye(4, dtype=torch.float64), "goal": torch.tensor([1.0, 0.5, 5.0])}
+    frame = {
+        "K": torch.tensor([[30.0, 0, 16], [0, 30.0, 12], [0, 0, 1]], dtype=torch.float64),
+        "world_to_camera": torch.eye(4, dtype=torch.float64),
+        "goal": torch.tensor([1.0, 0.5, 5.0]),
+    }
     assert goal_pixel(frame) == pytest.approx((22.0, 15.0))
     frame["goal"] = torch.tensor([1.0, 0.5, -5.0])
-    assert goal_pixel(frame) is None                   # behind the camera: the dataset's safe point is NaN too
+    assert goal_pixel(frame) is None  # behind the camera: the dataset's safe point is NaN too

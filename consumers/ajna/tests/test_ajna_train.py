@@ -15,8 +15,20 @@ class Stop(Exception):
 
 
 def _cfg(pile, out):
-    return TrainConfig(data=str(pile), out=str(out), val_data=str(pile), model="ajna-s", crop=(48, 32), epochs=2,
-                       lr_drop_epoch=1, batch_size=2, lr=1e-3, seed=1, max_pairs=4, threads=1)
+    return TrainConfig(
+        data=str(pile),
+        out=str(out),
+        val_data=str(pile),
+        model="ajna-s",
+        crop=(48, 32),
+        epochs=2,
+        lr_drop_epoch=1,
+        batch_size=2,
+        lr=1e-3,
+        seed=1,
+        max_pairs=4,
+        threads=1,
+    )
 
 
 def test_resume_is_exact(pile, tmp_path):

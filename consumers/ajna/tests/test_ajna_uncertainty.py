@@ -18,8 +18,9 @@ def trained_a(loss: GeneralizedLoss, error: float | torch.Tensor, start: float =
     e = torch.as_tensor(error, dtype=torch.float64).reshape(-1, 1, 1, 1).expand(-1, 2, 1, 1)
     target = torch.zeros_like(e)
     ups = torch.full((1, 2, 1, 1), start, dtype=torch.float64, requires_grad=True)
-    opt = torch.optim.LBFGS([ups], lr=1.0, max_iter=500, tolerance_grad=1e-12, tolerance_change=1e-14,
-                            line_search_fn="strong_wolfe")
+    opt = torch.optim.LBFGS(
+        [ups], lr=1.0, max_iter=500, tolerance_grad=1e-12, tolerance_change=1e-14, line_search_fn="strong_wolfe"
+    )
 
     def closure():
         opt.zero_grad()
@@ -72,8 +73,9 @@ def test_normals_optimum(theta):
     loss = make_loss("normals")
     pred = torch.stack([u, torch.tensor(0.0)]).reshape(1, 2, 1, 1).double()
     ups = torch.zeros(1, 2, 1, 1, dtype=torch.float64, requires_grad=True)
-    opt = torch.optim.LBFGS([ups], max_iter=500, tolerance_grad=1e-12, tolerance_change=1e-14,
-                            line_search_fn="strong_wolfe")
+    opt = torch.optim.LBFGS(
+        [ups], max_iter=500, tolerance_grad=1e-12, tolerance_change=1e-14, line_search_fn="strong_wolfe"
+    )
 
     def closure():
         opt.zero_grad()
@@ -101,8 +103,9 @@ def test_gradients_finite_at_the_limits(name):
             assert torch.isfinite(pred.grad).all() and torch.isfinite(ups.grad).all(), (name, ups_value, e)
 
 
-@pytest.mark.parametrize("name,draw", [("kendall", "normal"), ("huber", "normal"), ("ilg", "laplace"),
-                                       ("ajna", "laplace")])
+@pytest.mark.parametrize(
+    "name,draw", [("kendall", "normal"), ("huber", "normal"), ("ilg", "laplace"), ("ajna", "laplace")]
+)
 def test_std_recovers_sigma(name, draw):
     """One Υ trained on errors of known standard deviation converts back to that deviation."""
     sigma = 0.3 if name == "huber" else 2.0  # huber: its quadratic regime

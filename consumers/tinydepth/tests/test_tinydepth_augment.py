@@ -9,8 +9,17 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from tinydepth.augment import (AugmentConfig, Pair, augment, center_crop, color_jitter, crop_resize, flip, paint,
-                               tof_noise)
+from tinydepth.augment import (
+    AugmentConfig,
+    Pair,
+    augment,
+    center_crop,
+    color_jitter,
+    crop_resize,
+    flip,
+    paint,
+    tof_noise,
+)
 from tinydepth.data import pair_to_item, regular_zones
 from tinydepth.losses import backproject_warp
 
@@ -31,12 +40,18 @@ def plane_pair(z=2.0, shift=(3, 1), seed=0) -> Pair:
     T[0, 3], T[1, 3] = shift[0] * z / f, shift[1] * z / f
     tex = _smooth_texture(H, W, seed)
     o = 12
-    img1 = tex[0, :, o:o + H, o:o + W]
-    img2 = tex[0, :, o - shift[1]:o - shift[1] + H, o - shift[0]:o - shift[0] + W]  # img2(u + shift) = img1(u)
+    img1 = tex[0, :, o : o + H, o : o + W]
+    img2 = tex[0, :, o - shift[1] : o - shift[1] + H, o - shift[0] : o - shift[0] + W]  # img2(u + shift) = img1(u)
     l5 = torch.linspace(0.5, 3.5, Z * Z, dtype=torch.float64).reshape(Z, Z)
-    return Pair(rgb=torch.stack([img1, img2]).float(), depth=torch.full((2, H, W), z),
-                l5=torch.stack([l5, l5 + 0.1]).float(), l5_valid=torch.ones(2, Z, Z, dtype=torch.bool),
-                zones=regular_zones(H, W, Z), K=K, T_2_1=T)
+    return Pair(
+        rgb=torch.stack([img1, img2]).float(),
+        depth=torch.full((2, H, W), z),
+        l5=torch.stack([l5, l5 + 0.1]).float(),
+        l5_valid=torch.ones(2, Z, Z, dtype=torch.bool),
+        zones=regular_zones(H, W, Z),
+        K=K,
+        T_2_1=T,
+    )
 
 
 def _reprojection_error(p: Pair, T=None) -> float:
@@ -70,8 +85,9 @@ def test_augmented_geometry_stays_consistent(seed):
 def test_flip_and_crop_intrinsics_closed_form():
     p = plane_pair()
     c = crop_resize(p, x0=8, y0=4, side=40, size=20)  # zoom 0.5
-    assert torch.allclose(c.K, torch.tensor([[25.0, 0, (32 - 8) / 2], [0, 25.0, (24 - 4) / 2], [0, 0, 1]],
-                                            dtype=torch.float64))
+    assert torch.allclose(
+        c.K, torch.tensor([[25.0, 0, (32 - 8) / 2], [0, 25.0, (24 - 4) / 2], [0, 0, 1]], dtype=torch.float64)
+    )
     # a linear ramp in u (value = u / W at pixel centres) is resampled to the value at the new pixel
     # centres' source positions u = x0 + (j' + 0.5) * side / size (interior pixels: no border clamping)
     u = torch.arange(W, dtype=torch.float32) + 0.5
@@ -96,8 +112,9 @@ def test_flip_mirrors_the_tof_reading_with_the_image():
 
 def test_scale_divides_depth_tof_and_baseline():
     p = plane_pair(z=2.4)
-    cfg = AugmentConfig(size=48, crop_min=1.0, scale=(1.2, 1.2), flip_p=0.0, jitter=(1.0, 1.0), l5_drop_p=0.0,
-                        l5_sigmas=())
+    cfg = AugmentConfig(
+        size=48, crop_min=1.0, scale=(1.2, 1.2), flip_p=0.0, jitter=(1.0, 1.0), l5_drop_p=0.0, l5_sigmas=()
+    )
     a = augment(p, cfg, np.random.default_rng(0))
     assert torch.allclose(a.depth, torch.full_like(a.depth, 2.0))
     assert torch.allclose(a.l5, p.l5 / 1.2)

@@ -23,8 +23,16 @@ SIZE = 32
 
 @pytest.fixture(scope="module")
 def tof_dataset(tmp_path_factory, render_tiny):
-    return render_tiny(tmp_path_factory.mktemp("td"), ["dataset.scenes=2", "dataset.frames=3", "camera.resolution=[40,40]",
-                                                  "camera.fov=45", 'sensors=[{kind="tof", name="l5", samples_per_zone=4}]'])
+    return render_tiny(
+        tmp_path_factory.mktemp("td"),
+        [
+            "dataset.scenes=2",
+            "dataset.frames=3",
+            "camera.resolution=[40,40]",
+            "camera.fov=45",
+            'sensors=[{kind="tof", name="l5", samples_per_zone=4}]',
+        ],
+    )
 
 
 def test_pairs_from_the_loader(tof_dataset):
@@ -72,8 +80,17 @@ def test_depth_metrics_hand_computed():
 
 
 def _cfg(data, out, epochs):
-    return TrainConfig(data=str(data), out=str(out), model="tinydepth-s", size=SIZE, epochs=epochs, batch_size=2,
-                       seed=3, loss=LossConfig(), augment=AugmentConfig(size=SIZE))
+    return TrainConfig(
+        data=str(data),
+        out=str(out),
+        model="tinydepth-s",
+        size=SIZE,
+        epochs=epochs,
+        batch_size=2,
+        seed=3,
+        loss=LossConfig(),
+        augment=AugmentConfig(size=SIZE),
+    )
 
 
 def test_train_logs_and_resume_is_exact(tof_dataset, tmp_path):
@@ -93,7 +110,9 @@ def test_training_switches_determinism_on_only_while_it_runs(tof_dataset, tmp_pa
     inside = []
     rng_before = torch.get_rng_state()
     assert not torch.are_deterministic_algorithms_enabled()
-    train(_cfg(tof_dataset, tmp_path / "a", 1), log=lambda *_: inside.append(torch.are_deterministic_algorithms_enabled()))
+    train(
+        _cfg(tof_dataset, tmp_path / "a", 1), log=lambda *_: inside.append(torch.are_deterministic_algorithms_enabled())
+    )
     assert inside and all(inside)
     assert not torch.are_deterministic_algorithms_enabled()
     assert torch.equal(torch.get_rng_state(), rng_before)  # the caller's global RNG, untouched by the run's seeding
@@ -104,10 +123,40 @@ def test_training_switches_determinism_on_only_while_it_runs(tof_dataset, tmp_pa
 
 def test_eval_and_predict_commands(tof_dataset, tmp_path, capsys):
     run = tmp_path / "run"
-    assert main(["train", str(tof_dataset), "--out", str(run), "--model", "tinydepth-s", "--size", str(SIZE),
-                 "--epochs", "1", "--batch-size", "2"]) == 0
-    assert main(["eval", str(tof_dataset), "--checkpoint", str(run / "model.pt"), "--size", str(SIZE),
-                 "--json", str(tmp_path / "m.json")]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(tof_dataset),
+                "--out",
+                str(run),
+                "--model",
+                "tinydepth-s",
+                "--size",
+                str(SIZE),
+                "--epochs",
+                "1",
+                "--batch-size",
+                "2",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "eval",
+                str(tof_dataset),
+                "--checkpoint",
+                str(run / "model.pt"),
+                "--size",
+                str(SIZE),
+                "--json",
+                str(tmp_path / "m.json"),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "l5_smooth" in out and "thesis: TinyDepth (l2)" in out
     res = json.loads((tmp_path / "m.json").read_text())["results"]
@@ -118,9 +167,24 @@ def test_eval_and_predict_commands(tof_dataset, tmp_path, capsys):
         cv2.imwrite(str(tmp_path / f"c{k}.png"), rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
         np.savetxt(tmp_path / f"t{k}.txt", rng.uniform(0.5, 3.5, (8, 8)))
     prefix = tmp_path / "pred"
-    assert main(["predict", str(tmp_path / "c1.png"), str(tmp_path / "c2.png"), str(tmp_path / "t1.txt"),
-                 str(tmp_path / "t2.txt"), "--checkpoint", str(run / "model.pt"), "--out", str(prefix),
-                 "--size", str(SIZE)]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(tmp_path / "c1.png"),
+                str(tmp_path / "c2.png"),
+                str(tmp_path / "t1.txt"),
+                str(tmp_path / "t2.txt"),
+                "--checkpoint",
+                str(run / "model.pt"),
+                "--out",
+                str(prefix),
+                "--size",
+                str(SIZE),
+            ]
+        )
+        == 0
+    )
     exr = read_exr(tmp_path / "pred.exr")
     assert set(exr) == {"C1.Z", "C2.Z"} and exr["C1.Z"].shape == (SIZE, SIZE)
     assert np.all((exr["C1.Z"] > 0) & (exr["C1.Z"] < 4))
@@ -128,9 +192,24 @@ def test_eval_and_predict_commands(tof_dataset, tmp_path, capsys):
 
     np.savetxt(tmp_path / "bad.txt", np.ones((3, 5)))
     capsys.readouterr()
-    assert main(["predict", str(tmp_path / "c1.png"), str(tmp_path / "c2.png"), str(tmp_path / "bad.txt"),
-                 str(tmp_path / "t2.txt"), "--checkpoint", str(run / "model.pt"), "--out", str(tmp_path / "x"),
-                 "--size", str(SIZE)]) == 1
+    assert (
+        main(
+            [
+                "predict",
+                str(tmp_path / "c1.png"),
+                str(tmp_path / "c2.png"),
+                str(tmp_path / "bad.txt"),
+                str(tmp_path / "t2.txt"),
+                "--checkpoint",
+                str(run / "model.pt"),
+                "--out",
+                str(tmp_path / "x"),
+                "--size",
+                str(SIZE),
+            ]
+        )
+        == 1
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "bad.txt" in err and "8x8" in err
     assert not (tmp_path / "x.exr").exists()

@@ -29,8 +29,22 @@ def test_predict_without_checkpoint_uses_the_shipped_weights(tmp_path):
         cv2.imwrite(str(tmp_path / f"c{k}.png"), rng.integers(0, 255, (64, 64, 3), dtype=np.uint8))
         np.savetxt(tmp_path / f"t{k}.txt", np.full((8, 8), 1.5))
     out = tmp_path / "pred"
-    assert main(["predict", str(tmp_path / "c1.png"), str(tmp_path / "c2.png"), str(tmp_path / "t1.txt"),
-                 str(tmp_path / "t2.txt"), "--out", str(out), "--size", "64"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(tmp_path / "c1.png"),
+                str(tmp_path / "c2.png"),
+                str(tmp_path / "t1.txt"),
+                str(tmp_path / "t2.txt"),
+                "--out",
+                str(out),
+                "--size",
+                "64",
+            ]
+        )
+        == 0
+    )
     depth = read_exr(out.with_suffix(".exr"))
     d = np.stack([depth["C1.Z"], depth["C2.Z"]])
     assert d.shape == (2, 64, 64) and np.isfinite(d).all() and (d > 0).all() and (d < 4).all()

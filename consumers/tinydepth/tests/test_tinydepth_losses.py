@@ -8,8 +8,16 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from tinydepth.losses import (LossConfig, backproject_warp, edge_aware_smoothness, forward_backward_loss,
-                              photometric_ssim_loss, regression_loss, ssim, total_loss)
+from tinydepth.losses import (
+    LossConfig,
+    backproject_warp,
+    edge_aware_smoothness,
+    forward_backward_loss,
+    photometric_ssim_loss,
+    regression_loss,
+    ssim,
+    total_loss,
+)
 from tinydepth.model import ModelConfig, TinyDepth, swap_views
 
 A = torch.tensor([0.5, -1.0, 3.0, -4.0]).view(1, 1, 1, 4)  # pred - target
@@ -17,14 +25,17 @@ TARGET = torch.full_like(A, 2.0)
 VALID = torch.ones_like(A, dtype=torch.bool)
 
 
-@pytest.mark.parametrize("kind,expected", [
-    ("l1", (0.5 + 1 + 3 + 4) / 4),
-    ("l2", (0.25 + 1 + 9 + 16) / 4),
-    # sqrt(1 + (a/2)^2) - 1
-    ("charbonnier", (math.sqrt(1.0625) - 1 + math.sqrt(1.25) - 1 + math.sqrt(3.25) - 1 + math.sqrt(5) - 1) / 4),
-    # c = 0.2 * 4 = 0.8: 0.5 | (1 + .64)/1.6 | (9 + .64)/1.6 | (16 + .64)/1.6
-    ("berhu", (0.5 + 1.025 + 6.025 + 10.4) / 4),
-])
+@pytest.mark.parametrize(
+    "kind,expected",
+    [
+        ("l1", (0.5 + 1 + 3 + 4) / 4),
+        ("l2", (0.25 + 1 + 9 + 16) / 4),
+        # sqrt(1 + (a/2)^2) - 1
+        ("charbonnier", (math.sqrt(1.0625) - 1 + math.sqrt(1.25) - 1 + math.sqrt(3.25) - 1 + math.sqrt(5) - 1) / 4),
+        # c = 0.2 * 4 = 0.8: 0.5 | (1 + .64)/1.6 | (9 + .64)/1.6 | (16 + .64)/1.6
+        ("berhu", (0.5 + 1.025 + 6.025 + 10.4) / 4),
+    ],
+)
 def test_regression_losses_hand_computed(kind, expected):
     assert regression_loss(TARGET + A, TARGET, VALID, kind).item() == pytest.approx(expected, rel=1e-6)
 
@@ -42,8 +53,8 @@ def test_regression_ignores_invalid_pixels_and_their_inf():
 
 
 def test_forward_backward_hand_computed():
-    pred = torch.tensor([1.0, 2.0]).view(1, 2, 1, 1)           # D_C1, D_C2 from (C1, C2)
-    swapped = torch.tensor([2.5, 0.5]).view(1, 2, 1, 1)        # D'_C2, D'_C1 from (C2, C1)
+    pred = torch.tensor([1.0, 2.0]).view(1, 2, 1, 1)  # D_C1, D_C2 from (C1, C2)
+    swapped = torch.tensor([2.5, 0.5]).view(1, 2, 1, 1)  # D'_C2, D'_C1 from (C2, C1)
     assert forward_backward_loss(pred, swapped).item() == pytest.approx(abs(1 - 0.5) + abs(2 - 2.5))
 
 
@@ -63,8 +74,8 @@ def _plane_pair(h=24, w=32, z=2.0, shift=2, seed=0):
     T = torch.eye(4, dtype=torch.float64)
     T[0, 3] = shift * z / f  # X2 = X1 + t  ->  u2 = u1 + f t / z
     tex = F.avg_pool2d(torch.rand(1, 3, h + 4, w + 4 + shift, generator=g, dtype=torch.float64), 3, 1, 1)
-    img1 = tex[..., 2:2 + h, 2:2 + w]
-    img2 = tex[..., 2:2 + h, 2 - shift:2 - shift + w]  # img2(u + shift) = img1(u)
+    img1 = tex[..., 2 : 2 + h, 2 : 2 + w]
+    img2 = tex[..., 2 : 2 + h, 2 - shift : 2 - shift + w]  # img2(u + shift) = img1(u)
     return img1, img2, K, T, z
 
 
@@ -72,7 +83,7 @@ def test_warp_matches_closed_form_shift():
     img1, img2, K, T, z = _plane_pair()
     warped, inside = backproject_warp(img2, torch.full((1, 1, 24, 32), z, dtype=torch.float64), K, T)
     w = 32
-    assert inside[..., : w - 2].all() and not inside[..., w - 2:].any()  # u + 2 leaves the image
+    assert inside[..., : w - 2].all() and not inside[..., w - 2 :].any()  # u + 2 leaves the image
     assert torch.allclose(warped[..., : w - 2], img1[..., : w - 2], atol=1e-10)
 
 

@@ -6,8 +6,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from tinydepth.blocks import FastUpConv, UpConv, unpool2x
 from tinydepth.augment import paint
+from tinydepth.blocks import FastUpConv, UpConv, unpool2x
 from tinydepth.data import regular_zones
 from tinydepth.model import CONFIGS, ModelConfig, TinyDepth, ToFPrior, build, count_parameters, swap_views
 from tinydepth.quantize import export, load_exported, quantize_int8

@@ -56,8 +56,10 @@ def test_curriculum_draws_each_model_by_its_weight_and_noises_only_thesis_pairs(
     n = sum(picks.values())
     assert set(picks) == set(READINGS)
     assert abs(picks["thesis"] / n - 0.5) < 0.05 and abs(picks["exact"] / n - 0.25) < 0.05
-    only = {r: TinyDepthPairs(realistic_dataset, SIZE, aug, seed=1, reading_mix=w)
-            for r, w in [("exact", (1, 0, 0)), ("realistic", (0, 1, 0))]}
+    only = {
+        r: TinyDepthPairs(realistic_dataset, SIZE, aug, seed=1, reading_mix=w)
+        for r, w in [("exact", (1, 0, 0)), ("realistic", (0, 1, 0))]
+    }
     clean = AugmentConfig(size=SIZE, l5_noise_p=0.0, l5_drop_p=0.0)
     for r, ds in only.items():  # same geometry draws as a plain augmented set, no ToF noise
         ref = TinyDepthPairs(realistic_dataset, SIZE, clean, seed=1, reading=r)
@@ -88,9 +90,27 @@ def test_edge_mask_is_three_pixels_either_side_of_a_depth_step():
 
 def test_train_on_a_mix_export_and_evaluate_under_every_reading(realistic_dataset, exact_dataset, tmp_path, capsys):
     run = tmp_path / "run"
-    args = ["train", str(realistic_dataset), str(exact_dataset), "--out", str(run), "--model", "tinydepth-s",
-            "--size", str(SIZE), "--epochs", "1", "--batch-size", "4", "--reading-mix", "0,1,1",
-            "--trust-weight", "0.5", "--threads", "1"]
+    args = [
+        "train",
+        str(realistic_dataset),
+        str(exact_dataset),
+        "--out",
+        str(run),
+        "--model",
+        "tinydepth-s",
+        "--size",
+        str(SIZE),
+        "--epochs",
+        "1",
+        "--batch-size",
+        "4",
+        "--reading-mix",
+        "0,1,1",
+        "--trust-weight",
+        "0.5",
+        "--threads",
+        "1",
+    ]
     assert main(args) == 1  # the exact dataset has no realistic reading
     assert "[sensors.realistic]" in capsys.readouterr().err
     args[1:3] = [str(realistic_dataset), str(realistic_dataset)]
@@ -98,12 +118,42 @@ def test_train_on_a_mix_export_and_evaluate_under_every_reading(realistic_datase
     log = json.loads((run / "log.json").read_text())
     assert "train_trust" in log[0] and np.isfinite(log[0]["train_trust"])
     int8 = tmp_path / "int8.pt"
-    assert main(["export", str(run / "model.pt"), "--data", str(realistic_dataset), "--size", str(SIZE),
-                 "--calibration", "2", "--out", str(int8)]) == 0
+    assert (
+        main(
+            [
+                "export",
+                str(run / "model.pt"),
+                "--data",
+                str(realistic_dataset),
+                "--size",
+                str(SIZE),
+                "--calibration",
+                "2",
+                "--out",
+                str(int8),
+            ]
+        )
+        == 0
+    )
     for reading in ("none", "realistic", "thesis"):
         out = tmp_path / f"{reading}.json"
-        assert main(["eval", str(realistic_dataset), "--checkpoint", str(run / "model.pt"), "--size", str(SIZE),
-                     "--l5-noise", reading, "--json", str(out)]) == 0
+        assert (
+            main(
+                [
+                    "eval",
+                    str(realistic_dataset),
+                    "--checkpoint",
+                    str(run / "model.pt"),
+                    "--size",
+                    str(SIZE),
+                    "--l5-noise",
+                    reading,
+                    "--json",
+                    str(out),
+                ]
+            )
+            == 0
+        )
         res = json.loads(out.read_text())
         assert res["reading"] == {"none": "exact"}.get(reading, reading)
         assert {"edge_delta1", "edge_rmse"} <= set(res["results"]["tinydepth"]) and res["results"]["l5_smooth"]

@@ -21,13 +21,25 @@ import trimesh
 
 from ...randomness import draw
 from ...spec import CitySpec
-from .roofs import FLAT_ROOF_THICKNESS, pitched_height, roof_mesh
 from .polygons import slab_mesh
+from .roofs import FLAT_ROOF_THICKNESS, pitched_height, roof_mesh
 
-ROOF_ALIASES = {"flat": "flat", "gabled": "gabled", "hipped": "hipped", "pyramidal": "pyramidal",
-                "half-hipped": "hipped", "mansard": "hipped", "gambrel": "gabled", "saltbox": "gabled",
-                "skillion": "gabled", "round": "gabled", "dome": "pyramidal", "onion": "pyramidal",
-                "cone": "pyramidal", "side_hipped": "hipped"}
+ROOF_ALIASES = {
+    "flat": "flat",
+    "gabled": "gabled",
+    "hipped": "hipped",
+    "pyramidal": "pyramidal",
+    "half-hipped": "hipped",
+    "mansard": "hipped",
+    "gambrel": "gabled",
+    "saltbox": "gabled",
+    "skillion": "gabled",
+    "round": "gabled",
+    "dome": "pyramidal",
+    "onion": "pyramidal",
+    "cone": "pyramidal",
+    "side_hipped": "hipped",
+}
 MIN_WALL = 2.0  # m: walls are never lower than this
 _FEET = 0.3048
 
@@ -101,8 +113,11 @@ def building_meshes(poly, shape: BuildingShape, origin) -> tuple[trimesh.Trimesh
     wall_top = shape.eaves - FLAT_ROOF_THICKNESS if shape.roof_shape == "flat" else shape.eaves
     wall_top = max(wall_top, 0.05)
     walls = slab_mesh(poly, 0.0, wall_top, origin)
-    roof = roof_mesh(poly, shape.eaves, shape.roof_shape, shape.ridge, shape.across, origin) \
-        if shape.roof_shape != "flat" else slab_mesh(poly, wall_top, shape.eaves, origin)
+    roof = (
+        roof_mesh(poly, shape.eaves, shape.roof_shape, shape.ridge, shape.across, origin)
+        if shape.roof_shape != "flat"
+        else slab_mesh(poly, wall_top, shape.eaves, origin)
+    )
     return walls, roof
 
 

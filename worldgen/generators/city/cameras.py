@@ -39,8 +39,9 @@ def _intrinsics(spec: Spec) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
-def street_poses(roads: list[Street], view, frames: int, fps: float, rng: np.random.Generator,
-                 centre=(0.0, 0.0)) -> np.ndarray:
+def street_poses(
+    roads: list[Street], view, frames: int, fps: float, rng: np.random.Generator, centre=(0.0, 0.0)
+) -> np.ndarray:
     """Drive along one road; two-way roads are driven in the direction that heads towards ``centre``."""
     if not roads:
         raise ValueError("generator.city.camera.preset = 'street': the crop holds no vehicular road")
@@ -109,8 +110,9 @@ def satellite_camera(spec: Spec, view, frames: int, rng: np.random.Generator) ->
     pose = np.eye(4)
     pose[:3, 0], pose[:3, 1], pose[:3, 2] = (1, 0, 0), (0, -1, 0), (0, 0, -1)
     pose[:3, 3] = (cx, cy, view.altitude)
-    return Camera(name="cam0", width=w, height=h, K=K, poses=np.repeat(pose[None], frames, axis=0),
-                  model="orthographic")
+    return Camera(
+        name="cam0", width=w, height=h, K=K, poses=np.repeat(pose[None], frames, axis=0), model="orthographic"
+    )
 
 
 def city_camera(spec: Spec, index: int, roads: list[Street], crop, rng: np.random.Generator) -> Camera:
@@ -123,8 +125,14 @@ def city_camera(spec: Spec, index: int, roads: list[Street], crop, rng: np.rando
     if view.preset == "satellite":
         return satellite_camera(spec, view.satellite, frames, rng)
     if view.preset == "street":
-        poses = street_poses(_inside([r for r in roads if r.kind == "road"], crop), view.street, frames, fps, rng,
-                             np.asarray(crop.centroid.coords[0]))
+        poses = street_poses(
+            _inside([r for r in roads if r.kind == "road"], crop),
+            view.street,
+            frames,
+            fps,
+            rng,
+            np.asarray(crop.centroid.coords[0]),
+        )
     elif view.preset == "drone":
         poses = drone_poses(crop, view.drone, frames, fps, rng)
     else:
@@ -136,8 +144,11 @@ def _inside(roads: list[Street], crop) -> list[Street]:
     """The roads cut to their longest stretch inside the crop (the drive stays on the map)."""
     out = []
     for r in roads:
-        pieces = [g for g in getattr(r.line.intersection(crop), "geoms", [r.line.intersection(crop)])
-                  if isinstance(g, LineString) and g.length > 1.0]
+        pieces = [
+            g
+            for g in getattr(r.line.intersection(crop), "geoms", [r.line.intersection(crop)])
+            if isinstance(g, LineString) and g.length > 1.0
+        ]
         if pieces:
             out.append(replace(r, line=max(pieces, key=lambda g: g.length)))
     return out

@@ -63,13 +63,20 @@ def stop_sign_mesh() -> trimesh.Trimesh:
 
 
 def street_light_mesh() -> trimesh.Trimesh:
-    return trimesh.util.concatenate([_cylinder(0.08, 6.0), _box((1.2, 0.12, 0.12), (0.6, 0, 6.0)),
-                                     _box((0.5, 0.25, 0.15), (1.1, 0, 5.9))])
+    return trimesh.util.concatenate(
+        [_cylinder(0.08, 6.0), _box((1.2, 0.12, 0.12), (0.6, 0, 6.0)), _box((0.5, 0.25, 0.15), (1.1, 0, 5.9))]
+    )
 
 
 def bench_mesh() -> trimesh.Trimesh:
-    return trimesh.util.concatenate([_box((0.45, 1.6, 0.06), (0, 0, 0.45)), _box((0.06, 1.6, 0.45), (-0.22, 0, 0.7)),
-                                     _box((0.4, 0.06, 0.45), (0, 0.7, 0.22)), _box((0.4, 0.06, 0.45), (0, -0.7, 0.22))])
+    return trimesh.util.concatenate(
+        [
+            _box((0.45, 1.6, 0.06), (0, 0, 0.45)),
+            _box((0.06, 1.6, 0.45), (-0.22, 0, 0.7)),
+            _box((0.4, 0.06, 0.45), (0, 0.7, 0.22)),
+            _box((0.4, 0.06, 0.45), (0, -0.7, 0.22)),
+        ]
+    )
 
 
 def tree_mesh(rng: np.random.Generator) -> trimesh.Trimesh:
@@ -114,8 +121,9 @@ def _corner(inter: Intersection, i: int, blockers: Blockers, kind: str) -> Place
     return None
 
 
-def _at_node(xy: np.ndarray, street: Street, node_index: int, travel_sign: int, blockers: Blockers, kind: str,
-             anchor: str) -> Placement | None:
+def _at_node(
+    xy: np.ndarray, street: Street, node_index: int, travel_sign: int, blockers: Blockers, kind: str, anchor: str
+) -> Placement | None:
     """A pole on the right kerb at a way's node, for traffic moving along the way (+1) or against it (-1)."""
     pts = street.xy
     a, b = pts[max(node_index - 1, 0)], pts[min(node_index + 1, len(pts) - 1)]
@@ -138,8 +146,9 @@ class SignCounts:
     dropped_in_buildings: int = 0
 
 
-def signs(junctions: list[Intersection], items: list[Street], tagged_nodes, frame, blockers: Blockers
-          ) -> tuple[list[Placement], SignCounts]:
+def signs(
+    junctions: list[Intersection], items: list[Street], tagged_nodes, frame, blockers: Blockers
+) -> tuple[list[Placement], SignCounts]:
     """Traffic lights and stop signs for the whole map (culling happens later, by position)."""
     counts = SignCounts()
     out: list[Placement] = []
@@ -148,8 +157,9 @@ def signs(junctions: list[Intersection], items: list[Street], tagged_nodes, fram
         if s.kind == "road":
             for k, ref in enumerate(s.refs):
                 where.setdefault(int(ref), []).append((s, k))
-    signal_xy = {n.id: frame.forward([[n.lon, n.lat]])[0] for n in tagged_nodes
-                 if n.tags.get("highway") == "traffic_signals"}
+    signal_xy = {
+        n.id: frame.forward([[n.lon, n.lat]])[0] for n in tagged_nodes if n.tags.get("highway") == "traffic_signals"
+    }
     stop_xy = {n.id: frame.forward([[n.lon, n.lat]])[0] for n in tagged_nodes if n.tags.get("highway") == "stop"}
     junction_nodes = {j.node for j in junctions}
 
@@ -202,8 +212,16 @@ def signs(junctions: list[Intersection], items: list[Street], tagged_nodes, fram
     return out, counts
 
 
-def along(line: LineString, spacing: float, offset: float, rng: np.random.Generator, kind: str, anchor: str,
-          blockers: Blockers, avoid=None) -> list[Placement]:
+def along(
+    line: LineString,
+    spacing: float,
+    offset: float,
+    rng: np.random.Generator,
+    kind: str,
+    anchor: str,
+    blockers: Blockers,
+    avoid=None,
+) -> list[Placement]:
     """Objects every ``spacing`` metres along ``line``, alternating sides at ``offset`` from it."""
     if spacing <= 0 or line.length < 1e-6:
         return []
@@ -211,8 +229,10 @@ def along(line: LineString, spacing: float, offset: float, rng: np.random.Genera
     s = rng.uniform(0, spacing)
     side = 1 if rng.uniform() < 0.5 else -1
     while s < line.length:
-        p0, p1 = np.asarray(line.interpolate(max(s - 0.5, 0)).coords[0]), np.asarray(
-            line.interpolate(min(s + 0.5, line.length)).coords[0])
+        p0, p1 = (
+            np.asarray(line.interpolate(max(s - 0.5, 0)).coords[0]),
+            np.asarray(line.interpolate(min(s + 0.5, line.length)).coords[0]),
+        )
         t = p1 - p0
         n = np.linalg.norm(t)
         if n > 1e-9:

@@ -24,8 +24,13 @@ import osmium
 # Tag keys that make a way or relation part of the city (buildings, streets, areas).
 FEATURE_KEYS = ("building", "highway", "railway", "landuse", "natural", "leisure", "waterway", "water", "amenity")
 # Tagged nodes the city places objects at: (key, value).
-POINT_TAGS = {("highway", "traffic_signals"), ("highway", "stop"), ("highway", "street_lamp"),
-              ("amenity", "bench"), ("natural", "tree")}
+POINT_TAGS = {
+    ("highway", "traffic_signals"),
+    ("highway", "stop"),
+    ("highway", "street_lamp"),
+    ("amenity", "bench"),
+    ("natural", "tree"),
+}
 
 
 class OsmError(ValueError):
@@ -131,15 +136,21 @@ def _read(path: str, size: int, mtime_ns: int) -> OsmData:
                 if not (_has_feature(obj.tags) or obj.id in wanted):
                     continue
                 refs = np.array([n.ref for n in obj.nodes], dtype=np.int64)
-                lonlat = np.array([(n.lon, n.lat) if n.location.valid() else (np.nan, np.nan) for n in obj.nodes],
-                                  dtype=np.float64).reshape(-1, 2)
+                lonlat = np.array(
+                    [(n.lon, n.lat) if n.location.valid() else (np.nan, np.nan) for n in obj.nodes], dtype=np.float64
+                ).reshape(-1, 2)
                 ways[obj.id] = Way(obj.id, refs, lonlat, dict(obj.tags))
     except RuntimeError as e:  # libosmium's parse and format errors
         raise OsmError(f"{path}: not a readable OSM file: {str(e).strip().splitlines()[0]}") from None
     if not np.isfinite(lo).all():
         raise OsmError(f"{path}: holds no OSM nodes with locations")
-    return OsmData(path=path, ways=ways, relations=tuple(relations), nodes=tuple(nodes),
-                   bounds=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])))
+    return OsmData(
+        path=path,
+        ways=ways,
+        relations=tuple(relations),
+        nodes=tuple(nodes),
+        bounds=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
+    )
 
 
 def clear_cache() -> None:

@@ -41,9 +41,11 @@ class AreaCounts:
         return self.incomplete + self.invalid
 
     def summary(self, what: str) -> str:
-        return (f"{what}: {self.built} built of {self.candidates} ({self.repaired} repaired); dropped "
-                f"{self.incomplete} incomplete (nodes outside the file), {self.invalid} invalid; "
-                f"{self.outside} outside the crop/view")
+        return (
+            f"{what}: {self.built} built of {self.candidates} ({self.repaired} repaired); dropped "
+            f"{self.incomplete} incomplete (nodes outside the file), {self.invalid} invalid; "
+            f"{self.outside} outside the crop/view"
+        )
 
 
 def polygonal(geom) -> Polygon | MultiPolygon | None:

@@ -20,8 +20,9 @@ class LocalFrame:
 
     def __init__(self, lat0: float, lon0: float):
         self.lat0, self.lon0 = float(lat0), float(lon0)
-        crs = CRS.from_proj4(f"+proj=tmerc +lat_0={self.lat0!r} +lon_0={self.lon0!r} +k_0=1 +x_0=0 +y_0=0 "
-                             "+ellps=WGS84 +units=m +no_defs")
+        crs = CRS.from_proj4(
+            f"+proj=tmerc +lat_0={self.lat0!r} +lon_0={self.lon0!r} +k_0=1 +x_0=0 +y_0=0 +ellps=WGS84 +units=m +no_defs"
+        )
         self._fwd = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
         self._inv = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
 

@@ -27,18 +27,57 @@ from .osm import OsmData
 from .projection import LocalFrame
 
 # Carriageway width (m) by highway class, and a rank for "major meets minor" (higher = major).
-ROAD_WIDTH = {"motorway": 11.0, "trunk": 10.0, "primary": 9.0, "secondary": 8.0, "tertiary": 7.0,
-              "unclassified": 6.0, "residential": 6.0, "living_street": 5.0, "service": 4.0, "road": 6.0,
-              "motorway_link": 5.0, "trunk_link": 5.0, "primary_link": 5.0, "secondary_link": 5.0,
-              "tertiary_link": 5.0, "busway": 4.0, "track": 3.0}
-ROAD_RANK = {"motorway": 6, "trunk": 5, "primary": 4, "secondary": 3, "tertiary": 2, "motorway_link": 4,
-             "trunk_link": 4, "primary_link": 3, "secondary_link": 2, "tertiary_link": 1}
+ROAD_WIDTH = {
+    "motorway": 11.0,
+    "trunk": 10.0,
+    "primary": 9.0,
+    "secondary": 8.0,
+    "tertiary": 7.0,
+    "unclassified": 6.0,
+    "residential": 6.0,
+    "living_street": 5.0,
+    "service": 4.0,
+    "road": 6.0,
+    "motorway_link": 5.0,
+    "trunk_link": 5.0,
+    "primary_link": 5.0,
+    "secondary_link": 5.0,
+    "tertiary_link": 5.0,
+    "busway": 4.0,
+    "track": 3.0,
+}
+ROAD_RANK = {
+    "motorway": 6,
+    "trunk": 5,
+    "primary": 4,
+    "secondary": 3,
+    "tertiary": 2,
+    "motorway_link": 4,
+    "trunk_link": 4,
+    "primary_link": 3,
+    "secondary_link": 2,
+    "tertiary_link": 1,
+}
 PATH_WIDTH = {"footway": 2.0, "cycleway": 2.0, "path": 1.5, "pedestrian": 5.0, "steps": 2.0, "bridleway": 2.0}
 PEDESTRIAN = ("footway", "pedestrian", "path", "steps")
-RAIL_WIDTH = {"rail": 3.2, "light_rail": 3.0, "tram": 2.6, "narrow_gauge": 2.6, "subway": 3.0, "monorail": 1.5,
-              "funicular": 2.6}
-RAIL_GAUGE = {"rail": 1.524, "light_rail": 1.435, "tram": 1.0, "narrow_gauge": 1.0, "subway": 1.524,
-              "monorail": 0.0, "funicular": 1.0}
+RAIL_WIDTH = {
+    "rail": 3.2,
+    "light_rail": 3.0,
+    "tram": 2.6,
+    "narrow_gauge": 2.6,
+    "subway": 3.0,
+    "monorail": 1.5,
+    "funicular": 2.6,
+}
+RAIL_GAUGE = {
+    "rail": 1.524,
+    "light_rail": 1.435,
+    "tram": 1.0,
+    "narrow_gauge": 1.0,
+    "subway": 1.524,
+    "monorail": 0.0,
+    "funicular": 1.0,
+}
 
 
 @dataclass(frozen=True)
@@ -72,8 +111,12 @@ class Street:
 
 def _underground(tags: dict) -> bool:
     layer = parse_number(tags.get("layer"))
-    return (tags.get("tunnel", "no") not in ("no", "") or (layer is not None and layer < 0)
-            or tags.get("indoor") == "yes" or tags.get("location") == "underground")
+    return (
+        tags.get("tunnel", "no") not in ("no", "")
+        or (layer is not None and layer < 0)
+        or tags.get("indoor") == "yes"
+        or tags.get("location") == "underground"
+    )
 
 
 def _sidewalks(tags: dict) -> tuple[bool, bool]:
@@ -113,17 +156,27 @@ def streets(osm: OsmData, frame: LocalFrame, lane_width: float) -> list[Street]:
             continue
         run = max(runs, key=len)
         tags = way.tags
-        default = (ROAD_WIDTH.get(kind[1]) or PATH_WIDTH.get(kind[1]) or RAIL_WIDTH.get(kind[1]))
+        default = ROAD_WIDTH.get(kind[1]) or PATH_WIDTH.get(kind[1]) or RAIL_WIDTH.get(kind[1])
         width = parse_length(tags.get("width"))
         lanes = parse_number(tags.get("lanes"))
         if kind[0] == "rail":
             width = default
         elif width is None or width <= 0:
             width = lanes * lane_width if kind[0] == "road" and lanes is not None and lanes > 0 else default
-        out.append(Street(way.id, kind[0], kind[1], LineString(xy[run]), way.refs[run], xy[run], float(width),
-                          _sidewalks(tags) if kind[0] == "road" else (False, False),
-                          tags.get("oneway") in ("yes", "1", "true") or tags.get("junction") == "roundabout",
-                          tags))
+        out.append(
+            Street(
+                way.id,
+                kind[0],
+                kind[1],
+                LineString(xy[run]),
+                way.refs[run],
+                xy[run],
+                float(width),
+                _sidewalks(tags) if kind[0] == "road" else (False, False),
+                tags.get("oneway") in ("yes", "1", "true") or tags.get("junction") == "roundabout",
+                tags,
+            )
+        )
     return out
 
 
@@ -155,7 +208,7 @@ def surfaces(items: list[Street], sidewalk_width: float, region) -> Surfaces:
     steel = []
     for s in rails:
         g = RAIL_GAUGE[s.cls] / 2
-        for side in ((g,) if g == 0 else (g, -g)):
+        for side in (g,) if g == 0 else (g, -g):
             off = s.line.offset_curve(side) if side else s.line
             if not off.is_empty:
                 steel.append(off.buffer(0.04, quad_segs=1, cap_style="flat"))
@@ -215,8 +268,20 @@ def intersections(items: list[Street]) -> list[Intersection]:
 
 
 DASH, GAP, MARKING_WIDTH = 3.0, 6.0, 0.15  # m: a dashed centre line (3 m paint, 6 m gap), 15 cm wide
-MARKED = ("motorway", "trunk", "primary", "secondary", "tertiary", "unclassified", "residential",
-          "motorway_link", "trunk_link", "primary_link", "secondary_link", "tertiary_link")
+MARKED = (
+    "motorway",
+    "trunk",
+    "primary",
+    "secondary",
+    "tertiary",
+    "unclassified",
+    "residential",
+    "motorway_link",
+    "trunk_link",
+    "primary_link",
+    "secondary_link",
+    "tertiary_link",
+)
 
 
 def lane_markings(items: list[Street], region, junctions) -> object:
@@ -225,8 +290,11 @@ def lane_markings(items: list[Street], region, junctions) -> object:
     from shapely.geometry import Point
     from shapely.ops import substring, unary_union
 
-    keep_out = unary_union([Point(j.xy).buffer(max(a.street.width for a in j.approaches) / 2 + 2.0)
-                            for j in junctions]) if junctions else None
+    keep_out = (
+        unary_union([Point(j.xy).buffer(max(a.street.width for a in j.approaches) / 2 + 2.0) for j in junctions])
+        if junctions
+        else None
+    )
     dashes = []
     for s in items:
         if s.kind != "road" or s.cls not in MARKED or s.width < 5.0 or not s.line.intersects(region):

@@ -51,24 +51,29 @@ def pitched_height(poly, pitch_deg: float, across: bool = False) -> float:
 def _facets(shape: str, a: float, b: float) -> list[tuple[list, tuple[float, float, float]]]:
     """[(polygon in (s, t), (alpha, beta, gamma))]: facet height / ridge height = alpha + beta s + gamma t."""
     if shape == "gabled":
-        return [([(-a, 0), (a, 0), (a, b), (-a, b)], (1.0, 0.0, -1 / b)),
-                ([(-a, -b), (a, -b), (a, 0), (-a, 0)], (1.0, 0.0, 1 / b))]
+        return [
+            ([(-a, 0), (a, 0), (a, b), (-a, b)], (1.0, 0.0, -1 / b)),
+            ([(-a, -b), (a, -b), (a, 0), (-a, 0)], (1.0, 0.0, 1 / b)),
+        ]
     if shape == "hipped":
         d = a - b
-        return [([(-a, b), (-d, 0), (d, 0), (a, b)], (1.0, 0.0, -1 / b)),
-                ([(-a, -b), (a, -b), (d, 0), (-d, 0)], (1.0, 0.0, 1 / b)),
-                ([(a, -b), (a, b), (d, 0)], (a / b, -1 / b, 0.0)),
-                ([(-a, b), (-a, -b), (-d, 0)], (a / b, 1 / b, 0.0))]
+        return [
+            ([(-a, b), (-d, 0), (d, 0), (a, b)], (1.0, 0.0, -1 / b)),
+            ([(-a, -b), (a, -b), (d, 0), (-d, 0)], (1.0, 0.0, 1 / b)),
+            ([(a, -b), (a, b), (d, 0)], (a / b, -1 / b, 0.0)),
+            ([(-a, b), (-a, -b), (-d, 0)], (a / b, 1 / b, 0.0)),
+        ]
     if shape == "pyramidal":
-        return [([(-a, b), (0, 0), (a, b)], (1.0, 0.0, -1 / b)),
-                ([(-a, -b), (a, -b), (0, 0)], (1.0, 0.0, 1 / b)),
-                ([(a, -b), (a, b), (0, 0)], (1.0, -1 / a, 0.0)),
-                ([(-a, b), (-a, -b), (0, 0)], (1.0, 1 / a, 0.0))]
+        return [
+            ([(-a, b), (0, 0), (a, b)], (1.0, 0.0, -1 / b)),
+            ([(-a, -b), (a, -b), (0, 0)], (1.0, 0.0, 1 / b)),
+            ([(a, -b), (a, b), (0, 0)], (1.0, -1 / a, 0.0)),
+            ([(-a, b), (-a, -b), (0, 0)], (1.0, 1 / a, 0.0)),
+        ]
     raise ValueError(f"unknown roof shape {shape!r}")
 
 
-def roof_mesh(poly, eaves: float, shape: str, ridge: float, across: bool = False, origin=(0.0, 0.0)
-              ) -> trimesh.Trimesh:
+def roof_mesh(poly, eaves: float, shape: str, ridge: float, across: bool = False, origin=(0.0, 0.0)) -> trimesh.Trimesh:
     """The roof over ``poly`` (local frame) with its eaves at height ``eaves`` and ridge ``ridge`` above them.
 
     Flat roofs are a slab of FLAT_ROOF_THICKNESS ending at ``eaves`` (the building's top); vertices

@@ -17,8 +17,15 @@ import trimesh
 from ...randomness import draw
 from .roads import Street
 
-COLOURS = [(0.7, 0.05, 0.05), (0.05, 0.1, 0.5), (0.85, 0.85, 0.85), (0.1, 0.1, 0.1), (0.5, 0.5, 0.52),
-           (0.9, 0.6, 0.1), (0.1, 0.35, 0.15)]
+COLOURS = [
+    (0.7, 0.05, 0.05),
+    (0.05, 0.1, 0.5),
+    (0.85, 0.85, 0.85),
+    (0.1, 0.1, 0.1),
+    (0.5, 0.5, 0.52),
+    (0.9, 0.6, 0.1),
+    (0.1, 0.35, 0.15),
+]
 
 
 def car_mesh(rng: np.random.Generator) -> trimesh.Trimesh:
@@ -75,6 +82,12 @@ def vehicles(roads: list[Street], count: int, speed_spec, frames: int, fps: floa
         sign = 1 if road.oneway or rng.uniform() < 0.5 else -1
         s0 = rng.uniform(0.0, road.line.length)
         poses = car_poses(road, s0, sign, draw(speed_spec, rng), frames, fps)
-        out.append(Car(name=f"vehicle_{k}_w{road.way_id}", mesh=car_mesh(rng), poses=poses,
-                       colour=COLOURS[int(rng.integers(len(COLOURS)))]))
+        out.append(
+            Car(
+                name=f"vehicle_{k}_w{road.way_id}",
+                mesh=car_mesh(rng),
+                poses=poses,
+                colour=COLOURS[int(rng.integers(len(COLOURS)))],
+            )
+        )
     return out
