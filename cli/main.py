@@ -71,7 +71,16 @@ def cmd_render(args) -> int:
 def cmd_inspect(args) -> int:
     import numpy as np
 
-    from worldgen.format import SHARDS_DIR, FormatError, load_dataset_json, load_manifest, verify_shard
+    from worldgen.format import (
+        DATASET_FILE,
+        SHARDS_DIR,
+        FormatError,
+        load_dataset_json,
+        load_manifest,
+        plan_of,
+        shard_name,
+        verify_shard,
+    )
     from worldgen.index import load_index, manifest_digest, rebuild
     from worldgen.storage import location
 
@@ -80,33 +89,33 @@ def cmd_inspect(args) -> int:
     if args.reindex:
         rebuild(root, meta)
     # Listing trusts the shard index (no manifest read for the shards it lists); --verify reads every manifest.
+    plan = plan_of(meta, root / DATASET_FILE)  # first: a malformed plan is named by its file
     index = load_index(root, meta)
-    counts = np.full(len(meta["shards"]), -1, np.int64)
+    counts = np.full(len(plan), -1, np.int64)
     if not args.verify:
-        counts[index.shards] = index.counts
+        counts[plan.positions(index.shards)] = index.counts
+    listed = int((counts >= 0).sum())  # finished by the index; the others by their manifests (all with --verify)
     finished, unfinished, damaged, samples, stale = [], [], {}, int(counts[counts >= 0].sum()), []
     indexed = dict(zip(index.shards.tolist(), index.digests.tolist())) if args.verify else {}
-    for k, entry in enumerate(meta["shards"]):
-        if counts[k] >= 0:
-            finished.append(entry["id"])
-            continue
+    for k in plan.numbers[counts < 0].tolist():
+        sid = shard_name(k)
         try:
-            manifest = load_manifest(root / SHARDS_DIR / entry["id"])
+            manifest = load_manifest(root / SHARDS_DIR / sid)
         except FormatError as e:
-            damaged[entry["id"]] = [str(e)]
+            damaged[sid] = [str(e)]
             continue
         if k in indexed and (manifest is None or manifest_digest(manifest) != indexed[k]):
-            stale.append(entry["id"])
+            stale.append(sid)
         if manifest is None:
-            unfinished.append(entry["id"])
+            unfinished.append(sid)
         else:
-            finished.append(entry["id"])
+            finished.append(sid)
             samples += len(manifest["samples"])
     cams = ", ".join(f"{c['name']} {c['width']}x{c['height']}" for c in meta["cameras"])
     codec = meta["spec"].get("outputs", {}).get("compression", "zip" if meta["format_version"] == 1 else "?")
     print(f"{meta['name']}: format v{meta['format_version']} (EXR {codec}), worldgen {meta['worldgen_version']}, "
           f"spec sha256 {meta['spec_sha256'][:12]}")
-    print(f"  shards: {len(finished)}/{len(meta['shards'])} finished, {samples} samples; cameras: {cams}; "
+    print(f"  shards: {listed + len(finished)}/{len(plan)} finished, {samples} samples; cameras: {cams}; "
           f"{meta['frames_per_scene']} frames/scene at {meta['fps']} fps")
     print(f"  modalities: {', '.join(m['name'] for m in meta['modalities'])}")
     print(f"  classes: {', '.join(meta['class_names'])}")
@@ -250,10 +259,11 @@ def build_parser() -> argparse.ArgumentParser:
     vw.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a spec value (specs)")
     vw.set_defaults(func=cmd_view)
 
-    u = sub.add_parser("upgrade", help="rewrite a shard-format v1 dataset as v2 in place (resumable, verified)")
+    u = sub.add_parser("upgrade", help="rewrite a v1 or v2 dataset as format v3 in place (resumable, verified)")
     u.add_argument("dir")
-    u.add_argument("--compression", default="none", choices=sorted(COMPRESSIONS),
-                   help="EXR codec of the v2 files (default none: fastest to read; docs/FORMAT.md 'Compression')")
+    u.add_argument("--compression", choices=sorted(COMPRESSIONS),
+                   help="EXR codec of the rewritten v1 shards (default none: fastest to read; docs/FORMAT.md "
+                        "'Compression'); a v2 dataset keeps its own")
     u.set_defaults(func=cmd_upgrade)
     return p
 

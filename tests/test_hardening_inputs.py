@@ -181,7 +181,7 @@ BAD_SPECS = [
     ("generator.pile.physics.gravity=nan", "generator.pile.physics.gravity: Input should be a finite number"),
     ("dataset.fps=inf", "dataset.fps: Input should be a finite number"),
     ("dataset.frames=2.0", "dataset.frames: Input should be a valid integer"),
-    ("dataset.scenes=200000", "dataset: 200000 scenes at scenes_per_shard = 1 make 200000 shards, more than 100000"),
+    ("dataset.scenes=1000001", "dataset.scenes: Input should be less than or equal to 1000000"),
     ("dataset.frames=10001", "dataset.frames: Input should be less than or equal to 10000"),
     ("camera.resolution=[16384, 16384]", "camera: resolution 16384x16384 is 268 Mpx"),
     ("camera.resolution=[true, 48]", "camera.resolution[0]: expected a number, got a boolean"),

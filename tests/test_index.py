@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import tomllib
 
@@ -14,7 +15,7 @@ import worldgen.format
 from worldgen import index as wi
 from worldgen.cli.main import main
 from worldgen.data import WorldGenDataset, WorldGenStream
-from worldgen.format import SHARDS_DIR, load_dataset_json, load_manifest
+from worldgen.format import DATASET_FILE, SHARDS_DIR, load_dataset_json, load_manifest, plan_of, seal_json, write_json
 from worldgen.spec import validate_data
 
 from conftest import TINY, render_in_process, tree_bytes
@@ -173,3 +174,58 @@ def test_pairs_from_rows_match_pairs_from_manifests(ds):
     back = WorldGenDataset(ds, ["depth"], pairs=True, offset=-1)
     assert [(a.scene, a.frame, b.frame) for a, b in back.items] == [(s, 1, 0) for s in range(3)]
     assert np.all([torch.equal(back[i]["frame1"]["depth"], loader[i]["frame0"]["depth"]) for i in range(3)])
+
+
+def test_dataset_json_describes_the_regular_plan(reference):
+    meta = load_dataset_json(reference)
+    assert "shards" not in meta and meta["shard_plan"] == {"shards": 3, "scenes": 3, "scenes_per_shard": 1}
+    plan = plan_of(meta)
+    assert list(plan.entries()) == [{"id": f"{k:06d}", "scenes": [k], "samples": 2} for k in range(3)]
+    big = plan_of({**meta, "shard_plan": {"shards": 334, "scenes": 1000, "scenes_per_shard": 3}})
+    assert big.scenes(333) == [999] and big.scenes(332) == [996, 997, 998] and big.samples(333) == 2
+    assert big.holds(np.array([0, 333])) and not big.holds(np.array([0, 334]))
+    assert big.missing(np.arange(1, 334)).tolist() == [0]
+
+
+def relist(root, ids):
+    """``root``'s dataset.json as a v3 listed plan of the shards ``ids`` only (as one shard per episode writes)."""
+    meta = load_dataset_json(root)
+    listed = [e for e in plan_of(meta).entries() if e["id"] in ids]
+    body = {k: v for k, v in meta.items() if k not in ("shard_plan", "checksum")}
+    write_json(root / DATASET_FILE, seal_json({**body, "shards": [{**e, "samples": None} for e in listed[::-1]]}))
+
+
+def test_a_listed_plan_with_gaps_reads_shards_by_number(ds, reference, manifest_reads, capsys):
+    """Non-contiguous shard ids (episode seeds 0 and 2): index rows and the loader use the shard number."""
+    every = every_sample(reference)
+    shutil.rmtree(ds / SHARDS_DIR / "000001")
+    shutil.rmtree(ds / wi.INDEX_DIR)
+    relist(ds, {"000000", "000002"})
+    got = every_sample(ds)
+    assert [int(s["scene"]) for s in got] == [0, 0, 2, 2]
+    assert_same(got, every[:2] + every[4:])
+    assert main(["inspect", str(ds), "--reindex"]) == 0
+    assert "shards: 2/2 finished, 4 samples" in capsys.readouterr().out
+    assert wi.load_index(ds, load_dataset_json(ds)).shards.tolist() == [0, 2]
+    manifest_reads.clear()
+    assert_same(every_sample(ds), every[:2] + every[4:])
+    assert len(manifest_reads) == 2  # one per shard, on first read: the index listed both
+
+
+@pytest.mark.parametrize("edit,needle", [
+    (lambda m: m.update(shards=[{"id": "000000", "scenes": [0], "samples": 2}]), "exactly one of shard_plan"),
+    (lambda m: m.pop("shard_plan"), "exactly one of shard_plan"),
+    (lambda m: m["shard_plan"].update(shards=4), "shards = ceil(scenes / scenes_per_shard), got"),
+    (lambda m: m["shard_plan"].update(scenes_per_shard=0), "shard_plan must be"),
+])
+def test_a_malformed_plan_is_one_line_naming_dataset_json(ds, capsys, edit, needle):
+    meta = load_dataset_json(ds)
+    body = {k: v for k, v in meta.items() if k != "checksum"}
+    edit(body)
+    write_json(ds / DATASET_FILE, seal_json(body))
+    with pytest.raises(worldgen.format.FormatError, match=re.escape(f"{ds / DATASET_FILE}: ") + ".*"
+                       + re.escape(needle)):
+        WorldGenDataset(ds, ["depth"])
+    assert main(["inspect", str(ds)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "dataset.json" in err and needle in err

@@ -11,7 +11,7 @@ import torch
 
 from worldgen import writer
 from worldgen.data import WorldGenDataset
-from worldgen.format import SHARDS_DIR
+from worldgen.format import SHARDS_DIR, plan_of
 from worldgen.generators import generate_scene
 from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.sensors import pipeline
@@ -100,7 +100,7 @@ def test_dataset_json_files_and_loader_pairs(tmp_path):
     assert "tof_image" in mods["front_left"] and "tof_depth" not in mods["front_right"]
     shapes = {m["name"]: m["shape"] for m in cams["front_left"]["modalities"]}
     assert shapes["tof_histogram"] == [8, 8, 100] and shapes["tof_zones"] == [8, 8, 4] and shapes["rgb"] == [36, 48, 3]
-    assert on_disk["shards"][0]["samples"] == 2 * 5
+    assert plan_of(on_disk).samples(0) == 2 * 5
     files = sorted(p.name for p in (out / SHARDS_DIR / "000000").iterdir())
     assert "000000-front_right-0001.disparity.exr" in files and "000000-left-0000.npz" in files
 

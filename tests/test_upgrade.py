@@ -1,4 +1,5 @@
-"""Shard format v1 datasets (tests/data/v1, written by the v1 writer): still read, and `worldgen upgrade` to v2."""
+"""Format v1 datasets (tests/data/v1, written by the v1 writer) and v2 ones (a shard list in dataset.json): still
+read, and `worldgen upgrade` to v3."""
 
 from __future__ import annotations
 
@@ -12,9 +13,11 @@ import torch
 from worldgen import upgrade
 from worldgen.cli.main import main
 from worldgen.data import WorldGenDataset
-from worldgen.format import SHARDS_DIR, load_dataset_json, load_manifest
+from worldgen.format import (DATASET_FILE, SHARDS_DIR, load_dataset_json, load_manifest, plan_of, seal_json,
+                             write_json)
+from worldgen.spec import validate_data
 
-from conftest import tree_bytes
+from conftest import TINY, render_in_process, tree_bytes
 
 V1 = Path(__file__).parent / "data" / "v1"
 
@@ -57,9 +60,10 @@ def test_upgrade_keeps_every_array_and_verifies(v1_copy, capsys):
     before = read_everything(v1_copy)
     assert main(["upgrade", str(v1_copy)]) == 0
     meta = load_dataset_json(v1_copy)
-    assert meta["format_version"] == 2
-    for entry in meta["shards"]:
-        manifest = load_manifest(v1_copy / SHARDS_DIR / entry["id"])
+    assert meta["format_version"] == 3 and "shards" not in meta
+    assert len(plan_of(meta)) == len(load_dataset_json(V1 / v1_copy.name)["shards"])
+    for sid in plan_of(meta).ids():
+        manifest = load_manifest(v1_copy / SHARDS_DIR / sid)
         assert manifest["format_version"] == 2 and all("metadata" in s for s in manifest["samples"])
         assert not any(name.endswith("-0000.exr") for name in manifest["files"])  # no v1 sample EXR left
     assert same(before, read_everything(v1_copy))
@@ -121,3 +125,48 @@ def test_resume_needs_the_same_codec(tmp_path, capsys):
     assert main(["upgrade", str(root), "--compression", "zip"]) == 0
     assert not (root / upgrade.PROGRESS_FILE).exists()
     assert load_dataset_json(root)["spec"]["outputs"]["compression"] == "zip"
+
+
+@pytest.fixture(scope="module")
+def v3_reference(tmp_path_factory):
+    import tomllib
+
+    data = tomllib.loads(TINY)
+    data["dataset"].update(scenes=3, frames=2, scenes_per_shard=2)
+    return render_in_process(validate_data(data, "tiny.toml"), tmp_path_factory.mktemp("v3") / "ds")
+
+
+def as_v2(root: Path) -> Path:
+    """``root``'s dataset.json as format v2 wrote it (every shard listed; shards and manifests are v2's)."""
+    meta = load_dataset_json(root)
+    plan = plan_of(meta)
+    v2 = {k: v for k, v in meta.items() if k not in ("shard_plan", "checksum")}
+    v2.update(format_version=2, shards=list(plan.entries()))
+    write_json(root / DATASET_FILE, seal_json(v2))
+    return root
+
+
+def test_v2_upgrades_to_v3_changing_dataset_json_only(v3_reference, tmp_path, capsys):
+    v2 = as_v2(shutil.copytree(v3_reference, tmp_path / "v2"))
+    listed = load_dataset_json(v2)["shards"]
+    assert [e["scenes"] for e in listed] == [[0, 1], [2]] and [e["samples"] for e in listed] == [4, 2]
+    before, samples = tree_bytes(v2), read_everything(v2)
+    assert main(["inspect", str(v2)]) == 0
+    assert "format v2" in capsys.readouterr().out
+    assert main(["upgrade", str(v2)]) == 0
+    assert "0 shards upgraded" in capsys.readouterr().out
+    after = tree_bytes(v2)
+    assert after[DATASET_FILE] == tree_bytes(v3_reference)[DATASET_FILE]  # as a v3 render writes it
+    assert {k: v for k, v in after.items() if k != DATASET_FILE} == {k: v for k, v in before.items()
+                                                                     if k != DATASET_FILE}
+    assert same(samples, read_everything(v2))
+    assert main(["upgrade", str(v2)]) == 0 and tree_bytes(v2) == after  # nothing left to do
+
+
+def test_v2_keeps_its_codec(v3_reference, tmp_path, capsys):
+    v2 = as_v2(shutil.copytree(v3_reference, tmp_path / "v2"))
+    before = tree_bytes(v2)
+    assert main(["upgrade", str(v2), "--compression", "zip"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "keeps its EXR codec (none)" in err
+    assert tree_bytes(v2) == before

@@ -1,6 +1,6 @@
 """PyTorch access to WorldGen shards: random access and shard-shuffled streaming.
 
-Both datasets read only the shard format (docs/FORMAT.md), v2 or v1. Each file is hashed against
+Both datasets read only the shard format (docs/FORMAT.md), v3, v2 or v1. Each file is hashed against
 its shard manifest the first time a process reads it (the bytes are in memory anyway, so the
 check costs one sha256 per file per process); a corrupt or missing file raises
 :class:`~worldgen.format.FormatError` naming it. A v2 sample is read file by file: only the EXRs
@@ -42,8 +42,8 @@ import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
 from .exr import uncompressed_view
-from .format import (MANIFEST_FILE, MODALITIES, SHARDS_DIR, FormatError, decode_exr, exr_name, load_dataset_json,
-                     load_manifest, read_exr, sample_stem, shard_name)
+from .format import (DATASET_FILE, MANIFEST_FILE, MODALITIES, SHARDS_DIR, FormatError, decode_exr, exr_name,
+                     load_dataset_json, load_manifest, plan_of, read_exr, sample_stem, shard_name)
 from .index import INDEX_DIR, Index, StaleIndex, load_index, manifest_digest, manifest_rows
 from .storage import Location, RemotePath, location
 
@@ -110,11 +110,11 @@ class ShardReader:
 
     def _open_table(self) -> Index:
         """Every finished shard's samples: the index's rows, plus the manifests of planned shards it lacks."""
+        plan = plan_of(self.meta, self.root / DATASET_FILE)  # first: a malformed plan is named by its file
         index = load_index(self.root, self.meta)
-        lacking = np.setdiff1d(np.arange(len(self.meta["shards"]), dtype=np.int64), index.shards)
         parts = [index]
-        for k in lacking.tolist():
-            sid = self.meta["shards"][k]["id"]
+        for k in plan.missing(index.shards).tolist():
+            sid = shard_name(k)
             manifest = load_manifest(self.root / SHARDS_DIR / sid)
             if manifest is not None:  # else unfinished: does not exist for readers
                 parts.append(manifest_rows(k, manifest, self.camera_names))

@@ -1,4 +1,4 @@
-"""Shard format v2: the contract every consumer reads (written down in docs/FORMAT.md).
+"""Shard format v3: the contract every consumer reads (written down in docs/FORMAT.md).
 
 This module is the only place that knows file names, channel names and dtypes. It writes
 deterministic bytes (same arrays -> same files), writes every file atomically, and reads
@@ -7,7 +7,9 @@ files back with their checksums verified.
 v2 writes one EXR per image modality (``<stem>.<modality>.exr``), so a reader decodes only
 what it asks for and every EXR reader opens the picture (``<stem>.rgb.exr`` holds plain
 ``R G B`` channels and nothing else). v1 (one ``<stem>.exr`` with ``<modality>.<c>`` channels)
-stays readable; ``worldgen upgrade`` rewrites it as v2.
+stays readable; ``worldgen upgrade`` rewrites it as v3. v3 changed dataset.json only: a spec's regular
+shard plan is described by three numbers (``shard_plan``) instead of one entry per shard, so 10^6 shards
+open in milliseconds (:func:`plan_of`); shards and manifests are v2's.
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ import hashlib
 import io
 import json
 import os
+import re
 import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,8 +30,9 @@ import numpy as np
 from .exr import COMPRESSIONS, read_exr, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
 from .storage import Location, RemotePath, location
 
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+FORMAT_VERSION = 3  # of dataset.json: v3 describes a spec's shard plan instead of listing every shard
+READABLE_VERSIONS = (1, 2, 3)
+SHARD_VERSION = 2  # a manifest's format_version: the shard layout, which v3 left as v2 wrote it
 HALF_MODALITIES = ("rgb", "normals")  # stored as 16-bit floats with `[outputs] half_float = true`
 DATASET_FILE = "dataset.json"
 MANIFEST_FILE = "manifest.json"
@@ -313,6 +318,114 @@ def load_dataset_json(root: str | Path | Location) -> dict:
                           f"{', '.join(map(str, READABLE_VERSIONS))}")
     check_json_seal(meta, path, REPAIR_HINT + " from the spec")
     return meta
+
+
+_SHARD_ID = re.compile(r"^[0-9]{6}$")
+
+
+class ShardPlan:
+    """The planned shards of a dataset, finished or not, by shard number k (folder ``shards/{k:06d}``).
+
+    Regular (dataset.json v3 ``shard_plan``, what a spec makes): shard k holds scenes ``k*S ...
+    min((k+1)*S, scenes) - 1`` and ``len(scenes) * frames * cameras`` samples, so nothing per shard is
+    stored or built. Listed (``shards``: v1, v2, and v3 folders of one shard per episode): the entries as
+    written. Readers go through this class, never through dataset.json's keys.
+    """
+
+    def __init__(self, count: int, scenes: int = 0, per_shard: int = 1, samples_per_scene: int = 0,
+                 listed: list[dict] | None = None):
+        self._count, self._scenes, self._per, self._sps = count, scenes, per_shard, samples_per_scene
+        self._listed: dict[int, dict] | None = None
+        self._numbers: np.ndarray | None = None
+        if listed is not None:
+            self._listed = {int(e["id"]): e for e in listed}
+            self._numbers = np.array(sorted(self._listed), np.int64)
+
+    def __len__(self) -> int:
+        return self._count
+
+    @property
+    def numbers(self) -> np.ndarray:
+        """Every planned shard number, ascending (int64)."""
+        if self._numbers is None:
+            self._numbers = np.arange(self._count, dtype=np.int64)
+        return self._numbers
+
+    def ids(self) -> Iterator[str]:
+        return (shard_name(k) for k in self.numbers.tolist())
+
+    def scenes(self, k: int) -> list[int]:
+        if self._listed is not None:
+            return list(self._listed[k]["scenes"])
+        return list(range(k * self._per, min((k + 1) * self._per, self._scenes)))
+
+    def samples(self, k: int) -> int | None:
+        """The shard's planned sample count; None when only its manifest knows (an episode)."""
+        if self._listed is not None:
+            return self._listed[k]["samples"]
+        return len(self.scenes(k)) * self._sps
+
+    def entries(self) -> Iterator[dict]:
+        """``{id, scenes, samples}`` per shard in number order, one at a time (v2's ``shards`` list)."""
+        return ({"id": shard_name(k), "scenes": self.scenes(k), "samples": self.samples(k)}
+                for k in self.numbers.tolist())
+
+    def positions(self, shards: np.ndarray) -> np.ndarray:
+        """Positions in :attr:`numbers` of planned shard numbers ``shards``."""
+        return shards if self._listed is None else np.searchsorted(self.numbers, shards)
+
+    def holds(self, shards: np.ndarray) -> bool:
+        """Whether every number of the ascending array ``shards`` is a planned shard."""
+        if not len(shards):
+            return True
+        if self._listed is None:
+            return bool(shards[0] >= 0 and shards[-1] < self._count)
+        return bool(np.isin(shards, self.numbers).all())
+
+    def missing(self, shards: np.ndarray) -> np.ndarray:
+        """Planned shard numbers not in the ascending array of planned numbers ``shards`` (ascending)."""
+        if len(shards) == self._count:
+            return np.zeros(0, np.int64)
+        lacking = np.ones(self._count, bool)
+        lacking[self.positions(shards)] = False
+        return self.numbers[lacking]
+
+    def __eq__(self, other) -> bool:
+        """Same shards holding the same scenes (sample counts aside: an episode's are known when run)."""
+        if not isinstance(other, ShardPlan) or len(self) != len(other):
+            return False
+        if self._listed is None and other._listed is None:
+            return (self._scenes, self._per) == (other._scenes, other._per) or not len(self)
+        return bool(np.array_equal(self.numbers, other.numbers)) and all(
+            self.scenes(k) == other.scenes(k) for k in self.numbers.tolist())
+
+
+def regular_plan(scenes: int, per_shard: int) -> dict:
+    """dataset.json's ``shard_plan`` of ``scenes`` scenes, ``per_shard`` to a shard."""
+    return {"shards": -(-scenes // per_shard), "scenes": scenes, "scenes_per_shard": per_shard}
+
+
+def plan_of(meta: dict, where: object = DATASET_FILE) -> ShardPlan:
+    """The shard plan of a parsed dataset.json (any readable version, at ``where``, as errors name it);
+    FormatError names a malformed field."""
+    regular, listed = meta.get("shard_plan"), meta.get("shards")
+    if (regular is None) == (listed is None) or (regular is not None and meta.get("format_version", 1) < 3):
+        raise FormatError(f"{where}: needs exactly one of shard_plan (v3) and shards")
+    if listed is None:
+        if not isinstance(regular, dict) or not all(type(regular.get(k)) is int and regular[k] >= 0 for k in (
+                "shards", "scenes", "scenes_per_shard")) or regular["scenes_per_shard"] < 1 or (
+                regular["shards"] != -(-regular["scenes"] // regular["scenes_per_shard"])):
+            raise FormatError(f"{where}: shard_plan must be {{shards, scenes, scenes_per_shard}} with "
+                              f"shards = ceil(scenes / scenes_per_shard), got {regular!r}")
+        cameras = meta.get("cameras")
+        return ShardPlan(regular["shards"], regular["scenes"], regular["scenes_per_shard"],
+                         int(meta.get("frames_per_scene", 1)) * (len(cameras) if isinstance(cameras, list) else 1))
+    ok = isinstance(listed, list) and all(isinstance(e, dict) and isinstance(e.get("id"), str)
+                                          and _SHARD_ID.match(e["id"]) and isinstance(e.get("scenes"), list)
+                                          for e in listed)
+    if not ok or len({e["id"] for e in listed}) != len(listed):
+        raise FormatError(f"{where}: shards must list {{id, scenes, samples}} with distinct 6-digit ids")
+    return ShardPlan(len(listed), listed=listed)
 
 
 def load_manifest(shard_dir: Location) -> dict | None:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .format import SHARDS_DIR, FormatError, atomic_write_bytes, load_manifest, shard_name
+from .format import SHARDS_DIR, FormatError, atomic_write_bytes, load_manifest, plan_of, shard_name
 
 INDEX_DIR = "index"
 INDEX_VERSION = 1
@@ -187,9 +187,7 @@ def load_index(root, meta: dict) -> Index:
         if part is not None:
             parts.append(part)
     index = Index.concat(parts)
-    planned = len(meta["shards"])
-    if len(index.shards) and (index.shards[0] < 0 or index.shards[-1] >= planned
-                              or int(index.cameras.max(initial=0)) >= len(meta["cameras"])):
+    if not plan_of(meta).holds(index.shards) or int(index.cameras.max(initial=0)) >= len(meta["cameras"]):
         return Index.empty()  # rows outside the plan: not this dataset's index
     return index
 
@@ -224,8 +222,8 @@ def rebuild(root, meta: dict) -> Index:
     """The index written afresh from every finished shard's manifest (the truth); old segments removed."""
     names = [c["name"] for c in meta["cameras"]]
     parts = []
-    for k, entry in enumerate(meta["shards"]):
-        manifest = load_manifest(root / SHARDS_DIR / entry["id"])
+    for k in plan_of(meta).numbers.tolist():
+        manifest = load_manifest(root / SHARDS_DIR / shard_name(k))
         if manifest is not None:
             parts.append(manifest_rows(k, manifest, names))
     old = segments(root)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import __version__
-from .format import FORMAT_VERSION, sample_stem, shard_name
+from .format import FORMAT_VERSION, regular_plan, sample_stem
 from .generators import class_names, generate_scene
 from .renderers import Renderer, make_renderer
 from .scene import Scene
@@ -73,8 +73,7 @@ def dataset_metadata(spec: Spec) -> dict:
         "cameras": cameras,
         "class_names": class_names(spec),
         "modalities": list(union.values()),
-        "shards": [{"id": shard_name(i), "scenes": scenes, "samples": len(scenes) * frames * len(cameras)}
-                   for i, scenes in ((i, scenes_of(spec, i)) for i in range(shard_count(spec)))],
+        "shard_plan": regular_plan(spec.dataset.scenes, spec.dataset.scenes_per_shard),  # format.plan_of reads it
     }
 
 

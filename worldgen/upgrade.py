@@ -1,4 +1,8 @@
-"""``worldgen upgrade DIR``: rewrite a shard-format v1 dataset as v2, in place, resumably and verifiably.
+"""``worldgen upgrade DIR``: rewrite a v1 or v2 dataset as format v3, in place, resumably and verifiably.
+
+v2 -> v3 changed dataset.json only (the shard plan described, not listed): a v2 dataset gets a
+resealed v3 dataset.json of the same spec (its codec kept) and nothing else changes. A v1 dataset's
+shards are rewritten as follows.
 
 Nothing changes until every v1 shard has passed its checksums. Each shard is then rewritten into
 a private ``shards/.tmp-<id>-<token>`` folder (the writer's own ``write_frame`` and sealing), every
@@ -7,7 +11,7 @@ is the shard swapped in: ``<id>`` -> ``.upgrade-<id>-old``, tmp -> ``<id>``, the
 A crash at any point leaves each shard v1 or v2 (a rerun puts a half-swapped shard back first),
 readers take either, and a rerun continues with the shards still at v1 (with the same codec,
 recorded in ``.worldgen-upgrade.json`` until the upgrade finishes). ``dataset.json`` is rewritten
-last, once every shard is v2, as a v2 render of the same spec would write it.
+last, once every shard has the v2 layout, as a v3 render of the same spec would write it.
 """
 
 from __future__ import annotations
@@ -21,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from . import index, writer
-from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, MODALITIES, SHARDS_DIR, FormatError, decode_exr,
-                     exr_name, load_dataset_json, load_manifest, read_exr, read_npz, sample_stem, seal_json,
-                     verify_shard, write_frame, write_json)
+from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, MODALITIES, SHARD_VERSION, SHARDS_DIR,
+                     FormatError, decode_exr, exr_name, load_dataset_json, load_manifest, plan_of, read_exr, read_npz,
+                     sample_stem, seal_json, verify_shard, write_frame, write_json)
 from .jobs import output_lock
 from .spec import Spec
 
@@ -52,11 +56,19 @@ def read_v1_sample(shard_dir: Path, stem: str) -> tuple[dict[str, np.ndarray], d
     return arrays, meta
 
 
-def upgrade_dataset(root: str | Path, compression: str = "none") -> UpgradeReport:
-    """Rewrite every finished v1 shard of ``root`` as v2 with EXR ``compression``; see the module docstring."""
+def upgrade_dataset(root: str | Path, compression: str | None = None) -> UpgradeReport:
+    """Rewrite every finished v1 shard of ``root`` with EXR ``compression`` (default none) and dataset.json as v3;
+    see the module docstring. A v2 or v3 dataset keeps the codec it was rendered with (its spec_sha256 too)."""
     root = Path(root)
     meta = load_dataset_json(root)
     shards = root / SHARDS_DIR
+    if meta["format_version"] >= 2:
+        kept = meta["spec"].get("outputs", {}).get("compression", "none")
+        if compression not in (None, kept):
+            raise FormatError(f"{root / DATASET_FILE}: a v{meta['format_version']} dataset keeps its EXR codec "
+                              f"({kept}); --compression applies to v1 shards only")
+        compression = kept
+    compression = compression or "none"
     try:
         spec = Spec.model_validate({**meta["spec"], "outputs": {**meta["spec"].get("outputs", {}),
                                                                 "compression": compression}})
@@ -65,20 +77,20 @@ def upgrade_dataset(root: str | Path, compression: str = "none") -> UpgradeRepor
         raise FormatError(f"{root / DATASET_FILE}: its spec does not validate any more, cannot upgrade: "
                           f"{' '.join(first[:3])}") from None
     new_meta = writer.dataset_metadata(spec)
-    if [s["id"] for s in new_meta["shards"]] != [s["id"] for s in meta["shards"]]:
+    if plan_of(new_meta) != plan_of(meta):
         raise FormatError(f"{root / DATASET_FILE}: its shard plan differs from the spec's; cannot upgrade")
     report = UpgradeReport()
     with output_lock(root):
         _recover(shards)
         todo = []
-        for entry in meta["shards"]:
-            manifest = load_manifest(shards / entry["id"])
+        for sid in plan_of(meta).ids():
+            manifest = load_manifest(shards / sid)
             if manifest is None:
-                report.unfinished.append(entry["id"])
+                report.unfinished.append(sid)
             elif manifest.get("format_version", 1) >= 2:
-                report.already.append(entry["id"])
+                report.already.append(sid)
             else:
-                todo.append(entry["id"])
+                todo.append(sid)
         problems = [p for sid in todo for p in verify_shard(shards / sid)]
         if problems:
             raise FormatError(f"{problems[0]}; upgrade refused, nothing changed ({len(problems)} bad files: "
@@ -90,7 +102,8 @@ def upgrade_dataset(root: str | Path, compression: str = "none") -> UpgradeRepor
         sealed = seal_json(new_meta)
         if meta != sealed:
             write_json(root / DATASET_FILE, sealed)
-        index.rebuild(root, new_meta)  # the shard index a v2 render leaves (every manifest changed)
+        if todo or meta["format_version"] == 1:  # v2 -> v3 changes no manifest: its index stays valid
+            index.rebuild(root, new_meta)  # the shard index a render leaves (every manifest changed)
         (root / PROGRESS_FILE).unlink(missing_ok=True)
     return report
 
@@ -136,7 +149,7 @@ def _upgrade_shard(shard_dir: Path, compression: str, spec_sha256: str) -> None:
                 raise FormatError(f"{shard_dir / stem}: the v2 files do not read back as the v1 arrays; "
                                   f"upgrade stopped, shard {shard_dir.name} left at v1")
             samples.append(writer.sample_entry(meta, names))
-        new = seal_json({"format_version": FORMAT_VERSION, "shard": manifest["shard"], "scenes": manifest["scenes"],
+        new = seal_json({"format_version": SHARD_VERSION, "shard": manifest["shard"], "scenes": manifest["scenes"],
                          "spec_sha256": spec_sha256, "samples": samples,
                          "files": writer.seal_files(tmp, [n for s in samples for n in s["files"]])})
         write_json(tmp / MANIFEST_FILE, new)
@@ -165,8 +178,8 @@ def _identical(a: dict, b: dict) -> bool:
 
 
 def describe(report: UpgradeReport, root: Path) -> str:
-    return (f"{root}: {len(report.upgraded)} shards upgraded to format v{FORMAT_VERSION}, "
-            f"{len(report.already)} already v{FORMAT_VERSION}"
+    return (f"{root}: format v{FORMAT_VERSION}: {len(report.upgraded)} shards upgraded to the v{SHARD_VERSION} layout, "
+            f"{len(report.already)} already v{SHARD_VERSION}"
             + (f", {len(report.unfinished)} unfinished (render finishes them)" if report.unfinished else ""))
 
 

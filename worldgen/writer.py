@@ -32,8 +32,8 @@ import numpy as np
 
 from .format import (
     DATASET_FILE,
-    FORMAT_VERSION,
     MANIFEST_FILE,
+    SHARD_VERSION,
     SHARDS_DIR,
     FormatError,
     load_dataset_json,
@@ -217,7 +217,7 @@ def publish_shard(out: Location, shard_id: str, scenes: list[int], spec_sha256: 
             samples = fill(tmp, lambda names: sealed.append(sealer.submit(seal_files, tmp, names)))
             files = {name: entry for fut in sealed for name, entry in fut.result().items()}
         files.update(seal_files(tmp, sorted(p.name for p in tmp.iterdir() if p.name not in files)))
-        manifest = seal_json({"format_version": FORMAT_VERSION, "shard": shard_id, "scenes": scenes,
+        manifest = seal_json({"format_version": SHARD_VERSION, "shard": shard_id, "scenes": scenes,
                               "spec_sha256": spec_sha256, "samples": samples, "files": files})
         write_json(tmp / MANIFEST_FILE, manifest)
         if isinstance(final, RemotePath):

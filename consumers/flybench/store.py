@@ -47,6 +47,7 @@ def run_config(spec: Spec, perception: str, policy: str, timeout: float) -> dict
 def benchmark_metadata(spec: Spec, config: dict, episodes: int) -> dict:
     """dataset.json of a benchmark folder: the task spec's, with the flown camera and one shard per episode."""
     meta = dataset_metadata(spec)
+    del meta["shard_plan"]  # listed instead (format.plan_of): an episode's sample count is known when flown
     w, h = spec.camera.resolution
     meta.update({
         "name": f"{spec.dataset.name}-flybench-{config['perception']}-{config['policy']}",

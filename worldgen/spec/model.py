@@ -13,11 +13,11 @@ from .objects import ObjectSpec
 from .render import LightSpec, OutputsSpec, RenderSpec
 from .sensors import Sensors, check_rig
 
-# Bounds on the plan (docs/FORMAT.md "Limits"): dataset.json lists every shard and its scenes, a manifest
-# every sample, and file names carry 6-digit scene and 4-digit frame numbers.
+# Bounds on the plan (docs/FORMAT.md "Limits"): shard folders and file names carry 6-digit shard and scene and
+# 4-digit frame numbers, and a manifest lists every sample (dataset.json describes the shard plan, format v3).
 MAX_SCENES = 1_000_000
 MAX_FRAMES = 10_000
-MAX_SHARDS = 100_000
+MAX_SHARDS = 1_000_000  # = MAX_SCENES, so binding only if that is raised: shard folders are 6-digit numbers
 MAX_SHARD_SAMPLES = 100_000
 
 
