@@ -86,10 +86,10 @@ def cmd_inspect(args) -> int:
 
     root = location(args.dir)
     meta = load_dataset_json(root)
+    plan = plan_of(meta, root / DATASET_FILE)  # first: a malformed plan is named by its file
     if args.reindex:
         rebuild(root, meta)
     # Listing trusts the shard index (no manifest read for the shards it lists); --verify reads every manifest.
-    plan = plan_of(meta, root / DATASET_FILE)  # first: a malformed plan is named by its file
     index = load_index(root, meta)
     counts = np.full(len(plan), -1, np.int64)
     if not args.verify:
