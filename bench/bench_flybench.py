@@ -1,12 +1,13 @@
 """flybench: simulated seconds per wall second of the closed loop, and where the wall time goes.
 
-    python bench/bench_flybench.py                      # 320x240, 3 rounds x (forest gt/depth, dodge gt/dodge, gap gt/gap)
+    python bench/bench_flybench.py      # 320x240, 3 rounds x (forest gt/depth, dodge gt/dodge, gap gt/gap)
     python bench/bench_flybench.py --resolution 160x120 --rounds 5
 
 One process; the three tasks' episodes are interleaved round by round (so a busy host affects all
 alike) and medians over rounds are printed. Per task: the loop's simulated seconds per wall second
 (1.0 = real time; the ratio to real time is what the column means) and the share of wall time in the
-exact collision query, the forest's ideal safe point (scoring, not part of the robot's loop), ray-cast rendering, perception, the policy, MAVLink (Pilot tick -> UDP ->
+exact collision query, the forest's ideal safe point (scoring, not part of the robot's loop), ray-cast
+rendering, perception, the policy, MAVLink (Pilot tick -> UDP ->
 the simulated vehicle has parsed the override) and the vehicle dynamics; "other" is the loop itself
 and each episode's set-up (scene generation, the vehicle's socket, the link's connection, arming). Simulated
 seconds include the take-off.
@@ -36,8 +37,10 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)  # as `flybench run`
     w, h = (int(x) for x in args.resolution.split("x"))
-    specs = {task: load_spec(SPECS / f"{task}.toml", [f"camera.resolution=[{w},{h}]", "dataset.scenes=64"])
-             for task, _ in CASES}
+    specs = {
+        task: load_spec(SPECS / f"{task}.toml", [f"camera.resolution=[{w},{h}]", "dataset.scenes=64"])
+        for task, _ in CASES
+    }
     results = {task: [] for task, _ in CASES}
     for r in range(args.rounds):
         for task, policy in CASES:
@@ -54,7 +57,7 @@ def main() -> None:
         med = {k: statistics.median(r[1][k] for r in rows) for k in PARTS}
         other = 1 - sum(med.values())
         print(f"{task:7} {rate:12.2f} " + " ".join(f"{100 * v:9.1f}%" for v in (*med.values(), other)))
-        print(f"        episodes: " + ", ".join(f"{o} at {t:.2f} s" for _, _, o, t in rows))
+        print("        episodes: " + ", ".join(f"{o} at {t:.2f} s" for _, _, o, t in rows))
 
 
 if __name__ == "__main__":

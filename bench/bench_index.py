@@ -70,22 +70,44 @@ def synthetic(root: Path, n: int, manifests: bool) -> tuple[Path, bytes, bytes]:
     (root / DATASET_FILE).write_bytes(v3)
     if not manifests:  # the index a render leaves, written directly (no shard folder is read)
         k = np.arange(n, dtype=np.int64)
-        wi.write_segment(root, wi.Index(k, (k + 1).astype(np.uint64), np.ones(n, np.int64), k,
-                                        np.zeros(n, np.int16), np.zeros(n, np.int64)))
+        wi.write_segment(
+            root,
+            wi.Index(
+                k, (k + 1).astype(np.uint64), np.ones(n, np.int64), k, np.zeros(n, np.int16), np.zeros(n, np.int64)
+            ),
+        )
         return root, v3, v2
     eye = np.eye(4).tolist()
     for k in range(n):
         folder = root / SHARDS_DIR / shard_name(k)
         folder.mkdir(parents=True)
         stem = f"{k:06d}-cam0-0000"
-        manifest = seal_json({"format_version": SHARD_VERSION, "shard": shard_name(k), "scenes": [k],
-                              "spec_sha256": meta["spec_sha256"], "samples": [{
-                                  "scene": k, "camera": "cam0", "frame": 0, "files": [
-                                  f"{stem}.npz", f"{stem}.depth.exr"], "metadata": {
-                                  "timestamp": 0.0, "K": np.eye(3).tolist(), "camera_to_world": eye,
-                                  "world_to_camera": eye}}],
-                              "files": {f"{stem}.npz": {"sha256": "0" * 64, "bytes": 1},
-                                        f"{stem}.depth.exr": {"sha256": "0" * 64, "bytes": 1}}})
+        manifest = seal_json(
+            {
+                "format_version": SHARD_VERSION,
+                "shard": shard_name(k),
+                "scenes": [k],
+                "spec_sha256": meta["spec_sha256"],
+                "samples": [
+                    {
+                        "scene": k,
+                        "camera": "cam0",
+                        "frame": 0,
+                        "files": [f"{stem}.npz", f"{stem}.depth.exr"],
+                        "metadata": {
+                            "timestamp": 0.0,
+                            "K": np.eye(3).tolist(),
+                            "camera_to_world": eye,
+                            "world_to_camera": eye,
+                        },
+                    }
+                ],
+                "files": {
+                    f"{stem}.npz": {"sha256": "0" * 64, "bytes": 1},
+                    f"{stem}.depth.exr": {"sha256": "0" * 64, "bytes": 1},
+                },
+            }
+        )
         (folder / MANIFEST_FILE).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     wi.rebuild(root, meta)
     return root, v3, v2
@@ -125,8 +147,10 @@ def main_bench() -> None:
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-index-"))
     try:
-        print(f"{'shards':>8} {'open v3':>9} {'list v3':>9} {'open v2':>9} {'list v2':>9} {'open ratio':>10} "
-              f"{'list ratio':>10} {'open no-index':>14} {'json v3':>9} {'json v2':>9}")
+        print(
+            f"{'shards':>8} {'open v3':>9} {'list v3':>9} {'open v2':>9} {'list v2':>9} {'open ratio':>10} "
+            f"{'list ratio':>10} {'open no-index':>14} {'json v3':>9} {'json v2':>9}"
+        )
         for n in args.sizes:
             t = time.perf_counter()
             root, v3, v2 = synthetic(tmp / f"ds{n}", n, manifests=n <= args.manifests_max)
@@ -144,10 +168,14 @@ def main_bench() -> None:
                         times["none"].append(timed(partial(open_loader, root)))
             m = {k: statistics.median(v) if v else float("nan") for k, v in times.items()}
             none = f"{m['none']:>13.3f}s" if times["none"] else f"{'-':>14}"
-            print(f"{n:>8} {m['o3']:>8.3f}s {m['l3']:>8.3f}s {m['o2']:>8.3f}s {m['l2']:>8.3f}s "
-                  f"{m['o2'] / m['o3']:>9.1f}x {m['l2'] / m['l3']:>9.1f}x {none} {m['j3']:>8.3f}s {m['j2']:>8.3f}s")
-            print(f"         (synthetic dataset written in {build:.1f} s, "
-                  f"{'with' if n <= args.manifests_max else 'without'} manifests)")
+            print(
+                f"{n:>8} {m['o3']:>8.3f}s {m['l3']:>8.3f}s {m['o2']:>8.3f}s {m['l2']:>8.3f}s "
+                f"{m['o2'] / m['o3']:>9.1f}x {m['l2'] / m['l3']:>9.1f}x {none} {m['j3']:>8.3f}s {m['j2']:>8.3f}s"
+            )
+            print(
+                f"         (synthetic dataset written in {build:.1f} s, "
+                f"{'with' if n <= args.manifests_max else 'without'} manifests)"
+            )
             shutil.rmtree(root)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -30,8 +30,10 @@ def _spec(args):
 def cmd_validate(args) -> int:
     spec = _spec(args)
     n = spec.dataset.scenes * spec.dataset.frames
-    print(f"{args.spec}: ok ({spec.dataset.name}: {spec.dataset.scenes} scenes x {spec.dataset.frames} frames = "
-          f"{n} samples, generator {spec.generator.kind}, renderer {spec.render.renderer})")
+    print(
+        f"{args.spec}: ok ({spec.dataset.name}: {spec.dataset.scenes} scenes x {spec.dataset.frames} frames = "
+        f"{n} samples, generator {spec.generator.kind}, renderer {spec.render.renderer})"
+    )
     return 0
 
 
@@ -52,8 +54,16 @@ def cmd_render(args) -> int:
         with jobqueue_cluster(args.cluster) as cluster:
             print(cluster.job_script())
         return 0
-    report = render_dataset(spec, args.out, workers=args.workers, scheduler=args.scheduler, cluster=args.cluster,
-                            retries=args.retries, progress=not args.quiet, repair=args.repair)
+    report = render_dataset(
+        spec,
+        args.out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        cluster=args.cluster,
+        retries=args.retries,
+        progress=not args.quiet,
+        repair=args.repair,
+    )
     for shard, problems in sorted(report.repaired.items()):
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         print(f"worldgen: re-rendering damaged shard {shard}: {problems[0]}{more}", file=sys.stderr)
@@ -63,8 +73,10 @@ def cmd_render(args) -> int:
             print(f.traceback, file=sys.stderr)
     if not args.quiet:
         repaired = f" ({len(report.repaired)} repaired)" if args.repair else ""
-        print(f"{args.out}: {len(report.rendered)} shards rendered{repaired}, {len(report.skipped)} already finished, "
-              f"{len(report.failed)} failed")
+        print(
+            f"{args.out}: {len(report.rendered)} shards rendered{repaired}, {len(report.skipped)} already finished, "
+            f"{len(report.failed)} failed"
+        )
     return 1 if report.failed else 0
 
 
@@ -113,10 +125,14 @@ def cmd_inspect(args) -> int:
             samples += len(manifest["samples"])
     cams = ", ".join(f"{c['name']} {c['width']}x{c['height']}" for c in meta["cameras"])
     codec = meta["spec"].get("outputs", {}).get("compression", "zip" if meta["format_version"] == 1 else "?")
-    print(f"{meta['name']}: format v{meta['format_version']} (EXR {codec}), worldgen {meta['worldgen_version']}, "
-          f"spec sha256 {meta['spec_sha256'][:12]}")
-    print(f"  shards: {listed + len(finished)}/{len(plan)} finished, {samples} samples; cameras: {cams}; "
-          f"{meta['frames_per_scene']} frames/scene at {meta['fps']} fps")
+    print(
+        f"{meta['name']}: format v{meta['format_version']} (EXR {codec}), worldgen {meta['worldgen_version']}, "
+        f"spec sha256 {meta['spec_sha256'][:12]}"
+    )
+    print(
+        f"  shards: {listed + len(finished)}/{len(plan)} finished, {samples} samples; cameras: {cams}; "
+        f"{meta['frames_per_scene']} frames/scene at {meta['fps']} fps"
+    )
     print(f"  modalities: {', '.join(m['name'] for m in meta['modalities'])}")
     print(f"  classes: {', '.join(meta['class_names'])}")
     if unfinished:
@@ -130,14 +146,17 @@ def cmd_inspect(args) -> int:
         print(f"worldgen: bad file: {p}", file=sys.stderr)
     if args.verify:
         bad = sum(len(p) for p in damaged.values())
-        print(f"  verify: {len(finished) + len(set(damaged) - set(finished))} shards checked, "
-              f"{bad} bad files")
+        print(f"  verify: {len(finished) + len(set(damaged) - set(finished))} shards checked, {bad} bad files")
     if damaged:
-        print(f"  damaged shards: {', '.join(sorted(damaged))} (`worldgen render SPEC --out {root} --repair` "
-              f"re-renders exactly these, byte-identical to the originals)")
+        print(
+            f"  damaged shards: {', '.join(sorted(damaged))} (`worldgen render SPEC --out {root} --repair` "
+            f"re-renders exactly these, byte-identical to the originals)"
+        )
     if args.verify or args.reindex:
-        print(f"  index: {len(index.shards)} shards listed" + (f", stale for {', '.join(stale)} (`worldgen inspect "
-                                                                f"{root} --reindex` rewrites it)" if stale else ""))
+        print(
+            f"  index: {len(index.shards)} shards listed"
+            + (f", stale for {', '.join(stale)} (`worldgen inspect {root} --reindex` rewrites it)" if stale else "")
+        )
     return 1 if damaged or stale else 0
 
 
@@ -162,8 +181,14 @@ def cmd_view(args) -> int:
     from worldgen.view import view
 
     try:
-        result = view(args.source, scene=args.scene, out=args.out, html=args.html, overrides=args.set or [],
-                      interactive=not args.out and not args.html)
+        result = view(
+            args.source,
+            scene=args.scene,
+            out=args.out,
+            html=args.html,
+            overrides=args.set or [],
+            interactive=not args.out and not args.html,
+        )
     except ValueError as e:
         raise UsageError(str(e)) from None
     print(result)
@@ -202,8 +227,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     def spec_args(sp):
         sp.add_argument("spec", help="scene spec (TOML)")
-        sp.add_argument("--set", action="append", metavar="KEY=VALUE",
-                        help="override a spec value, VALUE in TOML syntax (repeatable)")
+        sp.add_argument(
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="override a spec value, VALUE in TOML syntax (repeatable)",
+        )
 
     r = sub.add_parser("render", help="render a spec into a sharded dataset (resumes an interrupted run)")
     spec_args(r)
@@ -213,10 +242,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--scheduler", help="address (tcp://host:port) or scheduler file of an existing Dask cluster")
     r.add_argument("--cluster", choices=["slurm", "pbs", "sge", "lsf"], help="batch scheduler via dask-jobqueue")
     r.add_argument("--print-job-script", action="store_true", help="print the batch script --cluster would submit")
-    r.add_argument("--retries", type=int, default=2, help="retries of a shard that failed with an OSError or MemoryError (a disk, a network file "
-                   "system); any other error is deterministic and reported at once")
-    r.add_argument("--repair", action="store_true", help="hash every finished shard and re-render the damaged ones "
-                   "(and rewrite an edited dataset.json) from this spec")
+    r.add_argument(
+        "--retries",
+        type=int,
+        default=2,
+        help="retries of a shard that failed with an OSError or MemoryError (a disk, a network file "
+        "system); any other error is deterministic and reported at once",
+    )
+    r.add_argument(
+        "--repair",
+        action="store_true",
+        help="hash every finished shard and re-render the damaged ones "
+        "(and rewrite an edited dataset.json) from this spec",
+    )
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     r.set_defaults(func=cmd_render)
 
@@ -251,7 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
     pv.add_argument("--renderer", help="shorthand for --set render.renderer=NAME (specs)")
     pv.set_defaults(func=cmd_preview)
 
-    vw = sub.add_parser("view", help="3-D view of a spec's or dataset's scene: meshes, camera frustums, ToF fields, paths")
+    vw = sub.add_parser(
+        "view", help="3-D view of a spec's or dataset's scene: meshes, camera frustums, ToF fields, paths"
+    )
     vw.add_argument("source", help="spec (TOML) or dataset folder")
     vw.add_argument("--scene", type=int, default=0)
     vw.add_argument("--out", help="write an off-screen PNG instead of opening a window")
@@ -261,9 +301,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     u = sub.add_parser("upgrade", help="rewrite a v1 or v2 dataset as format v3 in place (resumable, verified)")
     u.add_argument("dir")
-    u.add_argument("--compression", choices=sorted(COMPRESSIONS),
-                   help="EXR codec of the rewritten v1 shards (default none: fastest to read; docs/FORMAT.md "
-                        "'Compression'); a v2 dataset keeps its own")
+    u.add_argument(
+        "--compression",
+        choices=sorted(COMPRESSIONS),
+        help="EXR codec of the rewritten v1 shards (default none: fastest to read; docs/FORMAT.md "
+        "'Compression'); a v2 dataset keeps its own",
+    )
     u.set_defaults(func=cmd_upgrade)
     return p
 

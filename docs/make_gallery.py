@@ -34,6 +34,26 @@ PICTURES = {  # name -> (spec, overrides, caption)
     "rig": ("rig.toml", ['render.cycles.lighting.preset="midday"'], "the rig spec's first camera"),
     "sensors": ("sensors.toml", ['render.cycles.lighting.preset="midday"'], "the sensors spec's first camera"),
     "tinydepth_pile": ("tinydepth_pile.toml", ['render.cycles.lighting.preset="midday"'], "TinyDepth's pile"),
+    "tinydepth_city": (
+        "tinydepth_city.toml",
+        ['render.cycles.lighting.preset="midday"'],
+        "TinyDepth's street-level city (training mix)",
+    ),
+    "tinydepth_forest": (
+        "tinydepth_forest.toml",
+        ['render.cycles.lighting.preset="midday"'],
+        "TinyDepth's forest (training mix)",
+    ),
+    "tinydepth_gap": (
+        "tinydepth_gap.toml",
+        ['render.cycles.lighting.preset="midday"'],
+        "TinyDepth's gap (training mix)",
+    ),
+    "tinydepth_fragmentation": (
+        "tinydepth_fragmentation.toml",
+        ['render.cycles.lighting.preset="midday"'],
+        "TinyDepth's held-out fragmentation",
+    ),
     "gap": ("gap.toml", ['render.cycles.lighting.preset="midday"'], "a wall with holes of unknown shape (task scene)"),
     "forest": ("forest.toml", ['render.cycles.lighting.preset="midday"'], "an obstacle field (task scene)"),
     "dodge": (

@@ -9,26 +9,58 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 # source folder -> import package (pyproject's package-dir)
-PACKAGES = {"worldgen": "worldgen", "renderers": "worldgen.renderers", "cli": "worldgen.cli",
-            "consumers/tinydepth": "tinydepth", "consumers/deploy": "mavdeploy", "consumers/ajna": "ajna",
-            "consumers/nudgeseg": "nudgeseg", "consumers/flybench": "flybench", "consumers/trainkit": "trainkit"}
+PACKAGES = {
+    "worldgen": "worldgen",
+    "renderers": "worldgen.renderers",
+    "cli": "worldgen.cli",
+    "consumers/tinydepth": "tinydepth",
+    "consumers/deploy": "mavdeploy",
+    "consumers/ajna": "ajna",
+    "consumers/nudgeseg": "nudgeseg",
+    "consumers/flybench": "flybench",
+    "consumers/trainkit": "trainkit",
+}
 CONSUMERS = ["mavdeploy", "trainkit", "tinydepth", "ajna", "nudgeseg", "flybench"]  # each may import those before it
 
 # layer -> module prefixes (a prefix covers its submodules)
 LAYERS: dict[str, list[str]] = {
-    "base": ["worldgen.strict", "worldgen.randomness", "worldgen.transforms", "worldgen.camera_models",
-             "worldgen.exr", "worldgen.cache", "worldgen.storage"],
+    "base": [
+        "worldgen.strict",
+        "worldgen.randomness",
+        "worldgen.transforms",
+        "worldgen.camera_models",
+        "worldgen.exr",
+        "worldgen.cache",
+        "worldgen.storage",
+    ],
     "spec": ["worldgen.spec"],
     "model": ["worldgen.scene", "worldgen.format", "worldgen.index", "worldgen.data"],
-    "world": ["worldgen.assets", "worldgen.asset_library", "worldgen.physics", "worldgen.forcefields",
-              "worldgen.fracture", "worldgen.textures", "worldgen.collision", "worldgen.trajectory", "worldgen.tasks"],
+    "world": [
+        "worldgen.assets",
+        "worldgen.asset_library",
+        "worldgen.physics",
+        "worldgen.forcefields",
+        "worldgen.fracture",
+        "worldgen.textures",
+        "worldgen.collision",
+        "worldgen.trajectory",
+        "worldgen.tasks",
+    ],
     "renderers": ["worldgen.renderers"],
     "sensors": ["worldgen.sensors"],
     "generators": ["worldgen.generators"],
     "pipeline": ["worldgen.pipeline", "worldgen.validate"],
     "writer": ["worldgen.writer"],
-    "apps": ["worldgen.jobs", "worldgen.upgrade", "worldgen.preview", "worldgen.view", "worldgen.export",
-             "worldgen.interactive", "worldgen.interactive_shards", "worldgen.cli"],
+    "apps": [
+        "worldgen.jobs",
+        "worldgen.upgrade",
+        "worldgen.preview",
+        "worldgen.view",
+        "worldgen.export",
+        "worldgen.interactive",
+        "worldgen.interactive_shards",
+        "worldgen.cli",
+    ],
     **{c: [c] for c in CONSUMERS},
 }
 CORE = ["base", "spec", "model", "world", "renderers", "sensors", "generators", "pipeline", "writer", "apps"]
@@ -51,9 +83,23 @@ ALLOWED: dict[str, list[str]] = {
     "ajna": ["ajna", "tinydepth", "trainkit", *CONSUMER_API],
     "nudgeseg": ["nudgeseg", "ajna", "tinydepth", "trainkit", *CONSUMER_API],
     # the closed loop flies vehicles through generated scenes and publishes episodes as shards (ARCHITECTURE.md)
-    "flybench": ["flybench", "mavdeploy", "trainkit", "tinydepth", "ajna", *CONSUMER_API, "worldgen.spec", "worldgen.validate",
-                 "worldgen.scene", "worldgen.randomness", "worldgen.collision", "worldgen.tasks.masks",
-                 "worldgen.renderers", "worldgen.sensors.tof", "worldgen.writer"],
+    "flybench": [
+        "flybench",
+        "mavdeploy",
+        "trainkit",
+        "tinydepth",
+        "ajna",
+        *CONSUMER_API,
+        "worldgen.spec",
+        "worldgen.validate",
+        "worldgen.scene",
+        "worldgen.randomness",
+        "worldgen.collision",
+        "worldgen.tasks.masks",
+        "worldgen.renderers",
+        "worldgen.sensors.tof",
+        "worldgen.writer",
+    ],
 }
 OURS = ("worldgen", *CONSUMERS)
 
@@ -142,18 +188,21 @@ def test_every_import_follows_the_layers():
 def test_the_check_catches_an_upward_import():
     """The checker itself: each of these imports breaks a rule of the document."""
     sources, known = _sources()
-    bad = {"worldgen.renderers.raycast": "from ..generators import generate_scene\n",
-           "worldgen.writer": "from .renderers import make_renderer\n",
-           "worldgen.spec.loading": "def f():\n    from ..assets import check_source\n",
-           "worldgen.scene": "import tinydepth.data\n",
-           "tinydepth.data": "from worldgen.generators import generate_scene\n",
-           "mavdeploy.cli": "import worldgen.format\n",
-           "tinydepth.model": "from ajna import model\n"}
+    bad = {
+        "worldgen.renderers.raycast": "from ..generators import generate_scene\n",
+        "worldgen.writer": "from .renderers import make_renderer\n",
+        "worldgen.spec.loading": "def f():\n    from ..assets import check_source\n",
+        "worldgen.scene": "import tinydepth.data\n",
+        "tinydepth.data": "from worldgen.generators import generate_scene\n",
+        "mavdeploy.cli": "import worldgen.format\n",
+        "tinydepth.model": "from ajna import model\n",
+    }
     for name, source in bad.items():
         found = violations({name: (source, False)}, known)
         assert found and all(f.startswith(f"{name} imports ") for f in found), (name, found)
-    assert violations({"worldgen.newthing": ("", False)}, known) == ["worldgen.newthing: in no layer of "
-                                                                        "docs/ARCHITECTURE.md"]
+    assert violations({"worldgen.newthing": ("", False)}, known) == [
+        "worldgen.newthing: in no layer of docs/ARCHITECTURE.md"
+    ]
 
 
 def test_every_generator_and_renderer_kind_is_registered():

@@ -9,16 +9,16 @@ from pathlib import Path
 
 import cv2
 import pytest
+from conftest import SPECS
 
 from worldgen.cli.main import main
 from worldgen.format import SHARDS_DIR
 
-from conftest import SPECS
-
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "worldgen.cli.main", *map(str, args)], capture_output=True, text=True,
-                          timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "worldgen.cli.main", *map(str, args)], capture_output=True, text=True, timeout=300
+    )
 
 
 def test_validate_ok(capsys):
@@ -43,8 +43,12 @@ def test_schema_is_json(capsys):
 
 def test_render_inspect_verify_preview(tiny_spec_path, tmp_path, capsys):
     out = tmp_path / "ds"
-    assert main(["render", str(tiny_spec_path), "--out", str(out), "--workers", "1", "--quiet",
-                 "--set", "dataset.scenes=2"]) == 0
+    assert (
+        main(
+            ["render", str(tiny_spec_path), "--out", str(out), "--workers", "1", "--quiet", "--set", "dataset.scenes=2"]
+        )
+        == 0
+    )
     assert main(["inspect", str(out), "--verify"]) == 0
     text = capsys.readouterr().out
     assert "shards: 2/2 finished, 6 samples" in text and "2 shards checked, 0 bad files" in text
@@ -85,8 +89,26 @@ def test_shipped_specs_render(spec, tmp_path, capsys):
     """Every shipped spec validates and renders (shrunk to a thumbnail) into a verified dataset."""
     out = tmp_path / "out"
     assert main(["validate", str(spec)]) == 0
-    assert main(["render", str(spec), "--out", str(out), "--quiet", "--workers", "1", "--set", "dataset.scenes=1",
-                 "--set", "dataset.frames=2", "--set", "camera.resolution=[32,24]"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(spec),
+                "--out",
+                str(out),
+                "--quiet",
+                "--workers",
+                "1",
+                "--set",
+                "dataset.scenes=1",
+                "--set",
+                "dataset.frames=2",
+                "--set",
+                "camera.resolution=[32,24]",
+            ]
+        )
+        == 0
+    )
     assert main(["inspect", str(out), "--verify"]) == 0
     check_other_readers(out, tmp_path)
 
@@ -113,8 +135,11 @@ def check_other_readers(root, tmp_path):
         pictures.append(str(root / SHARDS_DIR / "000000" / exr_name(stem, "rgb")))
         ours.append(sample["rgb"].numpy().transpose(1, 2, 0))
     out = tmp_path / "other_readers.npz"
-    subprocess.run([sys.executable, str(Path(__file__).with_name("other_readers.py")), str(out), *pictures],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [sys.executable, str(Path(__file__).with_name("other_readers.py")), str(out), *pictures],
+        check=True,
+        capture_output=True,
+    )
     read = np.load(out)
     for k, rgb in enumerate(ours):
         h, w = rgb.shape[:2]
@@ -125,12 +150,34 @@ def check_other_readers(root, tmp_path):
         assert np.allclose(pixels[..., :3], rgb, rtol=1e-6, atol=1e-7)
 
 
-@pytest.mark.parametrize("spec", sorted(p for p in SPECS.glob("*.toml") if p.name != "pile_cycles.toml"),
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "spec", sorted(p for p in SPECS.glob("*.toml") if p.name != "pile_cycles.toml"), ids=lambda p: p.name
+)
 def test_shipped_specs_render_with_cycles(spec, tmp_path):
     """The photoreal renderer takes every generator's scenes too (1 sample, thumbnail size)."""
     out = tmp_path / "out"
-    assert main(["render", str(spec), "--out", str(out), "--quiet", "--workers", "1", "--renderer", "cycles",
-                 "--set", "render.cycles.samples=1", "--set", "dataset.scenes=1", "--set", "dataset.frames=2",
-                 "--set", "camera.resolution=[32,24]"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(spec),
+                "--out",
+                str(out),
+                "--quiet",
+                "--workers",
+                "1",
+                "--renderer",
+                "cycles",
+                "--set",
+                "render.cycles.samples=1",
+                "--set",
+                "dataset.scenes=1",
+                "--set",
+                "dataset.frames=2",
+                "--set",
+                "camera.resolution=[32,24]",
+            ]
+        )
+        == 0
+    )
     assert main(["inspect", str(out), "--verify"]) == 0

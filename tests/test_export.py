@@ -16,14 +16,13 @@ import cv2
 import numpy as np
 import pytest
 import webdataset as wds
+from conftest import TINY, render_in_process
 from pycocotools.coco import COCO
 
 from worldgen.data import WorldGenDataset
 from worldgen.export import export_dataset
 from worldgen.format import FormatError
 from worldgen.spec import validate_data
-
-from conftest import TINY, render_in_process
 
 TAG = 202021.25
 
@@ -53,6 +52,7 @@ def _samples(root, modalities):
 
 
 # --- independent readers ---------------------------------------------------------------------------
+
 
 def read_flo(path):
     with open(path, "rb") as f:
@@ -85,6 +85,7 @@ def srgb8(rgb):
 
 
 # --- tests -----------------------------------------------------------------------------------------
+
 
 def test_sintel_round_trips_flow_depth_camera_and_images(pile, tmp_path):
     out = tmp_path / "sintel"
@@ -196,11 +197,37 @@ def test_bad_exports_fail_with_one_line_and_write_nothing(pile, tmp_path):
     assert not data_dir.exists() and not list(tmp_path.glob(".sintel-out*"))
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "x").write_text("x")
-    r = subprocess.run([sys.executable, "-m", "worldgen.cli.main", "export", str(pile), "--to", "coco", "--out",
-                        str(tmp_path / "full")], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "worldgen.cli.main",
+            "export",
+            str(pile),
+            "--to",
+            "coco",
+            "--out",
+            str(tmp_path / "full"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 1 and r.stderr.count("\n") == 1 and "not an empty folder" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "worldgen.cli.main", "export", str(tmp_path / "none"), "--to", "kitti",
-                        "--out", str(tmp_path / "k")], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "worldgen.cli.main",
+            "export",
+            str(tmp_path / "none"),
+            "--to",
+            "kitti",
+            "--out",
+            str(tmp_path / "k"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 1 and r.stderr.count("\n") == 1 and "dataset.json" in r.stderr
     assert not (tmp_path / "k").exists() and not list(tmp_path.glob(".k.tmp-*"))
 

@@ -15,9 +15,12 @@ from worldgen.spec import load_spec
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "FORMAT.md"
 # What each example leaves behind, saved for the comparison (appended to the example, in a fresh interpreter).
-SAVE = {"cv2": "import numpy as np; np.save('out.npy', bgr)", "bpy": "np.save('out.npy', rgb)",
-        "OpenEXR": "import numpy as np; np.savez('out.npz', depth=depth, ids=ids)",
-        "np.load": "np.savez('out.npz', K=K, valid=valid, poses=poses)"}
+SAVE = {
+    "cv2": "import numpy as np; np.save('out.npy', bgr)",
+    "bpy": "np.save('out.npy', rgb)",
+    "OpenEXR": "import numpy as np; np.savez('out.npz', depth=depth, ids=ids)",
+    "np.load": "np.savez('out.npz', K=K, valid=valid, poses=poses)",
+}
 
 
 def examples() -> list[str]:

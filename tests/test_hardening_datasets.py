@@ -11,6 +11,8 @@ import subprocess
 import sys
 
 import pytest
+from conftest import render_in_process, tree_bytes
+from test_hardening_inputs import needs_unshare
 
 from worldgen import pipeline, writer
 from worldgen.cli.main import main
@@ -18,9 +20,6 @@ from worldgen.data import WorldGenDataset
 from worldgen.format import DATASET_FILE, MANIFEST_FILE, SHARDS_DIR, FormatError, write_json
 from worldgen.jobs import render_dataset
 from worldgen.spec import load_spec
-
-from conftest import render_in_process, tree_bytes
-from test_hardening_inputs import needs_unshare
 
 PY = sys.executable
 
@@ -176,8 +175,10 @@ def test_temp_folders_are_removed_at_the_end_of_every_run(tiny_spec_path, tmp_pa
         return real(spec, index)
 
     monkeypatch.setattr(pipeline, "generate_scene", leave_debris)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
-            Client(lc) as client:
+    with (
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc,
+        Client(lc) as client,
+    ):
         report = render_dataset(spec, out, progress=False, client=client)
     assert report.rendered == [0, 1, 2]
     assert sorted(p.name for p in (out / SHARDS_DIR).iterdir()) == ["000000", "000001", "000002"]
@@ -188,8 +189,10 @@ def test_non_finite_pose_never_reaches_a_shard(tiny_spec_path, tmp_path):
     from distributed import Client, LocalCluster
 
     spec = load_spec(tiny_spec_path, ["camera.orbit.radius=1e300", "camera.orbit.height=1e300", "dataset.scenes=1"])
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
-            Client(lc) as client:
+    with (
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc,
+        Client(lc) as client,
+    ):
         report = render_dataset(spec, tmp_path / "ds", progress=False, client=client)
     assert [f.shard for f in report.failed] == [0]
     assert "is not finite" in report.failed[0].error
@@ -197,8 +200,13 @@ def test_non_finite_pose_never_reaches_a_shard(tiny_spec_path, tmp_path):
 
 
 def _in_small_tmpfs(size: str, script: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["unshare", "-r", "-m", "sh", "-c", f"mount -t tmpfs -o size={size} none $MNT && {script}"],
-                          capture_output=True, text=True, timeout=240, env=os.environ)
+    return subprocess.run(
+        ["unshare", "-r", "-m", "sh", "-c", f"mount -t tmpfs -o size={size} none $MNT && {script}"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env=os.environ,
+    )
 
 
 @needs_unshare
@@ -207,8 +215,9 @@ def test_full_disk_before_dataset_json(tiny_spec_path, tmp_path):
     mnt.mkdir()
     os.environ["MNT"] = str(mnt)
     try:  # 8 kB: dataset.json (16 kB) cannot be written
-        r = _in_small_tmpfs("8k", f"{PY} -m worldgen.cli.main render {tiny_spec_path} --out $MNT/ds --quiet; "
-                                  f"echo rc=$?; ls -A $MNT")
+        r = _in_small_tmpfs(
+            "8k", f"{PY} -m worldgen.cli.main render {tiny_spec_path} --out $MNT/ds --quiet; echo rc=$?; ls -A $MNT"
+        )
     finally:
         del os.environ["MNT"]
     assert r.stderr.count("\n") == 1 and "No space left on device" in r.stderr and "Traceback" not in r.stderr
@@ -221,9 +230,12 @@ def test_full_disk_mid_render(tiny_spec_path, tmp_path):
     mnt.mkdir()
     os.environ["MNT"] = str(mnt)
     try:  # 512 kB: dataset.json and one shard (~310 kB, uncompressed EXR) fit, the second does not
-        r = _in_small_tmpfs("512k", f"{PY} -m worldgen.cli.main render {tiny_spec_path} --out $MNT/ds --quiet "
-                                    f"--workers 1 --retries 1; echo rc=$?; ls -A $MNT/ds/shards; "
-                                    f"{PY} -m worldgen.cli.main inspect $MNT/ds --verify")
+        r = _in_small_tmpfs(
+            "512k",
+            f"{PY} -m worldgen.cli.main render {tiny_spec_path} --out $MNT/ds --quiet "
+            f"--workers 1 --retries 1; echo rc=$?; ls -A $MNT/ds/shards; "
+            f"{PY} -m worldgen.cli.main inspect $MNT/ds --verify",
+        )
     finally:
         del os.environ["MNT"]
     lines = r.stdout.splitlines()
@@ -231,7 +243,7 @@ def test_full_disk_mid_render(tiny_spec_path, tmp_path):
     assert "Traceback" not in r.stderr
     failed = [line for line in r.stderr.splitlines() if "failed: OSError" in line or "No space left" in line]
     assert failed, r.stderr
-    shards = lines[lines.index("rc=1") + 1:]
+    shards = lines[lines.index("rc=1") + 1 :]
     finished = [s for s in shards if not s.startswith(" ") and s.isdigit()]
     assert finished and not any(s.startswith(".tmp-") for s in shards), shards  # no debris; finished ones intact
     assert f"verify: {len(finished)} shards checked, 0 bad files" in r.stdout

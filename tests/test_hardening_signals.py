@@ -10,12 +10,11 @@ import sys
 import time
 
 import pytest
+from conftest import render_in_process, tree_bytes
 
 from worldgen import index, writer
 from worldgen.format import SHARDS_DIR
 from worldgen.spec import load_spec
-
-from conftest import render_in_process, tree_bytes
 
 PY = sys.executable
 ARGS = ["--set", "dataset.scenes=8", "--set", "camera.resolution=[64,48]"]
@@ -30,9 +29,25 @@ def _group_alive(pgid: int) -> list[str]:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_to_the_group(tiny_spec_path, tmp_path, sig):
     out = tmp_path / "ds"
-    proc = subprocess.Popen([PY, "-m", "worldgen.cli.main", "render", str(tiny_spec_path), "--out", str(out),
-                             "--workers", "2", "--quiet", *ARGS], start_new_session=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            PY,
+            "-m",
+            "worldgen.cli.main",
+            "render",
+            str(tiny_spec_path),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--quiet",
+            *ARGS,
+        ],
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 120
     while time.time() < deadline and not list((out / SHARDS_DIR).glob("0*")):
         time.sleep(0.05)

@@ -9,6 +9,7 @@ import tomllib
 import numpy as np
 import pytest
 import torch
+from conftest import TINY, render_in_process, tree_bytes
 
 import worldgen.data
 import worldgen.format
@@ -17,8 +18,6 @@ from worldgen.cli.main import main
 from worldgen.data import WorldGenDataset, WorldGenStream
 from worldgen.format import DATASET_FILE, SHARDS_DIR, load_dataset_json, load_manifest, plan_of, seal_json, write_json
 from worldgen.spec import validate_data
-
-from conftest import TINY, render_in_process, tree_bytes
 
 
 @pytest.fixture(scope="module")
@@ -157,8 +156,14 @@ def test_rows_outside_the_plan_are_not_this_datasets_index(ds, manifest_reads):
 
 
 def test_a_shard_without_samples_keeps_its_row():
-    rows = wi.Index(np.array([0, 1, 2]), np.array([7, 8, 9], np.uint64), np.array([2, 0, 1]), np.array([0, 0, 2]),
-                    np.array([0, 1, 0], np.int16), np.array([0, 1, 0]))
+    rows = wi.Index(
+        np.array([0, 1, 2]),
+        np.array([7, 8, 9], np.uint64),
+        np.array([2, 0, 1]),
+        np.array([0, 0, 2]),
+        np.array([0, 1, 0], np.int16),
+        np.array([0, 1, 0]),
+    )
     back = wi._parse_segment(wi.segment_bytes(rows))
     for name in ("shards", "digests", "counts", "scenes", "cameras", "frames"):
         assert np.array_equal(getattr(back, name), getattr(rows, name)), name
@@ -212,19 +217,23 @@ def test_a_listed_plan_with_gaps_reads_shards_by_number(ds, reference, manifest_
     assert len(manifest_reads) == 2  # one per shard, on first read: the index listed both
 
 
-@pytest.mark.parametrize("edit,needle", [
-    (lambda m: m.update(shards=[{"id": "000000", "scenes": [0], "samples": 2}]), "exactly one of shard_plan"),
-    (lambda m: m.pop("shard_plan"), "exactly one of shard_plan"),
-    (lambda m: m["shard_plan"].update(shards=4), "shards = ceil(scenes / scenes_per_shard), got"),
-    (lambda m: m["shard_plan"].update(scenes_per_shard=0), "shard_plan must be"),
-])
+@pytest.mark.parametrize(
+    "edit,needle",
+    [
+        (lambda m: m.update(shards=[{"id": "000000", "scenes": [0], "samples": 2}]), "exactly one of shard_plan"),
+        (lambda m: m.pop("shard_plan"), "exactly one of shard_plan"),
+        (lambda m: m["shard_plan"].update(shards=4), "shards = ceil(scenes / scenes_per_shard), got"),
+        (lambda m: m["shard_plan"].update(scenes_per_shard=0), "shard_plan must be"),
+    ],
+)
 def test_a_malformed_plan_is_one_line_naming_dataset_json(ds, capsys, edit, needle):
     meta = load_dataset_json(ds)
     body = {k: v for k, v in meta.items() if k != "checksum"}
     edit(body)
     write_json(ds / DATASET_FILE, seal_json(body))
-    with pytest.raises(worldgen.format.FormatError, match=re.escape(f"{ds / DATASET_FILE}: ") + ".*"
-                       + re.escape(needle)):
+    with pytest.raises(
+        worldgen.format.FormatError, match=re.escape(f"{ds / DATASET_FILE}: ") + ".*" + re.escape(needle)
+    ):
         WorldGenDataset(ds, ["depth"])
     assert main(["inspect", str(ds)]) == 1
     err = capsys.readouterr().err.strip()

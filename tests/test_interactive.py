@@ -27,8 +27,7 @@ def test_nudge_moves_the_touched_object_and_flow_matches_its_pose_change():
     _, info = env.reset(seed=0)
     ys, xs = np.nonzero(_object_pixels(info, 4))
     before = info["poses"]
-    _, _, _, _, info = env.step({"kind": "nudge", "point": (xs.mean(), ys.mean()), "direction": (1, 0),
-                                 "length": 12})
+    _, _, _, _, info = env.step({"kind": "nudge", "point": (xs.mean(), ys.mean()), "direction": (1, 0), "length": 12})
     env.close()
     assert info["contact"]["id"] == 4 and info["settled"]
     moved = {k: np.linalg.norm(info["poses"][k][:3, 3] - before[k][:3, 3]) for k in info["objects"]}
@@ -57,7 +56,11 @@ def test_nudge_on_empty_table_does_nothing_and_camera_move_flows_everywhere():
 
 def test_sequences_follow_table_3_1_and_glue_counts_once():
     assert {k: s.count for k, s in SEQUENCES.items()} == {
-        "grassmoss": (5, 8), "rocks": (5, 7), "ycb": (5, 9), "ycb_attached": (4, 8)}
+        "grassmoss": (5, 8),
+        "rocks": (5, 7),
+        "ycb": (5, 9),
+        "ycb_attached": (4, 8),
+    }
     rng = np.random.default_rng(0)
     piles = [build_pile(sequence("ycb_attached"), rng) for _ in range(6)]
     assert all(4 <= len(p) <= 8 for p in piles)

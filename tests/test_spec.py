@@ -87,8 +87,10 @@ def test_asset_list_line_error(tmp_path):
 
 
 def test_overrides_apply_and_validate():
-    spec = load_spec(SPECS / "pile.toml", ["dataset.scenes=2", "camera.resolution=[64,48]", "render.renderer=raycast",
-                                           "objects[0].scale=0.5"])
+    spec = load_spec(
+        SPECS / "pile.toml",
+        ["dataset.scenes=2", "camera.resolution=[64,48]", "render.renderer=raycast", "objects[0].scale=0.5"],
+    )
     assert spec.dataset.scenes == 2
     assert list(spec.camera.resolution) == [64, 48]
     assert spec.objects[0].scale == 0.5
@@ -122,8 +124,11 @@ def test_normal_is_clipped_to_field_range():
 def test_sha_is_layout_independent(tmp_path):
     a = load_spec(SPECS / "pile.toml")
     bare = tmp_path / "pile.toml"  # same content, comments stripped
-    bare.write_text("\n".join(line.split(" #")[0] for line in (SPECS / "pile.toml").read_text().splitlines()
-                              if not line.startswith("#")))
+    bare.write_text(
+        "\n".join(
+            line.split(" #")[0] for line in (SPECS / "pile.toml").read_text().splitlines() if not line.startswith("#")
+        )
+    )
     assert a.sha256() == load_spec(bare).sha256()
     assert a.sha256() == load_spec(SPECS / "pile.toml", ["dataset.fps=24.0"]).sha256()
     assert a.sha256() != load_spec(SPECS / "pile.toml", ["dataset.seed=1"]).sha256()
@@ -153,9 +158,18 @@ def test_strict_rules_cover_any_new_table():
         spread: Num(ge=0.0) = 0.5
         inner: Inner = Inner()
 
-    for bad in ({"rate": float("nan")}, {"rate": float("-inf")}, {"rate": True}, {"count": True}, {"count": 2**64},
-                {"count": 3.0}, {"spread": float("inf")}, {"spread": {"uniform": [0, float("nan")]}},
-                {"inner": {"pairs": [[0, 1], [2, float("inf")]]}}, {"inner": {"flag": 1}}):
+    for bad in (
+        {"rate": float("nan")},
+        {"rate": float("-inf")},
+        {"rate": True},
+        {"count": True},
+        {"count": 2**64},
+        {"count": 3.0},
+        {"spread": float("inf")},
+        {"spread": {"uniform": [0, float("nan")]}},
+        {"inner": {"pairs": [[0, 1], [2, float("inf")]]}},
+        {"inner": {"flag": 1}},
+    ):
         with pytest.raises(ValidationError):
             NewGenerator.model_validate(bad)
     ok = NewGenerator.model_validate({"rate": 2, "count": 5, "inner": {"pairs": [[0, 1]], "flag": True}})

@@ -13,6 +13,7 @@ import fsspec
 import numpy as np
 import pytest
 import torch
+from conftest import TINY, render_in_process, tree_bytes
 from moto.server import ThreadedMotoServer
 
 from worldgen import writer
@@ -23,8 +24,6 @@ from worldgen.format import MANIFEST_FILE, SHARDS_DIR, FormatError
 from worldgen.spec import validate_data
 from worldgen.storage import location
 
-from conftest import TINY, render_in_process, tree_bytes
-
 MODALITIES = ["rgb", "depth", "instance", "flow_fw", "flow_fw_valid"]
 
 
@@ -34,8 +33,12 @@ def s3():
     server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
     server.start()
     host, port = server.get_host_and_port()
-    env = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing", "AWS_DEFAULT_REGION": "us-east-1",
-           "AWS_ENDPOINT_URL": f"http://{host}:{port}"}
+    env = {
+        "AWS_ACCESS_KEY_ID": "testing",
+        "AWS_SECRET_ACCESS_KEY": "testing",
+        "AWS_DEFAULT_REGION": "us-east-1",
+        "AWS_ENDPOINT_URL": f"http://{host}:{port}",
+    }
     with pytest.MonkeyPatch.context() as mp:
         for k, v in env.items():
             mp.setenv(k, v)  # inherited by the Dask workers a render spawns
@@ -63,15 +66,16 @@ def spec_path(tmp_path_factory):
 @pytest.fixture(scope="module")
 def local(spec_path, tmp_path_factory):
     """The same spec rendered to a local folder: what every remote result must equal."""
-    return render_in_process(validate_data(tomllib.loads(spec_path.read_text()), "tiny.toml"),
-                             tmp_path_factory.mktemp("local") / "ds")
+    return render_in_process(
+        validate_data(tomllib.loads(spec_path.read_text()), "tiny.toml"), tmp_path_factory.mktemp("local") / "ds"
+    )
 
 
 def remote_bytes(s3, url: str) -> dict[str, bytes]:
     """Every object under the prefix, keyed by its path below it (as tree_bytes keys local files)."""
     prefix = url.split("://", 1)[1].rstrip("/")
     s3.invalidate_cache()
-    return {key[len(prefix) + 1:]: s3.cat_file(key) for key in sorted(s3.find(prefix))}
+    return {key[len(prefix) + 1 :]: s3.cat_file(key) for key in sorted(s3.find(prefix))}
 
 
 def samples(ds) -> list[dict]:
@@ -98,10 +102,13 @@ def test_render_inspect_load_export_on_s3(s3, bucket, spec_path, local, tmp_path
     assert "shards: 3/3 finished, 6 samples" in out and "verify: 3 shards checked, 0 bad files" in out, out
 
     assert_equal_samples(samples(WorldGenDataset(url, MODALITIES)), samples(WorldGenDataset(local, MODALITIES)))
-    pairs_remote, pairs_local = WorldGenDataset(url, ["depth"], pairs=True), WorldGenDataset(local, ["depth"], pairs=True)
+    pairs_remote, pairs_local = (
+        WorldGenDataset(url, ["depth"], pairs=True),
+        WorldGenDataset(local, ["depth"], pairs=True),
+    )
     assert len(pairs_remote) == len(pairs_local) == 3
     assert torch.equal(pairs_remote[2]["T_1_0"], pairs_local[2]["T_1_0"])
-    stream = sorted(((int(s["scene"]), int(s["frame"])) for s in WorldGenStream(url, ["depth"], seed=3)))
+    stream = sorted((int(s["scene"]), int(s["frame"])) for s in WorldGenStream(url, ["depth"], seed=3))
     assert stream == [(s, f) for s in range(3) for f in range(2)]
 
     export_dataset(url, "webdataset", tmp_path / "from-s3")
@@ -121,8 +128,9 @@ def test_render_inspect_load_export_on_s3(s3, bucket, spec_path, local, tmp_path
     assert remote_bytes(s3, url) == tree_bytes(local)
 
 
-def test_unfinished_shard_is_absent_and_resume_finishes_only_the_missing(s3, bucket, spec_path, local, tmp_path,
-                                                                        capsys):
+def test_unfinished_shard_is_absent_and_resume_finishes_only_the_missing(
+    s3, bucket, spec_path, local, tmp_path, capsys
+):
     """A killed render on S3: shard 0 published, shard 1 uploaded without its manifest, shard 2 never begun."""
     url = f"{bucket}/tiny"
     spec = validate_data(tomllib.loads(spec_path.read_text()), "tiny.toml")

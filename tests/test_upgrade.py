@@ -9,15 +9,13 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import TINY, render_in_process, tree_bytes
 
 from worldgen import upgrade
 from worldgen.cli.main import main
 from worldgen.data import WorldGenDataset
-from worldgen.format import (DATASET_FILE, SHARDS_DIR, load_dataset_json, load_manifest, plan_of, seal_json,
-                             write_json)
+from worldgen.format import DATASET_FILE, SHARDS_DIR, load_dataset_json, load_manifest, plan_of, seal_json, write_json
 from worldgen.spec import validate_data
-
-from conftest import TINY, render_in_process, tree_bytes
 
 V1 = Path(__file__).parent / "data" / "v1"
 
@@ -35,17 +33,35 @@ def read_everything(root: Path) -> list[dict]:
     samples = []
     for cam in meta["cameras"]:
         names = [m["name"] for m in cam["modalities"]]
-        ds = WorldGenDataset(root, names, cameras=[cam["name"]],
-                             metadata=("scene", "frame", "timestamp", "K", "camera_to_world", "world_to_camera",
-                                       "object_ids", "object_classes", "object_poses"))
+        ds = WorldGenDataset(
+            root,
+            names,
+            cameras=[cam["name"]],
+            metadata=(
+                "scene",
+                "frame",
+                "timestamp",
+                "K",
+                "camera_to_world",
+                "world_to_camera",
+                "object_ids",
+                "object_classes",
+                "object_poses",
+            ),
+        )
         samples += [ds[i] for i in range(len(ds))]
     return samples
 
 
 def same(a: list[dict], b: list[dict]) -> bool:
-    return len(a) == len(b) and all(x.keys() == y.keys() and all(
-        x[k].dtype == y[k].dtype and x[k].shape == y[k].shape and torch.equal(x[k].nan_to_num(), y[k].nan_to_num())
-        for k in x) for x, y in zip(a, b))
+    return len(a) == len(b) and all(
+        x.keys() == y.keys()
+        and all(
+            x[k].dtype == y[k].dtype and x[k].shape == y[k].shape and torch.equal(x[k].nan_to_num(), y[k].nan_to_num())
+            for k in x
+        )
+        for x, y in zip(a, b)
+    )
 
 
 def test_v1_is_read_and_inspected(v1_copy, capsys):
@@ -157,8 +173,9 @@ def test_v2_upgrades_to_v3_changing_dataset_json_only(v3_reference, tmp_path, ca
     assert "0 shards upgraded" in capsys.readouterr().out
     after = tree_bytes(v2)
     assert after[DATASET_FILE] == tree_bytes(v3_reference)[DATASET_FILE]  # as a v3 render writes it
-    assert {k: v for k, v in after.items() if k != DATASET_FILE} == {k: v for k, v in before.items()
-                                                                     if k != DATASET_FILE}
+    assert {k: v for k, v in after.items() if k != DATASET_FILE} == {
+        k: v for k, v in before.items() if k != DATASET_FILE
+    }
     assert same(samples, read_everything(v2))
     assert main(["upgrade", str(v2)]) == 0 and tree_bytes(v2) == after  # nothing left to do
 

@@ -42,8 +42,21 @@ import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
 from .exr import uncompressed_view
-from .format import (DATASET_FILE, MANIFEST_FILE, MODALITIES, SHARDS_DIR, FormatError, decode_exr, exr_name,
-                     load_dataset_json, load_manifest, plan_of, read_exr, sample_stem, shard_name)
+from .format import (
+    DATASET_FILE,
+    MANIFEST_FILE,
+    MODALITIES,
+    SHARDS_DIR,
+    FormatError,
+    decode_exr,
+    exr_name,
+    load_dataset_json,
+    load_manifest,
+    plan_of,
+    read_exr,
+    sample_stem,
+    shard_name,
+)
 from .index import INDEX_DIR, Index, StaleIndex, load_index, manifest_digest, manifest_rows
 from .storage import Location, RemotePath, location
 
@@ -52,12 +65,35 @@ DEFAULT_METADATA = ("scene", "frame", "timestamp", "K", "camera_to_world", "worl
 OBJECT_METADATA = ("object_ids", "object_classes", "object_poses")
 # The numeric per-scene keys of the task generators (docs/FORMAT.md "Task scenes"), on request; a frame
 # without a requested key (another generator's dataset) raises FormatError naming the file and the key.
-TASK_METADATA = ("start", "goal", "robot_radius", "gap_polygons", "gap_polygon_offsets", "gap_circle_centres",
-                 "gap_circle_radii", "gap_clearance", "gap_wall_plane", "obstacle_ids", "obstacle_positions",
-                 "obstacle_radii", "obstacle_heights", "obstacle_extents", "obstacle_yaws", "corridor", "throw_ids",
-                 "throw_launch_times", "throw_launch_positions", "throw_launch_velocities", "throw_gravity",
-                 "throw_closest_times", "throw_closest_points", "throw_closest_distances", "throw_hit",
-                 "body_radius", "hover_position")
+TASK_METADATA = (
+    "start",
+    "goal",
+    "robot_radius",
+    "gap_polygons",
+    "gap_polygon_offsets",
+    "gap_circle_centres",
+    "gap_circle_radii",
+    "gap_clearance",
+    "gap_wall_plane",
+    "obstacle_ids",
+    "obstacle_positions",
+    "obstacle_radii",
+    "obstacle_heights",
+    "obstacle_extents",
+    "obstacle_yaws",
+    "corridor",
+    "throw_ids",
+    "throw_launch_times",
+    "throw_launch_positions",
+    "throw_launch_velocities",
+    "throw_gravity",
+    "throw_closest_times",
+    "throw_closest_points",
+    "throw_closest_distances",
+    "throw_hit",
+    "body_radius",
+    "hover_position",
+)
 
 
 @dataclass(frozen=True)
@@ -77,8 +113,14 @@ class ShardReader:
     is, and must agree with its index row (else :class:`~worldgen.index.StaleIndex`).
     """
 
-    def __init__(self, root: str | Path, modalities: list[str] | tuple[str, ...] | None = None, verify: bool = True,
-                 metadata: tuple[str, ...] = DEFAULT_METADATA, cameras: list[str] | tuple[str, ...] | None = None):
+    def __init__(
+        self,
+        root: str | Path,
+        modalities: list[str] | tuple[str, ...] | None = None,
+        verify: bool = True,
+        metadata: tuple[str, ...] = DEFAULT_METADATA,
+        cameras: list[str] | tuple[str, ...] | None = None,
+    ):
         self.root = location(root)
         self._remote = isinstance(self.root, RemotePath)
         bad = sorted(set(metadata) - set(DEFAULT_METADATA) - set(OBJECT_METADATA) - set(TASK_METADATA))
@@ -127,16 +169,22 @@ class ShardReader:
         if state is None:
             manifest = load_manifest(self.root / SHARDS_DIR / sid)
             if manifest is None:
-                raise FormatError(f"{self._dir(sid, MANIFEST_FILE)}: missing (the shard index lists the shard; "
-                                  f"worldgen inspect --reindex)")
+                raise FormatError(
+                    f"{self._dir(sid, MANIFEST_FILE)}: missing (the shard index lists the shard; "
+                    f"worldgen inspect --reindex)"
+                )
             pos = int(np.searchsorted(self.table.shards, int(sid)))
             if manifest_digest(manifest) != int(self.table.digests[pos]):
                 rows = manifest_rows(int(sid), manifest, self.camera_names)
                 start, count = int(self._starts[pos]), int(self.table.counts[pos])
-                if count != rows.counts[0] or not all(np.array_equal(getattr(rows, a), getattr(self.table, a)[
-                        start:start + count]) for a in ("scenes", "cameras", "frames")):
-                    raise StaleIndex(f"{self.root / INDEX_DIR}: stale: shard {sid}'s manifest lists other samples "
-                                     f"(worldgen inspect {self.root} --reindex rewrites the index)")
+                if count != rows.counts[0] or not all(
+                    np.array_equal(getattr(rows, a), getattr(self.table, a)[start : start + count])
+                    for a in ("scenes", "cameras", "frames")
+                ):
+                    raise StaleIndex(
+                        f"{self.root / INDEX_DIR}: stale: shard {sid}'s manifest lists other samples "
+                        f"(worldgen inspect {self.root} --reindex rewrites the index)"
+                    )
             state = self._states[sid] = _ShardState.of(sid, manifest)
         return state
 
@@ -150,10 +198,18 @@ class ShardReader:
         """Rows of :attr:`table` of the cameras read, in (scene, camera, frame) order."""
         t = self.table
         wanted = [self.camera_names.index(c) for c in self.cameras]
-        rows = np.arange(len(t.scenes)) if len(wanted) == len(self.camera_names) else np.flatnonzero(
-            np.isin(t.cameras, wanted))
-        keys = _sample_keys(t.scenes[rows], _camera_rank(self.camera_names)[t.cameras[rows]], t.frames[rows],
-                            len(self.camera_names), int(t.frames.max(initial=0)) + 1)
+        rows = (
+            np.arange(len(t.scenes))
+            if len(wanted) == len(self.camera_names)
+            else np.flatnonzero(np.isin(t.cameras, wanted))
+        )
+        keys = _sample_keys(
+            t.scenes[rows],
+            _camera_rank(self.camera_names)[t.cameras[rows]],
+            t.frames[rows],
+            len(self.camera_names),
+            int(t.frames.max(initial=0)) + 1,
+        )
         if len(keys) > 1 and np.any(keys[1:] < keys[:-1]):  # index rows come in shard order, usually sorted already
             rows = rows[np.argsort(keys, kind="stable")]
         return rows
@@ -226,15 +282,18 @@ class ShardReader:
                 raise FormatError(f"{path}: no metadata {lacking} (not a task dataset of that kind?)")
             lacking = [k for k in npz_keys if k not in npz]
             if lacking:
-                raise FormatError(f"{path}: lacks the arrays {lacking} that dataset.json lists (worldgen inspect "
-                                  "--verify)")
+                raise FormatError(
+                    f"{path}: lacks the arrays {lacking} that dataset.json lists (worldgen inspect --verify)"
+                )
         in_manifest = frame_meta or {}  # every key not in the NPZ is here
         for k in self.metadata:
             if k in npz_keys:
                 out[k] = torch.from_numpy(np.asarray(npz[k]))
             else:
-                out[k] = torch.tensor(ref.scene if k == "scene" else ref.frame if k == "frame" else in_manifest[k],
-                                      dtype=torch.int64 if k in ("scene", "frame") else torch.float64)
+                out[k] = torch.tensor(
+                    ref.scene if k == "scene" else ref.frame if k == "frame" else in_manifest[k],
+                    dtype=torch.int64 if k in ("scene", "frame") else torch.float64,
+                )
         exr_names = [m for m in self.modalities if MODALITIES[m].file == "exr"]
         if version == 1 and exr_names:
             data = self._read(ref.shard, f"{stem}.exr")  # checksum before decoding
@@ -246,7 +305,9 @@ class ShardReader:
                 name = exr_name(stem, m, version)
                 path = self._dir(ref.shard, name)
                 data = self._read(ref.shard, name)
-                channels = _decoding(path, lambda: uncompressed_view(data) or self._decode_exr(path, data))
+                channels = _decoding(
+                    path, lambda path=path, data=data: uncompressed_view(data) or self._decode_exr(path, data)
+                )
                 out[m] = _planes_tensor([channels[c] for c in MODALITIES[m].exr_channels(version)], MODALITIES[m])
         for m in self.modalities:
             if MODALITIES[m].file == "npz":
@@ -293,8 +354,7 @@ def _select_cameras(root: Location, meta: dict, modalities: list[str], wanted) -
 
 def stereo_pairs(meta: dict) -> list[tuple[str, str]]:
     """(left, right) camera names of every stereo pair in dataset.json."""
-    return [(c["name"], c["stereo"]["partner"]) for c in meta["cameras"]
-            if c.get("stereo", {}).get("side") == "left"]
+    return [(c["name"], c["stereo"]["partner"]) for c in meta["cameras"] if c.get("stereo", {}).get("side") == "left"]
 
 
 def _array_tensor(arr: np.ndarray) -> torch.Tensor:
@@ -325,14 +385,21 @@ def _to_tensor(arr: np.ndarray) -> torch.Tensor:
 
 def _pairs(refs: list[SampleRef], offset: int) -> list[tuple[SampleRef, SampleRef]]:
     by_key = {(r.scene, r.camera, r.frame): r for r in refs}
-    return [(r, by_key[(r.scene, r.camera, r.frame + offset)]) for r in refs
-            if (r.scene, r.camera, r.frame + offset) in by_key]
+    return [
+        (r, by_key[(r.scene, r.camera, r.frame + offset)])
+        for r in refs
+        if (r.scene, r.camera, r.frame + offset) in by_key
+    ]
 
 
 def _camera_pairs(refs: list[SampleRef], pairs: list[tuple[str, str]]) -> list[tuple[SampleRef, SampleRef]]:
     by_key = {(r.scene, r.frame, r.camera): r for r in refs}
-    return [(by_key[(r.scene, r.frame, a)], by_key[(r.scene, r.frame, b)]) for r in refs for a, b in pairs
-            if r.camera == a and (r.scene, r.frame, b) in by_key]
+    return [
+        (by_key[(r.scene, r.frame, a)], by_key[(r.scene, r.frame, b)])
+        for r in refs
+        for a, b in pairs
+        if r.camera == a and (r.scene, r.frame, b) in by_key
+    ]
 
 
 def _chosen_camera_pairs(reader: ShardReader, camera_pairs) -> list[tuple[str, str]]:
@@ -342,8 +409,9 @@ def _chosen_camera_pairs(reader: ShardReader, camera_pairs) -> list[tuple[str, s
     for a, b in chosen:
         for name in (a, b):
             if name not in reader.cameras:
-                raise ValueError(f"{reader.root}: camera_pairs names {name!r}, which is not read "
-                                 f"(cameras read: {reader.cameras})")
+                raise ValueError(
+                    f"{reader.root}: camera_pairs names {name!r}, which is not read (cameras read: {reader.cameras})"
+                )
     return chosen
 
 
@@ -421,9 +489,12 @@ class _ShardState:
     @classmethod
     def of(cls, sid: str, manifest: dict) -> _ShardState:
         samples = manifest["samples"]
-        return cls([SampleRef(sid, s["scene"], s["camera"], s["frame"], tuple(s["files"])) for s in samples],
-                   manifest["files"], manifest.get("format_version", 1),
-                   {(s["scene"], s["camera"], s["frame"]): s["metadata"] for s in samples if "metadata" in s})
+        return cls(
+            [SampleRef(sid, s["scene"], s["camera"], s["frame"], tuple(s["files"])) for s in samples],
+            manifest["files"],
+            manifest.get("format_version", 1),
+            {(s["scene"], s["camera"], s["frame"]): s["metadata"] for s in samples if "metadata" in s},
+        )
 
 
 class _Shards(Mapping):
@@ -471,8 +542,17 @@ class WorldGenDataset(Dataset):
 
     Opening costs dataset.json and the shard index, not one manifest per shard (worldgen.index)."""
 
-    def __init__(self, root, modalities=None, pairs: bool | str = False, offset: int = 1, verify: bool = True,
-                 metadata: tuple[str, ...] = DEFAULT_METADATA, cameras=None, camera_pairs=None):
+    def __init__(
+        self,
+        root,
+        modalities=None,
+        pairs: bool | str = False,
+        offset: int = 1,
+        verify: bool = True,
+        metadata: tuple[str, ...] = DEFAULT_METADATA,
+        cameras=None,
+        camera_pairs=None,
+    ):
         self.reader = ShardReader(root, modalities, verify, metadata, cameras)
         rows = self.reader.rows()
         self.items = _Items(self.reader, _row_pairs(self.reader, rows, pairs, offset, camera_pairs) if pairs else rows)
@@ -494,9 +574,21 @@ class WorldGenStream(IterableDataset):
     yielded twice in an epoch. ``rank``/``world_size`` default to torch.distributed's when initialised.
     """
 
-    def __init__(self, root, modalities=None, pairs: bool | str = False, offset: int = 1, shuffle: bool = True,
-                 seed: int = 0, rank: int | None = None, world_size: int | None = None, verify: bool = True,
-                 metadata: tuple[str, ...] = DEFAULT_METADATA, cameras=None, camera_pairs=None):
+    def __init__(
+        self,
+        root,
+        modalities=None,
+        pairs: bool | str = False,
+        offset: int = 1,
+        shuffle: bool = True,
+        seed: int = 0,
+        rank: int | None = None,
+        world_size: int | None = None,
+        verify: bool = True,
+        metadata: tuple[str, ...] = DEFAULT_METADATA,
+        cameras=None,
+        camera_pairs=None,
+    ):
         self.reader = ShardReader(root, modalities, verify, metadata, cameras)
         self.pairs, self.offset, self.shuffle, self.seed = pairs, offset, shuffle, seed
         self.camera_pairs = camera_pairs
@@ -519,15 +611,16 @@ class WorldGenStream(IterableDataset):
         if self.shuffle:
             shards = shards[np.random.default_rng([self.seed, self.epoch]).permutation(len(shards))]
         reader_id = self.rank * workers + worker
-        return [shard_name(k) for k in shards[reader_id::self.world_size * workers].tolist()]
+        return [shard_name(k) for k in shards[reader_id :: self.world_size * workers].tolist()]
 
     def __iter__(self):
         info = get_worker_info()
         rng = np.random.default_rng([self.seed, self.epoch, self.rank, info.id if info is not None else 0])
         for shard in self.my_shards():
             refs = sorted(self.reader.shards[shard], key=lambda r: (r.scene, r.camera, r.frame))
-            items: list[Any] = (_make_pairs(self.reader, refs, self.pairs, self.offset, self.camera_pairs)
-                                if self.pairs else refs)
+            items: list[Any] = (
+                _make_pairs(self.reader, refs, self.pairs, self.offset, self.camera_pairs) if self.pairs else refs
+            )
             order = rng.permutation(len(items)) if self.shuffle else range(len(items))
             for i in order:
                 item = items[i]

@@ -62,82 +62,257 @@ class Modality:
 
     def describe(self, width: int, height: int, shape: list[int] | None = None) -> dict:
         shape = self.shape(width, height) if shape is None else list(shape)
-        return {"name": self.name, "file": self.file, "dtype": self.dtype, "shape": shape,
-                "channels": self.exr_channels(), "units": self.units, "convention": self.convention}
+        return {
+            "name": self.name,
+            "file": self.file,
+            "dtype": self.dtype,
+            "shape": shape,
+            "channels": self.exr_channels(),
+            "units": self.units,
+            "convention": self.convention,
+        }
 
 
-MODALITIES: dict[str, Modality] = {m.name: m for m in [
-    Modality("rgb", "exr", ("R", "G", "B"), "float32", "linear radiance, [0, 1] nominal", "scene-referred linear RGB"),
-    Modality("depth", "exr", ("Z",), "float32", "metres",
-             "z along the optical axis (camera-frame z), +inf where no surface"),
-    Modality("normals", "exr", ("X", "Y", "Z"), "float32", "unit vector",
-             "surface normal in the OpenCV camera frame, facing the camera; 0 on background"),
-    Modality("flow_fw", "exr", ("U", "V"), "float32", "pixels",
-             "where this pixel's surface point lands in frame f+1, minus its pixel centre; x right, y down"),
-    Modality("flow_bw", "exr", ("U", "V"), "float32", "pixels",
-             "where this pixel's surface point lands in frame f-1, minus its pixel centre; x right, y down"),
-    Modality("instance", "exr", ("ID",), "uint32", "id", "object instance id, 0 = background"),
-    Modality("semantic", "exr", ("ID",), "uint32", "id", "semantic class id, 0 = background (dataset class_names)"),
-    Modality("flow_fw_valid", "npz", (), "bool", "mask",
-             "flow_fw is defined: point in front of the camera, inside the image and unoccluded in frame f+1"),
-    Modality("flow_bw_valid", "npz", (), "bool", "mask", "flow_bw is defined (as flow_fw_valid, for frame f-1)"),
-    Modality("boundary", "npz", (), "bool", "mask",
-             "occlusion boundary: a 4-neighbour has another instance id or a relative depth step above the threshold"),
-]}
+MODALITIES: dict[str, Modality] = {
+    m.name: m
+    for m in [
+        Modality(
+            "rgb", "exr", ("R", "G", "B"), "float32", "linear radiance, [0, 1] nominal", "scene-referred linear RGB"
+        ),
+        Modality(
+            "depth",
+            "exr",
+            ("Z",),
+            "float32",
+            "metres",
+            "z along the optical axis (camera-frame z), +inf where no surface",
+        ),
+        Modality(
+            "normals",
+            "exr",
+            ("X", "Y", "Z"),
+            "float32",
+            "unit vector",
+            "surface normal in the OpenCV camera frame, facing the camera; 0 on background",
+        ),
+        Modality(
+            "flow_fw",
+            "exr",
+            ("U", "V"),
+            "float32",
+            "pixels",
+            "where this pixel's surface point lands in frame f+1, minus its pixel centre; x right, y down",
+        ),
+        Modality(
+            "flow_bw",
+            "exr",
+            ("U", "V"),
+            "float32",
+            "pixels",
+            "where this pixel's surface point lands in frame f-1, minus its pixel centre; x right, y down",
+        ),
+        Modality("instance", "exr", ("ID",), "uint32", "id", "object instance id, 0 = background"),
+        Modality("semantic", "exr", ("ID",), "uint32", "id", "semantic class id, 0 = background (dataset class_names)"),
+        Modality(
+            "flow_fw_valid",
+            "npz",
+            (),
+            "bool",
+            "mask",
+            "flow_fw is defined: point in front of the camera, inside the image and unoccluded in frame f+1",
+        ),
+        Modality("flow_bw_valid", "npz", (), "bool", "mask", "flow_bw is defined (as flow_fw_valid, for frame f-1)"),
+        Modality(
+            "boundary",
+            "npz",
+            (),
+            "bool",
+            "mask",
+            "occlusion boundary: a 4-neighbour has another instance id or a relative depth step above the threshold",
+        ),
+    ]
+}
 
 # Sensor modalities (worldgen.sensors; docs/FORMAT.md "Sensors"): written for the cameras whose [[sensors]] entry
 # asks for them; dataset.json's per-camera entries list them with concrete shapes.
-MODALITIES.update({m.name: m for m in [
-    Modality("disparity", "exr", ("D",), "float32", "pixels",
-             "rectified stereo: fx * baseline / depth at this camera's pixels (left: match at u - d, right: u + d); "
-             "0 where no surface"),
-    Modality("tof_depth", "npz", (), "float32", "metres", "ToF zone value: mean depth of the strongest return, "
-             "quantised to the bin width, noise and dropout applied; 0 where status != 5", "array"),
-    Modality("tof_status", "npz", (), "uint8", "code", "ToF zone status (ST target_status): 5 valid, "
-             "1 no signal (dropout), 255 no target (too few returns in range)", "array"),
-    Modality("tof_histogram", "npz", (), "float32", "returns per ray", "ToF noise-free photon-return histogram per "
-             "zone over [0, max_range) in bin_width bins", "array"),
-    Modality("tof_zones", "npz", (), "float64", "pixels", "ToF zone rectangles [u0, v0, u1, v1] in this camera's "
-             "pinhole (undistorted) image", "array"),
-    Modality("tof_exact", "npz", (), "float32", "metres", "realistic ToF's ground truth: the exact model's "
-             "noise-free reading at this frame's time; 0 where tof_exact_status != 5", "array"),
-    Modality("tof_exact_status", "npz", (), "uint8", "code", "status of tof_exact: 5 valid, 255 no target",
-             "array"),
-    Modality("tof_targets", "npz", (), "float32", "metres", "realistic ToF: the two strongest returns per zone "
-             "(strongest first), noisy, quantised; 0 where tof_target_status != 5", "array"),
-    Modality("tof_target_status", "npz", (), "uint8", "code", "status of each target: 5 valid, 1 no signal, "
-             "3 sigma too high, 255 no target (SNR below min_snr)", "array"),
-    Modality("tof_sigma", "npz", (), "float32", "metres", "realistic ToF: range noise (1 sigma) of each target",
-             "array"),
-    Modality("tof_signal", "npz", (), "float32", "photons", "realistic ToF: signal photons of each target",
-             "array"),
-    Modality("tof_time", "npz", (), "float64", "seconds", "realistic ToF: [middle of the reading's integration "
-             "since frame 0, age of the reading at this frame]", "array"),
-    Modality("tof_image", "exr", ("Z",), "float32", "metres",
-             "ToF reading upsampled: each zone's tof_depth over the pixels that look through it; 0 outside or invalid"),
-    Modality("events_x", "npz", (), "uint16", "pixels", "event column, events of the interval [f, f+1]", "array"),
-    Modality("events_y", "npz", (), "uint16", "pixels", "event row", "array"),
-    Modality("events_t", "npz", (), "int64", "microseconds", "event time since frame 0, sorted", "array"),
-    Modality("events_p", "npz", (), "int8", "polarity", "+1 ON (brighter), -1 OFF (darker)", "array"),
-    Modality("event_frame", "exr", ("P", "N"), "uint32", "events",
-             "ON (P) and OFF (N) event counts per pixel over the interval [f, f+1]"),
-    Modality("event_voxel", "npz", (), "float32", "polarity",
-             "voxel grid (H, W, B): polarity summed into B temporal bins over [f, f+1], linear in time"),
-]})
+MODALITIES.update(
+    {
+        m.name: m
+        for m in [
+            Modality(
+                "disparity",
+                "exr",
+                ("D",),
+                "float32",
+                "pixels",
+                "rectified stereo: fx * baseline / depth at this camera's pixels (left: match at u - d, right: u + d); "
+                "0 where no surface",
+            ),
+            Modality(
+                "tof_depth",
+                "npz",
+                (),
+                "float32",
+                "metres",
+                "ToF zone value: mean depth of the strongest return, "
+                "quantised to the bin width, noise and dropout applied; 0 where status != 5",
+                "array",
+            ),
+            Modality(
+                "tof_status",
+                "npz",
+                (),
+                "uint8",
+                "code",
+                "ToF zone status (ST target_status): 5 valid, "
+                "1 no signal (dropout), 255 no target (too few returns in range)",
+                "array",
+            ),
+            Modality(
+                "tof_histogram",
+                "npz",
+                (),
+                "float32",
+                "returns per ray",
+                "ToF noise-free photon-return histogram per zone over [0, max_range) in bin_width bins",
+                "array",
+            ),
+            Modality(
+                "tof_zones",
+                "npz",
+                (),
+                "float64",
+                "pixels",
+                "ToF zone rectangles [u0, v0, u1, v1] in this camera's pinhole (undistorted) image",
+                "array",
+            ),
+            Modality(
+                "tof_exact",
+                "npz",
+                (),
+                "float32",
+                "metres",
+                "realistic ToF's ground truth: the exact model's "
+                "noise-free reading at this frame's time; 0 where tof_exact_status != 5",
+                "array",
+            ),
+            Modality(
+                "tof_exact_status", "npz", (), "uint8", "code", "status of tof_exact: 5 valid, 255 no target", "array"
+            ),
+            Modality(
+                "tof_targets",
+                "npz",
+                (),
+                "float32",
+                "metres",
+                "realistic ToF: the two strongest returns per zone "
+                "(strongest first), noisy, quantised; 0 where tof_target_status != 5",
+                "array",
+            ),
+            Modality(
+                "tof_target_status",
+                "npz",
+                (),
+                "uint8",
+                "code",
+                "status of each target: 5 valid, 1 no signal, 3 sigma too high, 255 no target (SNR below min_snr)",
+                "array",
+            ),
+            Modality(
+                "tof_sigma",
+                "npz",
+                (),
+                "float32",
+                "metres",
+                "realistic ToF: range noise (1 sigma) of each target",
+                "array",
+            ),
+            Modality(
+                "tof_signal", "npz", (), "float32", "photons", "realistic ToF: signal photons of each target", "array"
+            ),
+            Modality(
+                "tof_time",
+                "npz",
+                (),
+                "float64",
+                "seconds",
+                "realistic ToF: [middle of the reading's integration since frame 0, age of the reading at this frame]",
+                "array",
+            ),
+            Modality(
+                "tof_image",
+                "exr",
+                ("Z",),
+                "float32",
+                "metres",
+                "ToF reading upsampled: each zone's tof_depth over the pixels that look through it; "
+                "0 outside or invalid",
+            ),
+            Modality(
+                "events_x", "npz", (), "uint16", "pixels", "event column, events of the interval [f, f+1]", "array"
+            ),
+            Modality("events_y", "npz", (), "uint16", "pixels", "event row", "array"),
+            Modality("events_t", "npz", (), "int64", "microseconds", "event time since frame 0, sorted", "array"),
+            Modality("events_p", "npz", (), "int8", "polarity", "+1 ON (brighter), -1 OFF (darker)", "array"),
+            Modality(
+                "event_frame",
+                "exr",
+                ("P", "N"),
+                "uint32",
+                "events",
+                "ON (P) and OFF (N) event counts per pixel over the interval [f, f+1]",
+            ),
+            Modality(
+                "event_voxel",
+                "npz",
+                (),
+                "float32",
+                "polarity",
+                "voxel grid (H, W, B): polarity summed into B temporal bins over [f, f+1], linear in time",
+            ),
+        ]
+    }
+)
 
 # Task modalities (worldgen.tasks; docs/FORMAT.md "Task scenes"): written by the gap / forest / dodge generators.
-MODALITIES.update({m.name: m for m in [
-    Modality("gap_mask", "npz", (), "bool", "mask",
-             "gap: the pixel looks into a hole of the foreground wall (its ray crosses the wall's face plane inside "
-             "the wall and its surface lies behind that plane)"),
-    Modality("imo_mask", "npz", (), "bool", "mask", "dodge: the pixel sees an independently moving (thrown) object"),
-    Modality("free_mask", "npz", (), "bool", "mask",
-             "gap: through a hole at least robot_radius inside its rim; forest: no obstacle within free_distance "
-             "along the ray"),
-    Modality("safe_point", "npz", (), "float64", "pixels",
-             "ideal safe point (u, v) from the ground truth (gap: thesis eq. 5.12; forest: centre of the largest "
-             "free region around the goal direction); NaN where undefined", "array"),
-]})
+MODALITIES.update(
+    {
+        m.name: m
+        for m in [
+            Modality(
+                "gap_mask",
+                "npz",
+                (),
+                "bool",
+                "mask",
+                "gap: the pixel looks into a hole of the foreground wall (its ray crosses the wall's face plane inside "
+                "the wall and its surface lies behind that plane)",
+            ),
+            Modality(
+                "imo_mask", "npz", (), "bool", "mask", "dodge: the pixel sees an independently moving (thrown) object"
+            ),
+            Modality(
+                "free_mask",
+                "npz",
+                (),
+                "bool",
+                "mask",
+                "gap: through a hole at least robot_radius inside its rim; forest: no obstacle within free_distance "
+                "along the ray",
+            ),
+            Modality(
+                "safe_point",
+                "npz",
+                (),
+                "float64",
+                "pixels",
+                "ideal safe point (u, v) from the ground truth (gap: thesis eq. 5.12; forest: centre of the largest "
+                "free region around the goal direction); NaN where undefined",
+                "array",
+            ),
+        ]
+    }
+)
 
 # Spec output names -> the modalities they produce.
 OUTPUT_MODALITIES = {"flow_fw": ("flow_fw", "flow_fw_valid"), "flow_bw": ("flow_bw", "flow_bw_valid")}
@@ -170,7 +345,7 @@ def sha256_bytes(data: bytes) -> str:
 def sha256_file(path: Path) -> str:
     """sha256 of a local or remote (:mod:`worldgen.storage`) file, read in blocks."""
     h = hashlib.sha256()
-    with (path.open("rb") if hasattr(path, "open") else open(path, "rb")) as f:
+    with path.open("rb") if hasattr(path, "open") else open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
@@ -207,8 +382,9 @@ CHECKSUM_KEY = "checksum"
 def json_checksum(obj: dict) -> str:
     """``sha256:`` + hex digest of the canonical JSON (keys sorted, no spaces, ASCII) of ``obj`` minus its checksum."""
     body = {k: v for k, v in obj.items() if k != CHECKSUM_KEY}
-    return "sha256:" + sha256_bytes(json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
-                                               allow_nan=False).encode())
+    return "sha256:" + sha256_bytes(
+        json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False).encode()
+    )
 
 
 def seal_json(obj: dict) -> dict:
@@ -282,8 +458,14 @@ def exr_planes(name: str, arr: np.ndarray, version: int = FORMAT_VERSION, half: 
     return {names[0]: arr} if len(names) == 1 else {c: arr[..., k] for k, c in enumerate(names)}
 
 
-def write_frame(folder: Path, stem: str, arrays: dict[str, np.ndarray], meta: dict[str, np.ndarray],
-                compression: str = "none", half: bool = False) -> list[str]:
+def write_frame(
+    folder: Path,
+    stem: str,
+    arrays: dict[str, np.ndarray],
+    meta: dict[str, np.ndarray],
+    compression: str = "none",
+    half: bool = False,
+) -> list[str]:
     """Write one sample as ``stem.npz`` (masks, metadata) and one ``stem.<modality>.exr`` per image modality.
 
     Returns the file names. The caller writes into a private folder that becomes visible only as
@@ -301,8 +483,9 @@ def write_frame(folder: Path, stem: str, arrays: dict[str, np.ndarray], meta: di
     return names
 
 
-def decode_exr(channels: dict[str, np.ndarray], names: list[str],
-               version: int = FORMAT_VERSION) -> dict[str, np.ndarray]:
+def decode_exr(
+    channels: dict[str, np.ndarray], names: list[str], version: int = FORMAT_VERSION
+) -> dict[str, np.ndarray]:
     """Modality arrays (H, W[, C], the modality's dtype) from decoded EXR channels (as written by ``version``)."""
     out = {}
     for name in names:
@@ -328,8 +511,9 @@ def load_dataset_json(root: str | Path | Location) -> dict:
     meta = _read_json(path, "dataset.json")
     version = meta.get("format_version") if isinstance(meta, dict) else None
     if version not in READABLE_VERSIONS:
-        raise FormatError(f"{path}: format version {version!r}, this reader knows "
-                          f"{', '.join(map(str, READABLE_VERSIONS))}")
+        raise FormatError(
+            f"{path}: format version {version!r}, this reader knows {', '.join(map(str, READABLE_VERSIONS))}"
+        )
     check_json_seal(meta, path, REPAIR_HINT + " from the spec")
     return meta
 
@@ -346,8 +530,14 @@ class ShardPlan:
     written. Readers go through this class, never through dataset.json's keys.
     """
 
-    def __init__(self, count: int, scenes: int = 0, per_shard: int = 1, samples_per_scene: int = 0,
-                 listed: list[dict] | None = None):
+    def __init__(
+        self,
+        count: int,
+        scenes: int = 0,
+        per_shard: int = 1,
+        samples_per_scene: int = 0,
+        listed: list[dict] | None = None,
+    ):
         self._count, self._scenes, self._per, self._sps = count, scenes, per_shard, samples_per_scene
         self._listed: dict[int, dict] | None = None
         self._numbers: np.ndarray | None = None
@@ -381,8 +571,9 @@ class ShardPlan:
 
     def entries(self) -> Iterator[dict]:
         """``{id, scenes, samples}`` per shard in number order, one at a time (v2's ``shards`` list)."""
-        return ({"id": shard_name(k), "scenes": self.scenes(k), "samples": self.samples(k)}
-                for k in self.numbers.tolist())
+        return (
+            {"id": shard_name(k), "scenes": self.scenes(k), "samples": self.samples(k)} for k in self.numbers.tolist()
+        )
 
     def positions(self, shards: np.ndarray) -> np.ndarray:
         """Positions in :attr:`numbers` of planned shard numbers ``shards``."""
@@ -411,7 +602,8 @@ class ShardPlan:
         if self._listed is None and other._listed is None:
             return (self._scenes, self._per) == (other._scenes, other._per) or not len(self)
         return bool(np.array_equal(self.numbers, other.numbers)) and all(
-            self.scenes(k) == other.scenes(k) for k in self.numbers.tolist())
+            self.scenes(k) == other.scenes(k) for k in self.numbers.tolist()
+        )
 
 
 def regular_plan(scenes: int, per_shard: int) -> dict:
@@ -426,17 +618,32 @@ def plan_of(meta: dict, where: object = DATASET_FILE) -> ShardPlan:
     if (regular is None) == (listed is None) or (regular is not None and meta.get("format_version", 1) < 3):
         raise FormatError(f"{where}: needs exactly one of shard_plan (v3) and shards")
     if listed is None:
-        if not isinstance(regular, dict) or not all(type(regular.get(k)) is int and regular[k] >= 0 for k in (
-                "shards", "scenes", "scenes_per_shard")) or regular["scenes_per_shard"] < 1 or (
-                regular["shards"] != -(-regular["scenes"] // regular["scenes_per_shard"])):
-            raise FormatError(f"{where}: shard_plan must be {{shards, scenes, scenes_per_shard}} with "
-                              f"shards = ceil(scenes / scenes_per_shard), got {regular!r}")
+        if (
+            not isinstance(regular, dict)
+            or not all(
+                type(regular.get(k)) is int and regular[k] >= 0 for k in ("shards", "scenes", "scenes_per_shard")
+            )
+            or regular["scenes_per_shard"] < 1
+            or (regular["shards"] != -(-regular["scenes"] // regular["scenes_per_shard"]))
+        ):
+            raise FormatError(
+                f"{where}: shard_plan must be {{shards, scenes, scenes_per_shard}} with "
+                f"shards = ceil(scenes / scenes_per_shard), got {regular!r}"
+            )
         cameras = meta.get("cameras")
-        return ShardPlan(regular["shards"], regular["scenes"], regular["scenes_per_shard"],
-                         int(meta.get("frames_per_scene", 1)) * (len(cameras) if isinstance(cameras, list) else 1))
-    ok = isinstance(listed, list) and all(isinstance(e, dict) and isinstance(e.get("id"), str)
-                                          and _SHARD_ID.match(e["id"]) and isinstance(e.get("scenes"), list)
-                                          for e in listed)
+        return ShardPlan(
+            regular["shards"],
+            regular["scenes"],
+            regular["scenes_per_shard"],
+            int(meta.get("frames_per_scene", 1)) * (len(cameras) if isinstance(cameras, list) else 1),
+        )
+    ok = isinstance(listed, list) and all(
+        isinstance(e, dict)
+        and isinstance(e.get("id"), str)
+        and _SHARD_ID.match(e["id"])
+        and isinstance(e.get("scenes"), list)
+        for e in listed
+    )
     if not ok or len({e["id"] for e in listed}) != len(listed):
         raise FormatError(f"{where}: shards must list {{id, scenes, samples}} with distinct 6-digit ids")
     return ShardPlan(len(listed), listed=listed)
@@ -452,8 +659,11 @@ def load_manifest(shard_dir: Location) -> dict | None:
         return None
     manifest = _read_json(path, "manifest")
     check_json_seal(manifest, path, REPAIR_HINT + " (re-renders the shard)")
-    ok = isinstance(manifest.get("files"), dict) and isinstance(manifest.get("samples"), list) and all(
-        isinstance(s, dict) and isinstance(s.get("files"), list) for s in manifest["samples"])
+    ok = (
+        isinstance(manifest.get("files"), dict)
+        and isinstance(manifest.get("samples"), list)
+        and all(isinstance(s, dict) and isinstance(s.get("files"), list) for s in manifest["samples"])
+    )
     if not ok:
         raise FormatError(f"{path}: manifest without its files/samples tables; {REPAIR_HINT}")
     return manifest

@@ -64,8 +64,14 @@ class Index:
 
     @classmethod
     def empty(cls) -> Index:
-        return cls(np.zeros(0, np.int64), np.zeros(0, np.uint64), np.zeros(0, np.int64), np.zeros(0, np.int64),
-                   np.zeros(0, np.int16), np.zeros(0, np.int64))
+        return cls(
+            np.zeros(0, np.int64),
+            np.zeros(0, np.uint64),
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int16),
+            np.zeros(0, np.int64),
+        )
 
     @classmethod
     def concat(cls, parts: list[Index]) -> Index:
@@ -79,7 +85,9 @@ class Index:
         shards = np.concatenate([p.shards for p in parts])
         digests = np.concatenate([p.digests for p in parts])
         counts = np.concatenate([p.counts for p in parts])
-        starts = np.concatenate([p.starts + off for p, off in zip(parts, np.cumsum([0] + [len(p.scenes) for p in parts]))])
+        starts = np.concatenate(
+            [p.starts + off for p, off in zip(parts, np.cumsum([0] + [len(p.scenes) for p in parts]))]
+        )
         order = np.lexsort((digests, shards))
         shards, digests, counts, starts = shards[order], digests[order], counts[order], starts[order]
         first = np.concatenate([[True], shards[1:] != shards[:-1]])
@@ -90,8 +98,9 @@ class Index:
         keep = first & ~np.isin(shards, bad)
         rows = [np.arange(s, s + c) for s, c in zip(starts[keep], counts[keep])]
         take = np.concatenate(rows) if rows else np.zeros(0, np.int64)
-        scenes, cameras, frames = (np.concatenate([getattr(p, a) for p in parts])[take]
-                                   for a in ("scenes", "cameras", "frames"))
+        scenes, cameras, frames = (
+            np.concatenate([getattr(p, a) for p in parts])[take] for a in ("scenes", "cameras", "frames")
+        )
         return cls(shards[keep], digests[keep], counts[keep], scenes, cameras, frames)
 
     def without(self, shards) -> Index:
@@ -100,18 +109,28 @@ class Index:
         if not drop.any():
             return self
         rows = np.repeat(~drop, self.counts)
-        return Index(self.shards[~drop], self.digests[~drop], self.counts[~drop], self.scenes[rows],
-                     self.cameras[rows], self.frames[rows])
+        return Index(
+            self.shards[~drop],
+            self.digests[~drop],
+            self.counts[~drop],
+            self.scenes[rows],
+            self.cameras[rows],
+            self.frames[rows],
+        )
 
 
 def manifest_rows(shard: int, manifest: dict, camera_names: list[str]) -> Index:
     """The index rows of one manifest."""
     cams = {name: k for k, name in enumerate(camera_names)}
     samples = manifest["samples"]
-    return Index(np.array([shard], np.int64), np.array([manifest_digest(manifest)], np.uint64),
-                 np.array([len(samples)], np.int64), np.array([s["scene"] for s in samples], np.int64),
-                 np.array([cams[s["camera"]] for s in samples], np.int16),
-                 np.array([s["frame"] for s in samples], np.int64))
+    return Index(
+        np.array([shard], np.int64),
+        np.array([manifest_digest(manifest)], np.uint64),
+        np.array([len(samples)], np.int64),
+        np.array([s["scene"] for s in samples], np.int64),
+        np.array([cams[s["camera"]] for s in samples], np.int16),
+        np.array([s["frame"] for s in samples], np.int64),
+    )
 
 
 def manifest_digest(manifest: dict) -> int:
@@ -141,7 +160,7 @@ def _parse_segment(data: bytes) -> Index | None:
     if not data.startswith(_MAGIC) or len(data) < 10:
         return None
     size = int.from_bytes(data[8:10], "little")
-    header = ast.literal_eval(data[10:10 + size].decode("latin1"))
+    header = ast.literal_eval(data[10 : 10 + size].decode("latin1"))
     if np.dtype(header["descr"]) != ROW or header["fortran_order"] or len(header["shape"]) != 1:
         return None
     rows = np.frombuffer(data, ROW, count=header["shape"][0], offset=10 + size)
@@ -156,8 +175,9 @@ def _parse_segment(data: bytes) -> Index | None:
         counts = np.diff(np.append(starts, len(shard)))
         return Index(shard[starts], rows["manifest"][starts], counts, rows["scene"], rows["camera"], rows["frame"])
     counts = np.add.reduceat(real.astype(np.int64), starts) if len(starts) else np.zeros(0, np.int64)
-    return Index(shard[starts], rows["manifest"][starts], counts, rows["scene"][real], rows["camera"][real],
-                 rows["frame"][real])
+    return Index(
+        shard[starts], rows["manifest"][starts], counts, rows["scene"][real], rows["camera"][real], rows["frame"][real]
+    )
 
 
 def segments(root) -> list:

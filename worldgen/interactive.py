@@ -71,8 +71,9 @@ SEQUENCES = {
     "grassmoss": Sequence("grassmoss", ("moss", "grass"), (5, 8), (0.05, 0.08)),
     "rocks": Sequence("rocks", ("rock",), (5, 7), (0.05, 0.08)),
     "ycb": Sequence("ycb", ("mug", "cup", "bowl", "bottle", "can", "box", "block"), (5, 9), (0.05, 0.09)),
-    "ycb_attached": Sequence("ycb_attached", ("mug", "cup", "bowl", "bottle", "can", "box", "block"), (4, 8),
-                             (0.05, 0.08), glue=0.35),
+    "ycb_attached": Sequence(
+        "ycb_attached", ("mug", "cup", "bowl", "bottle", "can", "box", "block"), (4, 8), (0.05, 0.08), glue=0.35
+    ),
 }
 THESIS_NAMES = {"grassmoss": "GrassMoss", "rocks": "Rocks", "ycb": "YCB", "ycb_attached": "YCB-attached"}
 
@@ -136,10 +137,21 @@ class PileEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, sequence_name: str = "rocks", resolution: tuple[int, int] = (160, 120), fov: float = 55.0,
-                 monochrome: bool = False, count: tuple[int, int] | None = None, spread: float = 0.07,
-                 camera_eye: tuple = (0.0, -0.22, 0.38), friction: float = 0.6, settle_timeout: float = 4.0,
-                 timestep: float = 1 / 240, renderer: str = "raycast", samples: int = 8):
+    def __init__(
+        self,
+        sequence_name: str = "rocks",
+        resolution: tuple[int, int] = (160, 120),
+        fov: float = 55.0,
+        monochrome: bool = False,
+        count: tuple[int, int] | None = None,
+        spread: float = 0.07,
+        camera_eye: tuple = (0.0, -0.22, 0.38),
+        friction: float = 0.6,
+        settle_timeout: float = 4.0,
+        timestep: float = 1 / 240,
+        renderer: str = "raycast",
+        samples: int = 8,
+    ):
         if renderer not in ("raycast", "cycles"):
             raise ValueError(f"renderer: expected 'raycast' or 'cycles', got {renderer!r}")
         if int(samples) < 1:
@@ -161,13 +173,15 @@ class PileEnv(gym.Env):
         self.settle_timeout, self.timestep = settle_timeout, timestep
         shape = (self.height, self.width) if monochrome else (self.height, self.width, 3)
         self.observation_space = gym.spaces.Box(0, 255, shape, np.uint8)
-        self.action_space = gym.spaces.Dict({
-            "kind": gym.spaces.Discrete(2),  # 0 move, 1 nudge ("move"/"nudge" also accepted)
-            "move": gym.spaces.Box(-1.0, 1.0, (3,), np.float64),
-            "point": gym.spaces.Box(0.0, float(max(self.width, self.height)), (2,), np.float64),
-            "direction": gym.spaces.Box(-1.0, 1.0, (2,), np.float64),
-            "length": gym.spaces.Box(0.0, float(self.width + self.height), (1,), np.float64),
-        })
+        self.action_space = gym.spaces.Dict(
+            {
+                "kind": gym.spaces.Discrete(2),  # 0 move, 1 nudge ("move"/"nudge" also accepted)
+                "move": gym.spaces.Box(-1.0, 1.0, (3,), np.float64),
+                "point": gym.spaces.Box(0.0, float(max(self.width, self.height)), (2,), np.float64),
+                "direction": gym.spaces.Box(-1.0, 1.0, (2,), np.float64),
+                "length": gym.spaces.Box(0.0, float(self.width + self.height), (1,), np.float64),
+            }
+        )
         self.renderer = RaycastRenderer()  # ground truth always (and the image unless Cycles is asked for)
         self.renderer_name, self.samples = renderer, int(samples)
         self.photoreal = None
@@ -189,17 +203,29 @@ class PileEnv(gym.Env):
         self.world = World(PhysicsSettings(gravity=(0.0, 0.0, -GRAVITY), timestep=self.timestep))
         ground = trimesh.creation.box(extents=(1.0, 1.0, 0.1))
         self.ground_mesh = ground
-        self.world.add(RigidBody(mesh=ground, pose=pose_matrix((0, 0, -0.05)), dynamic=False,
-                                 friction=self.friction, restitution=0.0))
+        self.world.add(
+            RigidBody(
+                mesh=ground, pose=pose_matrix((0, 0, -0.05)), dynamic=False, friction=self.friction, restitution=0.0
+            )
+        )
         z = 0.0
         for obj in self.objects:  # stacked drops: each starts above the ones before
             r = float(np.linalg.norm(obj.mesh.vertices, axis=1).max())
             a, rad = rng.uniform(0, 2 * math.pi), self.spread * math.sqrt(rng.uniform())
             z = max(z, r) + 0.005
-            self.world.add(RigidBody(mesh=obj.mesh, pose=pose_matrix((rad * math.cos(a), rad * math.sin(a), z)),
-                                     mass=obj.mass, friction=self.friction, restitution=0.05,
-                                     collision="convex_hull", rolling_friction=1e-3, angular_damping=0.2,
-                                     linear_damping=0.05))
+            self.world.add(
+                RigidBody(
+                    mesh=obj.mesh,
+                    pose=pose_matrix((rad * math.cos(a), rad * math.sin(a), z)),
+                    mass=obj.mass,
+                    friction=self.friction,
+                    restitution=0.05,
+                    collision="convex_hull",
+                    rolling_friction=1e-3,
+                    angular_damping=0.2,
+                    linear_damping=0.05,
+                )
+            )
             z += 2 * r
         self.settled = self._settle(self.settle_timeout + 4.0)
         self.camera_pose = look_at(self.eye0, (0.0, 0.0, 0.02))
@@ -239,19 +265,35 @@ class PileEnv(gym.Env):
 
     def config(self) -> dict:
         """The constructor's arguments: with the seed and the actions they replay an episode (:func:`replay`)."""
-        return dict(sequence_name=self.seq.name, resolution=[self.width, self.height], fov=self.fov,
-                    monochrome=self.monochrome, count=list(self.seq.count), spread=self.spread,
-                    camera_eye=self.eye0.tolist(), friction=self.friction, settle_timeout=self.settle_timeout,
-                    timestep=self.timestep, renderer=self.renderer_name, samples=self.samples)
+        return dict(
+            sequence_name=self.seq.name,
+            resolution=[self.width, self.height],
+            fov=self.fov,
+            monochrome=self.monochrome,
+            count=list(self.seq.count),
+            spread=self.spread,
+            camera_eye=self.eye0.tolist(),
+            friction=self.friction,
+            settle_timeout=self.settle_timeout,
+            timestep=self.timestep,
+            renderer=self.renderer_name,
+            samples=self.samples,
+        )
 
     def _logged(self, frame: dict, action: dict) -> dict:
         """One entry of ``self.frames``: what the episode's shard holds of this frame (its flow to the next
         frame is filled in by the next step; the last frame's stays zero and invalid)."""
         h, w = self.height, self.width
-        return dict(action=action, rgb=np.asarray(frame["rgb"], np.float32), instance=frame["instance"],
-                    depth=np.asarray(frame["depth"], np.float32), camera_pose=self.camera_pose.copy(),
-                    poses={k: v.copy() for k, v in self._poses.items()},
-                    flow_fw=np.zeros((h, w, 2), np.float32), flow_fw_valid=np.zeros((h, w), bool))
+        return dict(
+            action=action,
+            rgb=np.asarray(frame["rgb"], np.float32),
+            instance=frame["instance"],
+            depth=np.asarray(frame["depth"], np.float32),
+            camera_pose=self.camera_pose.copy(),
+            poses={k: v.copy() for k, v in self._poses.items()},
+            flow_fw=np.zeros((h, w, 2), np.float32),
+            flow_fw_valid=np.zeros((h, w), bool),
+        )
 
     def close(self) -> None:
         if self.world is not None:
@@ -324,30 +366,66 @@ class PileEnv(gym.Env):
 
     # -- rendering -------------------------------------------------------------------------------
     def _scene(self, before: dict, after: dict, cam0: np.ndarray, cam1: np.ndarray) -> Scene:
-        ground = SceneObject("table", self.ground_mesh, np.stack([pose_matrix((0, 0, -0.05))] * 2), GROUND_ID, 1,
-                             Material("table", (0.55, 0.5, 0.45), 0.9))
-        objs = [ground] + [SceneObject(o.name, o.mesh, np.stack([before[o.id], after[o.id]]), o.id, 2,
-                                       Material(o.name, o.color), dynamic=True, smooth=True) for o in self.objects]
+        ground = SceneObject(
+            "table",
+            self.ground_mesh,
+            np.stack([pose_matrix((0, 0, -0.05))] * 2),
+            GROUND_ID,
+            1,
+            Material("table", (0.55, 0.5, 0.45), 0.9),
+        )
+        objs = [ground] + [
+            SceneObject(
+                o.name,
+                o.mesh,
+                np.stack([before[o.id], after[o.id]]),
+                o.id,
+                2,
+                Material(o.name, o.color),
+                dynamic=True,
+                smooth=True,
+            )
+            for o in self.objects
+        ]
         cam = Camera("camera", self.width, self.height, self.K, np.stack([cam0, cam1]))
         sun = Light("sun", direction=(0.3, 0.4, -1.0), power=3.0)
-        return Scene(index=0, seed=0, fps=30.0, frames=2, objects=objs, cameras=[cam], lights=[sun],
-                     class_names=["background", "table", "object"], background_color=(0.1, 0.1, 0.12))
+        return Scene(
+            index=0,
+            seed=0,
+            fps=30.0,
+            frames=2,
+            objects=objs,
+            cameras=[cam],
+            lights=[sun],
+            class_names=["background", "table", "object"],
+            background_color=(0.1, 0.1, 0.12),
+        )
 
     def _render(self, before, after, cam0, cam1) -> dict:
-        f0, f1 = self.renderer.render(self._scene(before, after, cam0, cam1), 0,
-                                      {"rgb", "instance", "depth", "flow_fw"})
+        f0, f1 = self.renderer.render(
+            self._scene(before, after, cam0, cam1), 0, {"rgb", "instance", "depth", "flow_fw"}
+        )
         flow_all, in_view = self._reproject(f0["depth"], f0["instance"], before, after, cam0, cam1)
         rgb = f1["rgb"]
         if self.photoreal is not None:  # the new frame alone, as Cycles sees it; the ground truth stays exact
             one = self._scene(after, after, cam1, cam1)
-            one = dataclasses.replace(one, frames=1, cameras=[dataclasses.replace(one.cameras[0],
-                                                                                  poses=one.cameras[0].poses[1:])],
-                                      objects=[dataclasses.replace(o, poses=o.poses[1:]) for o in one.objects])
+            one = dataclasses.replace(
+                one,
+                frames=1,
+                cameras=[dataclasses.replace(one.cameras[0], poses=one.cameras[0].poses[1:])],
+                objects=[dataclasses.replace(o, poses=o.poses[1:]) for o in one.objects],
+            )
             rgb = self.photoreal.render(one, 0, {"rgb"})[0]["rgb"]
-        return dict(rgb=rgb, instance=f1["instance"].astype(np.int32), depth=f1["depth"],
-                    flow=f0["flow_fw"], flow_valid=f0["flow_fw_valid"],
-                    prev_instance=f0["instance"].astype(np.int32), flow_all=flow_all,
-                    occluded=in_view & ~f0["flow_fw_valid"])
+        return dict(
+            rgb=rgb,
+            instance=f1["instance"].astype(np.int32),
+            depth=f1["depth"],
+            flow=f0["flow_fw"],
+            flow_valid=f0["flow_fw_valid"],
+            prev_instance=f0["instance"].astype(np.int32),
+            flow_all=flow_all,
+            occluded=in_view & ~f0["flow_fw_valid"],
+        )
 
     def _reproject(self, depth, instance, before, after, cam0, cam1) -> tuple[np.ndarray, np.ndarray]:
         """Flow of every surface pixel whether or not it stays visible, and whether it lands in view.
@@ -386,24 +464,37 @@ class PileEnv(gym.Env):
         return np.round(srgb * 255).astype(np.uint8)
 
     def _info(self, frame: dict, contact) -> dict:
-        return dict(instance=frame["instance"], prev_instance=frame["prev_instance"],
-                    objects=[o.id for o in self.objects], parts={o.id: o.parts for o in self.objects},
-                    flow=np.asarray(frame["flow"], dtype=np.float64), flow_valid=frame["flow_valid"],
-                    flow_all=frame["flow_all"], occluded=frame["occluded"],
-                    depth=frame["depth"], poses={k: v.copy() for k, v in self._poses.items()},
-                    camera_pose=self.camera_pose.copy(), K=self.K.copy(), contact=contact,
-                    settled=self.settled, step=self.steps)
+        return dict(
+            instance=frame["instance"],
+            prev_instance=frame["prev_instance"],
+            objects=[o.id for o in self.objects],
+            parts={o.id: o.parts for o in self.objects},
+            flow=np.asarray(frame["flow"], dtype=np.float64),
+            flow_valid=frame["flow_valid"],
+            flow_all=frame["flow_all"],
+            occluded=frame["occluded"],
+            depth=frame["depth"],
+            poses={k: v.copy() for k, v in self._poses.items()},
+            camera_pose=self.camera_pose.copy(),
+            K=self.K.copy(),
+            contact=contact,
+            settled=self.settled,
+            step=self.steps,
+        )
 
 
-def replay(config: dict, seed: int, actions: list[dict]) -> "PileEnv":
+def replay(config: dict, seed: int, actions: list[dict]) -> PileEnv:
     """A new environment (``config`` as from :meth:`PileEnv.config`) reset to ``seed`` and stepped through
     ``actions`` (a recorded episode's, the reset excluded); its ``frames`` are the episode's again."""
-    env = PileEnv(**dict(config, resolution=tuple(config["resolution"]), count=tuple(config["count"]),
-                         camera_eye=tuple(config["camera_eye"])))
+    env = PileEnv(
+        **dict(
+            config,
+            resolution=tuple(config["resolution"]),
+            count=tuple(config["count"]),
+            camera_eye=tuple(config["camera_eye"]),
+        )
+    )
     env.reset(seed=seed)
     for a in actions:
         env.step(a)
     return env
-
-
-from .interactive_shards import open_episodes, read_episode, write_episode  # noqa: E402  (re-exported)

@@ -22,8 +22,18 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .format import (FORMAT_VERSION, MODALITIES, SHARDS_DIR, load_dataset_json, load_manifest, read_npz,
-                     sample_stem, sha256_file, shard_name, write_frame)
+from .format import (
+    FORMAT_VERSION,
+    MODALITIES,
+    SHARDS_DIR,
+    load_dataset_json,
+    load_manifest,
+    read_npz,
+    sample_stem,
+    sha256_file,
+    shard_name,
+    write_frame,
+)
 from .spec import canonical_json
 from .writer import frame_metadata, prepare, publish_shard, sample_entry
 
@@ -54,8 +64,7 @@ def episodes_metadata(env, name: str, config: dict, seeds: list[int], max_frames
         "spec_sha256": hashlib.sha256(canonical_json(ident).encode()).hexdigest(),
         "fps": 1.0,  # one sample per action; the simulated time between actions is not fixed
         "frames_per_scene": int(max_frames),  # at most: an episode ends when its policy stops
-        "cameras": [{"name": CAMERA, "width": w, "height": h, "camera_to_rig": np.eye(4).tolist(),
-                     "modalities": mods}],
+        "cameras": [{"name": CAMERA, "width": w, "height": h, "camera_to_rig": np.eye(4).tolist(), "modalities": mods}],
         "class_names": ["background", "table", "object"],
         "modalities": mods,
         "shards": [{"id": shard_name(int(s)), "scenes": [int(s)], "samples": None} for s in seeds],
@@ -75,17 +84,24 @@ def _episode_scene(env):
     f0 = env.frames[0]
     scene = env._scene(f0["poses"], f0["poses"], f0["camera_pose"], f0["camera_pose"])
     n = len(env.frames)
-    objects = [dataclasses.replace(o, poses=np.stack([o.poses[0]] * n) if o.instance_id == 1 else
-                                   np.stack([fr["poses"][o.instance_id] for fr in env.frames]))
-               for o in scene.objects]
-    cam = dataclasses.replace(scene.cameras[0], name=CAMERA,
-                              poses=np.stack([fr["camera_pose"] for fr in env.frames]))
-    return dataclasses.replace(scene, index=int(env.seed), seed=int(env.seed), fps=1.0, frames=n,
-                               objects=objects, cameras=[cam])
+    objects = [
+        dataclasses.replace(
+            o,
+            poses=np.stack([o.poses[0]] * n)
+            if o.instance_id == 1
+            else np.stack([fr["poses"][o.instance_id] for fr in env.frames]),
+        )
+        for o in scene.objects
+    ]
+    cam = dataclasses.replace(scene.cameras[0], name=CAMERA, poses=np.stack([fr["camera_pose"] for fr in env.frames]))
+    return dataclasses.replace(
+        scene, index=int(env.seed), seed=int(env.seed), fps=1.0, frames=n, objects=objects, cameras=[cam]
+    )
 
 
-def write_episode(out: str | Path, env, extras: list[dict[str, np.ndarray]] | None = None,
-                  summary: dict | None = None) -> dict:
+def write_episode(
+    out: str | Path, env, extras: list[dict[str, np.ndarray]] | None = None, summary: dict | None = None
+) -> dict:
     """Publish the episode logged in ``env.frames`` as shard ``env.seed``; returns the manifest.
 
     ``extras[k]`` are the consumer's arrays for frame k (added to the sample's NPZ; they must not
@@ -114,8 +130,12 @@ def write_episode(out: str | Path, env, extras: list[dict[str, np.ndarray]] | No
             names = write_frame(tmp, sample_stem(seed, CAMERA, k), arrays, meta)
             samples.append(sample_entry(meta, names))
             seal(names)
-        doc = {"seed": seed, "environment": env.config(), "actions": [_jsonable(fr["action"]) for fr in frames[1:]],
-               "summary": _jsonable(summary or {})}
+        doc = {
+            "seed": seed,
+            "environment": env.config(),
+            "actions": [_jsonable(fr["action"]) for fr in frames[1:]],
+            "summary": _jsonable(summary or {}),
+        }
         (tmp / "episode.json").write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
         return samples
 

@@ -99,9 +99,10 @@ def jobqueue_cluster(kind: str):
         return getattr(dask_jobqueue, JOBQUEUE_CLUSTERS[kind])()
     except ValueError as e:
         if "cores" in str(e) or "memory" in str(e):
-            raise JobError(f"--cluster {kind}: set jobqueue.{kind}.cores and jobqueue.{kind}.memory in Dask's "
-                           f"configuration (~/.config/dask/jobqueue.yaml or DASK_JOBQUEUE__{kind.upper()}__CORES=...)"
-                           ) from None
+            raise JobError(
+                f"--cluster {kind}: set jobqueue.{kind}.cores and jobqueue.{kind}.memory in Dask's "
+                f"configuration (~/.config/dask/jobqueue.yaml or DASK_JOBQUEUE__{kind.upper()}__CORES=...)"
+            ) from None
         raise JobError(f"--cluster {kind}: {e}") from None
 
 
@@ -138,12 +139,20 @@ def local_cluster(n: int):
     import dask
     from distributed import LocalCluster
 
-    environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
-               if k != "MALLOC_TRIM_THRESHOLD_"}
+    environ = {
+        k: v
+        for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+        if k != "MALLOC_TRIM_THRESHOLD_"
+    }
     with dask.config.set({"distributed.nanny.pre-spawn-environ": environ, "distributed.worker.profile.enabled": False}):
         with _sigint_ignored():  # inherited by the worker processes: Ctrl-C reaches this process alone
-            return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",  # any port
-                                silence_logs=logging.CRITICAL)  # failures are reported once, by render_dataset
+            return LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",  # any port
+                silence_logs=logging.CRITICAL,
+            )  # failures are reported once, by render_dataset
 
 
 @contextlib.contextmanager
@@ -164,9 +173,18 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, old)
 
 
-def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
-                   cluster: str | None = None, retries: int = 2, progress: bool = True, client=None,
-                   repair: bool = False) -> RunReport:
+def render_dataset(
+    spec: Spec,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    cluster: str | None = None,
+    retries: int = 2,
+    progress: bool = True,
+    client=None,
+    repair: bool = False,
+) -> RunReport:
     """Render every unfinished shard of ``spec`` into ``out``; finished shards are kept (resume).
 
     ``repair`` first hashes every finished shard and re-renders those whose manifest or files do
@@ -197,24 +215,28 @@ def render_dataset(spec: Spec, out: str | Path, *, workers: int | None = None, s
             todo = pending_shards(out, spec)
             report.skipped = sorted(set(range(shard_count(spec))) - set(todo))
             if todo:
-                pool = contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler,
-                                                                                             cluster, len(todo))
-                with pool as c, tqdm(total=len(todo), unit="shard", disable=not progress,
-                                     desc=spec.dataset.name) as bar:
+                pool = (
+                    contextlib.nullcontext(client)
+                    if client is not None
+                    else dask_client(workers, scheduler, cluster, len(todo))
+                )
+                with (
+                    pool as c,
+                    tqdm(total=len(todo), unit="shard", disable=not progress, desc=spec.dataset.name) as bar,
+                ):
                     _run(c, spec, out, todo, retries, bar, report, index)
             index.finish(report.skipped + report.rendered)
         finally:
             with contextlib.suppress(OSError):  # interrupted: keep the rows of the shards that did finish (the
-                index.flush()                   # index is an accelerator; failing to write it loses nothing)
+                index.flush()  # index is an accelerator; failing to write it loses nothing)
             if not isinstance(out, RemotePath):  # remote debris waits for the next run's start: a cancelled
-                clean_debris(out)                # task may still be uploading, and must not lose files under it
+                clean_debris(out)  # task may still be uploading, and must not lose files under it
     report.rendered.sort()
     report.failed.sort(key=lambda f: f.shard)
     return report
 
 
-def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: RunReport,
-         index: IndexWriter) -> None:
+def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: RunReport, index: IndexWriter) -> None:
     """Keep one shard task per worker thread in flight; retry only TRANSIENT errors, up to ``retries`` times.
     Each finished shard's manifest (the task's result) goes to the index."""
     key = spec.sha256()[:12]

@@ -25,8 +25,18 @@ from .spec import Spec
 from .tasks import metadata as task_metadata
 from .transforms import invert
 
-__all__ = ["Sample", "check_finite", "dataset_metadata", "frame_metadata", "generate_scene", "render_samples",
-           "scene_samples", "scenes_of", "shard_count", "shard_samples"]
+__all__ = [
+    "Sample",
+    "check_finite",
+    "dataset_metadata",
+    "frame_metadata",
+    "generate_scene",
+    "render_samples",
+    "scene_samples",
+    "scenes_of",
+    "shard_count",
+    "shard_samples",
+]
 
 
 @dataclass(frozen=True)
@@ -106,8 +116,10 @@ def check_finite(meta: dict[str, np.ndarray], scene: int, camera: str, frame: in
     """Poses and intrinsics must be finite: a spec whose magnitudes overflow fails here, before any shard exists."""
     for key in ("K", "camera_to_world", "world_to_camera", "object_poses", "timestamp"):
         if not np.all(np.isfinite(meta[key])):
-            raise FloatingPointError(f"scene {scene} camera {camera} frame {frame}: {key} is not finite (a spec "
-                                     f"value too large for float64 arithmetic?)")
+            raise FloatingPointError(
+                f"scene {scene} camera {camera} frame {frame}: {key} is not finite (a spec "
+                f"value too large for float64 arithmetic?)"
+            )
 
 
 def render_samples(spec: Spec, scene: Scene, renderer: Renderer, modalities: Iterable[str]) -> Iterator[Sample]:
@@ -123,8 +135,9 @@ def render_samples(spec: Spec, scene: Scene, renderer: Renderer, modalities: Ite
 def scene_samples(spec: Spec, index: int, renderer: Renderer | None = None) -> Iterator[Sample]:
     """Scene ``index``'s samples with the spec's ``[outputs]`` (the renderer made from the spec unless given)."""
     scene = generate_scene(spec, index)
-    yield from render_samples(spec, scene, make_renderer(spec) if renderer is None else renderer,
-                              spec.outputs.modalities())
+    yield from render_samples(
+        spec, scene, make_renderer(spec) if renderer is None else renderer, spec.outputs.modalities()
+    )
 
 
 def shard_samples(spec: Spec, shard: int) -> Iterator[Sample]:

@@ -26,8 +26,9 @@ _URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 
 def is_url(where) -> bool:
     """``where`` names an fsspec URL (``file://`` counts as local)."""
-    return isinstance(where, RemotePath) or (isinstance(where, str) and bool(_URL.match(where))
-                                            and not where.startswith("file://"))
+    return isinstance(where, RemotePath) or (
+        isinstance(where, str) and bool(_URL.match(where)) and not where.startswith("file://")
+    )
 
 
 def location(where: str | os.PathLike | RemotePath) -> Path | RemotePath:
@@ -39,7 +40,7 @@ def location(where: str | os.PathLike | RemotePath) -> Path | RemotePath:
 
         fs, path = fsspec.core.url_to_fs(where)
         return RemotePath(fs, path.rstrip("/"), where.split("://", 1)[0])
-    return Path(where[len("file://"):] if str(where).startswith("file://") else where)
+    return Path(where[len("file://") :] if str(where).startswith("file://") else where)
 
 
 class _Stat:
@@ -110,8 +111,9 @@ class RemotePath:
             names = self.fs.ls(self.path, detail=False)
         except FileNotFoundError:
             return iter(())
-        return iter(sorted(RemotePath(self.fs, n.rstrip("/"), self.protocol) for n in names
-                           if n.rstrip("/") != self.path))
+        return iter(
+            sorted(RemotePath(self.fs, n.rstrip("/"), self.protocol) for n in names if n.rstrip("/") != self.path)
+        )
 
     def mkdir(self, parents: bool = False, exist_ok: bool = False) -> None:
         """Object stores have no folders; creates the bucket where the root names a missing one."""

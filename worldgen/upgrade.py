@@ -25,12 +25,29 @@ from pathlib import Path
 import numpy as np
 
 from . import index, writer
-from .format import (DATASET_FILE, FORMAT_VERSION, MANIFEST_FILE, MODALITIES, SHARD_VERSION, SHARDS_DIR,
-                     FormatError, decode_exr, exr_name, load_dataset_json, load_manifest, plan_of, read_exr, read_npz,
-                     sample_stem, seal_json, verify_shard, write_frame, write_json)
+from .format import (
+    DATASET_FILE,
+    FORMAT_VERSION,
+    MANIFEST_FILE,
+    MODALITIES,
+    SHARD_VERSION,
+    SHARDS_DIR,
+    FormatError,
+    decode_exr,
+    exr_name,
+    load_dataset_json,
+    load_manifest,
+    plan_of,
+    read_exr,
+    read_npz,
+    sample_stem,
+    seal_json,
+    verify_shard,
+    write_frame,
+    write_json,
+)
 from .jobs import output_lock
 from .spec import Spec
-
 
 PROGRESS_FILE = ".worldgen-upgrade.json"
 
@@ -50,8 +67,11 @@ def read_v1_sample(shard_dir: Path, stem: str) -> tuple[dict[str, np.ndarray], d
     exr_path = shard_dir / f"{stem}.exr"
     if exr_path.exists():
         channels = read_exr(exr_path)
-        held = [m.name for m in MODALITIES.values() if m.file == "exr" and m.exr_channels(1)
-                and all(c in channels for c in m.exr_channels(1))]
+        held = [
+            m.name
+            for m in MODALITIES.values()
+            if m.file == "exr" and m.exr_channels(1) and all(c in channels for c in m.exr_channels(1))
+        ]
         arrays.update(decode_exr(channels, held, 1))
     return arrays, meta
 
@@ -65,17 +85,21 @@ def upgrade_dataset(root: str | Path, compression: str | None = None) -> Upgrade
     if meta["format_version"] >= 2:
         kept = meta["spec"].get("outputs", {}).get("compression", "none")
         if compression not in (None, kept):
-            raise FormatError(f"{root / DATASET_FILE}: a v{meta['format_version']} dataset keeps its EXR codec "
-                              f"({kept}); --compression applies to v1 shards only")
+            raise FormatError(
+                f"{root / DATASET_FILE}: a v{meta['format_version']} dataset keeps its EXR codec "
+                f"({kept}); --compression applies to v1 shards only"
+            )
         compression = kept
     compression = compression or "none"
     try:
-        spec = Spec.model_validate({**meta["spec"], "outputs": {**meta["spec"].get("outputs", {}),
-                                                                "compression": compression}})
+        spec = Spec.model_validate(
+            {**meta["spec"], "outputs": {**meta["spec"].get("outputs", {}), "compression": compression}}
+        )
     except ValueError as e:
         first = str(e).splitlines()
-        raise FormatError(f"{root / DATASET_FILE}: its spec does not validate any more, cannot upgrade: "
-                          f"{' '.join(first[:3])}") from None
+        raise FormatError(
+            f"{root / DATASET_FILE}: its spec does not validate any more, cannot upgrade: {' '.join(first[:3])}"
+        ) from None
     new_meta = writer.dataset_metadata(spec)
     if plan_of(new_meta) != plan_of(meta):
         raise FormatError(f"{root / DATASET_FILE}: its shard plan differs from the spec's; cannot upgrade")
@@ -93,8 +117,10 @@ def upgrade_dataset(root: str | Path, compression: str | None = None) -> Upgrade
                 todo.append(sid)
         problems = [p for sid in todo for p in verify_shard(shards / sid)]
         if problems:
-            raise FormatError(f"{problems[0]}; upgrade refused, nothing changed ({len(problems)} bad files: "
-                              f"worldgen inspect {root} --verify)")
+            raise FormatError(
+                f"{problems[0]}; upgrade refused, nothing changed ({len(problems)} bad files: "
+                f"worldgen inspect {root} --verify)"
+            )
         _claim(root, compression)
         for sid in todo:
             _upgrade_shard(shards / sid, compression, new_meta["spec_sha256"])
@@ -114,8 +140,9 @@ def _claim(root: Path, compression: str) -> None:
     if path.exists():
         started = json.loads(path.read_text()).get("compression")
         if started != compression:
-            raise FormatError(f"{path}: an upgrade with --compression {started} is in progress; rerun it with "
-                              f"--compression {started}")
+            raise FormatError(
+                f"{path}: an upgrade with --compression {started} is in progress; rerun it with --compression {started}"
+            )
     else:
         write_json(path, {"compression": compression})
 
@@ -123,7 +150,7 @@ def _claim(root: Path, compression: str) -> None:
 def _recover(shards: Path) -> None:
     """Finish or undo a swap a crash interrupted, and drop unfinished temp folders."""
     for old in shards.glob(".upgrade-*-old"):
-        final = shards / old.name[len(".upgrade-"):-len("-old")]
+        final = shards / old.name[len(".upgrade-") : -len("-old")]
         if load_manifest(final) is not None:
             shutil.rmtree(old)
         else:
@@ -146,12 +173,21 @@ def _upgrade_shard(shard_dir: Path, compression: str, spec_sha256: str) -> None:
             names = write_frame(tmp, stem, arrays, meta, compression)
             again, again_meta = _read_v2_sample(tmp, stem, arrays)
             if not _identical(arrays, again) or not _identical(meta, again_meta):
-                raise FormatError(f"{shard_dir / stem}: the v2 files do not read back as the v1 arrays; "
-                                  f"upgrade stopped, shard {shard_dir.name} left at v1")
+                raise FormatError(
+                    f"{shard_dir / stem}: the v2 files do not read back as the v1 arrays; "
+                    f"upgrade stopped, shard {shard_dir.name} left at v1"
+                )
             samples.append(writer.sample_entry(meta, names))
-        new = seal_json({"format_version": SHARD_VERSION, "shard": manifest["shard"], "scenes": manifest["scenes"],
-                         "spec_sha256": spec_sha256, "samples": samples,
-                         "files": writer.seal_files(tmp, [n for s in samples for n in s["files"]])})
+        new = seal_json(
+            {
+                "format_version": SHARD_VERSION,
+                "shard": manifest["shard"],
+                "scenes": manifest["scenes"],
+                "spec_sha256": spec_sha256,
+                "samples": samples,
+                "files": writer.seal_files(tmp, [n for s in samples for n in s["files"]]),
+            }
+        )
         write_json(tmp / MANIFEST_FILE, new)
         old = shard_dir.with_name(f".upgrade-{shard_dir.name}-old")
         shard_dir.rename(old)
@@ -172,14 +208,17 @@ def _read_v2_sample(folder: Path, stem: str, like: dict) -> tuple[dict, dict]:
 
 
 def _identical(a: dict, b: dict) -> bool:
-    return a.keys() == b.keys() and all(a[k].dtype == b[k].dtype and a[k].shape == b[k].shape and
-                                        np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f")
-                                        for k in a)
+    return a.keys() == b.keys() and all(
+        a[k].dtype == b[k].dtype
+        and a[k].shape == b[k].shape
+        and np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f")
+        for k in a
+    )
 
 
 def describe(report: UpgradeReport, root: Path) -> str:
-    return (f"{root}: format v{FORMAT_VERSION}: {len(report.upgraded)} shards upgraded to the v{SHARD_VERSION} layout, "
-            f"{len(report.already)} already v{SHARD_VERSION}"
-            + (f", {len(report.unfinished)} unfinished (render finishes them)" if report.unfinished else ""))
-
-
+    return (
+        f"{root}: format v{FORMAT_VERSION}: {len(report.upgraded)} shards upgraded to the v{SHARD_VERSION} layout, "
+        f"{len(report.already)} already v{SHARD_VERSION}"
+        + (f", {len(report.unfinished)} unfinished (render finishes them)" if report.unfinished else "")
+    )

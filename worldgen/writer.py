@@ -50,17 +50,36 @@ from .storage import Location, RemotePath, location, scratch_folder, upload_fold
 
 # dataset_metadata, frame_metadata, scenes_of and shard_count live in worldgen.pipeline; they stay importable
 # from here because the job runner, the closed loop's store and many tests name them as writer's.
-__all__ = ["check_target", "clean_debris", "damaged_shards", "dataset_metadata", "discard_shard", "frame_metadata",
-           "pending_shards", "prepare", "publish", "publish_shard", "sample_entry", "scenes_of", "seal_files",
-           "shard_count", "write_samples", "write_shard"]
+__all__ = [
+    "check_target",
+    "clean_debris",
+    "damaged_shards",
+    "dataset_metadata",
+    "discard_shard",
+    "frame_metadata",
+    "pending_shards",
+    "prepare",
+    "publish",
+    "publish_shard",
+    "sample_entry",
+    "scenes_of",
+    "seal_files",
+    "shard_count",
+    "write_samples",
+    "write_shard",
+]
 
 
 def sample_entry(meta: dict[str, np.ndarray], files: list[str]) -> dict:
     """A manifest ``samples`` entry: the sample's files plus its fixed-size metadata, so a loader need not
     open the NPZ for it (exact: JSON floats round-trip float64)."""
-    return {"scene": int(meta["scene"]), "camera": str(meta["camera"]), "frame": int(meta["frame"]), "files": files,
-            "metadata": {k: np.asarray(meta[k]).tolist() for k in ("timestamp", "K", "camera_to_world",
-                                                                    "world_to_camera")}}
+    return {
+        "scene": int(meta["scene"]),
+        "camera": str(meta["camera"]),
+        "frame": int(meta["frame"]),
+        "files": files,
+        "metadata": {k: np.asarray(meta[k]).tolist() for k in ("timestamp", "K", "camera_to_world", "world_to_camera")},
+    }
 
 
 def seal_files(folder: Path, names: list[str]) -> dict[str, dict]:
@@ -93,8 +112,10 @@ def check_target(out: Path, meta: dict, repair: bool = False) -> None:
             raise FileExistsError(f"{e}; or choose a new --out") from None
         old = _claimed_spec(path) or meta["spec_sha256"]  # unreadable: the user vouches for the spec
     if old != meta["spec_sha256"]:
-        raise FileExistsError(f"{out}: holds a dataset of another spec (sha256 {str(old)[:12]}, this spec "
-                              f"{meta['spec_sha256'][:12]}); choose a new --out")
+        raise FileExistsError(
+            f"{out}: holds a dataset of another spec (sha256 {str(old)[:12]}, this spec "
+            f"{meta['spec_sha256'][:12]}); choose a new --out"
+        )
 
 
 def _claimed_spec(path: Path) -> str | None:
@@ -139,8 +160,7 @@ def clean_debris(out: Path) -> None:
 
 def pending_shards(out: Path, spec: Spec) -> list[int]:
     """Shards with no manifest yet: the work a (re)run still has to do."""
-    return [i for i in range(shard_count(spec))
-            if load_manifest(out / SHARDS_DIR / shard_name(i)) is None]
+    return [i for i in range(shard_count(spec)) if load_manifest(out / SHARDS_DIR / shard_name(i)) is None]
 
 
 def damaged_shards(out: Path, spec: Spec) -> dict[int, list[str]]:
@@ -171,12 +191,26 @@ def discard_shard(out: Path, shard: int) -> None:
 
 def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
     """Render every scene of ``shard`` (:func:`worldgen.pipeline.shard_samples`) and publish the shard."""
-    return write_samples(out, shard, scenes_of(spec, shard), spec.sha256(), shard_samples(spec, shard),
-                         spec.outputs.compression, spec.outputs.half_float)
+    return write_samples(
+        out,
+        shard,
+        scenes_of(spec, shard),
+        spec.sha256(),
+        shard_samples(spec, shard),
+        spec.outputs.compression,
+        spec.outputs.half_float,
+    )
 
 
-def write_samples(out: str | Path, shard: int, scenes: list[int], spec_sha256: str, samples: Iterable[Sample],
-                  codec: str = "none", half: bool = False) -> dict:
+def write_samples(
+    out: str | Path,
+    shard: int,
+    scenes: list[int],
+    spec_sha256: str,
+    samples: Iterable[Sample],
+    codec: str = "none",
+    half: bool = False,
+) -> dict:
     """Publish shard ``shard`` from ``samples``: one EXR + NPZ pair per sample, sealed into the manifest.
 
     ``samples`` is consumed lazily, so each sample's files are hashed while the next one renders; a
@@ -194,8 +228,13 @@ def write_samples(out: str | Path, shard: int, scenes: list[int], spec_sha256: s
     return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill)
 
 
-def publish_shard(out: Location, shard_id: str, scenes: list[int], spec_sha256: str,
-                  fill: Callable[[Path, Callable[[list[str]], None]], list[dict]]) -> dict:
+def publish_shard(
+    out: Location,
+    shard_id: str,
+    scenes: list[int],
+    spec_sha256: str,
+    fill: Callable[[Path, Callable[[list[str]], None]], list[dict]],
+) -> dict:
     """Publish ``shards/<shard_id>`` atomically: ``fill(tmp, seal)`` writes the files into a private folder and
     returns the samples; every file in it is checksummed into the sealed manifest, written last, and
     the folder is renamed into place. A finished shard is returned as it is (a rerun does nothing);
@@ -217,8 +256,16 @@ def publish_shard(out: Location, shard_id: str, scenes: list[int], spec_sha256: 
             samples = fill(tmp, lambda names: sealed.append(sealer.submit(seal_files, tmp, names)))
             files = {name: entry for fut in sealed for name, entry in fut.result().items()}
         files.update(seal_files(tmp, sorted(p.name for p in tmp.iterdir() if p.name not in files)))
-        manifest = seal_json({"format_version": SHARD_VERSION, "shard": shard_id, "scenes": scenes,
-                              "spec_sha256": spec_sha256, "samples": samples, "files": files})
+        manifest = seal_json(
+            {
+                "format_version": SHARD_VERSION,
+                "shard": shard_id,
+                "scenes": scenes,
+                "spec_sha256": spec_sha256,
+                "samples": samples,
+                "files": files,
+            }
+        )
         write_json(tmp / MANIFEST_FILE, manifest)
         if isinstance(final, RemotePath):
             upload_folder(tmp, final, MANIFEST_FILE)

@@ -19,8 +19,9 @@ from . import coco, kitti, sintel, wds
 EXPORTERS = {"sintel": sintel.export, "kitti": kitti.export, "coco": coco.export, "webdataset": wds.export}
 
 
-def export_dataset(root: str | Path, fmt: str, out: str | Path, cameras: list[str] | None = None,
-                   progress: bool = False) -> int:
+def export_dataset(
+    root: str | Path, fmt: str, out: str | Path, cameras: list[str] | None = None, progress: bool = False
+) -> int:
     """Write the dataset at ``root`` (a folder or an fsspec URL) as ``fmt`` into the new local folder ``out``;
     returns the number of items written."""
     if fmt not in EXPORTERS:

@@ -25,10 +25,18 @@ def annotations(instance: np.ndarray, semantic: np.ndarray, image_id: int, first
         mask = instance == iid
         rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
         classes = np.unique(semantic[mask])
-        out.append({"id": first_id + k, "image_id": image_id, "category_id": int(classes[0]),
-                    "segmentation": {"size": [int(s) for s in rle["size"]], "counts": rle["counts"].decode("ascii")},
-                    "area": float(mask_utils.area(rle)), "bbox": [float(v) for v in mask_utils.toBbox(rle)],
-                    "iscrowd": 0, "instance_id": int(iid)})
+        out.append(
+            {
+                "id": first_id + k,
+                "image_id": image_id,
+                "category_id": int(classes[0]),
+                "segmentation": {"size": [int(s) for s in rle["size"]], "counts": rle["counts"].decode("ascii")},
+                "area": float(mask_utils.area(rle)),
+                "bbox": [float(v) for v in mask_utils.toBbox(rle)],
+                "iscrowd": 0,
+                "instance_id": int(iid),
+            }
+        )
     return out
 
 
@@ -41,13 +49,28 @@ def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
         write_png(out / rel, rgb_to_display(s["rgb"]))
         image_id = len(images) + 1
         h, w = s["instance"].shape
-        images.append({"id": image_id, "file_name": rel, "width": int(w), "height": int(h),
-                       "scene": ref.scene, "camera": ref.camera, "frame": ref.frame})
+        images.append(
+            {
+                "id": image_id,
+                "file_name": rel,
+                "width": int(w),
+                "height": int(h),
+                "scene": ref.scene,
+                "camera": ref.camera,
+                "frame": ref.frame,
+            }
+        )
         anns += annotations(s["instance"], s["semantic"], image_id, len(anns) + 1)
-    doc = {"info": {"description": f"WorldGen dataset {reader.meta['name']}",
-                    "version": str(reader.meta["format_version"]), "spec_sha256": reader.meta["spec_sha256"]},
-           "images": images, "annotations": anns,
-           "categories": [{"id": k, "name": n, "supercategory": "worldgen"} for k, n in enumerate(names) if k > 0]}
+    doc = {
+        "info": {
+            "description": f"WorldGen dataset {reader.meta['name']}",
+            "version": str(reader.meta["format_version"]),
+            "spec_sha256": reader.meta["spec_sha256"],
+        },
+        "images": images,
+        "annotations": anns,
+        "categories": [{"id": k, "name": n, "supercategory": "worldgen"} for k, n in enumerate(names) if k > 0],
+    }
     (out / "annotations").mkdir()
     (out / "annotations" / "instances.json").write_text(json.dumps(doc) + "\n")
     return len(images)

@@ -9,20 +9,23 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from ..data import ShardReader, SampleRef
+from ..data import SampleRef, ShardReader
 from ..format import MODALITIES, FormatError, load_dataset_json
 
 PINHOLE_METADATA = ("scene", "frame", "K", "camera_to_world", "world_to_camera")
 
 
-def open_reader(root: Path, fmt: str, modalities: list[str], cameras: list[str] | None,
-                optional: tuple[str, ...] = ()) -> ShardReader:
+def open_reader(
+    root: Path, fmt: str, modalities: list[str], cameras: list[str] | None, optional: tuple[str, ...] = ()
+) -> ShardReader:
     """A reader of ``modalities`` (plus whichever of ``optional`` the dataset has); one line naming what is missing."""
     have = [m["name"] for m in load_dataset_json(root)["modalities"]]
     missing = [m for m in modalities if m not in have]
     if missing:
-        raise FormatError(f"{root}: {fmt} export needs {', '.join(missing)} (the dataset has {', '.join(have)}); "
-                          f"add them to [outputs] and render again")
+        raise FormatError(
+            f"{root}: {fmt} export needs {', '.join(missing)} (the dataset has {', '.join(have)}); "
+            f"add them to [outputs] and render again"
+        )
     wanted = list(modalities) + [m for m in optional if m in have and m not in modalities]
     return ShardReader(root, wanted, metadata=PINHOLE_METADATA, cameras=cameras)
 
@@ -64,4 +67,3 @@ def png_bytes(image: np.ndarray) -> bytes:
 def write_png(path: Path, image: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(png_bytes(image))
-

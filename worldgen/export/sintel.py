@@ -33,8 +33,11 @@ def dpt_bytes(depth: np.ndarray) -> bytes:
 
 
 def cam_bytes(K: np.ndarray, world_to_camera: np.ndarray) -> bytes:
-    return (TAG.tobytes() + np.ascontiguousarray(K, "<f8").tobytes()
-            + np.ascontiguousarray(world_to_camera[:3], "<f8").tobytes())
+    return (
+        TAG.tobytes()
+        + np.ascontiguousarray(K, "<f8").tobytes()
+        + np.ascontiguousarray(world_to_camera[:3], "<f8").tobytes()
+    )
 
 
 def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:

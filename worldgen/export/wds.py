@@ -43,8 +43,13 @@ def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
                 tars[ref.shard] = tarfile.open(out / f"worldgen-{ref.shard}.tar", "w", format=tarfile.USTAR_FORMAT)
             tar = tars[ref.shard]
             key = f"{ref.scene:06d}-{ref.camera}-{ref.frame:04d}"
-            meta = {"scene": ref.scene, "frame": ref.frame, "camera": ref.camera,
-                    "K": s["K"].tolist(), "camera_to_world": s["camera_to_world"].tolist()}
+            meta = {
+                "scene": ref.scene,
+                "frame": ref.frame,
+                "camera": ref.camera,
+                "K": s["K"].tolist(),
+                "camera_to_world": s["camera_to_world"].tolist(),
+            }
             _member(tar, f"{key}.meta.json", json.dumps(meta, sort_keys=True).encode())
             for name in image_like:
                 if name == "rgb":

@@ -1,11 +1,12 @@
-"""Fixtures: a tiny rendered pile with forward and backward flow, depth, ids and boundaries (64 x 48, 2 scenes x 3 frames)."""
+"""Fixtures: a tiny rendered pile with forward and backward flow, depth, ids and boundaries (64 x 48, 2 scenes x
+3 frames)."""
 
 from __future__ import annotations
 
+import atexit
 import os
 import shutil
 import tempfile
-import atexit
 import textwrap
 
 import pytest

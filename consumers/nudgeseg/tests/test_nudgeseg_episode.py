@@ -138,8 +138,9 @@ def test_seed_and_actions_replay_the_episode(written):
 
 
 def test_cli_run_writes_episode_and_sheet(tmp_path, capsys):
-    assert main(["run", "rocks", "--seed", "1", "--out", str(tmp_path), "--max-nudges", "3",
-                 "--resolution", "96,72"]) == 0
+    assert (
+        main(["run", "rocks", "--seed", "1", "--out", str(tmp_path), "--max-nudges", "3", "--resolution", "96,72"]) == 0
+    )
     assert "seed 1" in capsys.readouterr().out
     doc, samples = read_episode(tmp_path, 1)
     assert doc["summary"]["nudges"] <= 3 and len(samples) == len(doc["actions"]) + 1
@@ -163,8 +164,12 @@ def test_ajna_flow_source_runs_on_the_observations():
 def test_summarize_pools_logged_episodes_and_names_bad_lines(tmp_path, capsys):
     log = tmp_path / "log.jsonl"
     row = dict(sequence="rocks", eps_m=0.0, eps_a=0.0, method="nudgeseg")
-    log.write_text(json.dumps(dict(row, seed=0, ious=[1.0, 0.6], nudges=4)) + "\n"
-                   + json.dumps(dict(row, seed=1, ious=[0.2], nudges=8)) + "\n")
+    log.write_text(
+        json.dumps(dict(row, seed=0, ious=[1.0, 0.6], nudges=4))
+        + "\n"
+        + json.dumps(dict(row, seed=1, ious=[0.2], nudges=8))
+        + "\n"
+    )
     assert main(["summarize", str(log)]) == 0
     out = capsys.readouterr().out
     assert "| Rocks | 0 | 0 | nudgeseg | 2 | 0.60 | 66.7 | 33.3 | 0.80 | 6.0 | 3 | 0.87 / 94.1 / 91.1 / 0.89 |" in out
