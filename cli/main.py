@@ -272,9 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     i.set_defaults(func=cmd_inspect)
 
     e = sub.add_parser("export", help="rewrite a dataset as Sintel, KITTI, COCO or WebDataset (docs/FORMAT.md)")
-    e.add_argument("dir", help="dataset folder")
+    e.add_argument("dir", help="dataset folder or fsspec URL")
     e.add_argument("--to", required=True, choices=["sintel", "kitti", "coco", "webdataset"])
-    e.add_argument("--out", required=True, help="new folder for the export")
+    e.add_argument("--out", required=True, help="new folder for the export, or an empty fsspec URL prefix (s3://...)")
     e.add_argument("--camera", action="append", help="export only this camera (repeatable; default: all that fit)")
     e.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     e.set_defaults(func=cmd_export)

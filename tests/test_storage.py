@@ -7,6 +7,7 @@ way a user gives them (``AWS_*`` environment variables, docs/FORMAT.md "Object s
 
 from __future__ import annotations
 
+import json
 import tomllib
 
 import fsspec
@@ -19,7 +20,7 @@ from moto.server import ThreadedMotoServer
 from worldgen import writer
 from worldgen.cli.main import main
 from worldgen.data import WorldGenDataset, WorldGenStream
-from worldgen.export import export_dataset
+from worldgen.export import DONE_MARKER, export_dataset
 from worldgen.format import MANIFEST_FILE, SHARDS_DIR, FormatError
 from worldgen.spec import validate_data
 from worldgen.storage import location
@@ -184,3 +185,19 @@ def test_local_file_url_is_a_local_folder(local):
     assert location(f"file://{local}") == local
     ds = WorldGenDataset(f"file://{local}", ["depth"])
     assert len(ds) == 6 and np.isfinite(ds[0]["K"].numpy()).all()
+
+
+def test_export_to_s3_uploads_every_file_then_the_marker(s3, bucket, local, tmp_path, capsys):
+    url = f"{bucket}/exports/tiny-wds"
+    assert main(["export", str(local), "--to", "webdataset", "--out", url, "--quiet"]) == 0
+    export_dataset(local, "webdataset", tmp_path / "disk")
+    objects = remote_bytes(s3, url)
+    marker = json.loads(objects.pop(DONE_MARKER))
+    assert objects == tree_bytes(tmp_path / "disk")  # the same files, byte for byte, at the same relative paths
+    assert marker == {"format": "webdataset", "items": 6, "files": len(objects)}
+    # a prefix that holds objects is refused in one line, and nothing is written
+    capsys.readouterr()
+    assert main(["export", str(local), "--to", "coco", "--out", url, "--quiet"]) != 0
+    err = capsys.readouterr().err.strip()
+    assert "holds objects already" in err and len(err.splitlines()) == 1, err
+    assert remote_bytes(s3, url).keys() == {*objects, DONE_MARKER}

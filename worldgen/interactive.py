@@ -498,3 +498,9 @@ def replay(config: dict, seed: int, actions: list[dict]) -> PileEnv:
     for a in actions:
         env.step(a)
     return env
+
+
+# re-exported (imported last: interactive_shards imports PileEnv from here)
+from .interactive_shards import open_episodes as open_episodes  # noqa: E402
+from .interactive_shards import read_episode as read_episode  # noqa: E402
+from .interactive_shards import write_episode as write_episode  # noqa: E402

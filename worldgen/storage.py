@@ -151,6 +151,16 @@ def upload_folder(tmp: Path, final: RemotePath, manifest: str) -> None:
     shutil.rmtree(tmp, ignore_errors=True)
 
 
+def upload_tree(tmp: Path, final: RemotePath, marker: str, marker_bytes: bytes) -> None:
+    """Upload every file under the local folder ``tmp`` to the prefix ``final`` (same relative paths), then
+    ``marker`` last: on a store, a tree written this way is complete exactly when its marker exists."""
+    files = sorted(p for p in tmp.rglob("*") if p.is_file())
+    rel = [p.relative_to(tmp).as_posix() for p in files]
+    if files:
+        final.fs.put([str(p) for p in files], [f"{final.path}/{r}" for r in rel])
+    final.fs.pipe_file(f"{final.path}/{marker}", marker_bytes)
+
+
 def remove_tree(path: Path | RemotePath) -> None:
     """Remove a folder (local) or every object under a prefix (remote); missing is fine."""
     if isinstance(path, RemotePath):
