@@ -29,6 +29,12 @@ heads for as the free region's centre (NaN for policies without one), scored aga
 - ``uncertainty``: mavdeploy's ``navigate_uncertainty`` (thesis eq. 2.22-2.25) on the flow-uncertainty
   ``score`` (Ajna's, or DIS's inconsistency) in the neighbourhood N around the goal pixel, through the
   same yaw controller as ``depth``.
+- ``drive`` (the car on the street, thesis 5.3.1.1): per image column the clearance (the
+  :data:`DRIVE_QUANTILE` quantile of the depth above the horizon, where a level camera sees only what
+  stands taller than itself, never the road), made a corridor as wide as :data:`DRIVE_CORRIDOR` of the
+  image; steer towards the free corridor (clearance >= z_safe) nearest the goal's column (along the
+  street), or the clearest one when none is free; throttle by the clearance straight ahead (full at
+  z_safe, none at :data:`DRIVE_STOP`, where the car turns in place).
 - ``dodge``: mavdeploy's ``dodge_direction`` over the obstacle mask's last centroids (thesis 2.3.3):
   full stick across the obstacle's predicted image path, neutral while nothing is seen.
 """
@@ -54,12 +60,18 @@ from mavdeploy.policies import (PID, NavigationController, centroid, dodge_direc
                                 image_velocity, largest_blob, navigate_depth, navigate_uncertainty)
 
 PERCEPTIONS = ("gt", "ajna", "dis_medium", "tinydepth")
-POLICIES = ("hold", "straight", "depth", "uncertainty", "dodge", "gap")
+POLICIES = ("hold", "straight", "depth", "uncertainty", "dodge", "gap", "drive")
 NO_POINT = np.full(2, np.nan)
 DODGE_HISTORY = 3  # centroids the image velocity is fitted to (thesis 2.3.3)
 # forward stick: 1 m/s at ArduCopter's default LOIT_SPEED of 5 m/s (at 1.5 m/s, half the forests were hit
 # with the 1/8 s latency)
 FORWARD = 0.2
+CAR_FORWARD = 0.8  # the rover's forward (throttle) stick: 0.8 m/s at the Tiny Car's 1 m/s CRUISE_SPEED
+DRIVE_Z_SAFE = 3.0  # metres: the car's free clearance (within TinyDepth-S's 4 m range; at 2 m it clipped parked cars)
+DRIVE_STOP = 0.6  # metres of clearance ahead at which the car stops and turns in place
+DRIVE_CORRIDOR = 0.6  # of the image width: the columns a free corridor spans (the car and a wide margin, at 3 m)
+DRIVE_QUANTILE = 0.0  # of a column's depths above the horizon: the nearest (0.1 clipped the parked cars' corners)
+DRIVE_GAIN = 2.0  # steering stick per unit of horizontal image error (half-widths) to the corridor
 YAW_GAIN = 2.5  # yaw stick per unit of horizontal image error (tuned on forest scenes at 0.3 obstacles/m^2)
 MAX_RANGE = 20.0  # metres: what every perception reports where it sees nothing nearer
 Z_SAFE = 3.0  # metres: depth policy's safe distance (eq. 5.9)
@@ -264,13 +276,31 @@ def _behind(depth: np.ndarray, gap: np.ndarray, near: np.ndarray) -> bool:
     return bool(around.any() and np.median(depth[gap]) >= np.median(depth[around]) + GAP_BEHIND)
 
 
-def make_policy(name: str, z_safe: float | None = None) -> Callable:
+def drive(depth: np.ndarray, goal: np.ndarray, z_safe: float = DRIVE_Z_SAFE,
+          forward: float = CAR_FORWARD) -> tuple[np.ndarray, np.ndarray]:
+    """The ``drive`` policy's sticks (forward on pitch, steering on yaw) and the corridor's image point."""
+    h, w = depth.shape
+    clearance = np.quantile(depth[: h // 2], DRIVE_QUANTILE, axis=0)  # rows above the horizon (cy = h / 2)
+    corridor = ndimage.minimum_filter1d(clearance, max(1, round(DRIVE_CORRIDOR * w)), mode="nearest")
+    cols = np.arange(w) + 0.5
+    free = np.flatnonzero(corridor >= z_safe)
+    u = cols[free[np.argmin(np.abs(cols[free] - goal[0]))]] if len(free) else cols[int(np.argmax(corridor))]
+    ahead = float(corridor[w // 2 - 1: w // 2 + 1].min())
+    steer = float(np.clip(DRIVE_GAIN * (u - w / 2) / (w / 2), -1.0, 1.0))
+    speed = forward * float(np.clip((ahead - DRIVE_STOP) / (z_safe - DRIVE_STOP), 0.0, 1.0))
+    return np.array([0.0, speed, 0.0, steer]), np.array([u, h / 2])
+
+
+def make_policy(name: str, z_safe: float | None = None, forward: float = FORWARD) -> Callable:
+    """A policy (module docstring); ``forward`` is the vehicle's forward stick (the copter's or the car's)."""
     if name == "hold":
         return lambda obs, goal, dt: (np.zeros(4), NO_POINT)
     if name == "straight":
-        return lambda obs, goal, dt: (np.array([0.0, FORWARD, 0.0, 0.0]), NO_POINT)
+        return lambda obs, goal, dt: (np.array([0.0, forward, 0.0, 0.0]), NO_POINT)
+    if name == "drive":
+        return lambda obs, goal, dt: drive(obs["depth"], goal, DRIVE_Z_SAFE if z_safe is None else z_safe, forward)
     if name == "depth":
-        ctl = NavigationController(PID(YAW_GAIN, 0.0, 0.1, output_limit=1.0), None, lateral="yaw", forward=FORWARD)
+        ctl = NavigationController(PID(YAW_GAIN, 0.0, 0.1, output_limit=1.0), None, lateral="yaw", forward=forward)
 
         def decide(obs, goal, dt):
             depth = obs["depth"]
@@ -278,7 +308,7 @@ def make_policy(name: str, z_safe: float | None = None) -> Callable:
             return ctl.update(direction, depth.shape, dt), np.asarray(direction.local, np.float64)
         return decide
     if name == "uncertainty":
-        ctl = NavigationController(PID(YAW_GAIN, 0.0, 0.1, output_limit=1.0), None, lateral="yaw", forward=FORWARD)
+        ctl = NavigationController(PID(YAW_GAIN, 0.0, 0.1, output_limit=1.0), None, lateral="yaw", forward=forward)
 
         def decide(obs, goal, dt):
             score = obs["score"]

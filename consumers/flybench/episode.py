@@ -1,7 +1,8 @@
 """One closed-loop episode: vehicle pose -> render -> perception -> policy -> RC override over MAVLink
 -> simulated vehicle, on the simulation clock.
 
-The vehicle is mavdeploy's simulated ArduCopter on a real UDP socket on 127.0.0.1. It starts on the
+The vehicle is mavdeploy's simulated ArduCopter (on the street task its ArduRover: armed in Manual
+over MAVLink, no take-off, the policy's forward stick on its throttle) on a real UDP socket on 127.0.0.1. It starts on the
 ground below the task's start, facing the task; the deploy link sets LOITER and arms it (COMMAND_LONG,
 confirmed by COMMAND_ACK and HEARTBEAT) and the Pilot takes off with the throttle stick to the start
 height (:func:`_take_off`). The task's clock starts in that hover (trajectory rows of the take-off
@@ -35,7 +36,7 @@ from mavdeploy import ChannelMap, Pilot, PilotConfig, VehicleLink
 from mavdeploy.sim import SimVehicle
 from mavdeploy.sim.dynamics import VehicleState
 
-from .agents import make_perception, make_policy
+from .agents import CAR_FORWARD, FORWARD, make_perception, make_policy
 from .world import TaskWorld, camera_pose
 
 RATE_HZ = 24.0  # RC overrides and vehicle steps
@@ -156,12 +157,14 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
     """Fly one episode in ``world``; see the module docstring."""
     if not 0 <= latency <= MAX_LATENCY:
         raise ValueError(f"--latency: must be in [0, {MAX_LATENCY:g}] s, got {latency}")
-    perceive, decide = make_perception(perception, checkpoint), make_policy(policy)
+    car = world.vehicle == "car"
+    perceive = make_perception(perception, checkpoint)
+    decide = make_policy(policy, forward=CAR_FORWARD if car else FORWARD)
     rig = perceive.camera(world) if hasattr(perceive, "camera") else None  # the perception's own camera
     scene_K = world.scene.cameras[0].intrinsics(0)
     duration = world.duration if world.duration is not None else timeout
     dt = 1.0 / RATE_HZ
-    sim = SimVehicle("copter", f"udpin:127.0.0.1:{_free_udp_port()}", seed=seed)
+    sim = SimVehicle(world.vehicle, f"udpin:127.0.0.1:{_free_udp_port()}", seed=seed)
     link = VehicleLink(sim.endpoint.replace("udpin", "udpout"))
     wall = {"clearance": 0.0, "truth": 0.0, "render": 0.0, "perception": 0.0, "policy": 0.0, "mavlink": 0.0,
             "dynamics": 0.0, "perception_steps": [], "render_steps": []}
@@ -172,14 +175,17 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
             raise RuntimeError("flybench: the deploy link sent no heartbeat to the simulated vehicle")
         sim.step(0.0)  # t = 0: the vehicle's first heartbeat answers the link
         connecting.join()
-        # on the ground below the start, facing the task; Loiter, armed and taken off over MAVLink
+        # on the ground below the start, facing the task; the copter in Loiter, armed and taken off over
+        # MAVLink; the car in Manual (throttle: speed, steering: turn rate), armed, off from where it stands
         pos0, yaw0 = world.start_ned()
         sim.state = VehicleState(t=sim.time, pos=(pos0[0], pos0[1], 0.0), yaw=yaw0)
-        pilot = Pilot(link, ChannelMap.copter(max_speed=sim.params.loiter.speed), PilotConfig(rate_hz=RATE_HZ),
-                      clock=lambda: sim.time)
-        _command(sim, lambda: sim.mode == "LOITER", link.set_mode, "LOITER")
+        channels = ChannelMap.rover() if car else ChannelMap.copter(max_speed=sim.params.loiter.speed)
+        pilot = Pilot(link, channels, PilotConfig(rate_hz=RATE_HZ), clock=lambda: sim.time)
+        mode = "MANUAL" if car else "LOITER"
+        if sim.mode != mode:  # ArduRover boots in Manual already
+            _command(sim, lambda: sim.mode == mode, link.set_mode, mode)
         _command(sim, lambda: sim.armed, link.arm)
-        climb = _take_off(sim, pilot, -pos0[2], dt, wall)
+        climb = [sim.state] if car else _take_off(sim, pilot, -pos0[2], dt, wall)
         t_start = sim.time  # the task's clock (scene time 0) starts in the hover at the start
         history = []  # (task time, world position, yaw) of every tick: the frames perception can see
         for s in climb[:-1]:
@@ -224,6 +230,8 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
                 t1 = time.perf_counter()
                 sticks, point = decide(obs, world.goal_pixel(pose, rig), dt * PERCEPTION_EVERY)
                 sticks = np.asarray(sticks, np.float64)
+                if car:  # the rover's speed is its throttle: the policy's forward stick drives it, yaw steers
+                    sticks = np.array([0.0, 0.0, sticks[1], sticks[3]])
                 if rig is not None and np.isfinite(point).all():  # the same ray in the scene camera's pixels
                     ray = np.linalg.solve(rig.K, np.append(point, 1.0))
                     point = (scene_K @ ray)[:2] / (scene_K @ ray)[2]

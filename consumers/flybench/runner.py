@@ -22,10 +22,11 @@ from worldgen.spec import Spec
 from .episode import LATENCY, TIMEOUT, fly
 from .plot import draw_paths
 from .store import open_benchmark, read_episode, read_latency, run_config, write_episode
-from .world import KINDS as TASKS, TaskWorld
+from .world import KINDS, TaskWorld
 
 STREAM_FLY = 30  # the simulated vehicle's draws (gusts); the scene keeps its own streams
 SUMMARY_FILE, PATHS_FILE = "summary.json", "paths.png"
+GENERATORS = (*(k for k in KINDS if k != "street"), "city")  # the city's scenes are the street task
 
 
 def vehicle_seed(spec: Spec, index: int) -> int:
@@ -43,8 +44,9 @@ def run_benchmark(spec: Spec, out: str | Path, perception: str, policy: str, tim
                   progress: bool = True, latency: float = LATENCY, checkpoint=None) -> dict:
     """Fly every unfinished episode into ``out``, then write and return the summary."""
     out = Path(out)
-    if spec.generator.kind not in TASKS:
-        raise ValueError(f"generator.kind: flybench flies {', '.join(TASKS)} scenes, got {spec.generator.kind!r}")
+    if spec.generator.kind not in GENERATORS:
+        raise ValueError(f"generator.kind: flybench flies {', '.join(GENERATORS)} scenes (city: the car's street "
+                         f"task), got {spec.generator.kind!r}")
     config = run_config(spec, perception, policy, timeout, latency, checkpoint)
     episodes = spec.dataset.scenes
     todo = open_benchmark(out, spec, config, episodes)

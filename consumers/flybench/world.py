@@ -5,6 +5,14 @@ NED is ``-yaw`` about the scene's +z. The NED origin is the ground below the sta
 ground is its z = 0), so the vehicle starts at ``d = -start_z``. The camera is the scene's first camera's intrinsics mounted
 level on the vehicle, looking along its heading (OpenCV frame: x right, y down, z forward).
 
+Street (the car). A city scene (its class table has roads) seen by the ``street`` camera preset is the
+car's task: the rover starts where the street camera's first frame is, facing along the road, and its
+goal is where the last frame is (``speed * (frames - 1) / fps`` metres along the same road, bends
+included; the camera's path is the ``route``). The rover drives on the ground (``d = 0``); its camera and
+collision sphere ride at the street camera's eye height. The city is read at frame 0 (a snapshot: its cars
+stand where they are, parked); flat surfaces (ground, roads, kerb-high sidewalks, areas: top below
+:data:`FLAT`) are driven on, everything else (buildings, cars, trees, poles, benches) is an obstacle.
+
 Time. Moving scenes (dodge throws) are read at the scene frame ``floor(t * fps)``, clamped to the
 last frame (the clearance also at every frame time between two control ticks); static scenes (forest) are the same at every frame, so one collision world serves all.
 """
@@ -39,20 +47,49 @@ def camera_pose(position: np.ndarray, yaw_world: float) -> np.ndarray:
     return P
 
 
-KINDS = ("forest", "dodge", "gap")
+KINDS = ("forest", "dodge", "gap", "street")
+CAR_RADIUS = 0.3  # metres: the car's collision sphere (a small car robot; thesis 5.3.1.1)
+GOAL_RADIUS = 1.0  # metres (horizontal) from the street goal that count as reaching it
+START_MARGIN = 0.5  # metres of free room around the car at its start
+FLAT = 0.2  # metres: objects whose top lies lower are the street's surface, driven on
+MAX_EYE_HEIGHT = 3.0  # metres: a street camera higher than this is not a car's (another city preset)
 
 
 class TaskWorld:
-    """One generated task scene (forest, dodge or gap) with its start, goal and robot radius."""
+    """One generated task scene (forest, dodge, gap or a city street) with its start, goal and robot radius."""
 
     def __init__(self, scene: Scene, seen_renderer=None):
         task = scene.task
-        kind = getattr(task, "kind", None)
+        kind = getattr(task, "kind", None) or ("street" if "road" in (scene.class_names or ()) else None)
         if kind not in KINDS:
             raise ValueError(f"flybench: scene {scene.index} is a {kind!r} scene; the loop flies {', '.join(KINDS)}")
         self.scene, self.kind = scene, kind
         self.wall_far = None
-        if kind == "gap":
+        self.ride_height = 0.0  # the car's camera above its wheels (NED d = 0 on the ground)
+        self.route = None
+        if kind == "street":
+            route = np.stack([P[:3, 3] for P in scene.cameras[0].poses])
+            if route[0, 2] > MAX_EYE_HEIGHT or len(route) < 2 or np.linalg.norm(route[-1] - route[0]) < 2 * GOAL_RADIUS:
+                raise ValueError("generator.city.camera.preset: the car's street task needs the 'street' preset "
+                                 f"(eye height <= {MAX_EYE_HEIGHT:g} m) driving >= {2 * GOAL_RADIUS:g} m "
+                                 f"(speed * (frames - 1) / fps); scene {scene.index}'s camera starts at "
+                                 f"z = {route[0, 2]:.2f} m and moves {np.linalg.norm(route[-1] - route[0]):.2f} m")
+            self.route, self.start, self.goal = route, route[0].copy(), route[-1].copy()
+            self.robot_radius, self.ride_height = CAR_RADIUS, float(route[0, 2])
+            self.exclude = tuple(o.instance_id for o in scene.objects
+                                 if trimesh_bounds_world(o.mesh.bounds, o.poses[0])[:, 2].max() < FLAT)
+            # a car parked where the rover starts is towed away (from the render too): every start is free
+            d, ids = CollisionWorld.from_scene(scene, 0, exclude=self.exclude).nearest(
+                self.start, CAR_RADIUS + START_MARGIN)
+            while d[0] <= 0:
+                scene = dataclasses.replace(scene, objects=[o for o in scene.objects if o.instance_id != ids[0]])
+                self.scene = scene
+                d, ids = CollisionWorld.from_scene(scene, 0, exclude=self.exclude).nearest(
+                    self.start, CAR_RADIUS + START_MARGIN)
+            self.movers = ()
+            forward = scene.cameras[0].poses[0][:3, 2]
+            self.start_yaw = math.atan2(forward[1], forward[0])  # along the road
+        elif kind == "gap":
             self.start = np.asarray(task.start, np.float64)
             self.goal = np.asarray(task.goal, np.float64)  # the widest hole's safest point (any hole will do)
             self.robot_radius = float(task.robot_radius)
@@ -85,15 +122,20 @@ class TaskWorld:
         self._worlds: dict[int, CollisionWorld] = {}
 
     def frame_at(self, t: float) -> int:
-        return 0 if self.kind == "forest" else min(self.scene.frames - 1, max(0, int(math.floor(t * self.scene.fps))))
+        return 0 if self.kind in ("forest", "street") else min(self.scene.frames - 1, max(0, int(math.floor(t * self.scene.fps))))
 
     def to_world(self, pos_ned, yaw_ned: float) -> tuple[np.ndarray, float]:
         n, e, d = pos_ned
-        return np.array([self.start[0] + n, self.start[1] - e, -d]), -yaw_ned
+        return np.array([self.start[0] + n, self.start[1] - e, self.ride_height - d]), -yaw_ned
+
+    @property
+    def vehicle(self) -> str:
+        """mavdeploy's simulated vehicle for the task: the car on the street, else the copter."""
+        return "car" if self.kind == "street" else "copter"
 
     def start_ned(self) -> tuple[tuple[float, float, float], float]:
-        """The vehicle's initial NED position and yaw: at the start, facing the task."""
-        return (0.0, 0.0, -float(self.start[2])), -self.start_yaw
+        """The vehicle's initial NED position and yaw: at the start (the car on the ground), facing the task."""
+        return (0.0, 0.0, self.ride_height - float(self.start[2])), -self.start_yaw
 
     def view(self, pose: np.ndarray, t: float, camera: Camera | None = None) -> Scene:
         """The scene at time ``t`` as one frame, seen by the vehicle's camera at ``pose`` (the scene's
@@ -109,11 +151,11 @@ class TaskWorld:
     #: forest's ideal safe point, instance ids
     @property
     def truth_modalities(self) -> tuple[str, ...]:
-        return ("depth",) if self.kind == "dodge" else ("depth", "instance")
+        return ("depth",) if self.kind in ("dodge", "street") else ("depth", "instance")
 
     def ideal_safe_point(self, pose: np.ndarray, t: float, frame: dict) -> np.ndarray:
         """The task's ideal safe point (docs/FORMAT.md "Task scenes") in this view; NaN where undefined."""
-        if self.kind == "dodge":
+        if self.kind in ("dodge", "street"):  # no ideal safe point defined (docs/FORMAT.md "Task scenes")
             return np.full(2, np.nan)
         out = task_frame(self.view(pose, t), 0, 0, frame["depth"], frame["instance"])
         return np.asarray(out.get("safe_point", np.full(2, np.nan)), np.float64)
@@ -179,7 +221,10 @@ class TaskWorld:
         Forest: ``"goal"`` past the goal's plane (x >= goal x). Gap: once the robot sphere is wholly
         behind the wall's back face, ``"goal"`` if the path crossed the face plane inside the wall's
         outline (``crossed``, from :meth:`crossing`) — without contact, which ends the episode first, so
-        through a hole — and ``"around"`` if it went past the wall's edge. Dodge has no goal."""
+        through a hole — and ``"around"`` if it went past the wall's edge. Street: ``"goal"`` within
+        :data:`GOAL_RADIUS` (horizontally) of the goal. Dodge has no goal."""
+        if self.kind == "street":
+            return "goal" if np.hypot(*(position[:2] - self.goal[:2])) <= GOAL_RADIUS else None
         if self.kind == "forest":
             return "goal" if position[0] >= self.goal[0] else None
         if self.kind != "gap":

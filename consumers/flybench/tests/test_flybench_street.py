@@ -1,0 +1,82 @@
+"""The car's street task: the rover on a seeded Helsinki street, driven by the depth policy or straight on."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flybench.agents import CAR_FORWARD, drive
+from flybench.episode import fly
+from flybench.runner import vehicle_seed
+from flybench.world import CAR_RADIUS, TaskWorld
+from worldgen.pipeline import generate_scene
+from worldgen.spec import load_spec
+
+CITY = Path(__file__).resolve().parents[3] / "scenespecs" / "city.toml"
+# the README's street task: the street camera at 0.5 m, 12 m along its road, parked cars (frame 0)
+STREET = ['generator.city.camera.preset="street"', "generator.city.camera.street.eye_height=0.5",
+          "generator.city.camera.street.speed=1.0", "generator.city.camera.street.pitch=0", "dataset.frames=13",
+          "dataset.fps=1", "generator.city.radius=150", "generator.city.vehicles=50", "camera.resolution=[64,48]",
+          "dataset.scenes=20"]
+OPEN_STREET = 4  # its 12 m are clear of obstacles (min clearance 2.4 m straight on)
+STREET_TIMEOUT = 40.0  # simulated s: 12 m at 0.8 m/s and the way around (the README's --timeout 40)
+
+
+def test_drive_steers_away_from_the_near_side_and_slows_by_clearance():
+    far = np.full((48, 64), 20.0, np.float32)
+    goal = np.array([32.0, 24.0])
+    sticks, point = drive(far, goal)
+    assert sticks[1] == pytest.approx(CAR_FORWARD) and abs(sticks[3]) < 0.05  # open street: on, straight
+    blocked = far.copy()
+    blocked[:30, 10:36] = 1.2  # a parked car left of centre, above the horizon (and on the road below it)
+    sticks, point = drive(blocked, goal)
+    assert sticks[3] > 0.3 and point[0] > 36  # steers right, into the free columns
+    assert 0 < sticks[1] < CAR_FORWARD  # slower: the corridor ahead is only 1.2 m clear
+    below = far.copy()
+    below[30:] = 0.5  # the road below the horizon is never an obstacle
+    assert drive(below, goal)[0][1] == pytest.approx(CAR_FORWARD)
+    wall = np.full((48, 64), 0.4, np.float32)
+    assert drive(wall, goal)[0][1] == 0.0  # nothing clear: stop (and turn)
+
+
+def _parked_ahead(spec, index: int, metres: int):
+    """The street of scene ``index`` with one of its parked cars moved onto the rover's lane ``metres`` ahead."""
+    scene = generate_scene(spec, index)
+    route = np.stack([P[:3, 3] for P in scene.cameras[0].poses])
+    car = next(o for o in scene.objects if o.name.startswith("vehicle_"))
+    t = route[metres + 1] - route[metres - 1]
+    yaw = math.atan2(t[1], t[0])
+    pose = np.eye(4)
+    pose[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]]
+    pose[:3, 3] = (*route[metres, :2], 0.03)
+    moved = dataclasses.replace(car, poses=np.repeat(pose[None], scene.frames, 0))
+    return dataclasses.replace(scene, objects=[moved if o is car else o for o in scene.objects]), car.instance_id
+
+
+def test_the_depth_policy_drives_around_a_parked_car_that_straight_on_hits():
+    spec = load_spec(CITY, STREET)
+    scene, car_id = _parked_ahead(spec, OPEN_STREET, 6)
+    world = TaskWorld(scene)
+    assert world.kind == "street" and world.vehicle == "car" and world.robot_radius == CAR_RADIUS
+    assert 11.5 < np.linalg.norm(world.goal - world.start) <= 12.0 + 1e-6
+    seed = vehicle_seed(spec, OPEN_STREET)
+    straight = fly(world, "gt", "straight", seed, timeout=STREET_TIMEOUT)
+    assert straight.outcome == "collision" and straight.hit_id == car_id
+    ep = fly(world, "gt", "drive", seed, timeout=STREET_TIMEOUT)
+    assert ep.outcome == "goal", (ep.outcome, ep.hit_id)
+    tr = ep.trajectory
+    assert np.all(tr[:, 0] >= 0) and np.allclose(tr[:, 3], world.start[2])  # no take-off: on the ground
+    assert tr[:, 8].min() > 0
+    assert ep.metrics["path_length"] > np.linalg.norm(world.goal[:2] - world.start[:2]) - 1.0
+    assert np.abs(ep.decisions[:, 4]).max() > 0.3  # it steered (the rover's yaw stick)
+    assert np.all(ep.decisions[:, 2] == 0) and ep.decisions[:, 3].max() > 0  # forward on the throttle
+
+
+def test_a_city_view_that_is_not_a_street_is_refused():
+    spec = load_spec(CITY, [*STREET[1:], 'generator.city.camera.preset="drone"'])
+    with pytest.raises(ValueError, match="generator.city.camera.preset: the car's street task needs"):
+        TaskWorld(generate_scene(spec, 0))
