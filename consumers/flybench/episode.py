@@ -2,7 +2,8 @@
 -> simulated vehicle, on the simulation clock.
 
 The vehicle is mavdeploy's simulated ArduCopter (on the street task its ArduRover: armed in Manual
-over MAVLink, no take-off, the policy's forward stick on its throttle) on a real UDP socket on 127.0.0.1. It starts on the
+over MAVLink, no take-off, the policy's forward stick on its throttle) on a real UDP socket on
+127.0.0.1. It starts on the
 ground below the task's start, facing the task; the deploy link sets LOITER and arms it (COMMAND_LONG,
 confirmed by COMMAND_ACK and HEARTBEAT) and the Pilot takes off with the throttle stick to the start
 height (:func:`_take_off`). The task's clock starts in that hover (trajectory rows of the take-off

@@ -122,7 +122,9 @@ class TaskWorld:
         self._worlds: dict[int, CollisionWorld] = {}
 
     def frame_at(self, t: float) -> int:
-        return 0 if self.kind in ("forest", "street") else min(self.scene.frames - 1, max(0, int(math.floor(t * self.scene.fps))))
+        if self.kind in ("forest", "street"):
+            return 0
+        return min(self.scene.frames - 1, max(0, int(math.floor(t * self.scene.fps))))
 
     def to_world(self, pos_ned, yaw_ned: float) -> tuple[np.ndarray, float]:
         n, e, d = pos_ned
