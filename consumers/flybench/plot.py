@@ -3,6 +3,10 @@
 Drawn with OpenCV (already a dependency) into a PNG: obstacles grey (forest footprints, dodge throws'
 flights, the gap wall with its holes' horizontal extents light), paths green (success), red (collision, with a dot where it hit) or orange (timeout), start
 and goal marked. Metres map to pixels with one scale for both axes; +x to the right, +y up.
+
+Street episodes (the car) lie all over a city, so each is drawn in its own frame: its start at the
+origin, heading +x; its road (the street camera's route) a grey line and the obstacles within
+:data:`STREET_NEAR` of it grey as the convex hulls of their footprints.
 """
 
 from __future__ import annotations
@@ -12,15 +16,37 @@ import numpy as np
 
 PX_PER_M = 60
 MARGIN = 0.8  # metres around the drawn content
+STREET_NEAR = 15.0  # metres from a street route within which obstacles are drawn
 COLOURS = {"goal": (60, 170, 60), "collision": (40, 40, 220), "timeout": (0, 150, 240)}  # BGR
 
 
+def _local(world):
+    """xy (N, 2) -> the map's frame: the world's own, or a street episode's (start at 0, heading +x)."""
+    if world.kind != "street":
+        return lambda xy: np.asarray(xy, np.float64)[..., :2]
+    c, s = np.cos(world.start_yaw), np.sin(world.start_yaw)
+    R = np.array([[c, -s], [s, c]])  # columns: the heading and its left
+    return lambda xy: (np.asarray(xy, np.float64)[..., :2] - world.start[:2]) @ R
+
+
+def _street_obstacles(world) -> list[np.ndarray]:
+    """Footprint hulls (map frame) of the street's obstacles near its route."""
+    to_map, hulls = _local(world), []
+    for o in world.scene.objects:
+        if o.instance_id in world.exclude:
+            continue
+        xy = to_map(o.mesh.vertices @ o.poses[0][:3, :3].T + o.poses[0][:3, 3])
+        if np.min(np.linalg.norm(xy[:, None] - to_map(world.route)[None], axis=2)) < STREET_NEAR:
+            hulls.append(cv2.convexHull(xy.astype(np.float32))[:, 0].astype(np.float64))
+    return hulls
+
+
 def _extent(worlds, trajectories) -> tuple[np.ndarray, np.ndarray]:
-    pts = [t[:, 1:3] for t in trajectories]
+    pts = [_local(w)(t[:, 1:3]) for w, t in zip(worlds, trajectories)]
     for w in worlds:
-        pts.append(w.start[None, :2])
+        pts.append(_local(w)(w.start[None, :2]))
         if w.goal is not None:
-            pts.append(w.goal[None, :2])
+            pts.append(_local(w)(w.goal[None, :2]))
         if w.kind == "gap":
             hw = w.scene.task.wall_half_size[0]
             pts.append(np.asarray(w.scene.task.wall_origin)[None, :2] + [[-hw, 0.0], [hw, 0.0]])
@@ -37,6 +63,12 @@ def draw_paths(worlds, trajectories, outcomes) -> bytes:
     img = np.full((h, w, 3), 255, np.uint8)
     px = lambda p: (int(round((p[0] - lo[0]) * PX_PER_M)), int(round((hi[1] - p[1]) * PX_PER_M)))  # noqa: E731
     for world in worlds:
+        if world.kind == "street":
+            for hull in _street_obstacles(world):
+                hull = np.clip(hull, lo, hi)  # what lies beyond the paths' extent is cut at its edge
+                cv2.fillPoly(img, [np.array([px(p) for p in hull], np.int32)], (170, 170, 170), cv2.LINE_AA)
+            cv2.polylines(img, [np.array([px(p) for p in _local(world)(world.route)], np.int32)], False,
+                          (200, 200, 200), 1, cv2.LINE_AA)
         for o in getattr(world.scene.task, "obstacles", []):
             cv2.circle(img, px(o.position), max(1, int(round(o.radius * PX_PER_M))), (170, 170, 170), -1, cv2.LINE_AA)
         if world.kind == "gap":  # the wall's face line, each hole's horizontal extent cut out of it
@@ -52,15 +84,16 @@ def draw_paths(worlds, trajectories, outcomes) -> bytes:
             s = np.linspace(0.0, max(t.closest_time - t.launch_time, 0.0) * 1.3, 30)[:, None]
             line = p0 + v0 * s + 0.5 * g * s * s
             cv2.polylines(img, [np.array([px(p) for p in line], np.int32)], False, (170, 170, 170), 2, cv2.LINE_AA)
-    for tr, outcome in zip(trajectories, outcomes):
-        c = COLOURS.get(outcome, (0, 0, 0))
-        cv2.polylines(img, [np.array([px(p) for p in tr[:, 1:3]], np.int32)], False, c, 2, cv2.LINE_AA)
+    for world, tr, outcome in zip(worlds, trajectories, outcomes):
+        c, path = COLOURS.get(outcome, (0, 0, 0)), _local(world)(tr[:, 1:3])
+        cv2.polylines(img, [np.array([px(p) for p in path], np.int32)], False, c, 2, cv2.LINE_AA)
         if outcome == "collision":
-            cv2.circle(img, px(tr[-1, 1:3]), 5, c, -1, cv2.LINE_AA)
+            cv2.circle(img, px(path[-1]), 5, c, -1, cv2.LINE_AA)
     for world in worlds:
-        cv2.drawMarker(img, px(world.start), (0, 0, 0), cv2.MARKER_TRIANGLE_UP, 14, 2)
+        to_map = _local(world)
+        cv2.drawMarker(img, px(to_map(world.start)), (0, 0, 0), cv2.MARKER_TRIANGLE_UP, 14, 2)
         if world.goal is not None:
-            cv2.drawMarker(img, px(world.goal), (0, 0, 0), cv2.MARKER_STAR, 14, 2)
+            cv2.drawMarker(img, px(to_map(world.goal)), (0, 0, 0), cv2.MARKER_STAR, 14, 2)
     ok, png = cv2.imencode(".png", img)
     if not ok:
         raise RuntimeError("flybench: PNG encoding failed")

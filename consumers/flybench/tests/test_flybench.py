@@ -242,7 +242,8 @@ def test_cli_errors_are_one_line_and_write_nothing(tmp_path, capsys):
     out = tmp_path / "pile"
     assert main(["run", str(SPECS / "pile.toml"), "--policy", "depth", "--out", str(out), "--quiet"]) == 1
     err = capsys.readouterr().err.strip()
-    assert err == "flybench: generator.kind: flybench flies forest, dodge, gap scenes, got 'pile'"
+    assert err == ("flybench: generator.kind: flybench flies forest, dodge, gap, city scenes (city: the car's street "
+                   "task), got 'pile'")
     assert not out.exists()
     assert main(["run", str(SPECS / "forest.toml"), "--policy", "depth", "--out", str(out), "--episodes", "0"]) == 1
     assert capsys.readouterr().err.strip() == "flybench: --episodes: must be >= 1, got 0"

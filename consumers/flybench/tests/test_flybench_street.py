@@ -80,3 +80,19 @@ def test_a_city_view_that_is_not_a_street_is_refused():
     spec = load_spec(CITY, [*STREET[1:], 'generator.city.camera.preset="drone"'])
     with pytest.raises(ValueError, match="generator.city.camera.preset: the car's street task needs"):
         TaskWorld(generate_scene(spec, 0))
+
+
+@pytest.mark.slow
+def test_a_street_benchmark_writes_its_episode_summary_and_map(tmp_path):
+    import cv2
+
+    from flybench.runner import run_benchmark
+
+    spec = load_spec(CITY, [*STREET[:-1], "dataset.scenes=1"])
+    summary = run_benchmark(spec, tmp_path, "gt", "drive", timeout=STREET_TIMEOUT, progress=False)
+    assert summary["task"] == "street" and summary["episodes"] == 1
+    row = summary["per_episode"][0]
+    assert row["outcome"] in ("goal", "collision", "timeout") and row["safe_point_error"] is None
+    img = cv2.imdecode(np.frombuffer((tmp_path / "paths.png").read_bytes(), np.uint8), cv2.IMREAD_COLOR)
+    # drawn in the episode's own frame (start at 0, heading +x): metres across, not the whole city
+    assert img is not None and img.shape[1] < 60 * 25 and img.shape[0] < 60 * 20
