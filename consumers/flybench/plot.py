@@ -5,8 +5,9 @@ flights, the gap wall with its holes' horizontal extents light), paths green (su
 and goal marked. Metres map to pixels with one scale for both axes; +x to the right, +y up.
 
 Street episodes (the car) lie all over a city, so each is drawn in its own frame: its start at the
-origin, heading +x; its road (the street camera's route) a grey line and the obstacles within
-:data:`STREET_NEAR` of it grey as the convex hulls of their footprints.
+origin, heading +x; its road (the street camera's route) a light line and the obstacles within
+:data:`STREET_NEAR` of it grey: the xy shadow of their faces that reach the car's collision sphere's
+height band (a wall is its footprint's edge, a parked car its body at that height).
 """
 
 from __future__ import annotations
@@ -30,15 +31,22 @@ def _local(world):
 
 
 def _street_obstacles(world) -> list[np.ndarray]:
-    """Footprint hulls (map frame) of the street's obstacles near its route."""
-    to_map, hulls = _local(world), []
+    """Triangles (T, 3, 2), map frame, of the street's obstacles near its route, in the car's height band."""
+    to_map, out = _local(world), []
+    lo, hi = world.ride_height - world.robot_radius, world.ride_height + world.robot_radius
+    route = to_map(world.route)
     for o in world.scene.objects:
         if o.instance_id in world.exclude:
             continue
-        xy = to_map(o.mesh.vertices @ o.poses[0][:3, :3].T + o.poses[0][:3, 3])
-        if np.min(np.linalg.norm(xy[:, None] - to_map(world.route)[None], axis=2)) < STREET_NEAR:
-            hulls.append(cv2.convexHull(xy.astype(np.float32))[:, 0].astype(np.float64))
-    return hulls
+        v = o.mesh.vertices @ o.poses[0][:3, :3].T + o.poses[0][:3, 3]
+        tri = v[o.mesh.faces]
+        tri = tri[(tri[:, :, 2].max(axis=1) >= lo) & (tri[:, :, 2].min(axis=1) <= hi)]
+        if len(tri) == 0:
+            continue
+        xy = to_map(tri)
+        near = np.linalg.norm(xy.reshape(-1, 2)[:, None] - route[None], axis=2).min(axis=1).reshape(-1, 3)
+        out.append(xy[near.min(axis=1) < STREET_NEAR])
+    return out
 
 
 def _extent(worlds, trajectories) -> tuple[np.ndarray, np.ndarray]:
@@ -64,9 +72,11 @@ def draw_paths(worlds, trajectories, outcomes) -> bytes:
     px = lambda p: (int(round((p[0] - lo[0]) * PX_PER_M)), int(round((hi[1] - p[1]) * PX_PER_M)))  # noqa: E731
     for world in worlds:
         if world.kind == "street":
-            for hull in _street_obstacles(world):
-                hull = np.clip(hull, lo, hi)  # what lies beyond the paths' extent is cut at its edge
-                cv2.fillPoly(img, [np.array([px(p) for p in hull], np.int32)], (170, 170, 170), cv2.LINE_AA)
+            for tris in _street_obstacles(world):
+                tris = np.clip(tris, lo, hi)  # what lies beyond the paths' extent is cut at its edge
+                polys = [np.array([px(p) for p in t], np.int32) for t in tris]
+                cv2.fillPoly(img, polys, (170, 170, 170))
+                cv2.polylines(img, polys, True, (170, 170, 170), 2)  # vertical faces: their edge
             cv2.polylines(img, [np.array([px(p) for p in _local(world)(world.route)], np.int32)], False,
                           (200, 200, 200), 1, cv2.LINE_AA)
         for o in getattr(world.scene.task, "obstacles", []):
