@@ -17,5 +17,18 @@ from .pilot import Pilot, PilotConfig, PilotEvent
 from .telemetry import Telemetry
 from .tlog import TlogRecorder
 
-__all__ = ["AXES", "Channel", "ChannelMap", "CommandFailed", "LinkError", "Pilot", "PilotConfig",
-           "PilotEvent", "RELEASE", "Telemetry", "TlogRecorder", "UNCHANGED", "VehicleLink"]
+__all__ = [
+    "AXES",
+    "Channel",
+    "ChannelMap",
+    "CommandFailed",
+    "LinkError",
+    "Pilot",
+    "PilotConfig",
+    "PilotEvent",
+    "RELEASE",
+    "Telemetry",
+    "TlogRecorder",
+    "UNCHANGED",
+    "VehicleLink",
+]

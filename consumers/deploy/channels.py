@@ -47,13 +47,15 @@ class Channel:
         if not 1 <= self.number <= N_CHANNELS:
             raise ValueError(f"channel.number: must be in 1..{N_CHANNELS}, got {self.number}")
         if not 800 <= self.min < self.trim < self.max <= 2200:
-            raise ValueError(f"channel {self.number}: need 800 <= min < trim < max <= 2200, "
-                             f"got {self.min}, {self.trim}, {self.max}")
+            raise ValueError(
+                f"channel {self.number}: need 800 <= min < trim < max <= 2200, got {self.min}, {self.trim}, {self.max}"
+            )
         if not 0.0 <= self.deadband < 1.0:
             raise ValueError(f"channel {self.number}: deadband must be in [0, 1), got {self.deadband}")
         if not 0 <= self.fc_deadzone < min(self.max - self.trim, self.trim - self.min):
-            raise ValueError(f"channel {self.number}: fc_deadzone must be in [0, the smaller span), "
-                             f"got {self.fc_deadzone}")
+            raise ValueError(
+                f"channel {self.number}: fc_deadzone must be in [0, the smaller span), got {self.fc_deadzone}"
+            )
 
     def pwm(self, stick: float) -> float:
         s = float(np.clip(stick, -1.0, 1.0))
@@ -92,23 +94,27 @@ class ChannelMap:
         object.__setattr__(self, "_order", tuple(a for a in AXES if a in self.channels))
 
     @classmethod
-    def copter(cls, **kw) -> "ChannelMap":
+    def copter(cls, **kw) -> ChannelMap:
         """ArduCopter's defaults: RCMAP 1 roll, 2 pitch (reversed), 3 throttle, 4 yaw; RCn_DZ 20 us,
         THR_DZ 100 us."""
-        chans = {"roll": Channel(1, deadband=0.02, fc_deadzone=20),
-                 "pitch": Channel(2, reversed=True, deadband=0.02, fc_deadzone=20),
-                 "throttle": Channel(3, deadband=0.02, fc_deadzone=100),
-                 "yaw": Channel(4, deadband=0.02, fc_deadzone=20)}
+        chans = {
+            "roll": Channel(1, deadband=0.02, fc_deadzone=20),
+            "pitch": Channel(2, reversed=True, deadband=0.02, fc_deadzone=20),
+            "throttle": Channel(3, deadband=0.02, fc_deadzone=100),
+            "yaw": Channel(4, deadband=0.02, fc_deadzone=20),
+        }
         return cls(chans, **kw)
 
     @classmethod
-    def rover(cls, **kw) -> "ChannelMap":
+    def rover(cls, **kw) -> ChannelMap:
         """ArduRover's defaults (1 steering <- yaw, 3 throttle; RC1_DZ 20 us, RC3_DZ 30 us); the speed
         axis is the throttle."""
         kw.setdefault("speed_axes", ("throttle",))
         kw.setdefault("full_stick_speed", 1.0)
-        return cls({"yaw": Channel(1, deadband=0.02, fc_deadzone=20),
-                    "throttle": Channel(3, deadband=0.02, fc_deadzone=30)}, **kw)
+        return cls(
+            {"yaw": Channel(1, deadband=0.02, fc_deadzone=20), "throttle": Channel(3, deadband=0.02, fc_deadzone=30)},
+            **kw,
+        )
 
     def capped(self, sticks: np.ndarray) -> np.ndarray:
         """Sticks clipped to [-1, 1] with the speed axes' norm clipped to the speed cap."""
@@ -137,8 +143,9 @@ class ChannelMap:
         if previous is None or self.slew is None:
             return dict(target)
         step = self.slew * max(dt, 0.0)
-        return {ch: float(np.clip(v, previous.get(ch, v) - step, previous.get(ch, v) + step))
-                for ch, v in target.items()}
+        return {
+            ch: float(np.clip(v, previous.get(ch, v) - step, previous.get(ch, v) + step)) for ch, v in target.items()
+        }
 
     def fields(self, pwm: dict[int, float] | None) -> list[int]:
         """The 18 RC_CHANNELS_OVERRIDE values: mapped channels set (or RELEASE when ``pwm`` is

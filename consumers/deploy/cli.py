@@ -33,11 +33,18 @@ def _sticks(text: str):
 
 
 def _link_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("connection", help="pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-                                      "or a serial device such as /dev/ttyACM0")
+    p.add_argument(
+        "connection",
+        help="pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+        "or a serial device such as /dev/ttyACM0",
+    )
     p.add_argument("--baud", type=int, default=115200, help="serial baud rate")
-    p.add_argument("--gcs-sysid", type=int, default=255,
-                   help="our MAVLink system id; ArduPilot takes RC overrides only from SYSID_MYGCS (default 255)")
+    p.add_argument(
+        "--gcs-sysid",
+        type=int,
+        default=255,
+        help="our MAVLink system id; ArduPilot takes RC overrides only from SYSID_MYGCS (default 255)",
+    )
     p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the vehicle's heartbeat")
 
 
@@ -66,8 +73,12 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--duration", type=float, default=5.0, help="seconds of policy output")
     f.add_argument("--rate", type=float, default=20.0, help="override rate, 10-50 Hz")
     f.add_argument("--max-speed", type=float, default=None, help="hard cap on commanded speed, m/s")
-    f.add_argument("--full-stick-speed", type=float, default=None,
-                   help="speed at full stick, m/s (default: the vehicle's LOIT_SPEED / CRUISE_SPEED)")
+    f.add_argument(
+        "--full-stick-speed",
+        type=float,
+        default=None,
+        help="speed at full stick, m/s (default: the vehicle's LOIT_SPEED / CRUISE_SPEED)",
+    )
     f.add_argument("--perception-timeout", type=float, default=0.5)
     f.add_argument("--link-timeout", type=float, default=3.0)
     f.add_argument("--tlog", default=None, help="record the flight as a .tlog (both directions)")
@@ -96,8 +107,18 @@ def _status(a) -> int:
     with _connect(a) as link:
         time.sleep(0.6)  # one round of telemetry
         s = link.state
-        print(json.dumps({"mode": s.mode, "armed": s.armed, "position": s.position, "velocity": s.velocity,
-                          "attitude": [s.roll, s.pitch, s.yaw], "battery_voltage": s.battery_voltage}))
+        print(
+            json.dumps(
+                {
+                    "mode": s.mode,
+                    "armed": s.armed,
+                    "position": s.position,
+                    "velocity": s.velocity,
+                    "attitude": [s.roll, s.pitch, s.yaw],
+                    "battery_voltage": s.battery_voltage,
+                }
+            )
+        )
     return 0
 
 
@@ -115,8 +136,12 @@ def _fly(a) -> int:
             full = value / 100.0 if name == "LOIT_SPEED" else value
         preset = ChannelMap.copter if a.vehicle == "copter" else ChannelMap.rover
         cmap = preset(max_speed=a.max_speed, **({"full_stick_speed": full} if full else {}))
-        cfg = PilotConfig(rate_hz=a.rate, perception_timeout=a.perception_timeout, link_timeout=a.link_timeout,
-                          disarm_on_abort=a.disarm_on_abort)
+        cfg = PilotConfig(
+            rate_hz=a.rate,
+            perception_timeout=a.perception_timeout,
+            link_timeout=a.link_timeout,
+            disarm_on_abort=a.disarm_on_abort,
+        )
         with Pilot(link, cmap, cfg) as pilot:
             t_end = time.monotonic() + a.duration
             while time.monotonic() < t_end:
@@ -125,8 +150,18 @@ def _fly(a) -> int:
         if a.disarm:
             link.disarm()
         s = link.state
-        print(json.dumps({"mode": s.mode, "armed": s.armed, "position": s.position, "velocity": s.velocity,
-                          "overrides_sent": pilot.sent, "events": [e.kind for e in pilot.events]}))
+        print(
+            json.dumps(
+                {
+                    "mode": s.mode,
+                    "armed": s.armed,
+                    "position": s.position,
+                    "velocity": s.velocity,
+                    "overrides_sent": pilot.sent,
+                    "events": [e.kind for e in pilot.events],
+                }
+            )
+        )
     finally:
         link.close()
     return 0

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import threading
 import time
+
 from .mavlink import mavlink, mavutil, modes_for
 from .telemetry import Telemetry
 from .tlog import TlogRecorder
@@ -39,9 +40,15 @@ def _result_name(result: int) -> str:
 
 
 class VehicleLink:
-    def __init__(self, connection: str, baud: int = 115200, source_system: int = 255,
-                 source_component: int = mavlink.MAV_COMP_ID_MISSIONPLANNER, tlog: str | None = None,
-                 heartbeat_hz: float = 1.0):
+    def __init__(
+        self,
+        connection: str,
+        baud: int = 115200,
+        source_system: int = 255,
+        source_component: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
+        tlog: str | None = None,
+        heartbeat_hz: float = 1.0,
+    ):
         self.connection = connection
         self.baud, self.source_system, self.source_component = baud, source_system, source_component
         self.heartbeat_period = 1.0 / heartbeat_hz
@@ -62,13 +69,16 @@ class VehicleLink:
         self.conn = None
 
     # ---- lifetime ---------------------------------------------------------------------------
-    def connect(self, timeout: float = 10.0) -> "VehicleLink":
+    def connect(self, timeout: float = 10.0) -> VehicleLink:
         """Open the endpoint, start heartbeats and wait for the vehicle's HEARTBEAT."""
         try:
-            self.conn = mavutil.mavlink_connection(self.connection, baud=self.baud,
-                                                   source_system=self.source_system,
-                                                   source_component=self.source_component,
-                                                   autoreconnect=True)
+            self.conn = mavutil.mavlink_connection(
+                self.connection,
+                baud=self.baud,
+                source_system=self.source_system,
+                source_component=self.source_component,
+                autoreconnect=True,
+            )
         except Exception as e:  # pymavlink raises OSError, serial.SerialException, ValueError...
             raise LinkError(f"{self.connection}: cannot open: {e}") from None
         if self._tlog_path:
@@ -119,26 +129,34 @@ class VehicleLink:
         if name not in self.modes:
             raise ValueError(f"mode {name!r}: not a mode of this vehicle; one of {', '.join(sorted(self.modes))}")
         number = self.modes[name]
-        self._command(mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number),
-                      lambda s: s.custom_mode == number, f"mode {name}", timeout)
+        self._command(
+            mavlink.MAV_CMD_DO_SET_MODE,
+            (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number),
+            lambda s: s.custom_mode == number,
+            f"mode {name}",
+            timeout,
+        )
 
     def arm(self, timeout: float = 5.0) -> None:
         self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,), lambda s: s.armed, "arm", timeout)
 
     def disarm(self, timeout: float = 5.0, force: bool = False) -> None:
-        self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0, 21196 if force else 0),
-                      lambda s: not s.armed, "disarm", timeout)
+        self._command(
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0, 21196 if force else 0), lambda s: not s.armed, "disarm", timeout
+        )
 
     def read_param(self, name: str, timeout: float = 2.0) -> float:
         """A vehicle parameter (PARAM_REQUEST_READ -> PARAM_VALUE)."""
         t0 = time.monotonic()
         deadline = t0 + timeout
         while True:
-            self._send(self.conn.mav.param_request_read_send, self.target_system, self.target_component,
-                       name.encode(), -1)
+            self._send(
+                self.conn.mav.param_request_read_send, self.target_system, self.target_component, name.encode(), -1
+            )
             with self._cond:
-                got = self._cond.wait_for(lambda: self._params.get(name, (0, -1.0))[1] >= t0,
-                                          min(0.5, max(deadline - time.monotonic(), 0)))
+                got = self._cond.wait_for(
+                    lambda: self._params.get(name, (0, -1.0))[1] >= t0, min(0.5, max(deadline - time.monotonic(), 0))
+                )
                 if got:
                     return self._params[name][0]
             if time.monotonic() >= deadline:
@@ -154,29 +172,39 @@ class VehicleLink:
             return self._acks.get(command, (None, -1.0))[1] >= first
 
         def done():
-            return acked() and (self._acks[command][0] != mavlink.MAV_RESULT_ACCEPTED or
-                                (confirmed(self._state) and self._state.heartbeat_at >= first))
+            return acked() and (
+                self._acks[command][0] != mavlink.MAV_RESULT_ACCEPTED
+                or (confirmed(self._state) and self._state.heartbeat_at >= first)
+            )
 
         while True:
             with self._cond:
-                resend = not acked() or self._acks[command][0] in (mavlink.MAV_RESULT_IN_PROGRESS,
-                                                                   mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+                resend = not acked() or self._acks[command][0] in (
+                    mavlink.MAV_RESULT_IN_PROGRESS,
+                    mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+                )
             if resend:
-                self._send(self.conn.mav.command_long_send, self.target_system, self.target_component,
-                           command, 0, *args)
+                self._send(
+                    self.conn.mav.command_long_send, self.target_system, self.target_component, command, 0, *args
+                )
             with self._cond:
                 self._cond.wait_for(done, min(1.0, max(deadline - time.monotonic(), 0)))
                 if acked():
                     result = self._acks[command][0]
-                    if result not in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS,
-                                      mavlink.MAV_RESULT_TEMPORARILY_REJECTED):
-                        raise CommandFailed(f"{self.connection}: {what} rejected by the vehicle: "
-                                            f"{_result_name(result)}")
+                    if result not in (
+                        mavlink.MAV_RESULT_ACCEPTED,
+                        mavlink.MAV_RESULT_IN_PROGRESS,
+                        mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+                    ):
+                        raise CommandFailed(
+                            f"{self.connection}: {what} rejected by the vehicle: {_result_name(result)}"
+                        )
                     if done():
                         return
             if time.monotonic() >= deadline:
-                raise CommandFailed(f"{self.connection}: {what} not confirmed by COMMAND_ACK and HEARTBEAT "
-                                    f"within {timeout:g} s")
+                raise CommandFailed(
+                    f"{self.connection}: {what} not confirmed by COMMAND_ACK and HEARTBEAT within {timeout:g} s"
+                )
 
     # ---- the io thread ----------------------------------------------------------------------
     def _send(self, fn, *args) -> None:
@@ -184,8 +212,14 @@ class VehicleLink:
             fn(*args)
 
     def _send_heartbeat(self) -> None:
-        self._send(self.conn.mav.heartbeat_send, mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                   mavlink.MAV_STATE_ACTIVE)
+        self._send(
+            self.conn.mav.heartbeat_send,
+            mavlink.MAV_TYPE_GCS,
+            mavlink.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            mavlink.MAV_STATE_ACTIVE,
+        )
 
     def _io(self) -> None:
         next_hb = 0.0

@@ -69,8 +69,13 @@ class PilotEvent:
 
 
 class Pilot:
-    def __init__(self, link: VehicleLink, channel_map: ChannelMap, config: PilotConfig = PilotConfig(),
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        link: VehicleLink,
+        channel_map: ChannelMap,
+        config: PilotConfig = PilotConfig(),
+        clock: Callable[[], float] = time.monotonic,
+    ):
         self.link, self.map, self.config, self.clock = link, channel_map, config, clock
         self.mode = IDLE
         self.events: list[PilotEvent] = []
@@ -133,8 +138,9 @@ class Pilot:
         if self._hb_at is None:
             self._hb_at = now
         if now - self._hb_at > self.config.link_timeout:
-            self._enter(LINK_LOST, now, f"{self.link.connection}: no HEARTBEAT for {now - self._hb_at:.1f} s; "
-                                        "overrides stopped")
+            self._enter(
+                LINK_LOST, now, f"{self.link.connection}: no HEARTBEAT for {now - self._hb_at:.1f} s; overrides stopped"
+            )
             return False
         if self.mode == LINK_LOST:  # heartbeats are back: decide afresh from the command's age
             self._enter(IDLE, now, "link_restored")
@@ -147,7 +153,8 @@ class Pilot:
         self.mode = mode
         self.events.append(PilotEvent(now, detail if detail == "link_restored" else mode, detail))
         (log.warning if mode in (NEUTRAL, RELEASED, LINK_LOST, ABORTED) else log.info)(
-            "pilot: %s%s", mode, f" ({detail})" if detail else "")
+            "pilot: %s%s", mode, f" ({detail})" if detail else ""
+        )
         return True
 
     def _send(self, pwm: dict[int, float] | None) -> list[int] | None:
@@ -161,7 +168,7 @@ class Pilot:
         return fields
 
     # ---- running it -------------------------------------------------------------------------
-    def start(self) -> "Pilot":
+    def start(self) -> Pilot:
         """Tick at ``rate_hz`` on a background thread (wall clock)."""
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="mavdeploy-pilot", daemon=True)
@@ -214,7 +221,7 @@ class Pilot:
                     self.events.append(PilotEvent(self.clock(), "disarm_failed", str(e)))
                     log.error("pilot: %s", e)
 
-    def __enter__(self) -> "Pilot":
+    def __enter__(self) -> Pilot:
         return self.start()
 
     def __exit__(self, exc_type, exc, tb) -> bool:

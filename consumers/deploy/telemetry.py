@@ -36,20 +36,28 @@ class Telemetry:
     def ground_speed(self) -> float:
         return float((self.velocity[0] ** 2 + self.velocity[1] ** 2) ** 0.5)
 
-    def updated(self, msg, now: float, modes_by_number: dict[int, str] | None) -> "Telemetry":
+    def updated(self, msg, now: float, modes_by_number: dict[int, str] | None) -> Telemetry:
         """This snapshot with one message applied (messages of other kinds leave it unchanged)."""
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             mode = (modes_by_number or {}).get(msg.custom_mode, f"MODE({msg.custom_mode})")
-            return replace(self, mode=mode, custom_mode=msg.custom_mode, system_status=msg.system_status,
-                           armed=bool(msg.base_mode & 128), heartbeat_at=now)  # MAV_MODE_FLAG_SAFETY_ARMED
+            return replace(
+                self,
+                mode=mode,
+                custom_mode=msg.custom_mode,
+                system_status=msg.system_status,
+                armed=bool(msg.base_mode & 128),
+                heartbeat_at=now,
+            )  # MAV_MODE_FLAG_SAFETY_ARMED
         if kind == "ATTITUDE":
-            return replace(self, roll=msg.roll, pitch=msg.pitch, yaw=msg.yaw, yaw_rate=msg.yawspeed,
-                           attitude_at=now)
+            return replace(self, roll=msg.roll, pitch=msg.pitch, yaw=msg.yaw, yaw_rate=msg.yawspeed, attitude_at=now)
         if kind == "LOCAL_POSITION_NED":
-            return replace(self, position=(msg.x, msg.y, msg.z), velocity=(msg.vx, msg.vy, msg.vz),
-                           position_at=now)
+            return replace(self, position=(msg.x, msg.y, msg.z), velocity=(msg.vx, msg.vy, msg.vz), position_at=now)
         if kind == "SYS_STATUS":
-            return replace(self, battery_voltage=msg.voltage_battery / 1000.0,
-                           battery_remaining=msg.battery_remaining, status_at=now)
+            return replace(
+                self,
+                battery_voltage=msg.voltage_battery / 1000.0,
+                battery_remaining=msg.battery_remaining,
+                status_at=now,
+            )
         return self

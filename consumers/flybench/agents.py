@@ -4,7 +4,8 @@ A perception turns the rendered frame (the modalities it asks for) into what the
 (``depth``, ``obstacle``); a
 policy is ``decide(observation, goal_pixel, dt) -> (sticks, safe point)``: sticks are roll, pitch,
 throttle, yaw in [-1, 1] (mavdeploy's convention), the safe point the image point (u, v) the policy
-heads for as the free region's centre (NaN for policies without one), scored against the task's ideal. Both are made fresh per episode, so an episode depends only on its seed.
+heads for as the free region's centre (NaN for policies without one), scored against the task's ideal. Both are made
+fresh per episode, so an episode depends only on its seed.
 
 - ``gt``: the exact ray-cast depth of the scene at the vehicle's pose (the upper bound) and, where
   the scene has moving obstacles, their exact mask (``obstacle``, the dodge scene's ``imo_mask``).
@@ -54,10 +55,20 @@ from skimage.filters import threshold_otsu
 from ajna.apply import gap_mask, imo_mask
 from ajna.baselines import run_baseline
 from ajna.data import stack_frames
+from mavdeploy.policies import (
+    PID,
+    NavigationController,
+    centroid,
+    dodge_direction,
+    dodge_sticks,
+    image_error,
+    image_velocity,
+    largest_blob,
+    navigate_depth,
+    navigate_uncertainty,
+)
 from tinydepth.data import linear_to_srgb
 from worldgen.scene import Camera
-from mavdeploy.policies import (PID, NavigationController, centroid, dodge_direction, dodge_sticks, image_error,
-                                image_velocity, largest_blob, navigate_depth, navigate_uncertainty)
 
 PERCEPTIONS = ("gt", "ajna", "dis_medium", "tinydepth")
 POLICIES = ("hold", "straight", "depth", "uncertainty", "dodge", "gap", "drive")
@@ -157,12 +168,15 @@ class TinyDepthPerception:
 
         path = Path(checkpoint) if checkpoint else default_tinydepth_checkpoint()
         if not path.is_file():
-            raise FileNotFoundError(f"--checkpoint: {path}: no TinyDepth checkpoint (tinydepth ships none here; "
-                                    f"train one with `tinydepth train` and pass --checkpoint)")
+            raise FileNotFoundError(
+                f"--checkpoint: {path}: no TinyDepth checkpoint (tinydepth ships none here; "
+                f"train one with `tinydepth train` and pass --checkpoint)"
+            )
         self.model = load_model(path).eval()
         if RIG_SIZE % self.model.multiple:
-            raise ValueError(f"{path}: the model needs sides that are multiples of {self.model.multiple}, "
-                             f"the rig has {RIG_SIZE}")
+            raise ValueError(
+                f"{path}: the model needs sides that are multiples of {self.model.multiple}, the rig has {RIG_SIZE}"
+            )
         self.tof = TofSensor(kind="tof", name="l5", zones=8, fov=RIG_FOV, samples_per_zone=RIG_SIZE // 8)
         self._previous = None
 
@@ -244,8 +258,12 @@ class GapTracker:
         else:
             u, v = np.clip(self.last.astype(int), 0, [w - 1, h - 1])
             ii, jj = np.mgrid[0:h, 0:w]
-            dist = {k: float(np.min((jj[labels == k] + 0.5 - self.last[0]) ** 2
-                                    + (ii[labels == k] + 0.5 - self.last[1]) ** 2)) for k in ids}
+            dist = {
+                k: float(
+                    np.min((jj[labels == k] + 0.5 - self.last[0]) ** 2 + (ii[labels == k] + 0.5 - self.last[1]) ** 2)
+                )
+                for k in ids
+            }
             best = labels[v, u] if labels[v, u] else min(dist, key=dist.get, default=None)
             self.committed = best is not None and _touches_border(labels == best)
         return (labels == best) if best else np.zeros(depth.shape, bool)
@@ -271,13 +289,14 @@ def _behind(depth: np.ndarray, gap: np.ndarray, near: np.ndarray) -> bool:
     ii, jj = np.nonzero(gap)
     hi, hj = (ii.max() - ii.min() + 1) // 2 + 1, (jj.max() - jj.min() + 1) // 2 + 1
     band = np.zeros_like(gap)
-    band[max(ii.min() - hi, 0):ii.max() + hi + 1, max(jj.min() - hj, 0):jj.max() + hj + 1] = True
+    band[max(ii.min() - hi, 0) : ii.max() + hi + 1, max(jj.min() - hj, 0) : jj.max() + hj + 1] = True
     around = band & near
     return bool(around.any() and np.median(depth[gap]) >= np.median(depth[around]) + GAP_BEHIND)
 
 
-def drive(depth: np.ndarray, goal: np.ndarray, z_safe: float = DRIVE_Z_SAFE,
-          forward: float = CAR_FORWARD) -> tuple[np.ndarray, np.ndarray]:
+def drive(
+    depth: np.ndarray, goal: np.ndarray, z_safe: float = DRIVE_Z_SAFE, forward: float = CAR_FORWARD
+) -> tuple[np.ndarray, np.ndarray]:
     """The ``drive`` policy's sticks (forward on pitch, steering on yaw) and the corridor's image point."""
     h, w = depth.shape
     clearance = np.quantile(depth[: h // 2], DRIVE_QUANTILE, axis=0)  # rows above the horizon (cy = h / 2)
@@ -285,7 +304,7 @@ def drive(depth: np.ndarray, goal: np.ndarray, z_safe: float = DRIVE_Z_SAFE,
     cols = np.arange(w) + 0.5
     free = np.flatnonzero(corridor >= z_safe)
     u = cols[free[np.argmin(np.abs(cols[free] - goal[0]))]] if len(free) else cols[int(np.argmax(corridor))]
-    ahead = float(corridor[w // 2 - 1: w // 2 + 1].min())
+    ahead = float(corridor[w // 2 - 1 : w // 2 + 1].min())
     steer = float(np.clip(DRIVE_GAIN * (u - w / 2) / (w / 2), -1.0, 1.0))
     speed = forward * float(np.clip((ahead - DRIVE_STOP) / (z_safe - DRIVE_STOP), 0.0, 1.0))
     return np.array([0.0, speed, 0.0, steer]), np.array([u, h / 2])
@@ -306,6 +325,7 @@ def make_policy(name: str, z_safe: float | None = None, forward: float = FORWARD
             depth = obs["depth"]
             direction = navigate_depth(depth, goal, z_safe=Z_SAFE if z_safe is None else z_safe)
             return ctl.update(direction, depth.shape, dt), np.asarray(direction.local, np.float64)
+
         return decide
     if name == "uncertainty":
         ctl = NavigationController(PID(YAW_GAIN, 0.0, 0.1, output_limit=1.0), None, lateral="yaw", forward=forward)
@@ -314,10 +334,15 @@ def make_policy(name: str, z_safe: float | None = None, forward: float = FORWARD
             score = obs["score"]
             direction = navigate_uncertainty(score, goal, radius=NEIGHBOURHOOD * score.shape[1])
             return ctl.update(direction, score.shape, dt), np.asarray(direction.local, np.float64)
+
         return decide
     if name == "gap":
-        ctl = NavigationController(PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0),
-                                   PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0), lateral="roll", forward=GAP_FORWARD)
+        ctl = NavigationController(
+            PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0),
+            PID(GAP_GAIN, 0.0, 0.05, output_limit=1.0),
+            lateral="roll",
+            forward=GAP_FORWARD,
+        )
 
         track = GapTracker()
 
@@ -333,6 +358,7 @@ def make_policy(name: str, z_safe: float | None = None, forward: float = FORWARD
             # approach only while centred: full forward stick at the centre, none GAP_ALIGN away
             sticks[1] = GAP_FORWARD * max(0.0, 1.0 - float(np.linalg.norm(image_error(point, gap.shape))) / GAP_ALIGN)
             return sticks, point
+
         return decide
     if name == "dodge":
         seen: list[np.ndarray] = []
@@ -347,5 +373,6 @@ def make_policy(name: str, z_safe: float | None = None, forward: float = FORWARD
             if len(seen) < 2 or not np.any(image_velocity(seen)):
                 return np.zeros(4), NO_POINT
             return dodge_sticks(dodge_direction(seen, blob.shape)), NO_POINT
+
         return decide
     raise ValueError(f"--policy: one of {', '.join(POLICIES)}, got {name!r}")

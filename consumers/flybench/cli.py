@@ -33,20 +33,32 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--policy", choices=POLICIES, required=True)
     r.add_argument("--episodes", type=int, help="number of episodes (sets dataset.scenes)")
     r.add_argument("--timeout", type=float, default=TIMEOUT, help="simulated seconds per forest episode")
-    r.add_argument("--latency", type=float, default=LATENCY,
-                   help=f"simulated seconds from a frame's capture to the decision on it (default {LATENCY:g}: "
-                        "the thesis's ~8 Hz pipeline; 0: the policy sees the present)")
-    r.add_argument("--checkpoint", help="TinyDepth weights for --perception tinydepth (default: tinydepth's "
-                                        "shipped consumers/tinydepth/weights/tinydepth-s.pt)")
-    r.add_argument("--renderer", choices=("raycast", "cycles"),
-                   help="what the perception sees (sets render.renderer; the spec's [render.cycles] samples "
-                        "apply, e.g. --set render.cycles.samples=4); truth and scoring stay ray-cast")
+    r.add_argument(
+        "--latency",
+        type=float,
+        default=LATENCY,
+        help=f"simulated seconds from a frame's capture to the decision on it (default {LATENCY:g}: "
+        "the thesis's ~8 Hz pipeline; 0: the policy sees the present)",
+    )
+    r.add_argument(
+        "--checkpoint",
+        help="TinyDepth weights for --perception tinydepth (default: tinydepth's "
+        "shipped consumers/tinydepth/weights/tinydepth-s.pt)",
+    )
+    r.add_argument(
+        "--renderer",
+        choices=("raycast", "cycles"),
+        help="what the perception sees (sets render.renderer; the spec's [render.cycles] samples "
+        "apply, e.g. --set render.cycles.samples=4); truth and scoring stay ray-cast",
+    )
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="spec override, as worldgen")
     r.add_argument("--quiet", action="store_true", help="no progress bar or table")
     s = sub.add_parser("summary", help="print the table of finished benchmarks")
     s.add_argument("dirs", nargs="+")
-    s.add_argument("--reference", help="benchmark of the same scenes with ground-truth depth: the path length "
-                                       "increase of the rows of its task")
+    s.add_argument(
+        "--reference",
+        help="benchmark of the same scenes with ground-truth depth: the path length increase of the rows of its task",
+    )
     s.add_argument("--json", help="also write the summaries here")
     return p
 
@@ -76,11 +88,22 @@ def main(argv=None) -> int:
                 raise ValueError(f"--timeout: must be > 0 s, got {args.timeout}")
             if not 0 <= args.latency <= MAX_LATENCY:
                 raise ValueError(f"--latency: must be in [0, {MAX_LATENCY:g}] s, got {args.latency}")
-            sets = list(args.set) + ([f"dataset.scenes={args.episodes}"] if args.episodes else []) \
+            sets = (
+                list(args.set)
+                + ([f"dataset.scenes={args.episodes}"] if args.episodes else [])
                 + ([f"render.renderer={args.renderer}"] if args.renderer else [])
+            )
             spec = load_checked_spec(args.spec, sets)
-            summary = run_benchmark(spec, args.out, args.perception, args.policy, args.timeout,
-                                    progress=not args.quiet, latency=args.latency, checkpoint=args.checkpoint)
+            summary = run_benchmark(
+                spec,
+                args.out,
+                args.perception,
+                args.policy,
+                args.timeout,
+                progress=not args.quiet,
+                latency=args.latency,
+                checkpoint=args.checkpoint,
+            )
             if not args.quiet:
                 print(table([summary]))
             return 0
@@ -89,8 +112,13 @@ def main(argv=None) -> int:
         for d in args.dirs:
             s = _load_summary(d)
             same_task = ref is not None and ref["task"] == s["task"]  # episodes of the same scenes
-            summaries.append({**{k: s[k] for k in ("task", "perception", "policy")},
-                              **summarise(s["per_episode"], ref["per_episode"] if same_task else None), "dir": d})
+            summaries.append(
+                {
+                    **{k: s[k] for k in ("task", "perception", "policy")},
+                    **summarise(s["per_episode"], ref["per_episode"] if same_task else None),
+                    "dir": d,
+                }
+            )
         print(table(summaries))
         if args.json:
             Path(args.json).write_text(json.dumps(summaries, indent=1) + "\n")
@@ -99,8 +127,9 @@ def main(argv=None) -> int:
         print(f"flybench: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("flybench: interrupted; rerun the same command to resume at the first unfinished episode",
-              file=sys.stderr)
+        print(
+            "flybench: interrupted; rerun the same command to resume at the first unfinished episode", file=sys.stderr
+        )
         return 130
 
 

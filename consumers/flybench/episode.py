@@ -7,7 +7,8 @@ over MAVLink, no take-off, the policy's forward stick on its throttle) on a real
 ground below the task's start, facing the task; the deploy link sets LOITER and arms it (COMMAND_LONG,
 confirmed by COMMAND_ACK and HEARTBEAT) and the Pilot takes off with the throttle stick to the start
 height (:func:`_take_off`). The task's clock starts in that hover (trajectory rows of the take-off
-have t < 0 and no clearance; the metrics leave them out). Then, in lock-step: every control tick (``RATE_HZ``) the Pilot sends one RC_CHANNELS_OVERRIDE, the vehicle
+have t < 0 and no clearance; the metrics leave them out). Then, in lock-step: every control tick (``RATE_HZ``) the
+Pilot sends one RC_CHANNELS_OVERRIDE, the vehicle
 waits until it has parsed it, and only then advances by one tick. Perception and the policy run
 every ``PERCEPTION_EVERY`` ticks (8 Hz); between them the Pilot repeats the latest sticks (the
 thesis's robots: perception ~8 Hz, overrides >= 10 Hz). The policy acts on the frame captured
@@ -81,11 +82,20 @@ class Episode:
         """Of the task (the take-off's rows, t < 0, excluded): time, path length, minimum clearance."""
         tr = self.trajectory[self.trajectory[:, 0] >= 0]
         steps = np.linalg.norm(np.diff(tr[:, 1:4], axis=0), axis=1)
-        return {"scene": self.scene, "task": self.task, "perception": self.perception, "policy": self.policy,
-                "outcome": self.outcome, "success": self.outcome == ("timeout" if self.task == "dodge" else "goal"),
-                "time": float(tr[-1, 0]), "path_length": float(steps.sum()),
-                "min_clearance": float(tr[:, 8].min()), "hit_id": self.hit_id,
-                "takeoff_time": float(-self.trajectory[0, 0]), "safe_point_error": self.safe_point_error}
+        return {
+            "scene": self.scene,
+            "task": self.task,
+            "perception": self.perception,
+            "policy": self.policy,
+            "outcome": self.outcome,
+            "success": self.outcome == ("timeout" if self.task == "dodge" else "goal"),
+            "time": float(tr[-1, 0]),
+            "path_length": float(steps.sum()),
+            "min_clearance": float(tr[:, 8].min()),
+            "hit_id": self.hit_id,
+            "takeoff_time": float(-self.trajectory[0, 0]),
+            "safe_point_error": self.safe_point_error,
+        }
 
     @property
     def safe_point_error(self) -> float | None:
@@ -112,6 +122,7 @@ def _command(sim: SimVehicle, done, call, *args) -> None:
             call(*args)
         except BaseException as e:  # noqa: BLE001  (re-raised in the caller's thread)
             errors.append(e)
+
     th = threading.Thread(target=run)
     th.start()
     sim.pump(done, timeout=5)
@@ -153,8 +164,16 @@ def _take_off(sim: SimVehicle, pilot: Pilot, height: float, dt: float, wall: dic
         _tick(sim, pilot, dt, wall)
 
 
-def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: float = TIMEOUT,
-        keep_depth: bool = False, latency: float = LATENCY, checkpoint=None) -> Episode:
+def fly(
+    world: TaskWorld,
+    perception: str,
+    policy: str,
+    seed: int,
+    timeout: float = TIMEOUT,
+    keep_depth: bool = False,
+    latency: float = LATENCY,
+    checkpoint=None,
+) -> Episode:
     """Fly one episode in ``world``; see the module docstring."""
     if not 0 <= latency <= MAX_LATENCY:
         raise ValueError(f"--latency: must be in [0, {MAX_LATENCY:g}] s, got {latency}")
@@ -167,8 +186,17 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
     dt = 1.0 / RATE_HZ
     sim = SimVehicle(world.vehicle, f"udpin:127.0.0.1:{_free_udp_port()}", seed=seed)
     link = VehicleLink(sim.endpoint.replace("udpin", "udpout"))
-    wall = {"clearance": 0.0, "truth": 0.0, "render": 0.0, "perception": 0.0, "policy": 0.0, "mavlink": 0.0,
-            "dynamics": 0.0, "perception_steps": [], "render_steps": []}
+    wall = {
+        "clearance": 0.0,
+        "truth": 0.0,
+        "render": 0.0,
+        "perception": 0.0,
+        "policy": 0.0,
+        "mavlink": 0.0,
+        "dynamics": 0.0,
+        "perception_steps": [],
+        "render_steps": [],
+    }
     try:
         connecting = threading.Thread(target=link.connect, kwargs={"timeout": 5})
         connecting.start()
@@ -252,10 +280,21 @@ def fly(world: TaskWorld, perception: str, policy: str, seed: int, timeout: floa
                     depths.append(frame["depth"])
             _tick(sim, pilot, dt, wall)
             k += 1
-        return Episode(world.scene.index, world.kind, perception, policy, outcome,
-                       np.array(rows, np.float64), np.array(decisions, np.float64).reshape(-1, 5),
-                       np.array(poses, np.float64).reshape(-1, 4, 4), np.array(safe_points, np.float64).reshape(-1, 4),
-                       np.array(captured, np.float64), depths, hit, wall)
+        return Episode(
+            world.scene.index,
+            world.kind,
+            perception,
+            policy,
+            outcome,
+            np.array(rows, np.float64),
+            np.array(decisions, np.float64).reshape(-1, 5),
+            np.array(poses, np.float64).reshape(-1, 4, 4),
+            np.array(safe_points, np.float64).reshape(-1, 4),
+            np.array(captured, np.float64),
+            depths,
+            hit,
+            wall,
+        )
     finally:
         link.close()
         sim.close()

@@ -1,7 +1,8 @@
 """Top-down map of a benchmark (the thesis's fig. 2.4A): obstacles from the task keys, every flown path.
 
 Drawn with OpenCV (already a dependency) into a PNG: obstacles grey (forest footprints, dodge throws'
-flights, the gap wall with its holes' horizontal extents light), paths green (success), red (collision, with a dot where it hit) or orange (timeout), start
+flights, the gap wall with its holes' horizontal extents light), paths green (success), red (collision, with a dot
+where it hit) or orange (timeout), start
 and goal marked. Metres map to pixels with one scale for both axes; +x to the right, +y up.
 
 Street episodes (the car) lie all over a city, so each is drawn in its own frame: its start at the
@@ -77,8 +78,14 @@ def draw_paths(worlds, trajectories, outcomes) -> bytes:
                 polys = [np.array([px(p) for p in t], np.int32) for t in tris]
                 cv2.fillPoly(img, polys, (170, 170, 170))
                 cv2.polylines(img, polys, True, (170, 170, 170), 2)  # vertical faces: their edge
-            cv2.polylines(img, [np.array([px(p) for p in _local(world)(world.route)], np.int32)], False,
-                          (200, 200, 200), 1, cv2.LINE_AA)
+            cv2.polylines(
+                img,
+                [np.array([px(p) for p in _local(world)(world.route)], np.int32)],
+                False,
+                (200, 200, 200),
+                1,
+                cv2.LINE_AA,
+            )
         for o in getattr(world.scene.task, "obstacles", []):
             cv2.circle(img, px(o.position), max(1, int(round(o.radius * PX_PER_M))), (170, 170, 170), -1, cv2.LINE_AA)
         if world.kind == "gap":  # the wall's face line, each hole's horizontal extent cut out of it

@@ -33,28 +33,52 @@ def vehicle_seed(spec: Spec, index: int) -> int:
     return int(scene_rng(spec.dataset.seed, index, STREAM_FLY).integers(2**32))
 
 
-def fly_episode(spec: Spec, index: int, perception: str, policy: str, timeout: float = TIMEOUT,
-                keep_depth: bool = False, latency: float = LATENCY, checkpoint=None):
+def fly_episode(
+    spec: Spec,
+    index: int,
+    perception: str,
+    policy: str,
+    timeout: float = TIMEOUT,
+    keep_depth: bool = False,
+    latency: float = LATENCY,
+    checkpoint=None,
+):
     """(world, episode) of episode ``index``: in memory, nothing written."""
     world = TaskWorld(generate_scene(spec, index), None if spec.render.renderer == "raycast" else make_renderer(spec))
     return world, fly(world, perception, policy, vehicle_seed(spec, index), timeout, keep_depth, latency, checkpoint)
 
 
-def run_benchmark(spec: Spec, out: str | Path, perception: str, policy: str, timeout: float = TIMEOUT,
-                  progress: bool = True, latency: float = LATENCY, checkpoint=None) -> dict:
+def run_benchmark(
+    spec: Spec,
+    out: str | Path,
+    perception: str,
+    policy: str,
+    timeout: float = TIMEOUT,
+    progress: bool = True,
+    latency: float = LATENCY,
+    checkpoint=None,
+) -> dict:
     """Fly every unfinished episode into ``out``, then write and return the summary."""
     out = Path(out)
     if spec.generator.kind not in GENERATORS:
-        raise ValueError(f"generator.kind: flybench flies {', '.join(GENERATORS)} scenes (city: the car's street "
-                         f"task), got {spec.generator.kind!r}")
+        raise ValueError(
+            f"generator.kind: flybench flies {', '.join(GENERATORS)} scenes (city: the car's street "
+            f"task), got {spec.generator.kind!r}"
+        )
     config = run_config(spec, perception, policy, timeout, latency, checkpoint)
     episodes = spec.dataset.scenes
     todo = open_benchmark(out, spec, config, episodes)
-    bar = tqdm(total=episodes, initial=episodes - len(todo), unit="episode", disable=not progress,
-               desc=f"{spec.dataset.name} {perception}/{policy}")
+    bar = tqdm(
+        total=episodes,
+        initial=episodes - len(todo),
+        unit="episode",
+        disable=not progress,
+        desc=f"{spec.dataset.name} {perception}/{policy}",
+    )
     for i in todo:
-        world, ep = fly_episode(spec, i, perception, policy, timeout, keep_depth=True, latency=latency,
-                                checkpoint=checkpoint)
+        world, ep = fly_episode(
+            spec, i, perception, policy, timeout, keep_depth=True, latency=latency, checkpoint=checkpoint
+        )
         write_episode(out, world, ep, config)
         bar.set_postfix_str(ep.outcome)
         bar.update()
@@ -67,14 +91,17 @@ def summarise(rows: list[dict], reference: list[dict] | None = None) -> dict:
     ``reference`` (the same scenes flown with ground-truth depth), the mean path length increase on the
     scenes both succeeded in."""
     ok = [r for r in rows if r["success"]]
-    s = {"episodes": len(rows), "success_rate": len(ok) / len(rows) if rows else float("nan"),
-         "collisions": sum(r["outcome"] == "collision" for r in rows),
-         "timeouts": sum(r["outcome"] == "timeout" for r in rows),
-         "mean_time_success": float(np.mean([r["time"] for r in ok])) if ok else None,
-         "mean_path_length_success": float(np.mean([r["path_length"] for r in ok])) if ok else None,
-         "mean_safe_point_error": _mean([r.get("safe_point_error") for r in rows]),
-         "mean_min_clearance": float(np.mean([r["min_clearance"] for r in rows])) if rows else None,
-         **{f"{k}_latency_ms": _median_ms([r.get(f"{k}_latency") for r in rows]) for k in ("perception", "render")}}
+    s = {
+        "episodes": len(rows),
+        "success_rate": len(ok) / len(rows) if rows else float("nan"),
+        "collisions": sum(r["outcome"] == "collision" for r in rows),
+        "timeouts": sum(r["outcome"] == "timeout" for r in rows),
+        "mean_time_success": float(np.mean([r["time"] for r in ok])) if ok else None,
+        "mean_path_length_success": float(np.mean([r["path_length"] for r in ok])) if ok else None,
+        "mean_safe_point_error": _mean([r.get("safe_point_error") for r in rows]),
+        "mean_min_clearance": float(np.mean([r["min_clearance"] for r in rows])) if rows else None,
+        **{f"{k}_latency_ms": _median_ms([r.get(f"{k}_latency") for r in rows]) for k in ("perception", "render")},
+    }
     if reference is not None:
         ref = {r["scene"]: r for r in reference if r["success"]}
         pairs = [(r["path_length"], ref[r["scene"]]["path_length"]) for r in ok if r["scene"] in ref]
@@ -98,15 +125,21 @@ def load_rows(out: Path, episodes: int) -> list[dict]:
     for i in range(episodes):
         if (out / SHARDS_DIR / shard_name(i) / "episode.json").exists():
             lat = read_latency(out, i)
-            rows.append({**read_episode(out, i)[0], "render_latency": lat["render"],
-                         "perception_latency": lat["perception"]})
+            rows.append(
+                {**read_episode(out, i)[0], "render_latency": lat["render"], "perception_latency": lat["perception"]}
+            )
     return rows
 
 
 def write_summary(out: Path, spec: Spec, episodes: int) -> dict:
     rows = load_rows(out, episodes)
-    summary = {"task": rows[0]["task"] if rows else None, "perception": rows[0]["perception"] if rows else None,
-               "policy": rows[0]["policy"] if rows else None, **summarise(rows), "per_episode": rows}
+    summary = {
+        "task": rows[0]["task"] if rows else None,
+        "perception": rows[0]["perception"] if rows else None,
+        "policy": rows[0]["policy"] if rows else None,
+        **summarise(rows),
+        "per_episode": rows,
+    }
     atomic_write_bytes(out / SUMMARY_FILE, (json.dumps(summary, indent=1, sort_keys=True) + "\n").encode())
     trajectories = [read_episode(out, r["scene"])[1]["trajectory"] for r in rows]
     worlds = [TaskWorld(generate_scene(spec, r["scene"])) for r in rows]
@@ -116,15 +149,20 @@ def write_summary(out: Path, spec: Spec, episodes: int) -> dict:
 
 def table(summaries: list[dict]) -> str:
     """The printed table, one row per (task, perception, policy)."""
-    head = f"{'task':8} {'perception':10} {'policy':8} {'n':>4} {'success':>8} {'collide':>7} {'time s':>7} " \
-           f"{'path m':>7} {'+path':>7} {'sp err':>7} {'min clr':>8} {'perc ms':>7} {'rend ms':>7}"
+    head = (
+        f"{'task':8} {'perception':10} {'policy':8} {'n':>4} {'success':>8} {'collide':>7} {'time s':>7} "
+        f"{'path m':>7} {'+path':>7} {'sp err':>7} {'min clr':>8} {'perc ms':>7} {'rend ms':>7}"
+    )
     lines = [head, "-" * len(head)]
     fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
     for s in summaries:
-        lines.append(f"{s['task'] or '-':8} {s['perception'] or '-':10} {s['policy'] or '-':8} {s['episodes']:>4} "
-                     f"{fmt(100 * s['success_rate'], '7.1f')}% {s['collisions']:>7} "
-                     f"{fmt(s['mean_time_success'], '7.2f')} {fmt(s['mean_path_length_success'], '7.2f')} "
-                     f"{fmt(s.get('path_length_increase') and 100 * s['path_length_increase'], '6.1f')}% "
-                     f"{fmt(s['mean_safe_point_error'], '7.1f')} {fmt(s['mean_min_clearance'], '8.3f')} {fmt(s['perception_latency_ms'], '7.2f')} "
-                     f"{fmt(s['render_latency_ms'], '7.2f')}")
+        lines.append(
+            f"{s['task'] or '-':8} {s['perception'] or '-':10} {s['policy'] or '-':8} {s['episodes']:>4} "
+            f"{fmt(100 * s['success_rate'], '7.1f')}% {s['collisions']:>7} "
+            f"{fmt(s['mean_time_success'], '7.2f')} {fmt(s['mean_path_length_success'], '7.2f')} "
+            f"{fmt(s.get('path_length_increase') and 100 * s['path_length_increase'], '6.1f')}% "
+            f"{fmt(s['mean_safe_point_error'], '7.1f')} {fmt(s['mean_min_clearance'], '8.3f')} "
+            f"{fmt(s['perception_latency_ms'], '7.2f')} "
+            f"{fmt(s['render_latency_ms'], '7.2f')}"
+        )
     return "\n".join(lines)

@@ -24,8 +24,19 @@ from pathlib import Path
 
 import numpy as np
 
-from worldgen.format import (MODALITIES, atomic_write_bytes, SHARDS_DIR, load_dataset_json, load_manifest, npz_bytes, read_npz,
-                             sample_stem, sha256_file, shard_name, write_frame)
+from worldgen.format import (
+    MODALITIES,
+    SHARDS_DIR,
+    atomic_write_bytes,
+    load_dataset_json,
+    load_manifest,
+    npz_bytes,
+    read_npz,
+    sample_stem,
+    sha256_file,
+    shard_name,
+    write_frame,
+)
 from worldgen.scene import Scene
 from worldgen.spec import Spec, canonical_json
 from worldgen.writer import dataset_metadata, frame_metadata, prepare, publish_shard, sample_entry
@@ -38,8 +49,9 @@ LATENCY_DIR = "latency"
 PERCEPTION_HZ = RATE_HZ / PERCEPTION_EVERY
 
 
-def run_config(spec: Spec, perception: str, policy: str, timeout: float, latency: float,
-               checkpoint: str | Path | None = None) -> dict:
+def run_config(
+    spec: Spec, perception: str, policy: str, timeout: float, latency: float, checkpoint: str | Path | None = None
+) -> dict:
     """What an episode is a function of, besides its index: a benchmark folder holds one configuration
     (a learned perception's weights by their sha256)."""
     weights = None
@@ -50,9 +62,18 @@ def run_config(spec: Spec, perception: str, policy: str, timeout: float, latency
         if not path.is_file():
             raise FileNotFoundError(f"--checkpoint: {path}: no TinyDepth checkpoint")
         weights = sha256_file(path)
-    return {"spec_sha256": spec.sha256(), "perception": perception, "policy": policy, "timeout": timeout,
-            "latency": latency, "takeoff": "LOITER", "weights_sha256": weights,
-            "override_hz": RATE_HZ, "perception_hz": PERCEPTION_HZ, "trajectory_columns": list(TRAJECTORY_COLUMNS)}
+    return {
+        "spec_sha256": spec.sha256(),
+        "perception": perception,
+        "policy": policy,
+        "timeout": timeout,
+        "latency": latency,
+        "takeoff": "LOITER",
+        "weights_sha256": weights,
+        "override_hz": RATE_HZ,
+        "perception_hz": PERCEPTION_HZ,
+        "trajectory_columns": list(TRAJECTORY_COLUMNS),
+    }
 
 
 def benchmark_metadata(spec: Spec, config: dict, episodes: int) -> dict:
@@ -60,17 +81,26 @@ def benchmark_metadata(spec: Spec, config: dict, episodes: int) -> dict:
     meta = dataset_metadata(spec)
     del meta["shard_plan"]  # listed instead (format.plan_of): an episode's sample count is known when flown
     w, h = spec.camera.resolution
-    meta.update({
-        "name": f"{spec.dataset.name}-flybench-{config['perception']}-{config['policy']}",
-        "spec_sha256": hashlib.sha256(canonical_json(config).encode()).hexdigest(),
-        "fps": PERCEPTION_HZ,
-        "frames_per_scene": int(config["timeout"] * PERCEPTION_HZ) + 1,  # at most: an episode ends early
-        "cameras": [{"name": CAMERA, "width": w, "height": h, "camera_to_rig": np.eye(4).tolist(),
-                     "modalities": [MODALITIES["depth"].describe(w, h)]}],
-        "modalities": [MODALITIES["depth"].describe(w, h)],
-        "shards": [{"id": shard_name(i), "scenes": [i], "samples": None} for i in range(episodes)],
-        "flybench": config,
-    })
+    meta.update(
+        {
+            "name": f"{spec.dataset.name}-flybench-{config['perception']}-{config['policy']}",
+            "spec_sha256": hashlib.sha256(canonical_json(config).encode()).hexdigest(),
+            "fps": PERCEPTION_HZ,
+            "frames_per_scene": int(config["timeout"] * PERCEPTION_HZ) + 1,  # at most: an episode ends early
+            "cameras": [
+                {
+                    "name": CAMERA,
+                    "width": w,
+                    "height": h,
+                    "camera_to_rig": np.eye(4).tolist(),
+                    "modalities": [MODALITIES["depth"].describe(w, h)],
+                }
+            ],
+            "modalities": [MODALITIES["depth"].describe(w, h)],
+            "shards": [{"id": shard_name(i), "scenes": [i], "samples": None} for i in range(episodes)],
+            "flybench": config,
+        }
+    )
     return meta
 
 
@@ -84,8 +114,10 @@ def _episode_scene(world: TaskWorld, ep: Episode) -> Scene:
     """The scene as flown: one frame per perception step, the vehicle's camera, objects at those times."""
     s, cam = world.scene, world.scene.cameras[0]
     frames = [world.frame_at(t) for t in ep.captured]
-    objects = [dataclasses.replace(o, poses=o.poses[frames], visible=None if o.visible is None else o.visible[frames])
-               for o in s.objects]
+    objects = [
+        dataclasses.replace(o, poses=o.poses[frames], visible=None if o.visible is None else o.visible[frames])
+        for o in s.objects
+    ]
     camera = dataclasses.replace(cam, name=CAMERA, poses=ep.poses, K_frames=None, K=cam.intrinsics(0))
     return dataclasses.replace(s, frames=len(frames), fps=PERCEPTION_HZ, objects=objects, cameras=[camera])
 
@@ -100,14 +132,27 @@ def write_episode(out: Path, world: TaskWorld, ep: Episode, config: dict) -> dic
     def fill(tmp: Path, seal) -> list[dict]:
         samples = []
         for k, depth in enumerate(ep.depth):
-            meta = {**frame_metadata(scene, 0, k), "sticks": ep.decisions[k, 1:], "vehicle": ep.trajectory[ticks[k]],
-                    "policy_safe_point": ep.safe_points[k, :2], "safe_point": ep.safe_points[k, 2:]}
+            meta = {
+                **frame_metadata(scene, 0, k),
+                "sticks": ep.decisions[k, 1:],
+                "vehicle": ep.trajectory[ticks[k]],
+                "policy_safe_point": ep.safe_points[k, :2],
+                "safe_point": ep.safe_points[k, 2:],
+            }
             names = write_frame(tmp, sample_stem(ep.scene, CAMERA, k), {"depth": depth}, meta)
             samples.append(sample_entry(meta, names))
             seal(names)
-        (tmp / "episode.npz").write_bytes(npz_bytes({"trajectory": ep.trajectory, "decisions": ep.decisions,
-                                                     "safe_points": ep.safe_points, "captured": ep.captured,
-                                                     "trajectory_columns": np.array(TRAJECTORY_COLUMNS)}))
+        (tmp / "episode.npz").write_bytes(
+            npz_bytes(
+                {
+                    "trajectory": ep.trajectory,
+                    "decisions": ep.decisions,
+                    "safe_points": ep.safe_points,
+                    "captured": ep.captured,
+                    "trajectory_columns": np.array(TRAJECTORY_COLUMNS),
+                }
+            )
+        )
         (tmp / "episode.json").write_text(json.dumps(ep.metrics, indent=1, sort_keys=True) + "\n")
         return samples
 

@@ -1,8 +1,10 @@
 """A task scene as the closed loop sees it: render the camera at the vehicle's pose, ask the distance.
 
-Frames. The simulated vehicle flies in local NED (mavdeploy.sim), north along the scene's +x: ``world = start + (n, -e, -d)``, yaw clockwise from north in
+Frames. The simulated vehicle flies in local NED (mavdeploy.sim), north along the scene's +x: ``world = start + (n,
+-e, -d)``, yaw clockwise from north in
 NED is ``-yaw`` about the scene's +z. The NED origin is the ground below the start (the simulator's
-ground is its z = 0), so the vehicle starts at ``d = -start_z``. The camera is the scene's first camera's intrinsics mounted
+ground is its z = 0), so the vehicle starts at ``d = -start_z``. The camera is the scene's first camera's intrinsics
+mounted
 level on the vehicle, looking along its heading (OpenCV frame: x right, y down, z forward).
 
 Street (the car). A city scene (its class table has roads) seen by the ``street`` camera preset is the
@@ -14,7 +16,8 @@ stand where they are, parked); flat surfaces (ground, roads, kerb-high sidewalks
 :data:`FLAT`) are driven on, everything else (buildings, cars, trees, poles, benches) is an obstacle.
 
 Time. Moving scenes (dodge throws) are read at the scene frame ``floor(t * fps)``, clamped to the
-last frame (the clearance also at every frame time between two control ticks); static scenes (forest) are the same at every frame, so one collision world serves all.
+last frame (the clearance also at every frame time between two control ticks); static scenes (forest) are the same at
+every frame, so one collision world serves all.
 """
 
 from __future__ import annotations
@@ -70,22 +73,29 @@ class TaskWorld:
         if kind == "street":
             route = np.stack([P[:3, 3] for P in scene.cameras[0].poses])
             if route[0, 2] > MAX_EYE_HEIGHT or len(route) < 2 or np.linalg.norm(route[-1] - route[0]) < 2 * GOAL_RADIUS:
-                raise ValueError("generator.city.camera.preset: the car's street task needs the 'street' preset "
-                                 f"(eye height <= {MAX_EYE_HEIGHT:g} m) driving >= {2 * GOAL_RADIUS:g} m "
-                                 f"(speed * (frames - 1) / fps); scene {scene.index}'s camera starts at "
-                                 f"z = {route[0, 2]:.2f} m and moves {np.linalg.norm(route[-1] - route[0]):.2f} m")
+                raise ValueError(
+                    "generator.city.camera.preset: the car's street task needs the 'street' preset "
+                    f"(eye height <= {MAX_EYE_HEIGHT:g} m) driving >= {2 * GOAL_RADIUS:g} m "
+                    f"(speed * (frames - 1) / fps); scene {scene.index}'s camera starts at "
+                    f"z = {route[0, 2]:.2f} m and moves {np.linalg.norm(route[-1] - route[0]):.2f} m"
+                )
             self.route, self.start, self.goal = route, route[0].copy(), route[-1].copy()
             self.robot_radius, self.ride_height = CAR_RADIUS, float(route[0, 2])
-            self.exclude = tuple(o.instance_id for o in scene.objects
-                                 if trimesh_bounds_world(o.mesh.bounds, o.poses[0])[:, 2].max() < FLAT)
+            self.exclude = tuple(
+                o.instance_id
+                for o in scene.objects
+                if trimesh_bounds_world(o.mesh.bounds, o.poses[0])[:, 2].max() < FLAT
+            )
             # a car parked where the rover starts is towed away (from the render too): every start is free
             d, ids = CollisionWorld.from_scene(scene, 0, exclude=self.exclude).nearest(
-                self.start, CAR_RADIUS + START_MARGIN)
+                self.start, CAR_RADIUS + START_MARGIN
+            )
             while d[0] <= 0:
                 scene = dataclasses.replace(scene, objects=[o for o in scene.objects if o.instance_id != ids[0]])
                 self.scene = scene
                 d, ids = CollisionWorld.from_scene(scene, 0, exclude=self.exclude).nearest(
-                    self.start, CAR_RADIUS + START_MARGIN)
+                    self.start, CAR_RADIUS + START_MARGIN
+                )
             self.movers = ()
             forward = scene.cameras[0].poses[0][:3, 2]
             self.start_yaw = math.atan2(forward[1], forward[0])  # along the road
@@ -144,8 +154,12 @@ class TaskWorld:
         first camera's intrinsics, or ``camera``'s: another camera of the vehicle's rig at the same pose)."""
         f = self.frame_at(t)
         s, cam = self.scene, camera or self.scene.cameras[0]
-        objects = [dataclasses.replace(o, poses=o.poses[f:f + 1],
-                                       visible=None if o.visible is None else o.visible[f:f + 1]) for o in s.objects]
+        objects = [
+            dataclasses.replace(
+                o, poses=o.poses[f : f + 1], visible=None if o.visible is None else o.visible[f : f + 1]
+            )
+            for o in s.objects
+        ]
         camera = dataclasses.replace(cam, poses=pose[None], K_frames=None, K=cam.intrinsics(f if camera is None else 0))
         return dataclasses.replace(s, frames=1, objects=objects, cameras=[camera])
 
@@ -162,8 +176,9 @@ class TaskWorld:
         out = task_frame(self.view(pose, t), 0, 0, frame["depth"], frame["instance"])
         return np.asarray(out.get("safe_point", np.full(2, np.nan)), np.float64)
 
-    def render(self, pose: np.ndarray, t: float, modalities=("depth",), camera: Camera | None = None,
-               seen: bool = False) -> dict[str, np.ndarray]:
+    def render(
+        self, pose: np.ndarray, t: float, modalities=("depth",), camera: Camera | None = None, seen: bool = False
+    ) -> dict[str, np.ndarray]:
         """The frame at ``pose`` and time ``t``: by the exact ray caster, or with ``seen`` by the renderer
         the perception looks through."""
         renderer = self.seen_renderer if seen else self.renderer

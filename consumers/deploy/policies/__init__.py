@@ -12,7 +12,23 @@ from .navigation import Direction, NavigationController, depth_gamma, navigate_d
 from .pid import PID
 from .regions import centroid, image_error, largest_blob
 
-__all__ = ["DIRECTIONS", "Direction", "NavigationController", "PID", "centroid", "depth_gamma",
-           "dodge_direction", "dodge_sticks", "image_error", "image_velocity", "largest_blob",
-           "navigate_depth", "navigate_uncertainty", "nearest_direction", "obstacle_mask", "safe_mask",
-           "safe_point", "split_gap"]
+__all__ = [
+    "DIRECTIONS",
+    "Direction",
+    "NavigationController",
+    "PID",
+    "centroid",
+    "depth_gamma",
+    "dodge_direction",
+    "dodge_sticks",
+    "image_error",
+    "image_velocity",
+    "largest_blob",
+    "navigate_depth",
+    "navigate_uncertainty",
+    "nearest_direction",
+    "obstacle_mask",
+    "safe_mask",
+    "safe_point",
+    "split_gap",
+]

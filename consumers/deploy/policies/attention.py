@@ -28,6 +28,5 @@ def nearest_direction(readings) -> tuple[str, np.ndarray]:
         if arr.shape[0] != 4:
             raise ValueError(f"attention: expected 4 readings (f, b, l, r), got shape {arr.shape}")
         zones = list(arr)
-    l_min = np.array([z[np.isfinite(z) & (z > 0)].min() if (np.isfinite(z) & (z > 0)).any() else np.inf
-                      for z in zones])
+    l_min = np.array([z[np.isfinite(z) & (z > 0)].min() if (np.isfinite(z) & (z > 0)).any() else np.inf for z in zones])
     return DIRECTIONS[int(np.argmin(l_min))], l_min

@@ -85,8 +85,15 @@ def _uncertainty_magnitude(u: np.ndarray) -> np.ndarray:
     return u
 
 
-def navigate_uncertainty(uncertainty: np.ndarray, goal, radius: float, delta: float = 0.1,
-                         sectors: int = 8, free_threshold: float | None = None, eps: float = 1e-6) -> Direction:
+def navigate_uncertainty(
+    uncertainty: np.ndarray,
+    goal,
+    radius: float,
+    delta: float = 0.1,
+    sectors: int = 8,
+    free_threshold: float | None = None,
+    eps: float = 1e-6,
+) -> Direction:
     """Eq. 2.22-2.25 on an uncertainty map (HxW, or its two flow channels)."""
     u = _uncertainty_magnitude(uncertainty)
     h, w = u.shape
@@ -103,8 +110,11 @@ def navigate_uncertainty(uncertainty: np.ndarray, goal, radius: float, delta: fl
     farther = z_oi[z_oi > z_close + delta]
     z_o = float(farther.min()) if farther.size else z_close + delta
     weight = 1.0 / (1.0 + math.exp(-z_o / z_close))
-    thr = free_threshold if free_threshold is not None else (
-        float(threshold_otsu(u[hood])) if np.ptp(u[hood]) > 0 else float(u[hood].max()))
+    thr = (
+        free_threshold
+        if free_threshold is not None
+        else (float(threshold_otsu(u[hood])) if np.ptp(u[hood]) > 0 else float(u[hood].max()))
+    )
     v_free = centroid(largest_blob(hood & (u <= thr)))
     if v_free is None:
         y, x = np.unravel_index(int(np.argmin(np.where(hood, u, np.inf))), u.shape)
@@ -123,8 +133,9 @@ class NavigationController:
     for a copter, throttle for a car).
     """
 
-    def __init__(self, pid_x: PID, pid_y: PID | None = None, vehicle: str = "copter",
-                 lateral: str = "yaw", forward: float = 0.5):
+    def __init__(
+        self, pid_x: PID, pid_y: PID | None = None, vehicle: str = "copter", lateral: str = "yaw", forward: float = 0.5
+    ):
         if vehicle not in ("copter", "car"):
             raise ValueError(f"navigation.vehicle: 'copter' or 'car', got {vehicle!r}")
         if lateral not in ("yaw", "roll"):

@@ -13,8 +13,15 @@ import numpy as np
 
 
 class PID:
-    def __init__(self, kp: float, ki: float = 0.0, kd: float = 0.0, output_limit: float | None = None,
-                 integral_limit: float | None = None, derivative_tau: float = 0.0):
+    def __init__(
+        self,
+        kp: float,
+        ki: float = 0.0,
+        kd: float = 0.0,
+        output_limit: float | None = None,
+        integral_limit: float | None = None,
+        derivative_tau: float = 0.0,
+    ):
         if output_limit is not None and output_limit <= 0:
             raise ValueError(f"pid.output_limit: must be > 0, got {output_limit}")
         if integral_limit is not None and integral_limit < 0:

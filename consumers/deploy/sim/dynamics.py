@@ -66,14 +66,14 @@ def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
     return v * (limit / n) if n > limit else v
 
 
-def copter_step(s: VehicleState, inp, mode: str, armed: bool, dt: float, p: SimParams,
-                rng: np.random.Generator) -> VehicleState:
+def copter_step(
+    s: VehicleState, inp, mode: str, armed: bool, dt: float, p: SimParams, rng: np.random.Generator
+) -> VehicleState:
     lp = p.loiter
     roll_in, pitch_in, thr_in, yaw_in = (float(x) for x in inp) if mode in COPTER_STICKS else (0.0,) * 4
     pos, vel = np.array(s.pos), np.array(s.vel)
     if s.landed and not (armed and mode in COPTER_STICKS and thr_in > 0):
-        return replace(s, t=s.t + dt, vel=(0.0, 0.0, 0.0), roll=0.0, pitch=0.0, yaw_rate=0.0,
-                       landed=True, hold=None)
+        return replace(s, t=s.t + dt, vel=(0.0, 0.0, 0.0), roll=0.0, pitch=0.0, yaw_rate=0.0, landed=True, hold=None)
     cy, sy = math.cos(s.yaw), math.sin(s.yaw)
     to_ne = np.array([[cy, -sy], [sy, cy]])  # body (forward, right) -> (north, east)
     hold = s.hold
@@ -125,13 +125,22 @@ def copter_step(s: VehicleState, inp, mode: str, armed: bool, dt: float, p: SimP
         new_pos[2], vz, vel_h, landed = 0.0, 0.0, np.zeros(2), True
         roll = pitch = yaw_rate = 0.0
         hold = None
-    return VehicleState(t=s.t + dt, pos=tuple(float(x) for x in new_pos),
-                        vel=(float(vel_h[0]), float(vel_h[1]), float(vz)), roll=roll, pitch=pitch,
-                        yaw=_wrap(s.yaw + yaw_rate * dt), yaw_rate=yaw_rate, landed=landed, hold=hold)
+    return VehicleState(
+        t=s.t + dt,
+        pos=tuple(float(x) for x in new_pos),
+        vel=(float(vel_h[0]), float(vel_h[1]), float(vz)),
+        roll=roll,
+        pitch=pitch,
+        yaw=_wrap(s.yaw + yaw_rate * dt),
+        yaw_rate=yaw_rate,
+        landed=landed,
+        hold=hold,
+    )
 
 
-def car_step(s: VehicleState, inp, mode: str, armed: bool, dt: float, p: SimParams,
-             rng: np.random.Generator) -> VehicleState:
+def car_step(
+    s: VehicleState, inp, mode: str, armed: bool, dt: float, p: SimParams, rng: np.random.Generator
+) -> VehicleState:
     d = p.drive
     steer_in, _, thr_in, _ = (float(x) for x in inp)
     if armed and mode in CAR_DRIVING:
@@ -162,8 +171,15 @@ def car_step(s: VehicleState, inp, mode: str, armed: bool, dt: float, p: SimPara
     else:
         dn, de = v * math.cos(yaw0) * dt, v * math.sin(yaw0) * dt
     pos = (s.pos[0] + dn, s.pos[1] + de, 0.0)
-    return VehicleState(t=s.t + dt, pos=pos, vel=(v * math.cos(yaw1), v * math.sin(yaw1), 0.0),
-                        yaw=_wrap(yaw1), yaw_rate=w, landed=True, wheels=(wheels[0], wheels[1]))
+    return VehicleState(
+        t=s.t + dt,
+        pos=pos,
+        vel=(v * math.cos(yaw1), v * math.sin(yaw1), 0.0),
+        yaw=_wrap(yaw1),
+        yaw_rate=w,
+        landed=True,
+        wheels=(wheels[0], wheels[1]),
+    )
 
 
 STEP = {"copter": copter_step, "car": car_step}

@@ -41,8 +41,14 @@ _SIMULATED = {"copter": COPTER_FLYING, "car": CAR_DRIVING | CAR_STOPPED}
 class SimVehicle:
     """One simulated vehicle bound to one MAVLink endpoint."""
 
-    def __init__(self, params: SimParams | str = "copter", endpoint: str = "udpin:127.0.0.1:14550",
-                 seed: int = 0, sysid: int = 1, compid: int = 1):
+    def __init__(
+        self,
+        params: SimParams | str = "copter",
+        endpoint: str = "udpin:127.0.0.1:14550",
+        seed: int = 0,
+        sysid: int = 1,
+        compid: int = 1,
+    ):
         self.params = params if isinstance(params, SimParams) else load_params(params)
         self.kind = self.params.vehicle.kind
         self.modes = COPTER_MODES if self.kind == "copter" else ROVER_MODES
@@ -53,8 +59,11 @@ class SimVehicle:
         self.mode = "STABILIZE" if self.kind == "copter" else "MANUAL"
         self.armed = False
         rc = self.params.rc
-        self.ap_params = {"SYSID_THISMAV": float(sysid), "SYSID_MYGCS": float(rc.sysid_mygcs),
-                          "RC_OVERRIDE_TIME": rc.override_time}
+        self.ap_params = {
+            "SYSID_THISMAV": float(sysid),
+            "SYSID_MYGCS": float(rc.sysid_mygcs),
+            "RC_OVERRIDE_TIME": rc.override_time,
+        }
         if self.kind == "copter":
             self.ap_params["LOIT_SPEED"] = self.params.loiter.speed * 100.0  # cm/s as ArduCopter
         else:
@@ -71,8 +80,9 @@ class SimVehicle:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.RLock()
-        self.conn = mavutil.mavlink_connection(endpoint, source_system=sysid, source_component=compid,
-                                               autoreconnect=True)
+        self.conn = mavutil.mavlink_connection(
+            endpoint, source_system=sysid, source_component=compid, autoreconnect=True
+        )
 
     # ---- the clocks -------------------------------------------------------------------------
     @property
@@ -124,7 +134,7 @@ class SimVehicle:
                             self._drain()
             self.step(h)
 
-    def start(self) -> "SimVehicle":
+    def start(self) -> SimVehicle:
         """Run in real time on a background thread (``stop()`` ends it)."""
         self._stop.clear()
         self._thread = threading.Thread(target=self.run, name=f"sim-vehicle-{self.endpoint}", daemon=True)
@@ -215,7 +225,11 @@ class SimVehicle:
                 self._send_param(name, i)
         elif kind == "PARAM_REQUEST_READ" and self._for_me(msg):
             names = list(self.ap_params)
-            name = msg.param_id if msg.param_index < 0 else (names[msg.param_index] if msg.param_index < len(names) else None)
+            name = (
+                msg.param_id
+                if msg.param_index < 0
+                else (names[msg.param_index] if msg.param_index < len(names) else None)
+            )
             if name in self.ap_params:
                 self._send_param(name, names.index(name))
         elif kind == "PARAM_SET" and self._for_me(msg):
@@ -224,8 +238,9 @@ class SimVehicle:
             if msg.param_id in self.ap_params:  # ArduPilot answers with the value now in force
                 self._send_param(msg.param_id, list(self.ap_params).index(msg.param_id))
         elif kind == "MISSION_REQUEST_LIST" and self._for_me(msg):
-            self.conn.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                             getattr(msg, "mission_type", 0))
+            self.conn.mav.mission_count_send(
+                msg.get_srcSystem(), msg.get_srcComponent(), 0, getattr(msg, "mission_type", 0)
+            )
 
     def _take_override(self, msg) -> None:
         for i in range(18):
@@ -293,18 +308,23 @@ class SimVehicle:
         self.conn.mav.statustext_send(mavlink.MAV_SEVERITY_WARNING, text.encode()[:50])
 
     def _send_param(self, name: str, index: int) -> None:
-        self.conn.mav.param_value_send(name.encode(), float(self.ap_params[name]),
-                                       mavlink.MAV_PARAM_TYPE_REAL32, len(self.ap_params), index)
+        self.conn.mav.param_value_send(
+            name.encode(), float(self.ap_params[name]), mavlink.MAV_PARAM_TYPE_REAL32, len(self.ap_params), index
+        )
 
     def send_heartbeat(self) -> None:
-        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED \
+        base = (
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
             | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        )
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
         self.heartbeats_sent += 1
-        self.conn.mav.heartbeat_send(self.mav_type, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
-                                     self.modes[self.mode], status)
+        self.conn.mav.heartbeat_send(
+            self.mav_type, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.modes[self.mode], status
+        )
 
     def _emit_due(self) -> None:
         t = self.state.t
@@ -314,10 +334,14 @@ class SimVehicle:
                 self.send_heartbeat()
             if t + 1e-9 >= self._next["SYS_STATUS"]:
                 self._next["SYS_STATUS"] += 0.5
-                sensors = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL \
+                sensors = (
+                    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                     | mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
-                self.conn.mav.sys_status_send(sensors, sensors, sensors, 100, 12600, 500 if self.armed else 0,
-                                              95, 0, 0, 0, 0, 0, 0)
+                )
+                self.conn.mav.sys_status_send(
+                    sensors, sensors, sensors, 100, 12600, 500 if self.armed else 0, 95, 0, 0, 0, 0, 0, 0
+                )
             if t + 1e-9 >= self._next["TELEMETRY"]:
                 self._next["TELEMETRY"] += 1.0 / self.params.vehicle.telemetry_hz
                 self._send_telemetry()
@@ -332,7 +356,13 @@ class SimVehicle:
         lat = lat0 + math.degrees(s.pos[0] / EARTH_RADIUS)
         lon = lon0 + math.degrees(s.pos[1] / (EARTH_RADIUS * math.cos(math.radians(lat0))))
         hdg = int(round(math.degrees(s.yaw) * 100)) % 36000
-        self.conn.mav.global_position_int_send(ms, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                               int(round((alt0 - s.pos[2]) * 1000)), int(round(-s.pos[2] * 1000)),
-                                               *(int(round(v * 100)) for v in s.vel), hdg)
+        self.conn.mav.global_position_int_send(
+            ms,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round((alt0 - s.pos[2]) * 1000)),
+            int(round(-s.pos[2] * 1000)),
+            *(int(round(v * 100)) for v in s.vel),
+            hdg,
+        )
         self.conn.mav.rc_channels_send(ms, 18, *(self.channel_pwm(i) for i in range(1, 19)), 255)

@@ -23,8 +23,19 @@ def test_sim_process_and_fly_process():
         st = _run("status", f"udpout:127.0.0.1:{port}")
         assert st.returncode == 0, st.stderr
         assert json.loads(st.stdout)["mode"] == "STABILIZE"
-        fly = _run("fly", f"udpout:127.0.0.1:{port}", "--mode", "LOITER", "--arm", "--sticks", "0,0.5,0.5,0",
-                   "--duration", "2", "--max-speed", "1.0")
+        fly = _run(
+            "fly",
+            f"udpout:127.0.0.1:{port}",
+            "--mode",
+            "LOITER",
+            "--arm",
+            "--sticks",
+            "0,0.5,0.5,0",
+            "--duration",
+            "2",
+            "--max-speed",
+            "1.0",
+        )
         assert fly.returncode == 0, fly.stderr
         out = json.loads(fly.stdout)
         assert out["mode"] == "LOITER" and out["armed"]

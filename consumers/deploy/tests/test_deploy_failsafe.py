@@ -80,8 +80,7 @@ def test_link_loss_stops_sending_reports_and_recovers():
             pilot.stop()
 
 
-@pytest.mark.parametrize("error, disarm", [(RuntimeError("policy crashed"), False),
-                                           (KeyboardInterrupt(), True)])
+@pytest.mark.parametrize("error, disarm", [(RuntimeError("policy crashed"), False), (KeyboardInterrupt(), True)])
 def test_exception_or_ctrl_c_in_the_policy_neutral_release_and_disarm_if_configured(error, disarm):
     record = []
     with sim_and_link(record=record) as (sim, link):
@@ -131,10 +130,28 @@ def test_ctrl_c_to_the_fly_command(tmp_path):
     sim.start()
     try:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        proc = subprocess.Popen([sys.executable, "-m", "mavdeploy.cli", "fly", f"udpout:127.0.0.1:{port}",
-                                 "--mode", "LOITER", "--arm", "--disarm-on-abort", "--sticks", "0,0.5,0,0",
-                                 "--duration", "60", "--tlog", str(tmp_path / "f.tlog")],
-                                env=env, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "mavdeploy.cli",
+                "fly",
+                f"udpout:127.0.0.1:{port}",
+                "--mode",
+                "LOITER",
+                "--arm",
+                "--disarm-on-abort",
+                "--sticks",
+                "0,0.5,0,0",
+                "--duration",
+                "60",
+                "--tlog",
+                str(tmp_path / "f.tlog"),
+            ],
+            env=env,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             assert wait_until(lambda: sim.armed and len(record) > 5, timeout=20)
             proc.send_signal(signal.SIGINT)

@@ -41,8 +41,11 @@ def test_overrides_from_another_gcs_sysid_are_ignored_as_by_ardupilot():
 
 def test_rejections_are_clear_failures():
     with sim_and_link() as (sim, link):
-        with pytest.raises(CommandFailed, match=r"udpout:127.0.0.1:\d+: mode RTL rejected by the vehicle: "
-                                                r"MAV_RESULT_UNSUPPORTED"):
+        with pytest.raises(
+            CommandFailed,
+            match=r"udpout:127.0.0.1:\d+: mode RTL rejected by the vehicle: "
+            r"MAV_RESULT_UNSUPPORTED",
+        ):
             link.set_mode("RTL")  # an ArduCopter mode the simulator does not fly
         with pytest.raises(ValueError, match="mode 'HOVER': not a mode of this vehicle"):
             link.set_mode("HOVER")
@@ -98,10 +101,21 @@ def test_flight_is_recorded_as_a_tlog_mavlogdump_reads(tmp_path):
         kinds.add(m.get_type())
         if m.get_type() == "RC_CHANNELS_OVERRIDE":
             sent = m
-    assert {"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "SYS_STATUS", "COMMAND_LONG", "COMMAND_ACK",
-            "RC_CHANNELS_OVERRIDE"} <= kinds  # both directions
+    assert {
+        "HEARTBEAT",
+        "ATTITUDE",
+        "LOCAL_POSITION_NED",
+        "SYS_STATUS",
+        "COMMAND_LONG",
+        "COMMAND_ACK",
+        "RC_CHANNELS_OVERRIDE",
+    } <= kinds  # both directions
     assert (sent.chan1_raw, sent.chan2_raw, sent.chan3_raw) == (1500, 1400, 1600)
     dump = Path(sys.executable).with_name("mavlogdump.py")
-    out = subprocess.run([sys.executable, str(dump), "--types", "RC_CHANNELS_OVERRIDE", str(tlog)],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, str(dump), "--types", "RC_CHANNELS_OVERRIDE", str(tlog)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0 and "chan2_raw : 1400" in out.stdout

@@ -29,7 +29,7 @@ def _episode(seed: int, steps: int = 60, dt: float = 0.05) -> np.ndarray:
                 pilot.command([0.2 * np.sin(k / 9), 0.5, 0.6 if k < 30 else 0.0, 0.1])
             n = sim.overrides_received
             assert pilot.tick() is not None
-            assert sim.pump(lambda: sim.overrides_received > n, timeout=2)
+            assert sim.pump(lambda n=n: sim.overrides_received > n, timeout=2)
             s = sim.step(dt)
             out.append(s.pos + s.vel + (s.roll, s.pitch, s.yaw))
         return np.array(out)

@@ -39,10 +39,25 @@ class MavProxy:
 
     def __init__(self, exe, master, out, state_dir):
         self.proc = subprocess.Popen(
-            [sys.executable, exe, f"--master={master}", f"--out={out}", "--state-basedir", str(state_dir),
-             "--logfile", str(state_dir / "mavproxy.tlog"), "--default-modules", "mode,arm,rc,cmdlong,param"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
-            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+            [
+                sys.executable,
+                exe,
+                f"--master={master}",
+                f"--out={out}",
+                "--state-basedir",
+                str(state_dir),
+                "--logfile",
+                str(state_dir / "mavproxy.tlog"),
+                "--default-modules",
+                "mode,arm,rc,cmdlong,param",
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        )
         self.lines: queue.Queue[str] = queue.Queue()
         self.seen: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()

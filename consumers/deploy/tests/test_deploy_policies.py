@@ -5,9 +5,21 @@ import math
 import numpy as np
 import pytest
 
-from mavdeploy.policies import (PID, NavigationController, depth_gamma, dodge_direction, dodge_sticks,
-                                image_velocity, navigate_depth, navigate_uncertainty, nearest_direction,
-                                obstacle_mask, safe_mask, safe_point, split_gap)
+from mavdeploy.policies import (
+    PID,
+    NavigationController,
+    depth_gamma,
+    dodge_direction,
+    dodge_sticks,
+    image_velocity,
+    navigate_depth,
+    navigate_uncertainty,
+    nearest_direction,
+    obstacle_mask,
+    safe_mask,
+    safe_point,
+    split_gap,
+)
 
 
 # ---- PID (eq. 2.24 / 5.11) -------------------------------------------------------------------
@@ -46,7 +58,7 @@ def test_pid_derivative_filter_and_vectors():
 # ---- navigation from depth (eq. 5.9-5.10) ------------------------------------------------------
 def _corridor(h=48, w=64, wall=1.0, far=6.0, gap=(40, 60)):
     d = np.full((h, w), wall)
-    d[:, gap[0]:gap[1]] = far
+    d[:, gap[0] : gap[1]] = far
     return d
 
 
@@ -77,7 +89,9 @@ def test_uncertainty_navigation_avoids_high_uncertainty():
     u = np.full((60, 80), 0.1)
     u[:, :32] = 2.0  # a close obstacle left of the goal (high uncertainty = close)
     nav = navigate_uncertainty(u, goal=(40.0, 30.0), radius=20.0, delta=0.1)
-    hood_free_x = [x + 0.5 for y in range(60) for x in range(32, 80) if (x + 0.5 - 40) ** 2 + (y + 0.5 - 30) ** 2 <= 400]
+    hood_free_x = [
+        x + 0.5 for y in range(60) for x in range(32, 80) if (x + 0.5 - 40) ** 2 + (y + 0.5 - 30) ** 2 <= 400
+    ]
     assert nav.local[0] == pytest.approx(np.mean(hood_free_x))  # centre of the free part of N
     assert nav.point[0] > 40  # the goal point is pulled right, away from the obstacle
     z_close = 1 / 2.0
@@ -137,7 +151,7 @@ def test_dodge_moves_perpendicular_to_the_obstacle_path_away_from_it():
     frames = []
     for cx in (10, 16, 22):  # an obstacle crossing left to right, above the centre
         u = np.random.default_rng(cx).uniform(0, 0.2, shape)
-        u[8:16, cx - 4:cx + 4] = 3.0
+        u[8:16, cx - 4 : cx + 4] = 3.0
         u[40, 60] = 3.0  # a speck the opening removes
         frames.append(u)
     masks = [obstacle_mask(u) for u in frames]

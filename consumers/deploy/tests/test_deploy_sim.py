@@ -8,7 +8,7 @@ from deploy_helpers import free_port
 
 from mavdeploy.mavlink import mavutil
 from mavdeploy.sim import ParamsError, SimVehicle, load_params
-from mavdeploy.sim.dynamics import copter_step, car_step, VehicleState
+from mavdeploy.sim.dynamics import VehicleState, car_step, copter_step
 
 
 class Gcs:
@@ -52,7 +52,8 @@ def test_loiter_stick_gives_velocity_up_to_loit_speed_with_the_acceleration_limi
         assert abs(sim.state.pos[1]) < 1e-6 and sim.state.pos[2] == pytest.approx(-2.0, abs=1e-6)
         assert sim.state.pitch < 0  # nose down going forward
     finally:
-        gcs.close(); sim.close()
+        gcs.close()
+        sim.close()
 
 
 def test_centred_sticks_brake_and_hold_position():
@@ -80,7 +81,8 @@ def test_throttle_climbs_and_yaw_turns():
         assert -sim.state.vel[2] == pytest.approx(p.climb_up, rel=0.02)
         assert sim.state.yaw_rate == pytest.approx(math.radians(p.yaw_rate))
     finally:
-        gcs.close(); sim.close()
+        gcs.close()
+        sim.close()
 
 
 def test_override_timeout_release_and_unchanged():
@@ -94,7 +96,8 @@ def test_override_timeout_release_and_unchanged():
         sim.step(sim.params.rc.override_time + 0.1)  # RC_OVERRIDE_TIME lapses: back to trim
         assert sim.channel_pwm(1) == 1500
     finally:
-        gcs.close(); sim.close()
+        gcs.close()
+        sim.close()
 
 
 def test_overrides_from_a_gcs_other_than_sysid_mygcs_are_ignored():
@@ -105,7 +108,8 @@ def test_overrides_from_a_gcs_other_than_sysid_mygcs_are_ignored():
         sim.pump(timeout=1)
         assert sim.overrides_received == 0 and sim.channel_pwm(1) == 1500
     finally:
-        other.close(); sim.close()
+        other.close()
+        sim.close()
 
 
 def test_deadzones_as_ardupilot():
@@ -117,7 +121,8 @@ def test_deadzones_as_ardupilot():
         gcs.override(1900, 1100, 1900, 1500)
         assert sim.inputs() == (1.0, -1.0, 1.0, 0.0)
     finally:
-        gcs.close(); sim.close()
+        gcs.close()
+        sim.close()
 
 
 def _with(params, section, **values):
@@ -196,4 +201,5 @@ def test_guided_ignores_the_sticks_and_holds():
             sim.step(0.1)
         assert sim.state.speed < 1e-9 and sim.state.pos == (0.0, 0.0, -2.0) and sim.state.yaw == 0.0
     finally:
-        gcs.close(); sim.close()
+        gcs.close()
+        sim.close()

@@ -15,7 +15,7 @@ import flybench.store as store
 from flybench.cli import main
 from flybench.runner import fly_episode, run_benchmark
 from worldgen.data import ShardReader
-from worldgen.format import MANIFEST_FILE, SHARDS_DIR
+from worldgen.format import SHARDS_DIR
 from worldgen.spec import load_spec
 
 SPECS = Path(__file__).resolve().parents[3] / "scenespecs"
@@ -54,8 +54,11 @@ def test_flying_straight_crashes_into_the_first_obstacle_on_the_line():
     world, ep = fly_episode(spec, 0, "gt", "straight")
     r = world.robot_radius
     # independently: the first cylinder whose footprint, grown by the robot radius, crosses the line y = 0
-    on_line = [(o.position[0] - math.sqrt((o.radius + r) ** 2 - o.position[1] ** 2), o)
-               for o in world.scene.task.obstacles if abs(o.position[1]) < o.radius + r]
+    on_line = [
+        (o.position[0] - math.sqrt((o.radius + r) ** 2 - o.position[1] ** 2), o)
+        for o in world.scene.task.obstacles
+        if abs(o.position[1]) < o.radius + r
+    ]
     assert on_line, "the scene must have an obstacle on the straight line"
     x_contact, first = min(on_line, key=lambda c: c[0])
     assert ep.outcome == "collision" and ep.hit_id == first.instance_id
@@ -96,10 +99,10 @@ def test_latency_delays_what_the_policy_sees():
 
 
 def test_tinydepth_flies_from_a_checkpoint_on_the_vehicle_rig(tmp_path):
+    import flybench.agents as agents
     from tinydepth.model import build
     from tinydepth.train import save_model
 
-    import flybench.agents as agents
     torch = pytest.importorskip("torch")
     torch.manual_seed(0)
     ckpt = tmp_path / "td.pt"
@@ -110,6 +113,7 @@ def test_tinydepth_flies_from_a_checkpoint_on_the_vehicle_rig(tmp_path):
     def spy(self, frame, world):
         seen.append(frame)
         return real(self, frame, world)
+
     agents.TinyDepthPerception.__call__ = spy
     try:
         spec = _forest("generator.forest.density=0.3")
@@ -122,8 +126,24 @@ def test_tinydepth_flies_from_a_checkpoint_on_the_vehicle_rig(tmp_path):
     assert a.depth == [] and np.isfinite(a.safe_points[:, :2]).all()  # the policy's point, mapped to the scene camera
     assert np.abs(a.decisions[:, 4]).max() > 0  # it steered on what the network predicted
     out = tmp_path / "missing"
-    assert main(["run", str(SPECS / "forest.toml"), "--perception", "tinydepth", "--policy", "depth",
-                 "--checkpoint", str(tmp_path / "nope.pt"), "--out", str(out), "--quiet"]) == 1
+    assert (
+        main(
+            [
+                "run",
+                str(SPECS / "forest.toml"),
+                "--perception",
+                "tinydepth",
+                "--policy",
+                "depth",
+                "--checkpoint",
+                str(tmp_path / "nope.pt"),
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 1
+    )
     assert not out.exists()
 
 
@@ -132,10 +152,12 @@ def test_cycles_renders_what_the_perception_sees(monkeypatch):
 
     calls = []
     real = CyclesRenderer.render
-    monkeypatch.setattr(CyclesRenderer, "render", lambda self, scene, c, mods: calls.append(set(mods)) or
-                        real(self, scene, c, mods))
-    spec = load_spec(SPECS / "dodge.toml", ["camera.resolution=[32,24]", "render.renderer=cycles",
-                                            "render.cycles.samples=2"])
+    monkeypatch.setattr(
+        CyclesRenderer, "render", lambda self, scene, c, mods: calls.append(set(mods)) or real(self, scene, c, mods)
+    )
+    spec = load_spec(
+        SPECS / "dodge.toml", ["camera.resolution=[32,24]", "render.renderer=cycles", "render.cycles.samples=2"]
+    )
     world, ep = fly_episode(spec, 0, "dis_medium", "dodge", keep_depth=True)
     assert calls and len(calls) == len(ep.decisions) and all(m == {"rgb"} for m in calls)  # perception only
     truth = world.render(ep.poses[2], ep.captured[2], ("depth",))["depth"]  # the stored depth stays ray-cast
@@ -151,12 +173,13 @@ def test_a_killed_benchmark_resumes_at_the_first_unfinished_episode(tmp_path, mo
     clean = tmp_path / "clean"
     run_benchmark(spec, clean, "gt", "depth", timeout=4.0, progress=False)
     out = tmp_path / "killed"
-    real, calls = store.write_frame, []
+    real = store.write_frame
 
     def dies_in_episode_1(folder, stem, arrays, meta):
         if stem.startswith("000001-") and stem.endswith("-0005"):
             raise _Killed  # mid-shard, files of the episode already on disk
         return real(folder, stem, arrays, meta)
+
     monkeypatch.setattr(store, "write_frame", dies_in_episode_1)
     with pytest.raises(_Killed):
         run_benchmark(spec, out, "gt", "depth", timeout=4.0, progress=False)
@@ -164,6 +187,7 @@ def test_a_killed_benchmark_resumes_at_the_first_unfinished_episode(tmp_path, mo
     assert shards == ["000000"]  # nothing half-written: episode 1 left no folder
     monkeypatch.setattr(store, "write_frame", real)
     import flybench.runner as runner
+
     flown = []
     real_fly = runner.fly_episode
     monkeypatch.setattr(runner, "fly_episode", lambda spec, i, *a, **k: flown.append(i) or real_fly(spec, i, *a, **k))
@@ -211,6 +235,7 @@ def _gap(*extra):
 def _through_a_hole(task, p: np.ndarray, r: float) -> bool:
     """Independently of the loop: the point p on the wall's face is a robot-clearing point of a hole."""
     from shapely.geometry import Point, Polygon
+
     uv = np.asarray(task.wall_axes) @ (p - task.wall_origin)
     return any(Polygon(o).contains(Point(uv).buffer(r) if r > 0 else Point(uv)) for o in task.outlines)
 
@@ -242,17 +267,55 @@ def test_cli_errors_are_one_line_and_write_nothing(tmp_path, capsys):
     out = tmp_path / "pile"
     assert main(["run", str(SPECS / "pile.toml"), "--policy", "depth", "--out", str(out), "--quiet"]) == 1
     err = capsys.readouterr().err.strip()
-    assert err == ("flybench: generator.kind: flybench flies forest, dodge, gap, city scenes (city: the car's street "
-                   "task), got 'pile'")
+    assert err == (
+        "flybench: generator.kind: flybench flies forest, dodge, gap, city scenes (city: the car's street "
+        "task), got 'pile'"
+    )
     assert not out.exists()
     assert main(["run", str(SPECS / "forest.toml"), "--policy", "depth", "--out", str(out), "--episodes", "0"]) == 1
     assert capsys.readouterr().err.strip() == "flybench: --episodes: must be >= 1, got 0"
     d = tmp_path / "b"
-    assert main(["run", str(SPECS / "forest.toml"), "--policy", "hold", "--out", str(d), "--episodes", "1",
-                 "--timeout", "0.5", "--set", "camera.resolution=[32,24]", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(SPECS / "forest.toml"),
+                "--policy",
+                "hold",
+                "--out",
+                str(d),
+                "--episodes",
+                "1",
+                "--timeout",
+                "0.5",
+                "--set",
+                "camera.resolution=[32,24]",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     # the same folder with another policy is refused before anything is flown
-    assert main(["run", str(SPECS / "forest.toml"), "--policy", "straight", "--out", str(d), "--episodes", "1",
-                 "--timeout", "0.5", "--set", "camera.resolution=[32,24]", "--quiet"]) == 1
+    assert (
+        main(
+            [
+                "run",
+                str(SPECS / "forest.toml"),
+                "--policy",
+                "straight",
+                "--out",
+                str(d),
+                "--episodes",
+                "1",
+                "--timeout",
+                "0.5",
+                "--set",
+                "camera.resolution=[32,24]",
+                "--quiet",
+            ]
+        )
+        == 1
+    )
     assert "holds a dataset of another spec" in capsys.readouterr().err
     assert main(["summary", str(d)]) == 0 and "forest" in capsys.readouterr().out
     shutil.rmtree(d)

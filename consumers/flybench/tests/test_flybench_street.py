@@ -18,10 +18,18 @@ from worldgen.spec import load_spec
 
 CITY = Path(__file__).resolve().parents[3] / "scenespecs" / "city.toml"
 # the README's street task: the street camera at 0.5 m, 12 m along its road, parked cars (frame 0)
-STREET = ['generator.city.camera.preset="street"', "generator.city.camera.street.eye_height=0.5",
-          "generator.city.camera.street.speed=1.0", "generator.city.camera.street.pitch=0", "dataset.frames=13",
-          "dataset.fps=1", "generator.city.radius=150", "generator.city.vehicles=50", "camera.resolution=[64,48]",
-          "dataset.scenes=20"]
+STREET = [
+    'generator.city.camera.preset="street"',
+    "generator.city.camera.street.eye_height=0.5",
+    "generator.city.camera.street.speed=1.0",
+    "generator.city.camera.street.pitch=0",
+    "dataset.frames=13",
+    "dataset.fps=1",
+    "generator.city.radius=150",
+    "generator.city.vehicles=50",
+    "camera.resolution=[64,48]",
+    "dataset.scenes=20",
+]
 OPEN_STREET = 4  # its 12 m are clear of obstacles (min clearance 2.4 m straight on)
 STREET_TIMEOUT = 40.0  # simulated s: 12 m at 0.8 m/s and the way around (the README's --timeout 40)
 
