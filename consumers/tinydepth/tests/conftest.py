@@ -50,22 +50,25 @@ start_angle = { uniform = [0.0, 360.0] }
 """
 
 
-@pytest.fixture(scope="session")
-def render_tiny():
-    """``render(root, overrides)``: the tiny pile spec rendered in this process into ``root/out``."""
+def render_spec(root: Path, text: str, overrides: list[str] | tuple[str, ...] = ()) -> Path:
+    """The spec ``text`` rendered in this process into ``root/out`` (written to ``root/spec.toml``)."""
     from worldgen import writer
     from worldgen.spec import load_spec
 
-    def render(root: Path, overrides: list[str]) -> Path:
-        (root / "tiny.toml").write_text(TINY)
-        spec = load_spec(root / "tiny.toml", overrides)
-        out = root / "out"
-        writer.prepare(out, writer.dataset_metadata(spec))
-        for s in range(writer.shard_count(spec)):
-            writer.write_shard(spec, s, out)
-        return out
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "spec.toml").write_text(text)
+    spec = load_spec(root / "spec.toml", list(overrides))
+    out = root / "out"
+    writer.prepare(out, writer.dataset_metadata(spec))
+    for s in range(writer.shard_count(spec)):
+        writer.write_shard(spec, s, out)
+    return out
 
-    return render
+
+@pytest.fixture(scope="session")
+def render_tiny():
+    """``render(root, overrides)``: the tiny pile spec rendered in this process into ``root/out``."""
+    return lambda root, overrides: render_spec(root, TINY, overrides)
 
 
 TOF_SPEC = """  # a 45° square camera with a co-located 8x8 ToF, exact or realistic (test_tinydepth_readings)
@@ -117,19 +120,8 @@ samples_per_zone = 4
 """
 
 
-def render_tof_pile(root, realistic: bool):
-    from worldgen import writer
-    from worldgen.spec import load_spec
-
-    root.mkdir(parents=True, exist_ok=True)
-    text = TOF_SPEC + ("\n[sensors.realistic]\nambient = 0.05\n" if realistic else "")
-    (root / "spec.toml").write_text(text)
-    spec = load_spec(root / "spec.toml")
-    out = root / "out"
-    writer.prepare(out, writer.dataset_metadata(spec))
-    for s in range(spec.dataset.scenes):
-        writer.write_shard(spec, s, out)
-    return out
+def render_tof_pile(root: Path, realistic: bool) -> Path:
+    return render_spec(root, TOF_SPEC + ("\n[sensors.realistic]\nambient = 0.05\n" if realistic else ""))
 
 
 @pytest.fixture(scope="session")
