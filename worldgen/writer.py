@@ -189,8 +189,10 @@ def discard_shard(out: Path, shard: int) -> None:
     shutil.rmtree(trash, ignore_errors=True)
 
 
-def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
-    """Render every scene of ``shard`` (:func:`worldgen.pipeline.shard_samples`) and publish the shard."""
+def write_shard(spec: Spec, shard: int, out: str | Path, rendered: Callable[[], None] | None = None) -> dict:
+    """Render every scene of ``shard`` (:func:`worldgen.pipeline.shard_samples`) and publish the shard.
+
+    ``rendered`` (see :func:`publish_shard`) is called once the last sample is rendered."""
     return write_samples(
         out,
         shard,
@@ -199,6 +201,7 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
         shard_samples(spec, shard),
         spec.outputs.compression,
         spec.outputs.half_float,
+        rendered,
     )
 
 
@@ -210,6 +213,7 @@ def write_samples(
     samples: Iterable[Sample],
     codec: str = "none",
     half: bool = False,
+    rendered: Callable[[], None] | None = None,
 ) -> dict:
     """Publish shard ``shard`` from ``samples``: one EXR + NPZ pair per sample, sealed into the manifest.
 
@@ -225,7 +229,7 @@ def write_samples(
             seal(names)
         return entries
 
-    return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill)
+    return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill, rendered)
 
 
 def publish_shard(
@@ -234,6 +238,7 @@ def publish_shard(
     scenes: list[int],
     spec_sha256: str,
     fill: Callable[[Path, Callable[[list[str]], None]], list[dict]],
+    rendered: Callable[[], None] | None = None,
 ) -> dict:
     """Publish ``shards/<shard_id>`` atomically: ``fill(tmp, seal)`` writes the files into a private folder and
     returns the samples; every file in it is checksummed into the sealed manifest, written last, and
@@ -243,7 +248,9 @@ def publish_shard(
 
     ``seal(names)`` hands finished files to a thread that hashes and fsyncs them while ``fill`` goes on
     rendering (fsync mostly waits for the disk, and that wait is hidden behind rendering); files ``fill``
-    never hands over (shard-level files) are sealed at the end.
+    never hands over (shard-level files) are sealed at the end. ``rendered()``, if given, is called when
+    ``fill`` has returned, before the wait for the disk: a pool worker uses it to start its next shard
+    while this one's last files are hashed, fsynced and published (:mod:`worldgen.jobs`).
     """
     final = out / SHARDS_DIR / shard_id
     existing = load_manifest(final)
@@ -254,6 +261,8 @@ def publish_shard(
         sealed = []
         with ThreadPoolExecutor(1, thread_name_prefix="worldgen-seal") as sealer:
             samples = fill(tmp, lambda names: sealed.append(sealer.submit(seal_files, tmp, names)))
+            if rendered is not None:
+                rendered()
             files = {name: entry for fut in sealed for name, entry in fut.result().items()}
         files.update(seal_files(tmp, sorted(p.name for p in tmp.iterdir() if p.name not in files)))
         manifest = seal_json(
