@@ -121,3 +121,17 @@ def test_frame_round_trip_is_lossless(tmp_path):
     assert np.array_equal(np.stack([rgb["R"], rgb["G"], rgb["B"]], -1), arrays["rgb"])
     npz = read_npz((tmp_path / "s.npz").read_bytes())
     assert np.array_equal(npz["flow_fw_valid"], arrays["flow_fw_valid"]) and npz["frame"] == 3
+
+
+def test_resume_opens_only_the_shards_that_exist(tiny_spec_path, tmp_path, monkeypatch):
+    """Which shards are left is one listing of shards/ plus a manifest read per existing folder, not a look for
+    each of a million shards (on an object store, a request each)."""
+    spec = load_spec(tiny_spec_path, ["dataset.scenes=100000"])
+    writer.prepare(tmp_path, writer.dataset_metadata(spec))
+    writer.write_shard(spec, 7, tmp_path)
+    opened = []
+    real = writer.load_manifest
+    monkeypatch.setattr(writer, "load_manifest", lambda folder: opened.append(folder.name) or real(folder))
+    pending = writer.pending_shards(tmp_path, spec)
+    assert len(pending) == 99999 and 7 not in pending
+    assert opened == [shard_name(7)]

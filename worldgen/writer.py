@@ -159,8 +159,17 @@ def clean_debris(out: Path) -> None:
 
 
 def pending_shards(out: Path, spec: Spec) -> list[int]:
-    """Shards with no manifest yet: the work a (re)run still has to do."""
-    return [i for i in range(shard_count(spec)) if load_manifest(out / SHARDS_DIR / shard_name(i)) is None]
+    """Shards with no manifest yet: the work a (re)run still has to do.
+
+    One listing of ``shards/`` first, so only the folders that exist are opened: a fresh run of a
+    million shards, or one on an object store, does not ask for a million absent manifests."""
+    shards = out / SHARDS_DIR
+    present = {p.name for p in shards.iterdir()} if shards.is_dir() else set()
+    return [
+        i
+        for i in range(shard_count(spec))
+        if shard_name(i) not in present or load_manifest(shards / shard_name(i)) is None
+    ]
 
 
 def damaged_shards(out: Path, spec: Spec) -> dict[int, list[str]]:
