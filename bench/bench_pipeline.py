@@ -101,7 +101,8 @@ def in_process_files(spec, out: Path) -> float:
 
 
 def pool(spec, out: Path, client, shards: list | None = None) -> float:
-    """Seconds of ``render_dataset``; ``shards`` gets the compute seconds of each shard task (Dask's task stream)."""
+    """Seconds of ``render_dataset``; ``shards`` gets (worker, start, stop) of each shard task's compute (Dask's
+    task stream; a task's compute includes its tail, the wait for its last files, which overlaps the next shard)."""
     t0 = time.perf_counter()
     with get_task_stream(client) as stream:
         report = render_dataset(spec, out, progress=False, client=client)
@@ -109,9 +110,27 @@ def pool(spec, out: Path, client, shards: list | None = None) -> float:
     assert not report.failed, report.failed
     if shards is not None:
         shards.extend(
-            sum(s["stop"] - s["start"] for s in t["startstops"] if s["action"] == "compute") for t in stream.data
+            (t["worker"], s["start"], s["stop"])
+            for t in stream.data
+            for s in t["startstops"]
+            if s["action"] == "compute"
         )
     return elapsed
+
+
+def busy_seconds(tasks: list[tuple[str, float, float]]) -> float:
+    """Seconds in which each worker ran at least one shard task, summed over workers (overlaps counted once)."""
+    total = 0.0
+    for worker in {w for w, _, _ in tasks}:
+        end = -float("inf")
+        for _, a, b in sorted(t for t in tasks if t[0] == worker):
+            total += max(0.0, b - max(a, end))
+            end = max(end, b)
+    return total
+
+
+def durations(tasks: list[tuple[str, float, float]]) -> list[float]:
+    return [b - a for _, a, b in tasks]
 
 
 def best_split(seconds: list[float]) -> float:
@@ -172,7 +191,7 @@ def main() -> None:
     )
     runs: dict[str, list[float]] = {"bare": [], "files": [], "pool1": [], "pool2": []}
     cpu: dict[str, list[float]] = {k: [] for k in runs}
-    tasks: dict[str, list[list[float]]] = {"pool1": [], "pool2": []}  # per repeat: seconds of each shard task
+    tasks: dict[str, list[list]] = {"pool1": [], "pool2": []}  # per repeat: (worker, start, stop) of each shard task
     with (
         tempfile.TemporaryDirectory(prefix="worldgen-bench-") as tmp,
         local_cluster(1) as lc1,
@@ -212,10 +231,10 @@ def main() -> None:
         f"(x{med['pool1'] / med['files']:.3f} of in-process + files: cost of Dask)"
     )
     print(f"pool, 2 workers     : speed-up over 1 worker x{med['pool1'] / med['pool2']:.2f}")
-    busy = [sum(ts) for ts in tasks["pool2"]]
-    slow = statistics.median(b / sum(ts1) for b, ts1 in zip(busy, tasks["pool1"]))
-    idle = statistics.median(1 - b / (2 * wall) for b, wall in zip(busy, runs["pool2"]))
-    bound = statistics.median(b / best_split(ts) for b, ts in zip(busy, tasks["pool2"]))
+    work = [sum(durations(ts)) for ts in tasks["pool2"]]
+    slow = statistics.median(b / sum(durations(ts1)) for b, ts1 in zip(work, tasks["pool1"]))
+    idle = statistics.median(1 - busy_seconds(ts) / (2 * wall) for ts, wall in zip(tasks["pool2"], runs["pool2"]))
+    bound = statistics.median(b / best_split(durations(ts)) for b, ts in zip(work, tasks["pool2"]))
     print(
         f"  taken apart       : shards x{slow:.3f} slower when two run at once, a worker idle {idle:.1%} of the run; "
         f"the best split of these {len(tasks['pool2'][0])} shards in two allows x{bound:.2f} "
