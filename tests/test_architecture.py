@@ -59,6 +59,7 @@ LAYERS: dict[str, list[str]] = {
         "worldgen.export",
         "worldgen.interactive",
         "worldgen.interactive_shards",
+        "worldgen.testing",
         "worldgen.cli",
     ],
     **{c: [c] for c in CONSUMERS},

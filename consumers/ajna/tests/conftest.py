@@ -3,17 +3,11 @@
 
 from __future__ import annotations
 
-import atexit
-import os
-import shutil
-import tempfile
-import textwrap
-
 import pytest
 
-os.environ.setdefault("WORLDGEN_CACHE", tempfile.mkdtemp(prefix="ajna-test-cache-"))
-if os.environ["WORLDGEN_CACHE"].startswith(tempfile.gettempdir()):
-    atexit.register(shutil.rmtree, os.environ["WORLDGEN_CACHE"], ignore_errors=True)
+from worldgen.testing import hermetic_cache, render_spec
+
+hermetic_cache()  # at import time: subprocesses and workers started by the tests inherit it
 
 SPEC = """
 [dataset]
@@ -59,17 +53,8 @@ boundary = true
 
 
 def render(root, overrides=()):
-    from worldgen import writer
-    from worldgen.spec import load_spec
-
-    root.mkdir(parents=True, exist_ok=True)
-    (root / "spec.toml").write_text(textwrap.dedent(SPEC))
-    spec = load_spec(root / "spec.toml", list(overrides))
-    out = root / "out"
-    writer.prepare(out, writer.dataset_metadata(spec))
-    for s in range(spec.dataset.scenes):
-        writer.write_shard(spec, s, out)
-    return out
+    """The tiny spec with TOML ``overrides`` rendered in this process into ``root/out``."""
+    return render_spec(root, SPEC, overrides, index=False)
 
 
 @pytest.fixture(scope="session")

@@ -3,72 +3,19 @@
 
 from __future__ import annotations
 
-import atexit
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import pytest
 
-# Processed assets are cached on disk; never reuse (or pollute) the user's cache. Set at import time
-# so the writer, subprocesses and loader workers started by the tests inherit it.
-os.environ["WORLDGEN_CACHE"] = tempfile.mkdtemp(prefix="tinydepth-test-cache-")
-atexit.register(shutil.rmtree, os.environ["WORLDGEN_CACHE"], ignore_errors=True)
+from worldgen.testing import TINY_PILE, hermetic_cache, render_spec
 
-TINY = """
-[dataset]
-name = "tiny"
-seed = 11
-scenes = 3
-frames = 3
-fps = 24
-scenes_per_shard = 1
-
-[generator]
-kind = "pile"
-
-[generator.pile]
-count = { int = [2, 3] }
-assets = ["primitive:cube", "primitive:sphere", "pyvista:nut"]
-size = { uniform = [0.2, 0.3] }
-drop_height = 0.2
-spread = 0.3
-
-[generator.pile.physics]
-warmup = 0.125
-
-[camera]
-resolution = [48, 36]
-fov = 60
-motion = "orbit"
-
-[camera.orbit]
-radius = 2.0
-height = 1.2
-start_angle = { uniform = [0.0, 360.0] }
-"""
-
-
-def render_spec(root: Path, text: str, overrides: list[str] | tuple[str, ...] = ()) -> Path:
-    """The spec ``text`` rendered in this process into ``root/out`` (written to ``root/spec.toml``)."""
-    from worldgen import writer
-    from worldgen.spec import load_spec
-
-    root.mkdir(parents=True, exist_ok=True)
-    (root / "spec.toml").write_text(text)
-    spec = load_spec(root / "spec.toml", list(overrides))
-    out = root / "out"
-    writer.prepare(out, writer.dataset_metadata(spec))
-    for s in range(writer.shard_count(spec)):
-        writer.write_shard(spec, s, out)
-    return out
+hermetic_cache()  # at import time: the writer, subprocesses and loader workers started by the tests inherit it
 
 
 @pytest.fixture(scope="session")
 def render_tiny():
     """``render(root, overrides)``: the tiny pile spec rendered in this process into ``root/out``."""
-    return lambda root, overrides: render_spec(root, TINY, overrides)
+    return lambda root, overrides: render_spec(root, TINY_PILE, overrides, index=False)
 
 
 TOF_SPEC = """  # a 45° square camera with a co-located 8x8 ToF, exact or realistic (test_tinydepth_readings)
@@ -121,7 +68,7 @@ samples_per_zone = 4
 
 
 def render_tof_pile(root: Path, realistic: bool) -> Path:
-    return render_spec(root, TOF_SPEC + ("\n[sensors.realistic]\nambient = 0.05\n" if realistic else ""))
+    return render_spec(root, TOF_SPEC + ("\n[sensors.realistic]\nambient = 0.05\n" if realistic else ""), index=False)
 
 
 @pytest.fixture(scope="session")
