@@ -68,6 +68,11 @@ def _parser() -> argparse.ArgumentParser:
         help="plain sigmoid output instead of a correction of the ToF prior (model.py)",
     )
     t.add_argument(
+        "--gate",
+        action="store_true",
+        help="a per-pixel confidence scales the correction of the ToF prior (model.py), starting near 0",
+    )
+    t.add_argument(
         "--val-l5-noise",
         action="store_true",
         help="validate with the training ToF noise (fixed seed, like eval --l5-noise thesis)",
@@ -191,6 +196,7 @@ def _train(args) -> None:
         loss=loss,
         augment=aug,
         tof_residual=not args.no_tof_residual,
+        gate=args.gate,
         val_l5_noise=args.val_l5_noise,
         reading_mix=args.reading_mix,
         val_reading=args.val_reading,

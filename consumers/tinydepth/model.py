@@ -46,6 +46,8 @@ class ModelConfig:
     max_depth: float = MAX_DEPTH
     tof_residual: bool = False  # predict a correction of the ToF prior (see the module docstring); False
     # is the plain max_depth * sigmoid output of checkpoints saved before it
+    gate: bool = False  # with tof_residual: a per-pixel confidence c in (0, 1) scales the correction (c * r);
+    # False: the head's correction alone, as in checkpoints saved before it
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -58,6 +60,7 @@ CONFIGS: dict[str, ModelConfig] = {
 }
 
 TOF_CELLS = 8  # the L5's 8 x 8 zones
+GATE_INIT = -2.0  # initial confidence logit of a gated head: c = sigmoid(-2) = 0.12
 
 
 class ToFPrior(nn.Module):
@@ -91,14 +94,18 @@ class ToFPrior(nn.Module):
 
 
 class ResidualOutput(nn.Module):
-    """D = max_depth * sigmoid(logit(D0 / max_depth) + r): the head's r corrects the prior D0 (float, kept
-    out of quantisation with the head)."""
+    """D = max_depth * sigmoid(logit(D0 / max_depth) + c * r): the head's r corrects the prior D0, scaled by the
+    per-pixel confidence c = sigmoid(g) of a gated head (N x 4 x H x W: r1, r2, g1, g2; c = 1 without a gate).
+    Float, kept out of quantisation with the head."""
 
-    def __init__(self, max_depth: float = MAX_DEPTH, margin: float = 1e-3):
+    def __init__(self, max_depth: float = MAX_DEPTH, margin: float = 1e-3, gated: bool = False):
         super().__init__()
-        self.max_depth, self.margin = max_depth, margin
+        self.max_depth, self.margin, self.gated = max_depth, margin, gated
 
     def forward(self, r: torch.Tensor, prior: torch.Tensor) -> torch.Tensor:
+        if self.gated:
+            r, g = r.chunk(2, dim=1)
+            r = torch.sigmoid(g) * r
         p = (prior / self.max_depth).clamp(self.margin, 1.0 - self.margin)
         return torch.sigmoid(torch.log(p) - torch.log1p(-p) + r) * self.max_depth
 
@@ -119,9 +126,14 @@ class TinyDepth(nn.Module):
         self.ups = nn.ModuleList(
             UpProj(w[i + 1], w[i], fast=(levels - 1 - i) >= config.slow_levels) for i in reversed(range(levels))
         )
-        self.head = nn.Conv2d(w[0], 2, 3, 1, 1)
+        gated = config.tof_residual and config.gate
+        self.head = nn.Conv2d(w[0], 4 if gated else 2, 3, 1, 1)
         if config.tof_residual:
-            self.prior, self.output = ToFPrior(config.max_depth), ResidualOutput(config.max_depth)
+            self.prior, self.output = ToFPrior(config.max_depth), ResidualOutput(config.max_depth, gated=gated)
+            if gated:  # the confidence starts uniform at sigmoid(GATE_INIT): close to the prior, trusting it
+                with torch.no_grad():
+                    self.head.weight[2:].zero_()
+                    self.head.bias[2:].fill_(GATE_INIT)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: N x 8 x H x W (H, W multiples of 2**(stages+1)) -> N x 2 x H x W depth in metres."""

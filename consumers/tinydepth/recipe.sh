@@ -11,8 +11,9 @@ EPOCHS=${EPOCHS:-14}
 LR=${LR:-2e-3}
 LR_SCHEDULE=${LR_SCHEDULE:-constant}
 RUN=$OUT/${RUN:-run}
-PILE_SCENES=${PILE_SCENES:-20}
-TASK_SCENES=${TASK_SCENES:-5}
+PILE_SCENES=${PILE_SCENES:-80}
+TASK_SCENES=${TASK_SCENES:-20}
+HELDOUT_SCENES=${HELDOUT_SCENES:-6}  # pile_heldout, fragmentation and each generator's validation split
 WORKERS=${WORKERS:-2}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 SPECS=$(cd "$(dirname "$0")/../../scenespecs" && pwd)
@@ -29,8 +30,14 @@ render "$SPECS/tinydepth_city.toml" --out "$OUT/city" "${LEAN[@]}" --set dataset
 render "$SPECS/tinydepth_forest.toml" --out "$OUT/forest" "${LEAN[@]}" --set dataset.scenes="$TASK_SCENES"
 render "$SPECS/tinydepth_gap.toml" --out "$OUT/gap" "${LEAN[@]}" --set dataset.scenes="$TASK_SCENES"
 render "$SPECS/tinydepth_pile.toml" --out "$OUT/pile_heldout" "${LEAN[@]}" "${PILE[@]}" --set dataset.seed=9001 \
-    --set dataset.scenes=3
-render "$SPECS/tinydepth_fragmentation.toml" --out "$OUT/fragmentation" "${LEAN[@]}" --set dataset.scenes=2
+    --set dataset.scenes="$HELDOUT_SCENES"
+# validation splits of the other training generators (another seed): with pile_heldout, what model and
+# hyper-parameter choices are made on -- never the fragmentation test set
+for g in city forest gap; do
+    render "$SPECS/tinydepth_$g.toml" --out "$OUT/${g}_val" "${LEAN[@]}" --set dataset.seed=9001 \
+        --set dataset.scenes="$HELDOUT_SCENES"
+done
+render "$SPECS/tinydepth_fragmentation.toml" --out "$OUT/fragmentation" "${LEAN[@]}" --set dataset.scenes="$HELDOUT_SCENES"
 [ "${RENDER_ONLY:-0}" = 1 ] && exit 0
 
 # curriculum: each pair's L5 is the exact reading, the realistic model or the thesis augmentation (1:1:1);

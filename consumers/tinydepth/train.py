@@ -51,6 +51,7 @@ class TrainConfig:
     loss: LossConfig = field(default_factory=LossConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     tof_residual: bool = True  # the model corrects the ToF prior (model.py); False: plain sigmoid output
+    gate: bool = False  # a per-pixel confidence scales that correction (model.ModelConfig.gate)
     val_l5_noise: bool = False  # validation ToF with the training noise model, fixed seed
     # curriculum of ToF reading models: weights of (exact, realistic, thesis) per training pair (data.READINGS);
     # None: the dataset's stored reading with the thesis augmentation on every pair (the original recipe)
@@ -167,13 +168,15 @@ def _train(cfg: TrainConfig, resume: bool, log, device: torch.device) -> Path:
 
     start_epoch, history = 0, []
     torch.manual_seed(cfg.seed)
-    model = TinyDepth(replace(CONFIGS[cfg.model], tof_residual=cfg.tof_residual)).to(device)  # weights from the seed
+    model = TinyDepth(replace(CONFIGS[cfg.model], tof_residual=cfg.tof_residual, gate=cfg.gate)).to(
+        device
+    )  # weights from the seed
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
     if resume and (out / "last.pt").is_file():
         ck = torch.load(out / "last.pt", map_location=device, weights_only=False)
         saved = json.loads((out / "config.json").read_text())
-        for key in ("data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual", "reading_mix"):
-            if saved.get(key, False if key == "tof_residual" else None) != cfg.to_dict().get(key):
+        for key in ("data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual", "gate", "reading_mix"):
+            if saved.get(key, False if key in ("tof_residual", "gate") else None) != cfg.to_dict().get(key):
                 raise ValueError(
                     f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now {cfg.to_dict()[key]!r}"
                 )

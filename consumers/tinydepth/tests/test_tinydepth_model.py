@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 import torch.nn.functional as F
@@ -9,7 +11,16 @@ import torch.nn.functional as F
 from tinydepth.augment import paint
 from tinydepth.blocks import FastUpConv, UpConv, unpool2x
 from tinydepth.data import regular_zones
-from tinydepth.model import CONFIGS, ModelConfig, TinyDepth, ToFPrior, build, count_parameters, swap_views
+from tinydepth.model import (
+    CONFIGS,
+    GATE_INIT,
+    ModelConfig,
+    TinyDepth,
+    ToFPrior,
+    build,
+    count_parameters,
+    swap_views,
+)
 from tinydepth.quantize import export, load_exported, quantize_int8
 
 TINY = ModelConfig(widths=(4, 8, 8), blocks=(1, 1), slow_levels=1)
@@ -80,9 +91,10 @@ def test_input_size_must_fit_the_stages():
         m(torch.rand(1, 8, 36, 36))  # 36 is not a multiple of 8: skip shapes disagree
 
 
-def test_int8_export_round_trip(tmp_path):
+@pytest.mark.parametrize("gate", [False, True])
+def test_int8_export_round_trip(tmp_path, gate):
     torch.manual_seed(0)
-    m = build("tinydepth-s")
+    m = TinyDepth(replace(CONFIGS["tinydepth-s"], gate=gate))
     m.train()
     with torch.no_grad():
         for _ in range(3):  # settle the BatchNorm statistics away from their init
@@ -141,3 +153,25 @@ def test_residual_output_corrects_the_tof_prior():
     torch.nn.init.zeros_(plain.head.bias)
     with torch.no_grad():
         assert torch.allclose(plain(x), torch.full((1, 2, 32, 32), 2.0))  # plain: max_depth * sigmoid(0)
+
+
+def test_gated_residual_scales_the_correction_by_its_confidence():
+    cfg = ModelConfig(widths=(4, 8, 8), blocks=(1, 1), slow_levels=1, tof_residual=True, gate=True)
+    torch.manual_seed(0)
+    m = TinyDepth(cfg).eval()
+    assert m.head.out_channels == 4 and torch.all(m.head.weight[2:] == 0)
+    assert torch.allclose(m.head.bias[2:], torch.full((2,), GATE_INIT))  # starts trusting the prior
+    values = torch.linspace(0.5, 3.5, 64).reshape(1, 8, 8).expand(2, 8, 8)
+    x = torch.rand(1, 8, 32, 32)
+    x[0, 6:] = paint(values, torch.ones(2, 8, 8, dtype=torch.bool), regular_zones(32, 32, 8))
+    ref = F.interpolate(values[None], size=(32, 32), mode="bilinear", align_corners=False)[0]
+    with torch.no_grad():
+        torch.nn.init.zeros_(m.head.weight)
+        r = float(torch.log(torch.tensor(2.0)))
+        for gate, c in ((0.0, 0.5), (-30.0, 0.0), (30.0, 1.0)):
+            m.head.bias.copy_(torch.tensor([r, r, gate, gate]))
+            y = m(x)[0]
+            odds = y / (4.0 - y)
+            assert torch.allclose(odds, 2**c * ref / (4.0 - ref), rtol=1e-4)  # D odds scaled by e^(c r)
+    ungated = TinyDepth(ModelConfig(widths=(4, 8, 8), blocks=(1, 1), slow_levels=1, tof_residual=True))
+    assert count_parameters(m) == count_parameters(ungated) + 2 * (4 * 9 + 1)  # two confidence channels
