@@ -14,8 +14,6 @@ The output folder holds ``config.json`` (the run's settings), ``last.pt`` (model
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -24,12 +22,18 @@ from pathlib import Path
 import torch
 from torch.utils.data import DataLoader
 from trainkit import deterministic
+from trainkit.checkpoints import save_checkpoint, start_run, write_logs
 
 from .augment import AugmentConfig
 from .data import TinyDepthPairs
 from .evaluate import evaluate
 from .losses import LossConfig, total_loss
 from .model import CONFIGS, ModelConfig, TinyDepth, swap_views
+
+# settings that must match for --resume to continue the same run (epochs and the schedule may change), and the
+# value of those added later in runs saved before them
+RESUME_KEYS = ("data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual", "gate", "reading_mix")
+RESUME_DEFAULTS = {"tof_residual": False, "gate": False}
 
 
 @dataclass
@@ -166,30 +170,13 @@ def _train(cfg: TrainConfig, resume: bool, log, device: torch.device) -> Path:
         )
         val_loader = DataLoader(val_set, batch_size=cfg.batch_size, num_workers=cfg.workers)
 
-    start_epoch, history = 0, []
     torch.manual_seed(cfg.seed)
-    model = TinyDepth(replace(CONFIGS[cfg.model], tof_residual=cfg.tof_residual, gate=cfg.gate)).to(
-        device
-    )  # weights from the seed
+    model_cfg = replace(CONFIGS[cfg.model], tof_residual=cfg.tof_residual, gate=cfg.gate)
+    model = TinyDepth(model_cfg).to(device)  # weights from the seed
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
-    if resume and (out / "last.pt").is_file():
-        ck = torch.load(out / "last.pt", map_location=device, weights_only=False)
-        saved = json.loads((out / "config.json").read_text())
-        for key in ("data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual", "gate", "reading_mix"):
-            if saved.get(key, False if key in ("tof_residual", "gate") else None) != cfg.to_dict().get(key):
-                raise ValueError(
-                    f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now {cfg.to_dict()[key]!r}"
-                )
-        model.load_state_dict(ck["state_dict"])
-        opt.load_state_dict(ck["optimizer"])
-        start_epoch = ck["epoch"] + 1
-        history = json.loads((out / "log.json").read_text()) if (out / "log.json").is_file() else []
-        history = [h for h in history if h["epoch"] < start_epoch]
-        log(f"resumed from {out / 'last.pt'} after epoch {ck['epoch']}")
-    elif (out / "last.pt").is_file():
-        raise ValueError(f"{out}: holds a run already (last.pt); pass --resume to continue it or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    start_epoch, history = start_run(
+        out, cfg.to_dict(), RESUME_KEYS, model, opt, resume, RESUME_DEFAULTS, map_location=device, log=log
+    )
     log(
         f"{cfg.model}: {sum(p.numel() for p in model.parameters()):,} parameters on {device}; "
         f"{len(subset)} training pairs at {cfg.size}x{cfg.size}"
@@ -232,26 +219,8 @@ def _train(cfg: TrainConfig, resume: bool, log, device: torch.device) -> Path:
                 log("val l5 baseline: " + ", ".join(f"{k} {v:.4g}" for k, v in metrics["l5_smooth"].items()))
         row["seconds"] = time.perf_counter() - t0
         history.append(row)
-        torch.save(
-            {
-                "model_config": model.config.to_dict(),
-                "state_dict": model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "epoch": epoch,
-            },
-            out / "last.pt.tmp",
-        )
-        (out / "last.pt.tmp").replace(out / "last.pt")
-        _write_logs(out, history)
+        save_checkpoint(out, model, opt, epoch, {"model_config": model.config.to_dict()})
+        write_logs(out, history)
         log(" ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
     save_model(out / "model.pt", model, {"train_config": cfg.to_dict()})
     return out / "model.pt"
-
-
-def _write_logs(out: Path, history: list[dict]) -> None:
-    (out / "log.json").write_text(json.dumps(history, indent=1) + "\n")
-    keys = list(dict.fromkeys(k for row in history for k in row))
-    with open(out / "log.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(history)
