@@ -7,9 +7,10 @@
 set -euo pipefail
 OUT=${1:-out/tinydepth_recipe}
 SIZE=${SIZE:-64}
-EPOCHS=${EPOCHS:-14}
+EPOCHS=${EPOCHS:-40}
 LR=${LR:-2e-3}
-LR_SCHEDULE=${LR_SCHEDULE:-constant}
+LR_SCHEDULE=${LR_SCHEDULE:-cosine}
+TRUST=${TRUST:-1.0}
 RUN=$OUT/${RUN:-run}
 PILE_SCENES=${PILE_SCENES:-80}
 TASK_SCENES=${TASK_SCENES:-20}
@@ -41,11 +42,12 @@ render "$SPECS/tinydepth_fragmentation.toml" --out "$OUT/fragmentation" "${LEAN[
 [ "${RENDER_ONLY:-0}" = 1 ] && exit 0
 
 # curriculum: each pair's L5 is the exact reading, the realistic model or the thesis augmentation (1:1:1);
-# the trust term keeps the output at the prior where the prior is right
+# the gate (a per-pixel confidence on the correction, starting near 0) and the trust term keep the output at
+# the prior where the prior is right
 RESUME=(); [ -f "$RUN/last.pt" ] && RESUME=(--resume)
 tinydepth train "$OUT/pile" "$OUT/city" "$OUT/forest" "$OUT/gap" --out "$RUN" --val "$OUT/pile_heldout" \
     --model tinydepth-s --size "$SIZE" --epochs "$EPOCHS" --batch-size 8 --lr "$LR" --lr-schedule "$LR_SCHEDULE" \
-    --loss l1 --reading-mix 1,1,1 --trust-weight 0.5 --val-reading realistic --threads 1 "${RESUME[@]}"
+    --loss l1 --gate --reading-mix 1,1,1 --trust-weight "$TRUST" --val-reading realistic --threads 1 "${RESUME[@]}"
 tinydepth export "$RUN/model.pt" --data "$OUT/pile" --size "$SIZE" --out "$RUN/model_int8.pt"
 # issue 19's target table: both held-out sets under the exact, realistic and thesis readings, float and int8
 python "$(dirname "$0")/../../bench/bench_tinydepth_targets.py" --in-domain "$OUT/pile_heldout" \
