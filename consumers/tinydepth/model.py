@@ -18,6 +18,12 @@ baseline of evaluate.py, so an untrained network starts at the sensor's accuracy
 sensor gets wrong (the thesis's "residual learning" applied to the output, not only inside the encoder).
 Without a ToF signal the prior is flat and the network has to infer depth from the images alone.
 
+Gate (``gate``, train ``--gate``; off in the shipped TinyDepth-S): two more head channels give a per-pixel
+confidence c = sigmoid(g) and the correction becomes c * r. It starts at c = sigmoid(-2) everywhere, so the
+untrained network stays near its prior, and opens only where the losses pay for moving: a correction that
+is right where the reading is wrong and zero where the reading is right no longer have to come from one
+map. It adds 2 * (widths[0] * 9 + 1) parameters (146 for tinydepth-s).
+
 Sizes (parameter counts are checked by consumers/tinydepth/tests/test_tinydepth_model.py):
 
 - ``tinydepth``:   15,764,083 parameters (thesis: 15.782 M, 61 MB float32).

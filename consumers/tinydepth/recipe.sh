@@ -3,17 +3,21 @@
 # with the realistic L5, train on it with the reading curriculum, export int8, evaluate. Rerun it as is:
 #   consumers/tinydepth/recipe.sh [OUT]        (default OUT = out/tinydepth_recipe; every stage resumes)
 # Small on purpose (CPU, one torch thread): 128 px renders, 64 px network input. Scale SCENES/EPOCHS/SIZE up
-# with the environment variables below when a bigger machine is at hand.
+# with the environment variables below when a bigger machine is at hand. The defaults are the shipped weights'
+# settings (rerun today they give weights of the same quality, not the same bytes: README, "Shipped weights");
+# the larger gated candidate of README's table (not shipped: worse out of domain) is
+#   PILE_SCENES=80 TASK_SCENES=20 EPOCHS=40 LR_SCHEDULE=cosine TRUST=1.0 GATE=1 consumers/tinydepth/recipe.sh OUT
 set -euo pipefail
 OUT=${1:-out/tinydepth_recipe}
 SIZE=${SIZE:-64}
-EPOCHS=${EPOCHS:-40}
+EPOCHS=${EPOCHS:-14}
 LR=${LR:-2e-3}
-LR_SCHEDULE=${LR_SCHEDULE:-cosine}
-TRUST=${TRUST:-1.0}
+LR_SCHEDULE=${LR_SCHEDULE:-constant}
+TRUST=${TRUST:-0.5}
+GATE=${GATE:-0}  # 1: --gate (a per-pixel confidence on the correction)
 RUN=$OUT/${RUN:-run}
-PILE_SCENES=${PILE_SCENES:-80}
-TASK_SCENES=${TASK_SCENES:-20}
+PILE_SCENES=${PILE_SCENES:-20}
+TASK_SCENES=${TASK_SCENES:-5}
 HELDOUT_SCENES=${HELDOUT_SCENES:-6}  # pile_heldout, fragmentation and each generator's validation split
 WORKERS=${WORKERS:-2}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
@@ -42,12 +46,12 @@ render "$SPECS/tinydepth_fragmentation.toml" --out "$OUT/fragmentation" "${LEAN[
 [ "${RENDER_ONLY:-0}" = 1 ] && exit 0
 
 # curriculum: each pair's L5 is the exact reading, the realistic model or the thesis augmentation (1:1:1);
-# the gate (a per-pixel confidence on the correction, starting near 0) and the trust term keep the output at
-# the prior where the prior is right
+# the trust term (and with GATE=1 the confidence gate) keeps the output at the prior where the prior is right
 RESUME=(); [ -f "$RUN/last.pt" ] && RESUME=(--resume)
+GATED=(); [ "$GATE" = 1 ] && GATED=(--gate)
 tinydepth train "$OUT/pile" "$OUT/city" "$OUT/forest" "$OUT/gap" --out "$RUN" --val "$OUT/pile_heldout" \
     --model tinydepth-s --size "$SIZE" --epochs "$EPOCHS" --batch-size 8 --lr "$LR" --lr-schedule "$LR_SCHEDULE" \
-    --loss l1 --gate --reading-mix 1,1,1 --trust-weight "$TRUST" --val-reading realistic --threads 1 "${RESUME[@]}"
+    --loss l1 "${GATED[@]}" --reading-mix 1,1,1 --trust-weight "$TRUST" --val-reading realistic --threads 1 "${RESUME[@]}"
 tinydepth export "$RUN/model.pt" --data "$OUT/pile" --size "$SIZE" --out "$RUN/model_int8.pt"
 # issue 19's target table: both held-out sets under the exact, realistic and thesis readings, float and int8
 python "$(dirname "$0")/../../bench/bench_tinydepth_targets.py" --in-domain "$OUT/pile_heldout" \
