@@ -494,7 +494,7 @@ class _Frame:
                 for column, values in zip(out["normals"].T, self.R.T @ n_world):  # R^T n
                     column[pixel] = values
             if "rgb" in m:
-                base = None if self.textures == "none" else self._albedo(hit_face, obj, o_hit, d_hit, t_hit)
+                base = None if self.textures == "none" else self._albedo(hit_face, obj, o_hit, d_hit, t_hit, n_world)
                 for column, values in zip(out["rgb"].T, _shade(self.scene, obj, n_world, base)):
                     column[pixel] = values
         if "instance" in out:
@@ -527,13 +527,29 @@ class _Frame:
             out[key + "_valid"][seen] = True
 
     def _albedo(
-        self, face: np.ndarray, obj: np.ndarray, o_hit: np.ndarray, d_hit: np.ndarray, t_hit: np.ndarray
+        self,
+        face: np.ndarray,
+        obj: np.ndarray,
+        o_hit: np.ndarray,
+        d_hit: np.ndarray,
+        t_hit: np.ndarray,
+        n_world: np.ndarray,
     ) -> np.ndarray:
-        """(3, N) textured albedo of the hits (:mod:`worldgen.renderers.texture`)."""
+        """(3, N) textured albedo of the hits (:mod:`worldgen.renderers.texture`), with each hit's pixel
+        footprint (depth / focal length for a pinhole, distance / focal length for the other central models,
+        widened by 1/sqrt(cos) of the incidence; orthographic: none)."""
         g = self.geometry
         _, b1, b2 = intersect_triangles(o_hit, d_hit, gather(g._v0, face), gather(g._e1, face), gather(g._e2, face))
         points = o_hit.reshape(3, -1) + t_hit * d_hit
-        return texture.albedo(self.scene, self.textures, obj, face - g.face_start[obj], b1, b2, points, self.f)
+        footprint = None
+        if self.cam.model != "orthographic":
+            length = np.sqrt(np.einsum("ij,ij->j", d_hit, d_hit))
+            cos = np.abs(np.einsum("ij,ij->j", n_world, d_hit)) / np.maximum(length, 1e-300)
+            reach = t_hit if self.cam.model == "pinhole" else t_hit * length  # pinhole: d_z = 1, t is depth
+            footprint = reach / float(self.cam.intrinsics(self.f)[0, 0]) / np.sqrt(np.maximum(cos, 0.05))
+        return texture.albedo(
+            self.scene, self.textures, obj, face - g.face_start[obj], b1, b2, points, self.f, footprint
+        )
 
     def result(self, boundary_depth_jump: float) -> dict[str, np.ndarray]:
         H, W = self.cam.height, self.cam.width

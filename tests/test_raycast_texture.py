@@ -86,3 +86,44 @@ def test_spec_default_is_left_out_of_the_dump_and_bad_modes_fail():
         RenderSpec(raycast={"textures": "photo"})
     with pytest.raises(ValueError, match="textures"):
         RaycastRenderer(textures="photo")
+
+
+def checker_quad(tmp_path, size: float, texels: int, z: float = 2.0) -> SceneObject:
+    """A quad facing the camera showing a black/white checkerboard of one-texel squares, ``texels`` across."""
+    mesh = quad(size)
+    v = np.asarray(mesh.vertices)
+    mesh.visual = trimesh.visual.TextureVisuals(uv=v[:, :2] / size + 0.5)
+    ii, jj = np.mgrid[:texels, :texels]
+    img = (((ii + jj) % 2) * 255).astype(np.uint8)
+    path = tmp_path / f"checker{texels}.png"
+    cv2.imwrite(str(path), np.repeat(img[..., None], 3, -1))
+    return SceneObject(
+        "checker",
+        mesh,
+        pose_matrix([0, 0, z], Rotation.from_euler("x", 180.0, degrees=True))[None],
+        1,
+        1,
+        Material("checker", base_color=(0.5, 0.5, 0.5), texture=str(path)),
+    )
+
+
+def test_minified_image_reads_the_mip_level_of_the_pixel_footprint(tmp_path):
+    """A checkerboard of 128 texels on a quad 20 pixels across (6.4 texels a pixel) shows its mean, the same
+    however the camera shifts by a fraction of a pixel; a point sample would show a random texel (black or
+    white) that changes with the shift. Magnified (16 texels over 20 px), level 0 still shows the squares."""
+    cam = camera(40, 40, np.eye(4))  # f = 100: the 0.4 m quad at 2 m spans 20 px
+    minified = scene([checker_quad(tmp_path, 0.4, 128)], cam, SUN_UNIT)
+    rgb = RaycastRenderer(textures="uv").render(minified, 0, {"rgb"})[0]["rgb"]
+    inner = rgb[13:27, 13:27, 0]
+    assert abs(float(inner.mean()) - 0.5) < 0.05 and float(inner.std()) < 0.05
+    shifted = camera(40, 40, pose_matrix([0.003, 0.002, 0.0])[None])  # 0.15 x 0.1 px
+    rgb2 = RaycastRenderer(textures="uv").render(
+        scene([checker_quad(tmp_path, 0.4, 128)], shifted, SUN_UNIT), 0, {"rgb"}
+    )
+    assert float(np.abs(rgb2[0]["rgb"][13:27, 13:27, 0] - inner).max()) < 0.1
+
+    magnified = RaycastRenderer(textures="uv").render(
+        scene([checker_quad(tmp_path, 0.4, 4)], cam, SUN_UNIT), 0, {"rgb"}
+    )
+    squares = magnified[0]["rgb"][11:29, 11:29, 0]
+    assert float(squares.min()) < 0.02 and float(squares.max()) > 0.98  # five pixels per texel: level 0
