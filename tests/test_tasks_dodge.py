@@ -108,3 +108,21 @@ def test_imo_mask_is_the_thrown_objects():
         seen += arrays["imo_mask"].any()
     assert seen >= 5  # the throws are in view for a good part of the sequence
     assert math.isclose(scene.task.throws[1].launch_time, 0.1, abs_tol=1 / scene.fps)
+
+
+def test_hover_drifts_smoothly_with_jitter_time():
+    """jitter_time > 0: the same marginal sigma as independent draws, but frame-to-frame steps of a fraction of
+    it (a hovering robot drifts; independent draws shake it by sqrt(2) sigma every frame)."""
+    from worldgen.generators.dodge import hover_noise
+
+    rng = np.random.default_rng(0)
+    iid, smooth = hover_noise(rng, 20000, 0.0), hover_noise(np.random.default_rng(0), 20000, 30.0)
+    np.testing.assert_array_equal(iid, np.random.default_rng(0).normal(0.0, 1.0, size=(20000, 2, 3)))
+    assert abs(float(smooth.std()) - 1.0) < 0.1
+    step = float(np.diff(smooth, axis=0).std())
+    assert abs(step - math.sqrt(2 * (1 - math.exp(-1 / 30)))) < 0.02  # 0.26 sigma, against sqrt(2) for iid
+
+    still = generate_scene(_spec("generator.dodge.jitter_time=1.0"), 0).cameras[0].poses
+    shaky = generate_scene(_spec("generator.dodge.jitter_time=0.0"), 0).cameras[0].poses
+    moves = [float(np.linalg.norm(np.diff(p[:, :3, 3], axis=0), axis=1).mean()) for p in (still, shaky)]
+    assert moves[0] < 0.35 * moves[1]

@@ -1,8 +1,14 @@
 """Dodge task (thesis ch. 2.3.3): objects thrown or flown at a hovering camera, each aimed to hit it.
 
-The camera hovers at ``hover_position`` looking at ``look_at`` with Gaussian jitter (as camera.motion
-"hover"). Each throw starts ``distance`` from the hover position, in a direction ``azimuth`` off the
-optical axis and ``elevation`` above it, at ``speed``; the launch velocity is solved in closed form
+The camera hovers at ``hover_position`` looking at ``look_at`` with Gaussian jitter of sigma ``jitter``
+(position) and ``look_jitter`` (target): independent per frame (as camera.motion "hover") when
+``jitter_time`` is 0, else an Ornstein-Uhlenbeck drift with that correlation time and the same stationary
+sigma (:func:`hover_noise`). A hovering quadrotor drifts smoothly; independent draws at 30 fps move the
+camera ~1.4 cm between frames in a new direction each time (0.4 m/s of shaking), whose parallax and
+rotation flow are as large as a far thrown object's own motion.
+
+Each throw starts ``distance`` from the hover position, in a direction ``azimuth`` off the optical axis
+and ``elevation`` above it, at ``speed``; the launch velocity is solved in closed form
 (worldgen.tasks.throws.aim) so the body's centre passes through the hover position. A parabolic throw
 whose target is out of reach from the drawn elevation is launched from the lowest elevation that reaches
 it (plus 0.5°). Launch times are rounded to a frame; before its launch a body waits at its launch point.
@@ -203,7 +209,7 @@ def generate(spec: Spec, index: int) -> Scene:
     camera = make_camera(spec, index)
     hrng = scene_rng(ds.seed, index, STREAM_HOVER)
     sigma, look_sigma = float(draw(d.jitter, hrng)), float(draw(d.look_jitter, hrng))
-    noise = hrng.normal(0.0, 1.0, size=(frames, 2, 3))
+    noise = hover_noise(hrng, frames, float(d.jitter_time) * fps)
     poses = np.stack([look_at(hover + sigma * n[0], target + look_sigma * n[1]) for n in noise])
     truth = DodgeTruth(throws=throws, hover_position=hover, body_radius=d.body_radius)
     return Scene(
@@ -218,6 +224,22 @@ def generate(spec: Spec, index: int) -> Scene:
         background_color=tuple(spec.render.background),
         task=truth,
     )
+
+
+def hover_noise(rng: np.random.Generator, frames: int, correlation_frames: float) -> np.ndarray:
+    """(frames, 2, 3) unit-variance hover noise (position, target): independent standard normals when
+    ``correlation_frames`` is 0, else the stationary AR(1) n_t = a n_{t-1} + sqrt(1 - a²) z_t, a =
+    exp(-1 / correlation_frames), started from its stationary law (the same draws z, so the marginal sigma is
+    unchanged)."""
+    z = rng.normal(0.0, 1.0, size=(frames, 2, 3))
+    if correlation_frames <= 0:
+        return z
+    a = math.exp(-1.0 / correlation_frames)
+    out = np.empty_like(z)
+    out[0] = z[0]
+    for t in range(1, frames):
+        out[t] = a * out[t - 1] + math.sqrt(1.0 - a * a) * z[t]
+    return out
 
 
 def _fly(mesh, pose, v, spin, g, d, frames: int, fps: float) -> np.ndarray:

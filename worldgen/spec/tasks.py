@@ -176,6 +176,12 @@ class DodgeSpec(Strict):
     look_at: Vec3 = (0.0, 5.0, 1.5)
     jitter: Num(ge=0.0) = 0.01  # hover position noise, metres (sigma)
     look_jitter: Num(ge=0.0) = 0.01
+    jitter_time: float = Field(
+        0.0,
+        ge=0,
+        description="seconds: correlation time of the hover noise (an Ornstein-Uhlenbeck drift of the same sigma); "
+        "0: independent per frame",
+    )
     body_radius: float = Field(0.15, gt=0, description="metres: a throw hits when it passes this close")
     gravity: float = Field(9.81, ge=0)
     timestep: float = Field(1 / 480, gt=0, description="longest Bullet step, seconds (shortened to divide 1/fps)")
