@@ -49,6 +49,12 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--loss", default=DEFAULT, choices=sorted(PRESETS), help="uncertainty loss preset (Table 2.1)")
     t.add_argument("--lam", type=float, help="lambda of the preset (default: the table's)")
     t.add_argument("--threads", type=int, help="torch.set_num_threads (the recipe uses 1)")
+    t.add_argument(
+        "--static-pairs", type=float, default=0.0, help="share of training items made static pairs (zero flow)"
+    )
+    t.add_argument(
+        "--bn-pass", action="store_true", help="recompute model.pt's BatchNorm statistics over the training pairs"
+    )
     t.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
 
     e = sub.add_parser("eval", help="EPE, Fl-all, uncertainty quality and the OpenCV baselines on a dataset")
@@ -123,6 +129,8 @@ def _train(args) -> None:
         loss=args.loss,
         lam=args.lam,
         threads=args.threads,
+        static_pairs=args.static_pairs,
+        bn_pass=args.bn_pass,
     )
     print(f"wrote {train(cfg, resume=args.resume)}")
 

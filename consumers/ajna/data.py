@@ -13,7 +13,10 @@ motion the network cannot see, which the occluded-pixel EPE is measured against.
 
 Training augmentation (deterministic: ``numpy.random.default_rng([seed, epoch, index])``): a random crop
 (flow unchanged), a horizontal flip (u negated), the same brightness/contrast jitter on both frames and
-a little sensor noise per frame.
+a little sensor noise per frame. With ``static`` > 0, that share of the items becomes a *static pair*: frame f
+twice (each with its own sensor noise), flow zero and valid everywhere -- what a camera that holds still over
+a static world sees. The task scenes' and piles' cameras always move, and a network that never saw zero flow
+invents motion on a static camera (the fragmentation regression in README's Ajna section).
 """
 
 from __future__ import annotations
@@ -117,11 +120,14 @@ def stack_frames(rgb0: torch.Tensor, rgb1: torch.Tensor) -> torch.Tensor:
 
 
 def augment(
-    item: dict[str, torch.Tensor], crop: tuple[int, int] | None, rng: np.random.Generator
+    item: dict[str, torch.Tensor], crop: tuple[int, int] | None, rng: np.random.Generator, static: float = 0.0
 ) -> dict[str, torch.Tensor]:
-    """Random crop (W, H), horizontal flip, shared colour jitter, per-frame noise; see the module docstring."""
+    """Random crop (W, H), horizontal flip, shared colour jitter, per-frame noise, and with probability ``static``
+    a static pair; see the module docstring. ``static`` = 0 draws exactly what it drew before it existed."""
     x, flow, valid = item["input"], item["flow"], item["valid"]
     h, w = valid.shape
+    if static > 0 and rng.random() < static:
+        x, flow, valid = torch.cat([x[:3], x[:3]], 0), torch.zeros_like(flow), torch.ones_like(valid)
     if crop is not None:
         cw, ch = crop
         if cw > w or ch > h:
@@ -149,7 +155,8 @@ class AjnaPairs(Dataset):
     Items: ``input`` 6 x H x W, ``flow`` 2 x H x W, ``valid`` H x W; with ``full`` also ``flow_full``
     2 x H x W and ``full_valid`` H x W (the reprojected flow, see the module docstring) and ``boundary``
     H x W (all False when the dataset has no ``boundary``). With ``augment`` (training) the draws come
-    from ``default_rng([seed, epoch, index])``; call :meth:`set_epoch` every epoch.
+    from ``default_rng([seed, epoch, index])``; call :meth:`set_epoch` every epoch. ``static``: the share of
+    augmented items turned into static pairs (:func:`augment`).
     """
 
     def __init__(
@@ -160,6 +167,7 @@ class AjnaPairs(Dataset):
         seed: int = 0,
         full: bool = False,
         verify: bool = True,
+        static: float = 0.0,
     ):
         self.root = str(root)
         names = _modalities(self.root)
@@ -174,7 +182,9 @@ class AjnaPairs(Dataset):
         )
         if len(self.pairs) == 0:
             raise ValueError(f"{root}: no consecutive frame pairs (needs at least 2 frames per scene)")
-        self.augment, self.crop, self.seed, self.full = augment, crop, seed, full
+        if not 0.0 <= static < 1.0:
+            raise ValueError(f"static pairs: {static} is not a share in [0, 1)")
+        self.augment, self.crop, self.seed, self.full, self.static = augment, crop, seed, full, static
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -192,7 +202,7 @@ class AjnaPairs(Dataset):
             "valid": f0[VALID][0],
         }
         if self.augment:
-            return augment(item, self.crop, np.random.default_rng([self.seed, self.epoch, i]))
+            return augment(item, self.crop, np.random.default_rng([self.seed, self.epoch, i]), self.static)
         if self.full:
             item["flow_full"], item["full_valid"] = full_flow(s)
             item["boundary"] = f0[BOUNDARY][0] if BOUNDARY in f0 else torch.zeros_like(item["valid"])

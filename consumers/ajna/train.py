@@ -8,6 +8,13 @@ same weights as an uninterrupted one (same device and thread count; tests/test_t
 The run folder holds ``config.json``, ``last.pt`` (model, optimiser, epoch), ``model.pt`` (weights, model
 config and loss preset: what ``eval``/``predict``/``apply`` load), ``log.csv`` and ``log.json`` (one row per
 epoch: mean training loss parts, validation loss and EPE, learning rate, seconds).
+
+BatchNorm statistics (``bn_pass``): in training mode BN keeps an exponential average (momentum 0.1) of the
+last few dozen batches' statistics, and the pooled sets differ a lot (piles with flows of several pixels, task
+scenes with sub-pixel ones, static pairs), so model.pt's statistics depend on which sets the last batches
+drew. With ``bn_pass`` they are recomputed after the last epoch as the exact mean over one more augmented pass
+of all training pairs (``torch.optim.swa_utils.update_bn``); ``last.pt`` keeps the running ones, so resuming
+is unchanged, and the log's last row gains ``val_epe_bn`` (the validation EPE with the recomputed statistics).
 """
 
 from __future__ import annotations
@@ -20,6 +27,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
+from torch.optim.swa_utils import update_bn
 from torch.utils.data import DataLoader
 from trainkit import deterministic
 
@@ -29,7 +38,7 @@ from .uncertainty import DEFAULT, GeneralizedLoss, make_loss
 
 # settings that must match for --resume to continue the same run; epochs and lr_drop_epoch may change
 # (lengthen or shorten a run): the continued epochs follow the new schedule, which lr_at reads per epoch
-RESUME_KEYS = ("data", "model", "crop", "seed", "batch_size", "max_pairs", "loss", "lam", "lr")
+RESUME_KEYS = ("data", "model", "crop", "seed", "batch_size", "max_pairs", "loss", "lam", "lr", "static_pairs")
 
 
 @dataclass
@@ -48,6 +57,8 @@ class TrainConfig:
     loss: str = DEFAULT
     lam: float | None = None
     threads: int | None = None  # torch.set_num_threads; None leaves torch's default
+    static_pairs: float = 0.0  # share of training items made static pairs (zero flow; ajna.data.augment)
+    bn_pass: bool = False  # model.pt's BatchNorm statistics: one exact average over the training pairs (below)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -128,8 +139,9 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
     start_epoch, history = 0, []
     if resume and (out / "last.pt").is_file():
         saved = json.loads((out / "config.json").read_text())
+        defaults = TrainConfig(data="", out="").to_dict()  # keys a run's config.json predates
         for key in RESUME_KEYS:
-            if saved.get(key) != cfg.to_dict().get(key):
+            if saved.get(key, defaults[key]) != cfg.to_dict().get(key):
                 raise ValueError(
                     f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now {cfg.to_dict().get(key)!r}"
                 )
@@ -192,8 +204,31 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
         (out / "last.pt.tmp").replace(out / "last.pt")
         _write_logs(out, history)
         log(" ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
+    if cfg.bn_pass:
+        recompute_bn(model, train_set, subset, cfg)
+        if val_loader is not None:
+            history[-1]["val_epe_bn"] = validate(model, val_loader, loss)["epe"]
+            _write_logs(out, history)
+            log(f"BatchNorm statistics recomputed over {len(subset)} pairs: val_epe {history[-1]['val_epe_bn']:.4g}")
     save_model(out / "model.pt", model, loss, {"train_config": cfg.to_dict()})
     return out / "model.pt"
+
+
+def recompute_bn(model: Ajna, train_set, subset, cfg: TrainConfig) -> None:
+    """The exact mean BatchNorm statistics over one augmented pass of the training pairs (module docstring),
+    drawn as epoch ``cfg.epochs`` would be."""
+    train_set.set_epoch(cfg.epochs)
+    order = torch.Generator().manual_seed(cfg.seed * 100_003 + cfg.epochs)
+    loader = DataLoader(subset, batch_size=cfg.batch_size, shuffle=True, generator=order)
+    m = model.config.multiple
+
+    def inputs():
+        for batch in loader:
+            x = batch["input"]
+            yield F.pad(x, (0, (-x.shape[-1]) % m, 0, (-x.shape[-2]) % m), mode="replicate")
+
+    update_bn(inputs(), model)
+    model.eval()
 
 
 class _Pooled(torch.utils.data.ConcatDataset):
@@ -208,10 +243,13 @@ def _training_pairs(cfg: TrainConfig) -> AjnaPairs | _Pooled:
     """The augmented pairs of ``cfg.data``; dataset k draws its augmentation from seed + 7919 k (k = 0 keeps a
     single dataset's draws), and without a crop every dataset must have the first one's resolution."""
     if isinstance(cfg.data, str):
-        return AjnaPairs(cfg.data, augment=True, crop=cfg.crop, seed=cfg.seed)
+        return AjnaPairs(cfg.data, augment=True, crop=cfg.crop, seed=cfg.seed, static=cfg.static_pairs)
     if not cfg.data:
         raise ValueError("data: no training dataset given")
-    sets = [AjnaPairs(root, augment=True, crop=cfg.crop, seed=cfg.seed + 7919 * k) for k, root in enumerate(cfg.data)]
+    sets = [
+        AjnaPairs(root, augment=True, crop=cfg.crop, seed=cfg.seed + 7919 * k, static=cfg.static_pairs)
+        for k, root in enumerate(cfg.data)
+    ]
     if cfg.crop is None:
         sizes = [tuple(d.pairs[0]["frame0"]["flow_fw_valid"].shape[-2:]) for d in sets]
         for root, size in zip(cfg.data, sizes):

@@ -48,3 +48,25 @@ def test_missing_flow_is_one_line(tmp_path, render_pile):
     out = render_pile(tmp_path / "noflow", ["outputs.flow_fw=false", "dataset.scenes=1", "dataset.frames=2"])
     with pytest.raises(ValueError, match=r"needs the modalities \['flow_fw', 'flow_fw_valid'\]"):
         AjnaPairs(out)
+
+
+def test_static_pairs_are_frame_f_twice_with_zero_flow(pile):
+    plain = AjnaPairs(pile, augment=True, crop=(48, 32), seed=3)
+    none = AjnaPairs(pile, augment=True, crop=(48, 32), seed=3, static=0.0)
+    assert all(torch.equal(plain[1][k], none[1][k]) for k in plain[1])  # static = 0 draws what it drew before
+
+    x = torch.rand(6, 8, 10)
+    item = {"input": x, "flow": torch.randn(2, 8, 10), "valid": torch.zeros(8, 10, dtype=torch.bool)}
+    made = 0
+    for seed in range(40):
+        out = augment(item, None, np.random.default_rng(seed), static=0.5)
+        if np.random.default_rng(seed).random() < 0.5:  # the first draw decides
+            made += 1
+            assert not out["flow"].any() and out["valid"].all()
+            diff = (out["input"][:3] - out["input"][3:]).abs()
+            assert 0 < float(diff.max()) < 0.1  # the same frame, each copy with its own sensor noise
+        else:
+            assert out["flow"].abs().sum() > 0 and not out["valid"].any()
+    assert 5 < made < 35
+    with pytest.raises(ValueError, match=r"static pairs: 1.0 is not a share"):
+        AjnaPairs(pile, augment=True, static=1.0)

@@ -85,3 +85,27 @@ def test_several_datasets_are_pooled(pile, tmp_path):
     log = []
     train(cfg, log=log.append)
     assert f"{2 * len(single)} training pairs" in log[0]
+
+
+def test_bn_pass_recomputes_exact_mean_statistics(pile, tmp_path):
+    from ajna.train import _training_pairs
+
+    cfg = _cfg(pile, tmp_path / "e")
+    cfg.epochs, cfg.lr_drop_epoch, cfg.bn_pass, cfg.static_pairs = 1, None, True, 0.25
+    path = train(cfg, log=lambda s: None)
+    model = load_model(path)[0]
+    last = torch.load(tmp_path / "e" / "last.pt", weights_only=False)["state_dict"]
+    assert not torch.equal(model.state_dict()["stem.0.1.running_mean"], last["stem.0.1.running_mean"])
+
+    # the first BatchNorm's statistics are the mean of the batch means of its input over the pass's batches
+    train_set = _training_pairs(cfg)
+    subset = torch.utils.data.Subset(train_set, list(range(cfg.max_pairs)))
+    train_set.set_epoch(cfg.epochs)
+    order = torch.Generator().manual_seed(cfg.seed * 100_003 + cfg.epochs)
+    batches = torch.utils.data.DataLoader(subset, batch_size=cfg.batch_size, shuffle=True, generator=order)
+    conv = model.stem[0][0]
+    with torch.no_grad():
+        means = [conv(b["input"]).mean(dim=(0, 2, 3)) for b in batches]
+    assert torch.allclose(model.stem[0][1].running_mean, torch.stack(means).mean(0), atol=1e-5)
+    log = json.loads((tmp_path / "e" / "log.json").read_text())
+    assert "val_epe_bn" in log[-1]
