@@ -2,13 +2,15 @@
 
 Every policy reads one *score map* per frame pair (higher = more likely an obstacle / occlusion) and
 never the images: Ajna's vector standard deviation (σ_u² + σ_v²)^½, or, to show what the uncertainty
-buys, the same policy on the OpenCV baselines' forward-backward inconsistency and on the score a perfect
-sensor gives (:func:`ground_truth_score`; dodge: the independent motion |flow − flow of a static world|,
+buys, the same policy on the OpenCV baselines' forward-backward inconsistency, on the classical GapFlyt cue
+(``dis_residual``: DIS flow less the dominant homography, :func:`ajna.baselines.ego_residual`) and on the
+score a perfect sensor gives (:func:`ground_truth_score`; dodge: the independent motion |flow − flow of a static world|,
 both reprojected from depth as in :mod:`ajna.data`, exactly zero on the static world and on a thrown
 object before its launch; gap: depth; navigation: 1/depth on the forest's obstacles, nothing elsewhere;
-pile: the occlusion mask). A score map is binarised at Otsu's threshold of its logarithm
-(no tuned constant; dodge: the robust outliers of its logarithm, :func:`outliers`, since an IMO is a small
-minority), then cleaned with morphology whose kernel scales with the image (``W / 80``, odd, >= 3).
+pile: the occlusion mask). A score map is binarised at Otsu's threshold of its logarithm (no tuned
+constant; gap: of the score itself, :func:`gap_mask`; dodge: the robust outliers of its logarithm,
+:func:`outliers`, since an IMO is a small minority), then cleaned with morphology whose kernel scales with
+the image (``W / 80``, odd, >= 3).
 
 - dodge (2.3.3): :func:`imo_mask` (close, largest component) on each of three consecutive pairs,
   :func:`track` of the centroids -> predicted position and a safe direction away from it. DR (eq. 2.21)
@@ -21,10 +23,15 @@ minority), then cleaned with morphology whose kernel scales with the image (``W 
   eight sectors, Z = 1/score), w (eq. 2.25), the blended direction (eq. 2.22) and a :class:`PID`
   (eq. 2.23-2.24). Scored: pixel distance of v_free to the dataset's ``safe_point`` (the same rule on
   ``free_mask``, docs/FORMAT.md).
-- gap (2.3.5): :func:`gap_mask` from the score averaged over a scene's exploratory pairs (close, fill holes,
-  open, largest component) and :func:`safe_point` by the thesis's eq. 5.12 rule (docs/FORMAT.md); DR =
-  share of scenes where :func:`gap_detected` (IoU >= 0.5 with one hole of ``gap_mask``), and the safe-point
-  error against ``safe_point`` on the scenes whose detection is that point's hole B.
+- gap (2.3.5): :func:`gap_mask` from the score averaged over a scene's exploratory pairs (Otsu of the
+  score, close, fill holes, open, largest component). The pairs are the manoeuvre's first image against
+  each later one (frames 0-k), not consecutive frames: the thesis's manoeuvre captures "a number of images"
+  and uses the flow "between these set of images"; the gap spec's diagonal moves the camera 2.1 cm a frame,
+  which puts 0.34 px of parallax between the wall at 3 m and the background at 7.2 m at 160x120 per
+  consecutive pair (occlusions under a pixel wide, invisible to any flow), and 2.4 px over the whole
+  15 cm. :func:`safe_point` by the thesis's eq. 5.12 rule (docs/FORMAT.md); DR = share of scenes where
+  :func:`gap_detected` (IoU >= 0.5 with one hole of frame 0's ``gap_mask``), and the safe-point error
+  against frame 0's ``safe_point`` on the scenes whose detection is that point's hole B.
 - pile (2.3.6, with the first step of NudgeSeg, 3.2.1): the camera moves both ways about view f (pairs
   f->f+1 and f->f-1, both scores in view f's pixels, combined by their maximum): the occlusions line the
   objects' silhouettes on the side each motion uncovers, so the two together outline every object that
@@ -50,7 +57,7 @@ from skimage.filters import threshold_otsu
 from worldgen.data import DEFAULT_METADATA, OBJECT_METADATA, WorldGenDataset
 from worldgen.format import FormatError, load_dataset_json
 
-from .baselines import BASELINES, run_baseline
+from .baselines import BASELINES, ego_residual, run_baseline
 from .data import full_flow, linear_to_srgb, stack_frames, static_flow
 
 THESIS_TABLE_2_2 = {
@@ -60,6 +67,7 @@ THESIS_TABLE_2_2 = {
     "pile": ("IoU", None),
 }
 MIN_IMO_PIXELS = 20
+RESIDUAL_OF = "dis_medium"  # the flow whose ego_residual is the dis_residual row
 
 
 def kernel(width: int) -> np.ndarray:
@@ -67,9 +75,11 @@ def kernel(width: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
 
 
-def binarize(score: np.ndarray) -> np.ndarray:
-    """score > Otsu's threshold of log(score) (all False for a constant map)."""
-    s = np.log(np.maximum(score.astype(np.float64), 1e-6))
+def binarize(score: np.ndarray, log: bool = True) -> np.ndarray:
+    """score > Otsu's threshold of log(score), or of the score itself with ``log=False`` (all False for a
+    constant map)."""
+    s = score.astype(np.float64)
+    s = np.log(np.maximum(s, 1e-6)) if log else s
     if np.ptp(s) < 1e-9:
         return np.zeros(score.shape, bool)
     return s > threshold_otsu(s)
@@ -212,9 +222,12 @@ class PID:
 
 
 def gap_mask(scores: list[np.ndarray]) -> np.ndarray:
-    """The gap from the mean score over the exploratory pairs: close, fill holes, open, largest component."""
+    """The gap from the mean score over the exploratory pairs: Otsu's threshold of the score itself (not of its
+    logarithm), close, fill holes, open, largest component. A hole's score is a plateau set by its parallax,
+    the wall's spreads over orders of magnitude near zero; in log space that spread is the larger mode and
+    Otsu splits the wall instead of cutting out the hole (classical residual: 1 of 6 scenes against 4)."""
     k = kernel(scores[0].shape[1])
-    m = _close(binarize(np.mean(scores, axis=0)), k)
+    m = _close(binarize(np.mean(scores, axis=0), log=False), k)
     return largest_component(_open(ndimage.binary_fill_holes(m), k))
 
 
@@ -359,7 +372,12 @@ def _scores(sample: dict, predictor, baselines: bool, task: str, before: dict | 
     out = {"ajna": std.norm(dim=1).amax(dim=0).numpy()}
     if baselines:
         for name in BASELINES:
-            out[name] = np.max([run_baseline(name, xi)[1][0].numpy() for xi in x], axis=0)
+            runs = [run_baseline(name, xi) for xi in x]
+            out[name] = np.max([fb[0].numpy() for _, fb in runs], axis=0)
+            if name == RESIDUAL_OF:
+                out[RESIDUAL_OF.split("_")[0] + "_residual"] = np.max(
+                    [ego_residual(flow.permute(1, 2, 0).numpy()) + 1e-3 for flow, _ in runs], axis=0
+                )
         out["ground_truth"] = ground_truth_score(task, sample)
     return out
 
@@ -420,19 +438,24 @@ def run_task(task: str, root, predictor, baselines: bool = True, max_scenes: int
             scores = [_scores(b, predictor, baselines, task, before=a) for a, b in views]
             if not scores:
                 continue
+        elif task == "gap":  # the manoeuvre's images against its first: (frame 0, frame k), k = 1 .. n-1
+            scores = [
+                _scores({"frame0": samples[0]["frame0"], "frame1": s["frame1"]}, predictor, baselines, task)
+                for s in samples
+            ]
         else:
             scores = [_scores(s, predictor, baselines, task) for s in samples]
         methods = list(scores[0])
         if task == "dodge":
             _dodge_trials(samples, scores, methods, per, extra)
         elif task == "gap":
-            truth = samples[len(samples) // 2]["frame0"]
+            truth = samples[0]["frame0"]  # the scores are in the first frame's pixels
             b = largest_component(truth["gap_mask"][0].numpy())
             for m in methods:
                 mean = np.mean([s[m] for s in scores], axis=0)
                 g = gap_mask([mean])
                 per.setdefault(m, []).append(100.0 * gap_detected(g, truth["gap_mask"][0].numpy()))
-                sp, ref = safe_point(g, ~binarize(mean)), truth["safe_point"].numpy()
+                sp, ref = safe_point(g, ~binarize(mean, log=False)), truth["safe_point"].numpy()
                 if sp is not None and np.all(np.isfinite(ref)) and iou(g, b) >= 0.5:
                     extra.setdefault(m, []).append(math.hypot(sp[0] - ref[0], sp[1] - ref[1]))
         elif task == "navigate":

@@ -8,7 +8,9 @@
 #   then trains OUT/run on the four training sets. AJNA_RENDER_ONLY=1 stops before training; AJNA_320=1 also
 #   renders OUT/pile320_heldout and OUT/task320_{gap,forest,dodge} at 320x240.
 # The shipped file is OUT/run/model.pt copied to consumers/ajna/weights/ajna_default.pt (its log.csv beside it).
-# Rendering and training are run under nice: the machine is shared.
+# Rendering and training are run under nice: the machine is shared. Training: a tenth of the items are static
+# pairs (zero flow: the camera holds still), and model.pt's BatchNorm statistics are recomputed over the
+# pooled training pairs after the last epoch (ajna/train.py).
 set -euo pipefail
 OUT=${1:?usage: recipe.sh OUT}
 RES='camera.resolution=[160,120]'
@@ -42,4 +44,5 @@ fi
 if [ "${AJNA_RENDER_ONLY:-0}" = 1 ]; then exit 0; fi
 OMP_NUM_THREADS=1 nice ajna train "$OUT/pile_train" "$OUT/gap_train" "$OUT/forest_train" "$OUT/dodge_train" \
     --out "$OUT/run" --val "$OUT/pile_heldout" --model ajna-s \
-    --crop 96,64 --epochs 6 --lr 1e-3 --lr-drop-epoch 5 --batch-size 8 --threads 1 --seed 0
+    --crop 96,64 --epochs 8 --lr 1e-3 --lr-drop-epoch 6 --batch-size 8 --threads 1 --seed 0 \
+    --static-pairs 0.1 --bn-pass

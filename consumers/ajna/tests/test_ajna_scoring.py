@@ -1,10 +1,12 @@
 """How the applications are scored: each test here fails on one of the scoring bugs the first version had
 (IMO opening, window-level DR, static-world residual, gap IoU against one hole, N on the image centre,
-the safe point's grow rule) and on the loader's task keys."""
+the safe point's grow rule), on those of the second (gap: consecutive pairs, Otsu in log space) and on the
+loader's task keys."""
 
 from __future__ import annotations
 
 import glob
+import math
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -16,6 +18,7 @@ from ajna.apply import (
     binarize,
     dodge_trial,
     gap_detected,
+    gap_mask,
     goal_pixel,
     ground_truth_score,
     imo_mask,
@@ -25,6 +28,8 @@ from ajna.apply import (
     safe_point,
     window_bounds,
 )
+from ajna.baselines import ego_residual
+from ajna.data import linear_to_srgb
 from worldgen.cli.main import main
 from worldgen.data import DEFAULT_METADATA, TASK_METADATA, WorldGenDataset
 from worldgen.format import FormatError
@@ -171,3 +176,67 @@ def test_goal_pixel_projects_the_scenes_goal():
     assert goal_pixel(frame) == pytest.approx((22.0, 15.0))
     frame["goal"] = torch.tensor([1.0, 0.5, -5.0])
     assert goal_pixel(frame) is None  # behind the camera: the dataset's safe point is NaN too
+
+
+def test_gap_mask_cuts_a_plateau_out_of_a_spread_near_zero():
+    """A classical residual: the hole a plateau at its parallax (about 2 px), the wall's residual spread over
+    orders of magnitude below it. Otsu of log(score) splits the wall's spread; Otsu of the score cuts the hole."""
+    h, w = 120, 160
+    rng = np.random.default_rng(0)
+    hole = disk(h, w, 50.0, 60.0, 14)
+    score = np.where(hole, rng.uniform(1.5, 2.5, (h, w)), 10.0 ** rng.uniform(-3.0, 0.0, (h, w)))
+    assert iou(gap_mask([score]), hole) > 0.8
+    log_otsu = largest_component(binarize(score))
+    assert iou(log_otsu, hole) < 0.5  # what gap_mask did before
+
+
+def test_ego_residual_is_the_motion_off_the_dominant_plane():
+    h, w = 96, 128
+    uu, vv = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    H = np.array([[1.01, 0.002, 1.5], [-0.003, 0.995, -0.8], [1e-5, -2e-5, 1.0]])
+    p = np.stack([uu, vv, np.ones_like(uu)], -1) @ H.T
+    flow = (p[..., :2] / p[..., 2:] - np.stack([uu, vv], -1)).astype(np.float32)
+    patch = disk(h, w, 40.0, 50.0, 12)
+    flow[patch] += np.array([2.0, -1.0], np.float32)  # what lies off the plane (parallax, or its own motion)
+    r = ego_residual(flow)
+    assert float(r[~patch].max()) < 0.05
+    assert np.allclose(r[patch], math.hypot(2.0, 1.0), atol=0.05)
+    np.testing.assert_array_equal(r, ego_residual(flow))  # RANSAC draws from a fixed seed
+
+
+def test_gap_pairs_are_the_first_frame_against_each_later_one(tmp_path):
+    """The gap is scored on (frame 0, frame k) pairs, k = 1 .. n-1, against frame 0's gap_mask: a predictor that
+    records its inputs sees frame 0 first in every pair and each later frame second."""
+    from ajna.apply import run_task
+
+    out = tmp_path / "gap"
+    overrides = [
+        "camera.resolution=[48,32]",
+        "dataset.scenes=1",
+        "dataset.frames=4",
+        "outputs.flow_fw=true",
+        "outputs.depth=true",
+        "outputs.instance=true",
+    ]
+    assert (
+        main(
+            ["render", str(SPECS / "gap.toml"), "--out", str(out), "--quiet", "--workers", "1"]
+            + [a for o in overrides for a in ("--set", o)]
+        )
+        == 0
+    )
+    seen = []
+
+    def predictor(x):
+        seen.append(x.clone())
+        n, _, hh, ww = x.shape
+        return torch.zeros(n, 2, hh, ww), torch.zeros(n, 2, hh, ww), torch.ones(n, 2, hh, ww)
+
+    table = run_task("gap", out, predictor, baselines=False)
+    assert table["methods"]["ajna"]["trials"] == 1
+    pairs = WorldGenDataset(out, ["rgb"], pairs=True)
+    pairs = sorted((pairs[i] for i in range(len(pairs))), key=lambda p: int(p["frame0"]["frame"]))
+    rgb = [linear_to_srgb(pairs[0]["frame0"]["rgb"])] + [linear_to_srgb(p["frame1"]["rgb"]) for p in pairs]
+    assert len(seen) == 3
+    for k, x in enumerate(seen, start=1):
+        assert torch.equal(x[0, :3], rgb[0].float()) and torch.equal(x[0, 3:], rgb[k].float())
