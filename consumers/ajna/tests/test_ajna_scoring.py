@@ -17,6 +17,7 @@ import torch
 from ajna.apply import (
     binarize,
     dodge_trial,
+    filled,
     gap_detected,
     gap_mask,
     goal_pixel,
@@ -26,6 +27,7 @@ from ajna.apply import (
     largest_component,
     navigation_command,
     safe_point,
+    silhouette_iou,
     window_bounds,
 )
 from ajna.baselines import ego_residual
@@ -240,3 +242,18 @@ def test_gap_pairs_are_the_first_frame_against_each_later_one(tmp_path):
     assert len(seen) == 3
     for k, x in enumerate(seen, start=1):
         assert torch.equal(x[0, :3], rgb[0].float()) and torch.equal(x[0, 3:], rgb[k].float())
+
+
+def test_dodge_iou_compares_filled_silhouettes():
+    """A quadrotor-like throw (two thin arms and two legs) and a blob detection that covers exactly its extent:
+    pixel IoU under 0.5, silhouette IoU 1; a blob beside it stays a miss."""
+    h, w = 120, 160
+    truth = np.zeros((h, w), bool)
+    truth[50:52, 40:80] = True  # the arms
+    truth[52:60, 48:50] = truth[52:60, 70:72] = True  # the legs
+    blob = filled(truth)
+    assert iou(blob, truth) < 0.5
+    assert silhouette_iou(blob, truth) == 1.0
+    beside = np.roll(blob, 45, axis=1)
+    assert silhouette_iou(beside, truth) == 0.0
+    assert silhouette_iou(np.zeros_like(truth), truth) == 0.0
