@@ -83,7 +83,7 @@ def test_eval_and_apply_pile(tmp_path, checkpoint, pile, capsys):
     assert res["pairs"] == 4 and {"ajna", "dis_medium", "farneback", "zero_flow"} == set(res["methods"])
     assert main(["apply", "pile", str(pile), "--checkpoint", str(checkpoint), "--json", str(tmp_path / "a.json")]) == 0
     table = json.loads((tmp_path / "a.json").read_text())
-    assert set(table["methods"]) == {"ajna", "dis_medium", "farneback", "ground_truth"}
+    assert set(table["methods"]) == {"ajna", "dis_medium", "dis_residual", "farneback", "ground_truth"}
     # one view per scene has both neighbours (3 frames)
     assert all(0.0 <= r["value"] <= 1.0 and r["trials"] == 2 for r in table["methods"].values())
 
