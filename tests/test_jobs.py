@@ -249,107 +249,52 @@ def test_embedded_pool_workers_keep_glibc_dynamic_mmap_threshold(monkeypatch):
     assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # nothing leaked into this process either
 
 
-_EVENTS: list[tuple[str, int, str, float]] = []  # (event, shard, worker address, time): in-process workers share it
+_QUEUED_BEHIND = []  # per shard: how many other tasks waited in its worker's own queue while it ran
 
 
-def _write_shard_with_a_slow_disk(spec, shard, out, rendered=None):
-    """write_shard noting its events; shard 0 renders 1.5 s longer (the slow disk is the ``slow_disk`` fixture's)."""
+def _write_shard_noting_worker_queue(spec, shard, out):
+    """write_shard, noting the worker's local queue (module level: in-process workers share this list)."""
     from distributed import get_worker
 
-    address = get_worker().address
-
-    def note(event):
-        _EVENTS.append((event, shard, address, time.monotonic()))
-
-    def rendered_now():
-        note("rendered")
-        if rendered is not None:
-            rendered()
-
-    note("start")
-    if shard == 0:
-        time.sleep(1.5)
-    result = writer.write_samples(
-        out,
-        shard,
-        writer.scenes_of(spec, shard),
-        spec.sha256(),
-        pipeline.shard_samples(spec, shard),
-        spec.outputs.compression,
-        spec.outputs.half_float,
-        rendered_now,
-    )
-    note("end")
-    return result
+    time.sleep(0.3)  # long enough for any other task the scheduler sends this worker to arrive
+    _QUEUED_BEHIND.append(len(get_worker().state.ready))
+    return writer.write_shard(spec, shard, out)
 
 
-@pytest.fixture
-def slow_disk(monkeypatch):
+def test_pool_hands_a_shard_only_to_a_free_worker(tiny_spec_path, tmp_path, monkeypatch):
+    """No shard ever waits in a busy worker's queue: one is submitted per worker thread as others finish.
+
+    Dask alone sends two to each single-threaded worker (placement up front, or worker-saturation 1.1), and the
+    second can wait behind a long one while another worker idles (bench/bench_pipeline.py).
+    """
+    from distributed import Client, LocalCluster
+
     from worldgen import jobs
 
-    monkeypatch.setattr(jobs, "write_shard", _write_shard_with_a_slow_disk)
-    monkeypatch.setattr(writer, "seal_files", lambda folder, names: _SEAL(folder, names))
-    _EVENTS.clear()
-
-
-def _SEAL(folder, names):  # the sealer's wait for the disk, made long enough to see
-    time.sleep(0.4)
-    return _REAL_SEAL(folder, names)
-
-
-_REAL_SEAL = writer.seal_files
-
-
-def _times(event):
-    return {s: (w, t) for e, s, w, t in _EVENTS if e == event}
-
-
-def test_a_worker_renders_its_next_shard_while_the_last_one_reaches_the_disk(tiny_spec_path, tmp_path, slow_disk):
-    """A shard's task secedes once rendered: its single-threaded worker starts the next shard at once instead of
-    idling while the last files are hashed, fsynced and published."""
-    from distributed import Client, LocalCluster
-
-    spec = load_spec(tiny_spec_path, ["dataset.scenes=2"])
-    with (
-        LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc,
-        Client(lc) as client,
-    ):
-        report = render_dataset(spec, tmp_path / "pool", progress=False, client=client)
-    assert report.rendered == [0, 1] and not report.failed
-    start, rendered, end = _times("start"), _times("rendered"), _times("end")
-    assert rendered[0][1] <= start[1][1] < end[0][1], _EVENTS  # after shard 0's rendering, before its disk
-    assert tree_bytes(tmp_path / "pool") == reference(spec, tmp_path / "ref")  # the same shards, byte for byte
-
-
-def test_no_shard_waits_behind_a_long_one(tiny_spec_path, tmp_path, slow_disk):
-    """A shard is submitted only when a worker thread is free (its shard rendered), so none is bound to the busy
-    worker of a long shard while the other runs out of work: every other shard is done before the long one.
-    (Dask alone sends two to each single-threaded worker, and work stealing does not move them in time.)"""
-    from distributed import Client, LocalCluster
-
+    monkeypatch.setattr(jobs, "write_shard", _write_shard_noting_worker_queue)
+    _QUEUED_BEHIND.clear()
     spec = load_spec(tiny_spec_path, ["dataset.scenes=6"])
     with (
         LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0") as lc,
         Client(lc) as client,
     ):
         report = render_dataset(spec, tmp_path, progress=False, client=client)
-    assert sorted(report.rendered) == list(range(6)) and not report.failed
-    end = _times("end")
-    assert all(end[s][1] < end[0][1] for s in range(1, 6)), "\n".join(map(str, _EVENTS))
+    assert report.rendered == list(range(6)) and not report.failed
+    assert _QUEUED_BEHIND == [0] * 6
 
 
 _STARTED: list[tuple[int, str]] = []  # (shard, worker address) as shards start
 _RELEASE_SHARD_0 = __import__("threading").Event()
 
 
-def _write_shard_holding_shard_0(spec, shard, out, rendered=None):
+def _write_shard_holding_shard_0(spec, shard, out):
     """write_shard, noting where each shard starts; shard 0 waits for the test (module level: in-process workers)."""
     from distributed import get_worker
 
     _STARTED.append((shard, get_worker().address))
     if shard == 0:
         assert _RELEASE_SHARD_0.wait(60)
-    return writer.write_shard(spec, shard, out, rendered)
+    return writer.write_shard(spec, shard, out)
 
 
 def test_pool_gives_shards_to_a_worker_that_joins_while_it_runs(tiny_spec_path, tmp_path, monkeypatch):

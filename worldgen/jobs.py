@@ -10,14 +10,13 @@ retried, a bounded number of times; a worker that dies is rescheduled by Dask it
 ends by removing the temp folders of shards that were interrupted.
 
 Shards are handed out one per free worker thread: this process holds the queue and submits the next
-shard when a thread frees up, so planning and scheduling stay lazy for any dataset size and the pool
-balances itself (greedy list scheduling; Dask's own placement would bind a shard to a busy worker,
-where it can wait behind a long one while another worker runs out of work). A thread frees up when
-its shard is *rendered*, not when it is published: the task then secedes from the worker's thread
-pool (:func:`distributed.secede`) and says so (a worker event), and the next shard renders while
-the first one's last files are hashed, fsynced and published, a tail of ~10 % of a pile shard that
-mostly waits for the disk and would leave the core idle (bench/bench_pipeline.py). The price is one
-scheduler round trip per shard: milliseconds against seconds of rendering.
+shard when one finishes, so planning and scheduling stay lazy for any dataset size and the pool
+balances itself (greedy list scheduling). Dask's own placement binds a shard to a worker before
+that worker is free: a small job's tasks all at submission, a large one's two per single-threaded
+worker (``worker-saturation`` 1.1), and work stealing acts only once a worker is idle; so a shard
+can wait behind a long one while another worker runs out of work (pile shards vary ~2x in cost:
+bench/bench_pipeline.py shows the idle share). The price is one scheduler round trip per shard:
+milliseconds against seconds of rendering.
 """
 
 from __future__ import annotations
@@ -30,7 +29,6 @@ import queue
 import signal
 import threading
 import traceback
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -238,86 +236,53 @@ def render_dataset(
     return report
 
 
-def shard_task(spec: Spec, shard: int, out: str, topic: str) -> dict:
-    """A pool's shard task: :func:`write_shard`, which, once its last sample is rendered, tells the client
-    (an event on ``topic``) and secedes from its worker's thread pool, so that thread is free for the
-    next shard while this one's last files reach the disk."""
-    from distributed import get_worker, secede
-
-    def rendered() -> None:
-        worker = get_worker()
-        key = worker.get_current_task()
-        secede()
-        worker.log_event(topic, [key, worker.address])
-
-    return write_shard(spec, shard, out, rendered=rendered)
-
-
 def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: RunReport, index: IndexWriter) -> None:
-    """Keep one *rendering* shard task per worker thread; retry only TRANSIENT errors, up to ``retries`` times.
-    A task stops counting when it reports its rendering done (it then only waits for the disk); each
-    finished shard's manifest (the task's result) goes to the index."""
+    """Keep one shard task per worker thread in flight; retry only TRANSIENT errors, up to ``retries`` times.
+    Each finished shard's manifest (the task's result) goes to the index."""
     key = spec.sha256()[:12]
-    topic = f"worldgen-{key}-rendered-{uuid.uuid4().hex[:8]}"
     pending = iter(todo)
     attempts: dict[int, int] = {}
-    futures: dict = {}
-    rendering: set[str] = set()  # keys of the tasks submitted and not yet reported rendered nor finished
-    events: queue.Queue = queue.Queue()  # finished futures and rendered shards (Dask calls back from its thread)
+    futures = {}
+    finished: queue.Queue = queue.Queue()  # futures, as they finish (Dask calls back from its own thread)
 
-    def submit(s: int, worker: str | None = None) -> None:
-        """Submit shard ``s``; to ``worker`` when it has a free thread (Dask's placement counts the seceded
-        tasks still waiting for their disk as work, and would pick a busy worker)."""
+    def submit(s: int) -> None:
         attempts[s] = attempts.get(s, 0) + 1
-        where = {"workers": [worker], "allow_other_workers": True} if worker else {}
-        task = f"worldgen-{key}-shard-{s}-try-{attempts[s]}"
-        fut = c.submit(shard_task, spec, s, str(out), topic, key=task, pure=False, **where)
+        fut = c.submit(write_shard, spec, s, str(out), key=f"worldgen-{key}-shard-{s}-try-{attempts[s]}", pure=False)
         futures[fut] = s
-        rendering.add(fut.key)
-        fut.add_done_callback(events.put)
+        fut.add_done_callback(finished.put)
 
-    def top_up(worker: str | None = None) -> bool:
-        """Submit shards until every worker thread renders one (one while the pool has no worker yet); the
-        first to ``worker``, whose thread has just freed up."""
+    def top_up() -> bool:
+        """Submit shards until every worker thread has one (one in flight while the pool has no worker yet)."""
         slots = max(1, sum(c.nthreads().values()))
-        while len(rendering) < slots:
+        while len(futures) < slots:
             s = next(pending, None)
             if s is None:
                 return False
-            submit(s, worker)
-            worker = None
+            submit(s)
         return True
 
-    c.subscribe_topic(topic, lambda event: events.put(event[1]))
     try:
         more = top_up()
         while futures:
             try:
-                item = events.get(timeout=POLL_WORKERS)
+                fut = finished.get(timeout=POLL_WORKERS)
             except queue.Empty:
                 more = more and top_up()
                 continue
-            if isinstance(item, (list, tuple)):  # (task key, worker): rendered, that worker's thread is free
-                rendering.discard(item[0])
-                more = more and top_up(item[1])
-                continue
-            s = futures.pop(item)
-            rendering.discard(item.key)
-            if item.status == "finished":
+            s = futures.pop(fut)
+            if fut.status == "finished":
                 report.rendered.append(s)
-                index.add(s, item.result())
+                index.add(s, fut.result())
             else:
-                exc = item.exception()
+                exc = fut.exception()
                 if isinstance(exc, TRANSIENT) and attempts[s] <= retries:
                     submit(s)
                     continue
-                trace = "".join(traceback.format_exception(type(exc), exc, item.traceback()))
+                trace = "".join(traceback.format_exception(type(exc), exc, fut.traceback()))
                 report.failed.append(Failure(s, scenes_of(spec, s), f"{type(exc).__name__}: {exc}", trace))
             bar.update(1)
-            item.release()
+            fut.release()
             more = more and top_up()
     except BaseException:
         c.cancel(list(futures))  # an interrupted run leaves nothing queued on a shared scheduler
         raise
-    finally:
-        c.unsubscribe_topic(topic)

@@ -198,10 +198,8 @@ def discard_shard(out: Path, shard: int) -> None:
     shutil.rmtree(trash, ignore_errors=True)
 
 
-def write_shard(spec: Spec, shard: int, out: str | Path, rendered: Callable[[], None] | None = None) -> dict:
-    """Render every scene of ``shard`` (:func:`worldgen.pipeline.shard_samples`) and publish the shard.
-
-    ``rendered`` (see :func:`publish_shard`) is called once the last sample is rendered."""
+def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
+    """Render every scene of ``shard`` (:func:`worldgen.pipeline.shard_samples`) and publish the shard."""
     return write_samples(
         out,
         shard,
@@ -210,7 +208,6 @@ def write_shard(spec: Spec, shard: int, out: str | Path, rendered: Callable[[], 
         shard_samples(spec, shard),
         spec.outputs.compression,
         spec.outputs.half_float,
-        rendered,
     )
 
 
@@ -222,7 +219,6 @@ def write_samples(
     samples: Iterable[Sample],
     codec: str = "none",
     half: bool = False,
-    rendered: Callable[[], None] | None = None,
 ) -> dict:
     """Publish shard ``shard`` from ``samples``: one EXR + NPZ pair per sample, sealed into the manifest.
 
@@ -238,7 +234,7 @@ def write_samples(
             seal(names)
         return entries
 
-    return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill, rendered)
+    return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill)
 
 
 def publish_shard(
@@ -247,7 +243,6 @@ def publish_shard(
     scenes: list[int],
     spec_sha256: str,
     fill: Callable[[Path, Callable[[list[str]], None]], list[dict]],
-    rendered: Callable[[], None] | None = None,
 ) -> dict:
     """Publish ``shards/<shard_id>`` atomically: ``fill(tmp, seal)`` writes the files into a private folder and
     returns the samples; every file in it is checksummed into the sealed manifest, written last, and
@@ -257,9 +252,7 @@ def publish_shard(
 
     ``seal(names)`` hands finished files to a thread that hashes and fsyncs them while ``fill`` goes on
     rendering (fsync mostly waits for the disk, and that wait is hidden behind rendering); files ``fill``
-    never hands over (shard-level files) are sealed at the end. ``rendered()``, if given, is called when
-    ``fill`` has returned, before the wait for the disk: a pool worker uses it to start its next shard
-    while this one's last files are hashed, fsynced and published (:mod:`worldgen.jobs`).
+    never hands over (shard-level files) are sealed at the end.
     """
     final = out / SHARDS_DIR / shard_id
     existing = load_manifest(final)
@@ -270,8 +263,6 @@ def publish_shard(
         sealed = []
         with ThreadPoolExecutor(1, thread_name_prefix="worldgen-seal") as sealer:
             samples = fill(tmp, lambda names: sealed.append(sealer.submit(seal_files, tmp, names)))
-            if rendered is not None:
-                rendered()
             files = {name: entry for fut in sealed for name, entry in fut.result().items()}
         files.update(seal_files(tmp, sorted(p.name for p in tmp.iterdir() if p.name not in files)))
         manifest = seal_json(
