@@ -56,6 +56,11 @@ PICTURES = {  # name -> (spec, overrides, caption)
     ),
     "gap": ("gap.toml", ['render.cycles.lighting.preset="midday"'], "a wall with holes of unknown shape (task scene)"),
     "forest": ("forest.toml", ['render.cycles.lighting.preset="midday"'], "an obstacle field (task scene)"),
+    "street": (
+        "street.toml",
+        ['render.cycles.lighting.preset="midday"'],
+        "the car's street task (flybench): a Helsinki road at the car's 0.5 m eye height, cars parked in the lanes",
+    ),
     "dodge": (
         "dodge.toml",
         ['render.cycles.lighting.preset="midday"'],
