@@ -1,9 +1,10 @@
 """flybench: simulated seconds per wall second of the closed loop, and where the wall time goes.
 
-    python bench/bench_flybench.py      # 320x240, 3 rounds x (forest gt/depth, dodge gt/dodge, gap gt/gap)
-    python bench/bench_flybench.py --resolution 160x120 --rounds 5
+    python bench/bench_flybench.py      # 320x240, 3 rounds x (forest gt/depth, dodge gt/dodge, gap gt/gap,
+                                        #                     street gt/drive)
+    python bench/bench_flybench.py --resolution 160x120 --rounds 5 [--tasks forest street]
 
-One process; the three tasks' episodes are interleaved round by round (so a busy host affects all
+One process; the tasks' episodes are interleaved round by round (so a busy host affects all
 alike) and medians over rounds are printed. Per task: the loop's simulated seconds per wall second
 (1.0 = real time; the ratio to real time is what the column means) and the share of wall time in the
 exact collision query, the forest's ideal safe point (scoring, not part of the robot's loop), ray-cast
@@ -25,27 +26,32 @@ import torch
 from flybench.runner import fly_episode
 from worldgen.spec import load_spec
 
+STREET_TIMEOUT = 50.0
 SPECS = Path(__file__).resolve().parents[1] / "scenespecs"
 PARTS = ("clearance", "truth", "render", "perception", "policy", "mavlink", "dynamics")
-CASES = (("forest", "depth"), ("dodge", "dodge"), ("gap", "gap"))
+CASES = {"forest": "depth", "dodge": "dodge", "gap": "gap", "street": "drive"}  # task (= spec) -> policy
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--tasks", nargs="+", choices=list(CASES), default=list(CASES))
     args = ap.parse_args()
     torch.set_num_threads(1)  # as `flybench run`
     w, h = (int(x) for x in args.resolution.split("x"))
+    cases = {task: CASES[task] for task in args.tasks}
     specs = {
-        task: load_spec(SPECS / f"{task}.toml", [f"camera.resolution=[{w},{h}]", "dataset.scenes=64"])
-        for task, _ in CASES
+        task: load_spec(SPECS / f"{task}.toml", [f"camera.resolution=[{w},{h}]", "dataset.scenes=64"]) for task in cases
     }
-    results = {task: [] for task, _ in CASES}
+    results = {task: [] for task in cases}
     for r in range(args.rounds):
-        for task, policy in CASES:
+        for task, policy in cases.items():
             t0 = time.perf_counter()
-            _, ep = fly_episode(specs[task], r, "gt", policy)
+            # the street's timeout: its 20 m at the car's 0.8 m/s, and the way round parked cars (README)
+            _, ep = fly_episode(
+                specs[task], r, "gt", policy, **({"timeout": STREET_TIMEOUT} if task == "street" else {})
+            )
             wall = time.perf_counter() - t0
             shares = {k: ep.timings[k] / wall for k in PARTS}
             flown = ep.trajectory[-1, 0] - ep.trajectory[0, 0]  # simulated seconds, the take-off included

@@ -2,7 +2,8 @@
 
 A perception turns the rendered frame (the modalities it asks for) into what the policy reads
 (``depth``, ``obstacle``); a
-policy is ``decide(observation, goal_pixel, dt) -> (sticks, safe point)``: sticks are roll, pitch,
+policy is ``decide(observation, goal, dt) -> (sticks, safe point)`` (``goal``: a :class:`Goal`, where the
+task's goal is seen from the frame's pose): sticks are roll, pitch,
 throttle, yaw in [-1, 1] (mavdeploy's convention), the safe point the image point (u, v) the policy
 heads for as the free region's centre (NaN for policies without one), scored against the task's ideal. Both are made
 fresh per episode, so an episode depends only on its seed.
@@ -15,7 +16,8 @@ fresh per episode, so an episode depends only on its seed.
 - ``tinydepth``: TinyDepth-S (thesis ch. 5) on the vehicle's default TinyDepth rig (:data:`RIG_SIZE`
   pixels square, 45°, level along the heading, with a co-located 45° 8x8 ToF — tinydepth_pile.toml's
   sensors): views C1 = the current frame, C2 = the previous perception frame, the two ToF readings
-  (``worldgen.sensors.tof.measure``: exact, noise-free), -> the C1 depth (0-4 m). Its camera is
+  (WorldGen's realistic VL53L5CX model by default, or the exact one: :class:`TinyDepthPerception`),
+  -> the C1 depth (0-4 m). Its camera is
   not the scene's: the policy steers in its pixels (the goal projected into it).
 - ``hold``: neutral sticks (Loiter holds position): the reference a dodge scene must hit.
 - ``straight``: constant forward stick, no perception used: it flies into the first obstacle.
@@ -33,9 +35,15 @@ fresh per episode, so an episode depends only on its seed.
 - ``drive`` (the car on the street, thesis 5.3.1.1): per image column the clearance (the
   :data:`DRIVE_QUANTILE` quantile of the depth above the horizon, where a level camera sees only what
   stands taller than itself, never the road), made a corridor as wide as :data:`DRIVE_CORRIDOR` of the
-  image; steer towards the free corridor (clearance >= z_safe) nearest the goal's column (along the
-  street), or the clearest one when none is free; throttle by the clearance straight ahead (full at
-  z_safe, none at :data:`DRIVE_STOP`, where the car turns in place).
+  image; head for the free corridor (clear to the goal or z_safe, the nearer) whose bearing is nearest
+  the goal's bearing from the vehicle's pose (odometry: the goal is steered to wherever it is, behind
+  or out of view, not only where it projects), or the clearest one when none is free. Steering is a
+  damped P law on that bearing (:data:`DRIVE_TURN_GAIN`, turn rate per radian); throttle by the
+  clearance straight ahead (full at z_safe, none at :data:`DRIVE_STOP`, where the car turns in place),
+  by the heading error (cosine: it turns before it drives off the line) and by the goal's distance
+  (slowing within :data:`DRIVE_SLOW` of it, so it turns into the goal circle rather than around it);
+  the obstacles of the last 3 s, remembered in the odometry frame (:class:`Driver`), stop it too once
+  they are beside it, out of the camera's 70° view, and in its way.
 - ``dodge``: mavdeploy's ``dodge_direction`` over the obstacle mask's last centroids (thesis 2.3.3):
   full stick across the obstacle's predicted image path, neutral while nothing is seen.
 """
@@ -44,6 +52,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -67,6 +76,7 @@ from mavdeploy.policies import (
     navigate_depth,
     navigate_uncertainty,
 )
+from mavdeploy.sim.params import DriveSection
 from tinydepth.data import linear_to_srgb
 from worldgen.scene import Camera
 
@@ -82,7 +92,16 @@ DRIVE_Z_SAFE = 3.0  # metres: the car's free clearance (within TinyDepth-S's 4 m
 DRIVE_STOP = 0.6  # metres of clearance ahead at which the car stops and turns in place
 DRIVE_CORRIDOR = 0.6  # of the image width: the columns a free corridor spans (the car and a wide margin, at 3 m)
 DRIVE_QUANTILE = 0.0  # of a column's depths above the horizon: the nearest (0.1 clipped the parked cars' corners)
-DRIVE_GAIN = 2.0  # steering stick per unit of horizontal image error (half-widths) to the corridor
+# rad/s of turn rate per radian of bearing to the corridor: with the decision one 1/8 s period behind
+# its frame, K * T = 1/4 is the critically damped P gain (the former 2 stick per half-width, ~5 rad/s per
+# radian at 70 degrees, oscillated)
+DRIVE_TURN_GAIN = 2.0
+DRIVE_SLOW = 2.0  # metres from the goal within which the car slows, linearly ...
+DRIVE_CREEP = 0.4  # ... to this forward stick at the goal (above the throttle's deadzone)
+DRIVE_MEMORY = 24  # perception frames (3 s at 8 Hz) whose obstacles the car remembers once out of view
+DRIVE_HALF_WIDTH = 0.5  # metres: the car's 0.3 m collision radius and a 0.2 m margin, its swept band ahead
+DRIVE_RECALL = 4.0  # metres: nearer obstacles are remembered (beyond, they come back into view first)
+TURN_RATE = math.radians(DriveSection().turn_rate)  # rad/s at full steering stick (the Tiny Car's 120 deg/s)
 YAW_GAIN = 2.5  # yaw stick per unit of horizontal image error (tuned on forest scenes at 0.3 obstacles/m^2)
 MAX_RANGE = 20.0  # metres: what every perception reports where it sees nothing nearer
 Z_SAFE = 3.0  # metres: depth policy's safe distance (eq. 5.9)
@@ -92,6 +111,29 @@ GAP_GAIN = 0.6  # roll / throttle stick per unit of image error to the safe poin
 GAP_ALIGN = 0.3  # image error (half-widths) to the safe point at which the approach stops
 GAP_MARGIN = 0.2  # metres behind the wall (the near class's 90th percentile depth): seen through a gap
 GAP_BEHIND = 0.5  # metres the gap's median depth must lie beyond its surroundings' to be a gap
+
+
+@dataclass(frozen=True)
+class Goal:
+    """The task's goal as a policy sees it from a frame's pose: ``pixel``, where it projects (the image
+    centre when there is none or it is behind the camera: image-space policies steer to it);
+    ``position``, the goal in that camera's frame (metres, x right, y down, z forward; None: no goal);
+    ``K``, that camera's intrinsics; ``pose``, its camera-to-world (the vehicle's odometry at the frame)."""
+
+    pixel: np.ndarray
+    position: np.ndarray | None
+    K: np.ndarray
+    pose: np.ndarray | None = None
+
+    @property
+    def bearing(self) -> float:
+        """Radians from the optical axis to the goal about the vertical, positive to the right (0: no goal)."""
+        return 0.0 if self.position is None else math.atan2(self.position[0], self.position[2])
+
+    @property
+    def distance(self) -> float:
+        """Horizontal metres to the goal (inf: no goal)."""
+        return math.inf if self.position is None else math.hypot(self.position[0], self.position[2])
 
 
 def ranged(depth: np.ndarray, max_range: float = MAX_RANGE) -> np.ndarray:
@@ -121,12 +163,13 @@ class FlowUncertainty:
     as ``ajna apply`` does for the dodge task (``ajna.apply.imo_mask``) into the ``obstacle`` mask.
     The first frame has no pair: nothing is seen."""
 
-    def __init__(self, name: str):
+    def __init__(self, name: str, checkpoint: str | Path | None = None):
         self.name, self._previous = name, None
         if name == "ajna":
             from ajna.predict import Predictor
 
-            self._predictor = Predictor.from_checkpoint()  # the shipped default (consumers/ajna/recipe.sh)
+            # the shipped default (consumers/ajna/recipe.sh) unless --checkpoint names other weights
+            self._predictor = Predictor.from_checkpoint(default_ajna_checkpoint(checkpoint))
 
     def modalities(self, world) -> tuple[str, ...]:
         return ("rgb",)
@@ -150,6 +193,16 @@ RIG_SIZE = 64  # TinyDepth rig camera, pixels square: the shipped TinyDepth-S is
 RIG_FOV = 45.0  # degrees, camera and ToF (the thesis's 45° setup)
 
 
+def default_ajna_checkpoint(checkpoint: str | Path | None = None) -> Path:
+    """The Ajna weights flown: ``checkpoint``, else the shipped default (``consumers/ajna/weights/ajna_default.pt``)."""
+    from ajna.predict import DEFAULT_CHECKPOINT
+
+    path = Path(checkpoint) if checkpoint else DEFAULT_CHECKPOINT
+    if not path.is_file():
+        raise FileNotFoundError(f"--checkpoint: {path}: no Ajna checkpoint")
+    return path
+
+
 def default_tinydepth_checkpoint() -> Path:
     """tinydepth's shipped default weights (``consumers/tinydepth/weights/tinydepth-s.pt``)."""
     import tinydepth
@@ -157,15 +210,29 @@ def default_tinydepth_checkpoint() -> Path:
     return Path(tinydepth.__file__).resolve().parent / "weights" / "tinydepth-s.pt"
 
 
+TOFS = ("realistic", "exact")  # the rig's ToF model (--tof); realistic: the honest default
+TOF_AMBIENT = (0.0, 0.1)  # realistic ToF's ambient light, uniform per episode: dark room to office light (the
+#                           range TinyDepth's recipe renders its realistic readings with); daylight (>= 0.5) not flown
+
+
 class TinyDepthPerception:
-    """TinyDepth-S on two consecutive views of the rig camera and their ToF readings (module docstring)."""
+    """TinyDepth-S on two consecutive views of the rig camera and their ToF readings (module docstring).
+
+    The ToF shares the rig camera's field of view, so its zones are the camera's 8x8 pixel blocks.
+    ``tof="realistic"`` reads it with WorldGen's VL53L5CX model (``worldgen.sensors.tof.read_realistic``:
+    each ray's return from its surface's reflectance and incidence, photon noise, the no-target and
+    sigma cuts) at an ambient light drawn per episode from :data:`TOF_AMBIENT` with the episode's ``seed``,
+    reading at the perception's frame (the sensor's 15 Hz outpaces the 8 Hz loop; its integration window
+    is not modelled); ``tof="exact"`` is the exact, noise-free reading (the upper bound)."""
 
     name = "tinydepth"
 
-    def __init__(self, checkpoint: str | Path | None = None):
+    def __init__(self, checkpoint: str | Path | None = None, tof: str = "realistic", seed: int = 0):
         from tinydepth.train import load_model
-        from worldgen.spec.sensors import TofSensor
+        from worldgen.spec.sensors import RealisticTof, TofSensor
 
+        if tof not in TOFS:
+            raise ValueError(f"--tof: one of {', '.join(TOFS)}, got {tof!r}")
         path = Path(checkpoint) if checkpoint else default_tinydepth_checkpoint()
         if not path.is_file():
             raise FileNotFoundError(
@@ -177,7 +244,17 @@ class TinyDepthPerception:
             raise ValueError(
                 f"{path}: the model needs sides that are multiples of {self.model.multiple}, the rig has {RIG_SIZE}"
             )
-        self.tof = TofSensor(kind="tof", name="l5", zones=8, fov=RIG_FOV, samples_per_zone=RIG_SIZE // 8)
+        self.realistic = tof == "realistic"
+        self.tof = TofSensor(
+            kind="tof",
+            name="l5",
+            zones=8,
+            fov=RIG_FOV,
+            samples_per_zone=RIG_SIZE // 8,
+            realistic=RealisticTof() if self.realistic else None,
+        )
+        self._rng = np.random.default_rng(seed)
+        self._ambient = float(self._rng.uniform(*TOF_AMBIENT)) if self.realistic else 0.0
         self._previous = None
 
     def camera(self, world) -> Camera:
@@ -186,31 +263,44 @@ class TinyDepthPerception:
         return Camera("tinydepth", RIG_SIZE, RIG_SIZE, K, np.eye(4)[None])
 
     def modalities(self, world) -> tuple[str, ...]:
-        return ("rgb", "depth")
+        return ("rgb", "depth", "normals", "instance") if self.realistic else ("rgb", "depth")
+
+    def reading(self, frame: dict, world) -> tuple[torch.Tensor, torch.Tensor]:
+        """(value, valid) of the rig's ToF for this frame: metres and the zones with a target."""
+        from worldgen.sensors.tof import STATUS_VALID, measure, ray_gain, read_realistic
+
+        if self.realistic:
+            materials = {o.instance_id: o.material for o in world.scene.objects}
+            K = self.camera(world).K
+            gain = ray_gain(frame["normals"], frame["instance"], materials, K, self.tof.realistic.specular_ratio)
+            r = read_realistic(frame["depth"], gain, self.tof, self._ambient, 0.0, 0.0, self._rng)
+            value, valid = r["tof_depth"], r["tof_status"] == STATUS_VALID
+        else:
+            m = measure(frame["depth"], self.tof)  # exact and noise-free
+            value, valid = m["value"], (m["returned"] >= self.tof.min_returns) & (m["value"] > 0)
+        return torch.from_numpy(np.where(valid, value, 0.0)).float(), torch.from_numpy(valid)
 
     @torch.no_grad()
     def __call__(self, frame: dict, world) -> dict:
         from tinydepth.predict import prepare_input
-        from worldgen.sensors.tof import measure
 
         rgb = linear_to_srgb(torch.from_numpy(np.ascontiguousarray(frame["rgb"])).permute(2, 0, 1).float())
-        m = measure(frame["depth"], self.tof)  # the ToF shares the camera's pixels: its zones are 8x8 blocks
-        valid = (m["returned"] >= self.tof.min_returns) & (m["value"] > 0)
-        reading = (torch.from_numpy(np.where(valid, m["value"], 0.0)).float(), torch.from_numpy(valid))
+        reading = self.reading(frame, world)
         previous, self._previous = self._previous or (rgb, reading), (rgb, reading)
         x = prepare_input(rgb, previous[0], reading, previous[1], RIG_SIZE)
         return {"depth": ranged(self.model(x)[0, 0].numpy())}
 
 
-def make_perception(name: str, checkpoint: str | Path | None = None):
+def make_perception(name: str, checkpoint: str | Path | None = None, tof: str = "realistic", seed: int = 0):
     """A perception: ``modalities(world)`` it needs rendered, ``(frame, world) -> observation``; with a
-    ``camera(world)`` method, rendered by that camera of the rig instead of the scene's."""
+    ``camera(world)`` method, rendered by that camera of the rig instead of the scene's. ``tof`` and
+    ``seed`` (the episode's: the realistic ToF's draws) apply to TinyDepth's rig."""
     if name == "gt":
         return GroundTruth()
     if name in ("ajna", "dis_medium"):
-        return FlowUncertainty(name)
+        return FlowUncertainty(name, checkpoint)
     if name == "tinydepth":
-        return TinyDepthPerception(checkpoint)
+        return TinyDepthPerception(checkpoint, tof, seed)
     raise ValueError(f"--perception: one of {', '.join(PERCEPTIONS)}, got {name!r}")
 
 
@@ -294,20 +384,68 @@ def _behind(depth: np.ndarray, gap: np.ndarray, near: np.ndarray) -> bool:
     return bool(around.any() and np.median(depth[gap]) >= np.median(depth[around]) + GAP_BEHIND)
 
 
-def drive(
-    depth: np.ndarray, goal: np.ndarray, z_safe: float = DRIVE_Z_SAFE, forward: float = CAR_FORWARD
-) -> tuple[np.ndarray, np.ndarray]:
-    """The ``drive`` policy's sticks (forward on pitch, steering on yaw) and the corridor's image point."""
+def obstacle_points(depth: np.ndarray, goal: Goal) -> np.ndarray:
+    """World points (N, 3) of each image column's nearest obstacle above the horizon within DRIVE_RECALL."""
     h, w = depth.shape
+    upper = depth[: h // 2]
+    rows = np.argmin(upper, axis=0)
+    d = upper[rows, np.arange(w)].astype(np.float64)
+    keep = d < DRIVE_RECALL
+    pix = np.stack([np.arange(w)[keep] + 0.5, rows[keep] + 0.5, np.ones(int(keep.sum()))])
+    cam = (np.linalg.inv(goal.K) @ pix) * d[keep]  # the depth is the camera's z
+    return (goal.pose[:3, :3] @ cam + goal.pose[:3, 3:4]).T
+
+
+def band_ahead(points: np.ndarray, pose: np.ndarray) -> float:
+    """Metres ahead to the nearest of ``points`` (world) in the car's swept band (half-width
+    DRIVE_HALF_WIDTH) as seen from ``pose``: obstacles beside the car, out of the camera's view, count."""
+    cam = (points - pose[:3, 3]) @ pose[:3, :3]
+    band = (np.abs(cam[:, 0]) < DRIVE_HALF_WIDTH) & (cam[:, 2] > 0)
+    return float(cam[band, 2].min()) if band.any() else math.inf
+
+
+def drive(
+    depth: np.ndarray,
+    goal: Goal,
+    z_safe: float = DRIVE_Z_SAFE,
+    forward: float = CAR_FORWARD,
+    remembered: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``drive`` policy's sticks (forward on pitch, steering on yaw) and the corridor's image point;
+    ``remembered``: world points of obstacles seen lately (:func:`obstacle_points`), which also stop the car."""
+    h, w = depth.shape
+    fx, cx = goal.K[0, 0], goal.K[0, 2]
     clearance = np.quantile(depth[: h // 2], DRIVE_QUANTILE, axis=0)  # rows above the horizon (cy = h / 2)
     corridor = ndimage.minimum_filter1d(clearance, max(1, round(DRIVE_CORRIDOR * w)), mode="nearest")
     cols = np.arange(w) + 0.5
-    free = np.flatnonzero(corridor >= z_safe)
-    u = cols[free[np.argmin(np.abs(cols[free] - goal[0]))]] if len(free) else cols[int(np.argmax(corridor))]
+    bearings = np.arctan((cols - cx) / fx)
+    need = max(min(z_safe, goal.distance), DRIVE_STOP)  # clear up to the goal is clear enough
+    free = np.flatnonzero(corridor >= need)
+    c = free[np.argmin(np.abs(bearings[free] - goal.bearing))] if len(free) else int(np.argmax(corridor))
+    # the way to the goal is free (its column, or the edge it lies beyond out of view): head for the goal
+    # itself, however far round (in place when it is behind); else for the free corridor's bearing
+    target = goal.bearing if len(free) and c == np.argmin(np.abs(bearings - goal.bearing)) else float(bearings[c])
     ahead = float(corridor[w // 2 - 1 : w // 2 + 1].min())
-    steer = float(np.clip(DRIVE_GAIN * (u - w / 2) / (w / 2), -1.0, 1.0))
+    if remembered is not None and len(remembered):
+        ahead = min(ahead, band_ahead(remembered, goal.pose))
+    steer = float(np.clip(DRIVE_TURN_GAIN * target / TURN_RATE, -1.0, 1.0))
     speed = forward * float(np.clip((ahead - DRIVE_STOP) / (z_safe - DRIVE_STOP), 0.0, 1.0))
-    return np.array([0.0, speed, 0.0, steer]), np.array([u, h / 2])
+    speed *= max(0.0, math.cos(target))  # turn first, then drive (in place when the goal is abeam or behind)
+    speed *= min(1.0, max(DRIVE_CREEP / forward, goal.distance / DRIVE_SLOW))  # slow into the goal circle
+    return np.array([0.0, speed, 0.0, steer]), np.array([cols[c], h / 2])
+
+
+class Driver:
+    """The ``drive`` policy with its memory: the obstacles of the last DRIVE_MEMORY frames, so that one
+    beside the car, out of the camera's view while it turns, still stops it from driving into it."""
+
+    def __init__(self, z_safe: float = DRIVE_Z_SAFE, forward: float = CAR_FORWARD):
+        self.z_safe, self.forward, self.seen = z_safe, forward, []
+
+    def __call__(self, obs: dict, goal: Goal, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        depth = obs["depth"]
+        self.seen = [*self.seen[-(DRIVE_MEMORY - 1) :], obstacle_points(depth, goal)]
+        return drive(depth, goal, self.z_safe, self.forward, np.concatenate(self.seen))
 
 
 def make_policy(name: str, z_safe: float | None = None, forward: float = FORWARD) -> Callable:
@@ -317,13 +455,13 @@ def make_policy(name: str, z_safe: float | None = None, forward: float = FORWARD
     if name == "straight":
         return lambda obs, goal, dt: (np.array([0.0, forward, 0.0, 0.0]), NO_POINT)
     if name == "drive":
-        return lambda obs, goal, dt: drive(obs["depth"], goal, DRIVE_Z_SAFE if z_safe is None else z_safe, forward)
+        return Driver(DRIVE_Z_SAFE if z_safe is None else z_safe, forward)
     if name == "depth":
         ctl = NavigationController(PID(YAW_GAIN, 0.0, 0.1, output_limit=1.0), None, lateral="yaw", forward=forward)
 
         def decide(obs, goal, dt):
             depth = obs["depth"]
-            direction = navigate_depth(depth, goal, z_safe=Z_SAFE if z_safe is None else z_safe)
+            direction = navigate_depth(depth, goal.pixel, z_safe=Z_SAFE if z_safe is None else z_safe)
             return ctl.update(direction, depth.shape, dt), np.asarray(direction.local, np.float64)
 
         return decide
@@ -332,7 +470,7 @@ def make_policy(name: str, z_safe: float | None = None, forward: float = FORWARD
 
         def decide(obs, goal, dt):
             score = obs["score"]
-            direction = navigate_uncertainty(score, goal, radius=NEIGHBOURHOOD * score.shape[1])
+            direction = navigate_uncertainty(score, goal.pixel, radius=NEIGHBOURHOOD * score.shape[1])
             return ctl.update(direction, score.shape, dt), np.asarray(direction.local, np.float64)
 
         return decide

@@ -18,7 +18,7 @@ from worldgen.format import FormatError
 from worldgen.spec import SpecError
 from worldgen.validate import load_checked_spec
 
-from .agents import PERCEPTIONS, POLICIES
+from .agents import PERCEPTIONS, POLICIES, TOFS
 from .episode import LATENCY, MAX_LATENCY, TIMEOUT
 from .runner import SUMMARY_FILE, run_benchmark, summarise, table
 
@@ -42,8 +42,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--checkpoint",
-        help="TinyDepth weights for --perception tinydepth (default: tinydepth's "
-        "shipped consumers/tinydepth/weights/tinydepth-s.pt)",
+        help="weights of the learned perception: TinyDepth's for --perception tinydepth (default: "
+        "consumers/tinydepth/weights/tinydepth-s.pt), Ajna's for --perception ajna (default: "
+        "consumers/ajna/weights/ajna_default.pt)",
+    )
+    r.add_argument(
+        "--tof",
+        choices=TOFS,
+        default="realistic",
+        help="the ToF of --perception tinydepth's rig: WorldGen's realistic VL53L5CX model (default: photon "
+        "noise, dark and far zones lost) or the exact, noise-free reading (the upper bound)",
     )
     r.add_argument(
         "--renderer",
@@ -103,6 +111,7 @@ def main(argv=None) -> int:
                 progress=not args.quiet,
                 latency=args.latency,
                 checkpoint=args.checkpoint,
+                tof=args.tof,
             )
             if not args.quiet:
                 print(table([summary]))

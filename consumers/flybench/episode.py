@@ -173,12 +173,13 @@ def fly(
     keep_depth: bool = False,
     latency: float = LATENCY,
     checkpoint=None,
+    tof: str = "realistic",
 ) -> Episode:
     """Fly one episode in ``world``; see the module docstring."""
     if not 0 <= latency <= MAX_LATENCY:
         raise ValueError(f"--latency: must be in [0, {MAX_LATENCY:g}] s, got {latency}")
     car = world.vehicle == "car"
-    perceive = make_perception(perception, checkpoint)
+    perceive = make_perception(perception, checkpoint, tof, seed)
     decide = make_policy(policy, forward=CAR_FORWARD if car else FORWARD)
     rig = perceive.camera(world) if hasattr(perceive, "camera") else None  # the perception's own camera
     scene_K = world.scene.cameras[0].intrinsics(0)
@@ -257,7 +258,7 @@ def fly(
                 tr = time.perf_counter()
                 obs = perceive(seen, world)
                 t1 = time.perf_counter()
-                sticks, point = decide(obs, world.goal_pixel(pose, rig), dt * PERCEPTION_EVERY)
+                sticks, point = decide(obs, world.goal_seen(pose, rig), dt * PERCEPTION_EVERY)
                 sticks = np.asarray(sticks, np.float64)
                 if car:  # the rover's speed is its throttle: the policy's forward stick drives it, yaw steers
                     sticks = np.array([0.0, 0.0, sticks[1], sticks[3]])

@@ -42,10 +42,13 @@ def fly_episode(
     keep_depth: bool = False,
     latency: float = LATENCY,
     checkpoint=None,
+    tof: str = "realistic",
 ):
     """(world, episode) of episode ``index``: in memory, nothing written."""
     world = TaskWorld(generate_scene(spec, index), None if spec.render.renderer == "raycast" else make_renderer(spec))
-    return world, fly(world, perception, policy, vehicle_seed(spec, index), timeout, keep_depth, latency, checkpoint)
+    return world, fly(
+        world, perception, policy, vehicle_seed(spec, index), timeout, keep_depth, latency, checkpoint, tof
+    )
 
 
 def run_benchmark(
@@ -57,6 +60,7 @@ def run_benchmark(
     progress: bool = True,
     latency: float = LATENCY,
     checkpoint=None,
+    tof: str = "realistic",
 ) -> dict:
     """Fly every unfinished episode into ``out``, then write and return the summary."""
     out = Path(out)
@@ -65,7 +69,7 @@ def run_benchmark(
             f"generator.kind: flybench flies {', '.join(GENERATORS)} scenes (city: the car's street "
             f"task), got {spec.generator.kind!r}"
         )
-    config = run_config(spec, perception, policy, timeout, latency, checkpoint)
+    config = run_config(spec, perception, policy, timeout, latency, checkpoint, tof)
     episodes = spec.dataset.scenes
     todo = open_benchmark(out, spec, config, episodes)
     bar = tqdm(
@@ -77,7 +81,7 @@ def run_benchmark(
     )
     for i in todo:
         world, ep = fly_episode(
-            spec, i, perception, policy, timeout, keep_depth=True, latency=latency, checkpoint=checkpoint
+            spec, i, perception, policy, timeout, keep_depth=True, latency=latency, checkpoint=checkpoint, tof=tof
         )
         write_episode(out, world, ep, config)
         bar.set_postfix_str(ep.outcome)

@@ -50,10 +50,16 @@ PERCEPTION_HZ = RATE_HZ / PERCEPTION_EVERY
 
 
 def run_config(
-    spec: Spec, perception: str, policy: str, timeout: float, latency: float, checkpoint: str | Path | None = None
+    spec: Spec,
+    perception: str,
+    policy: str,
+    timeout: float,
+    latency: float,
+    checkpoint: str | Path | None = None,
+    tof: str = "realistic",
 ) -> dict:
     """What an episode is a function of, besides its index: a benchmark folder holds one configuration
-    (a learned perception's weights by their sha256)."""
+    (a learned perception's weights by their sha256; TinyDepth's ToF model)."""
     weights = None
     if perception == "tinydepth":
         from .agents import default_tinydepth_checkpoint
@@ -62,6 +68,10 @@ def run_config(
         if not path.is_file():
             raise FileNotFoundError(f"--checkpoint: {path}: no TinyDepth checkpoint")
         weights = sha256_file(path)
+    elif perception == "ajna":
+        from .agents import default_ajna_checkpoint
+
+        weights = sha256_file(default_ajna_checkpoint(checkpoint))
     return {
         "spec_sha256": spec.sha256(),
         "perception": perception,
@@ -70,6 +80,7 @@ def run_config(
         "latency": latency,
         "takeoff": "LOITER",
         "weights_sha256": weights,
+        "tof": tof if perception == "tinydepth" else None,
         "override_hz": RATE_HZ,
         "perception_hz": PERCEPTION_HZ,
         "trajectory_columns": list(TRAJECTORY_COLUMNS),

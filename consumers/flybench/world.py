@@ -12,8 +12,9 @@ car's task: the rover starts where the street camera's first frame is, facing al
 goal is where the last frame is (``speed * (frames - 1) / fps`` metres along the same road, bends
 included; the camera's path is the ``route``). The rover drives on the ground (``d = 0``); its camera and
 collision sphere ride at the street camera's eye height. The city is read at frame 0 (a snapshot: its cars
-stand where they are, parked); flat surfaces (ground, roads, kerb-high sidewalks, areas: top below
-:data:`FLAT`) are driven on, everything else (buildings, cars, trees, poles, benches) is an obstacle.
+stand where they are, parked; one on the start or the goal is towed away); flat surfaces (ground, roads,
+kerb-high sidewalks, areas: top below :data:`FLAT`) are driven on, everything else (buildings, cars, trees,
+poles, benches) is an obstacle.
 
 Time. Moving scenes (dodge throws) are read at the scene frame ``floor(t * fps)``, clamped to the
 last frame (the clearance also at every frame time between two control ticks); static scenes (forest) are the same at
@@ -31,6 +32,8 @@ from worldgen.collision import CollisionWorld
 from worldgen.renderers.raycast import RaycastRenderer
 from worldgen.scene import Camera, Scene
 from worldgen.tasks.masks import task_frame
+
+from .agents import Goal
 
 
 def trimesh_bounds_world(bounds: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -53,7 +56,7 @@ def camera_pose(position: np.ndarray, yaw_world: float) -> np.ndarray:
 KINDS = ("forest", "dodge", "gap", "street")
 CAR_RADIUS = 0.3  # metres: the car's collision sphere (a small car robot; thesis 5.3.1.1)
 GOAL_RADIUS = 1.0  # metres (horizontal) from the street goal that count as reaching it
-START_MARGIN = 0.5  # metres of free room around the car at its start
+START_MARGIN = 0.5  # metres of free room around the car at its start and its goal
 FLAT = 0.2  # metres: objects whose top lies lower are the street's surface, driven on
 MAX_EYE_HEIGHT = 3.0  # metres: a street camera higher than this is not a car's (another city preset)
 
@@ -86,16 +89,18 @@ class TaskWorld:
                 for o in scene.objects
                 if trimesh_bounds_world(o.mesh.bounds, o.poses[0])[:, 2].max() < FLAT
             )
-            # a car parked where the rover starts is towed away (from the render too): every start is free
-            d, ids = CollisionWorld.from_scene(scene, 0, exclude=self.exclude).nearest(
-                self.start, CAR_RADIUS + START_MARGIN
-            )
-            while d[0] <= 0:
-                scene = dataclasses.replace(scene, objects=[o for o in scene.objects if o.instance_id != ids[0]])
-                self.scene = scene
+            # a car parked where the rover starts or where its goal is is towed away (from the render too):
+            # every start is free and every goal reachable (the route runs down the lane the cars park in)
+            for point in (self.start, self.goal):
                 d, ids = CollisionWorld.from_scene(scene, 0, exclude=self.exclude).nearest(
-                    self.start, CAR_RADIUS + START_MARGIN
+                    point, CAR_RADIUS + START_MARGIN
                 )
+                while d[0] <= 0:
+                    scene = dataclasses.replace(scene, objects=[o for o in scene.objects if o.instance_id != ids[0]])
+                    self.scene = scene
+                    d, ids = CollisionWorld.from_scene(scene, 0, exclude=self.exclude).nearest(
+                        point, CAR_RADIUS + START_MARGIN
+                    )
             self.movers = ()
             forward = scene.cameras[0].poses[0][:3, 2]
             self.start_yaw = math.atan2(forward[1], forward[0])  # along the road
@@ -217,6 +222,13 @@ class TaskWorld:
             return centre
         uv = (cam.K @ (p[:3] / p[2]))[:2]
         return np.clip(uv, [0, 0], [cam.width, cam.height])
+
+    def goal_seen(self, pose: np.ndarray, camera: Camera | None = None) -> Goal:
+        """The goal as the policy sees it from ``pose`` (the vehicle's odometry at the frame): its pixel
+        (:meth:`goal_pixel`), its position in the camera's frame, the camera's intrinsics and ``pose``."""
+        cam = camera or self.scene.cameras[0]
+        position = None if self.goal is None else (np.linalg.inv(pose) @ np.append(self.goal, 1.0))[:3]
+        return Goal(self.goal_pixel(pose, camera), position, np.asarray(cam.K, np.float64), pose)
 
     def crossing(self, p0: np.ndarray, p1: np.ndarray) -> bool | None:
         """Gap: whether the step from ``p0`` to ``p1`` crosses the wall's face plane inside the wall's

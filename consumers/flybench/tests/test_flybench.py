@@ -337,3 +337,55 @@ def test_forest_navigation_from_flow_uncertainty_steers():
     _, ep = fly_episode(spec, 0, "dis_medium", "uncertainty", timeout=2.0)
     assert ep.outcome in ("timeout", "collision") and len(ep.decisions) > 4
     assert np.abs(ep.decisions[1:, 4]).max() > 0 and np.isfinite(ep.safe_points[1:, 0]).all()  # v_free taken
+
+
+def test_tinydepth_reads_the_realistic_tof_by_default_and_the_exact_one_when_asked(tmp_path):
+    import flybench.agents as agents
+    from flybench.world import TaskWorld, camera_pose
+    from tinydepth.model import build
+    from tinydepth.train import save_model
+    from worldgen.pipeline import generate_scene
+
+    ckpt = tmp_path / "td.pt"
+    save_model(ckpt, build("tinydepth-s"))
+    world = TaskWorld(generate_scene(_forest("generator.forest.density=0.5"), 0))
+    pose = camera_pose(world.start, world.start_yaw)
+
+    def reading(tof, seed):
+        p = agents.make_perception("tinydepth", ckpt, tof, seed)
+        frame = world.render(pose, 0.0, p.modalities(world), p.camera(world))
+        return [t.numpy() for t in p.reading(frame, world)]
+
+    (exact, exact_ok), (real, real_ok) = reading("exact", 0), reading("realistic", 0)
+    assert exact_ok.sum() > 32  # the forest fills most zones within the 4 m range
+    assert np.array_equal(real, reading("realistic", 0)[0])  # drawn from the episode's seed
+    assert not np.array_equal(real, reading("realistic", 1)[0])
+    both = exact_ok & real_ok
+    assert both.any() and not np.array_equal(real[both], exact[both])  # photon noise on the ranges
+    assert (exact_ok & ~real_ok).any()  # dark or far zones lose their target
+    assert np.abs(real[both] - exact[both]).max() < 0.5  # noise, not nonsense
+    with pytest.raises(ValueError, match="--tof: one of realistic, exact"):
+        agents.make_perception("tinydepth", ckpt, "noisy")
+    spec = _forest()
+    assert store.run_config(spec, "tinydepth", "depth", 1.0, 0.125, ckpt)["tof"] == "realistic"
+    assert store.run_config(spec, "tinydepth", "depth", 1.0, 0.125, ckpt, "exact")["tof"] == "exact"
+    assert store.run_config(spec, "gt", "depth", 1.0, 0.125)["tof"] is None  # only TinyDepth has a ToF
+
+
+def test_ajna_flies_the_checkpoint_it_is_given_and_records_its_sha256(tmp_path, capsys):
+    import hashlib
+
+    from ajna.predict import DEFAULT_CHECKPOINT
+
+    copy = tmp_path / "ajna_copy.pt"
+    shutil.copyfile(DEFAULT_CHECKPOINT, copy)
+    sha = hashlib.sha256(copy.read_bytes()).hexdigest()
+    spec = _forest()
+    assert store.run_config(spec, "ajna", "uncertainty", 1.0, 0.125, copy)["weights_sha256"] == sha
+    assert store.run_config(spec, "ajna", "uncertainty", 1.0, 0.125)["weights_sha256"] == sha  # the default
+    assert store.run_config(spec, "dis_medium", "uncertainty", 1.0, 0.125)["weights_sha256"] is None
+    out = tmp_path / "fly"
+    argv = ["run", str(SPECS / "forest.toml"), "--perception", "ajna", "--policy", "uncertainty", "--out", str(out)]
+    assert main([*argv, "--checkpoint", str(tmp_path / "nope.pt"), "--quiet"]) == 1
+    assert capsys.readouterr().err.strip() == f"flybench: --checkpoint: {tmp_path / 'nope.pt'}: no Ajna checkpoint"
+    assert not out.exists()
