@@ -100,6 +100,8 @@ DRIVE_SLOW = 2.0  # metres from the goal within which the car slows, linearly ..
 DRIVE_CREEP = 0.4  # ... to this forward stick at the goal (above the throttle's deadzone)
 DRIVE_MEMORY = 24  # perception frames (3 s at 8 Hz) whose obstacles the car remembers once out of view
 DRIVE_HALF_WIDTH = 0.5  # metres: the car's 0.3 m collision radius and a 0.2 m margin, its swept band ahead
+DRIVE_ESCAPE = math.radians(30.0)  # the least turn away from a remembered obstacle that blocks the way
+DRIVE_ESCAPE_MARGIN = 0.1  # metres beyond DRIVE_STOP at which a remembered obstacle counts as blocking
 DRIVE_RECALL = 4.0  # metres: nearer obstacles are remembered (beyond, they come back into view first)
 TURN_RATE = math.radians(DriveSection().turn_rate)  # rad/s at full steering stick (the Tiny Car's 120 deg/s)
 YAW_GAIN = 2.5  # yaw stick per unit of horizontal image error (tuned on forest scenes at 0.3 obstacles/m^2)
@@ -396,12 +398,16 @@ def obstacle_points(depth: np.ndarray, goal: Goal) -> np.ndarray:
     return (goal.pose[:3, :3] @ cam + goal.pose[:3, 3:4]).T
 
 
-def band_ahead(points: np.ndarray, pose: np.ndarray) -> float:
-    """Metres ahead to the nearest of ``points`` (world) in the car's swept band (half-width
-    DRIVE_HALF_WIDTH) as seen from ``pose``: obstacles beside the car, out of the camera's view, count."""
+def band_ahead(points: np.ndarray, pose: np.ndarray) -> tuple[float, float]:
+    """(metres ahead, metres right) of the nearest of ``points`` (world) in the car's swept band
+    (half-width DRIVE_HALF_WIDTH) as seen from ``pose``: obstacles beside the car, out of the camera's
+    view, count; (inf, 0) when the band is empty."""
     cam = (points - pose[:3, 3]) @ pose[:3, :3]
-    band = (np.abs(cam[:, 0]) < DRIVE_HALF_WIDTH) & (cam[:, 2] > 0)
-    return float(cam[band, 2].min()) if band.any() else math.inf
+    band = np.flatnonzero((np.abs(cam[:, 0]) < DRIVE_HALF_WIDTH) & (cam[:, 2] > 0))
+    if not len(band):
+        return math.inf, 0.0
+    k = band[np.argmin(cam[band, 2])]
+    return float(cam[k, 2]), float(cam[k, 0])
 
 
 def drive(
@@ -427,7 +433,13 @@ def drive(
     target = goal.bearing if len(free) and c == np.argmin(np.abs(bearings - goal.bearing)) else float(bearings[c])
     ahead = float(corridor[w // 2 - 1 : w // 2 + 1].min())
     if remembered is not None and len(remembered):
-        ahead = min(ahead, band_ahead(remembered, goal.pose))
+        z, x = band_ahead(remembered, goal.pose)
+        if z < ahead:
+            ahead = z
+            if z < DRIVE_STOP + DRIVE_ESCAPE_MARGIN and (target * x > 0 or abs(target) < DRIVE_ESCAPE):
+                # what stops the car is beside it, out of view, while the view says on: turn away from it
+                # (in place), or it would wait there for ever
+                target = -math.copysign(max(abs(target), DRIVE_ESCAPE), x)
     steer = float(np.clip(DRIVE_TURN_GAIN * target / TURN_RATE, -1.0, 1.0))
     speed = forward * float(np.clip((ahead - DRIVE_STOP) / (z_safe - DRIVE_STOP), 0.0, 1.0))
     speed *= max(0.0, math.cos(target))  # turn first, then drive (in place when the goal is abeam or behind)

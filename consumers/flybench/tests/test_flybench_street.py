@@ -72,6 +72,8 @@ def test_drive_remembers_an_obstacle_that_has_left_its_view_beside_it():
     # now it is beside the car, 38-45 degrees right (out of the 70 degree view) and in its way: stop
     assert car({"depth": far}, ahead_of(after), 0.125)[0][1] == 0.0
     assert drive(far, ahead_of(after))[0][1] == pytest.approx(CAR_FORWARD)  # what the view alone would do
+    # ... and it turns away from it, left, in place, though the view says straight on (no dead-lock)
+    assert car({"depth": far}, ahead_of(after), 0.125)[0][3] < -0.3
 
 
 def test_drive_steers_away_from_the_near_side_and_slows_by_clearance():
