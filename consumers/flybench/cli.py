@@ -26,13 +26,18 @@ from .runner import SUMMARY_FILE, run_benchmark, summarise, table
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flybench", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="fly every episode of a task spec (forest, dodge)")
+    r = sub.add_parser("run", help="fly every episode of a task spec (forest, gap, dodge, street)")
     r.add_argument("spec")
     r.add_argument("--out", required=True)
     r.add_argument("--perception", choices=PERCEPTIONS, default="gt")
     r.add_argument("--policy", choices=POLICIES, required=True)
     r.add_argument("--episodes", type=int, help="number of episodes (sets dataset.scenes)")
-    r.add_argument("--timeout", type=float, default=TIMEOUT, help="simulated seconds per forest episode")
+    r.add_argument(
+        "--timeout",
+        type=float,
+        default=TIMEOUT,
+        help="simulated seconds per forest, gap or street episode (dodge: its throws)",
+    )
     r.add_argument(
         "--latency",
         type=float,
