@@ -333,3 +333,20 @@ def test_pool_gives_shards_to_a_worker_that_joins_while_it_runs(tiny_spec_path, 
     first = during[0][1]
     assert [s for s, _ in during] == [0, 1, 2] and all(w != first for _, w in during[1:])
     assert reports[0].rendered == [0, 1, 2] and not reports[0].failed
+
+
+def test_embedded_pool_keeps_its_housekeeping_slow():
+    """The embedded pool's workers run with QUIET_POOL's intervals (an idle 2-worker pool took 7.7 % of a core
+    with Dask's defaults), and its scheduler ticks as slowly; Dask's own configuration is left as it was."""
+    import dask
+    from distributed import Client
+
+    from worldgen.jobs import QUIET_POOL, local_cluster
+
+    before = {k: dask.config.get(k) for k in QUIET_POOL}
+    with local_cluster(1) as lc, Client(lc) as client:
+        seen = client.run(lambda: {k: __import__("dask").config.get(k) for k in QUIET_POOL})
+        scheduler_tick = lc.scheduler.periodic_callbacks["tick"].callback_time
+    assert list(seen.values()) == [QUIET_POOL]
+    assert scheduler_tick == 1000  # ms
+    assert {k: dask.config.get(k) for k in QUIET_POOL} == before

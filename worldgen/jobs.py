@@ -130,6 +130,18 @@ def dask_client(workers: int | None, scheduler: str | None, cluster: str | None,
         yield client
 
 
+# The embedded pool's own housekeeping, slowed to what a render needs: an idle 2-worker pool (profiler off)
+# took 7.7 % of a core with Dask's defaults (20 ms event-loop ticks, a 500 ms system monitor, a 100 ms memory
+# monitor, in each worker, nanny and the scheduler) and 1.7 % with these (the CPU time of the idle workers and
+# of this process over 10 s). With two workers on two cores, that time comes out of the shards.
+QUIET_POOL = {
+    "distributed.worker.profile.enabled": False,  # for the dashboard this pool does not start
+    "distributed.admin.tick.interval": "1s",  # only times the event loop's lag, for warnings
+    "distributed.admin.system-monitor.interval": "2s",  # CPU/memory/network history, for the dashboard
+    "distributed.worker.memory.monitor-interval": "1s",  # the memory limit's check: a render's memory grows slowly
+}
+
+
 def local_cluster(n: int):
     """An embedded LocalCluster of ``n`` single-threaded worker processes, spawned without Dask's default
     ``MALLOC_TRIM_THRESHOLD_=65536``: setting it freezes glibc's mmap threshold at 128 kB, so every large
@@ -144,7 +156,7 @@ def local_cluster(n: int):
         for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
         if k != "MALLOC_TRIM_THRESHOLD_"
     }
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ, "distributed.worker.profile.enabled": False}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ, **QUIET_POOL}):
         with _sigint_ignored():  # inherited by the worker processes: Ctrl-C reaches this process alone
             return LocalCluster(
                 n_workers=n,
