@@ -132,8 +132,8 @@ def dask_client(workers: int | None, scheduler: str | None, cluster: str | None,
 
 # The embedded pool's own housekeeping, slowed to what a render needs: an idle 2-worker pool (profiler off)
 # took 7.7 % of a core with Dask's defaults (20 ms event-loop ticks, a 500 ms system monitor, a 100 ms memory
-# monitor, in each worker, nanny and the scheduler) and 1.7 % with these (the CPU time of the idle workers and
-# of this process over 10 s). With two workers on two cores, that time comes out of the shards.
+# monitor, in each worker, nanny and the scheduler) and 1.7 % with these (bench/bench_pool_idle.py). With two
+# workers on two cores, that time comes out of the shards.
 QUIET_POOL = {
     "distributed.worker.profile.enabled": False,  # for the dashboard this pool does not start
     "distributed.admin.tick.interval": "1s",  # only times the event loop's lag, for warnings
