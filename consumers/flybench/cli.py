@@ -1,9 +1,12 @@
-"""The ``flybench`` command: ``run`` flies a task spec's episodes closed-loop, ``summary`` tables benchmarks.
+"""The ``flybench`` command: ``run`` flies a task spec's episodes closed-loop, ``summary`` tables benchmarks,
+``replay`` renders a flown episode again.
 
 ``flybench run SPEC --perception gt --policy depth --out DIR [--episodes N]`` flies episode i = scene i
 (N sets ``dataset.scenes``), writes each as a shard of DIR, resumes at the first unfinished one, and
 writes ``DIR/summary.json`` and ``DIR/paths.png``. ``flybench summary DIR... [--reference DIR]`` prints
 the table (path length increase against the reference benchmark, the ground-truth-depth run).
+``flybench replay DIR --episode N --out SHEET.png [--modalities rgb,depth] [--renderer cycles]`` renders
+episode N again along its flown poses (:mod:`flybench.replay`) into a contact sheet.
 Errors print one line and exit 1.
 """
 
@@ -73,6 +76,13 @@ def _parser() -> argparse.ArgumentParser:
         help="benchmark of the same scenes with ground-truth depth: the path length increase of the rows of its task",
     )
     s.add_argument("--json", help="also write the summaries here")
+    y = sub.add_parser("replay", help="render a flown episode again along its poses, into a contact sheet PNG")
+    y.add_argument("dir")
+    y.add_argument("--episode", type=int, default=0)
+    y.add_argument("--out", required=True, help="the contact sheet (PNG)")
+    y.add_argument("--modalities", default="rgb,depth", help="comma-separated (default rgb,depth)")
+    y.add_argument("--renderer", choices=("raycast", "cycles"), help="default: the benchmark spec's")
+    y.add_argument("--every", type=int, default=1, help="every n-th perception step (default 1: all)")
     return p
 
 
@@ -84,6 +94,25 @@ def _load_summary(d: str) -> dict:
         raise FileNotFoundError(f"{path}: no summary (run `flybench run ... --out {d}` first)") from None
     except ValueError as e:
         raise FormatError(f"{path}: not JSON ({e})") from None
+
+
+def _replay(args) -> int:
+    from worldgen.format import MODALITIES
+    from worldgen.preview import write_contact_sheet
+
+    from .replay import replay
+
+    modalities = tuple(m for m in args.modalities.split(",") if m)
+    unknown = [m for m in modalities if m not in MODALITIES]
+    if unknown or not modalities:
+        raise ValueError(f"--modalities: unknown {', '.join(unknown) or '(none)'}; known: {', '.join(MODALITIES)}")
+    if args.every < 1:
+        raise ValueError(f"--every: must be >= 1, got {args.every}")
+    frames = list(replay(args.dir, args.episode, modalities, args.renderer))[:: args.every]
+    labels = [f"episode {args.episode} step {k * args.every}" for k in range(len(frames))]
+    write_contact_sheet(frames, args.out, columns=modalities, labels=labels)
+    print(f"{args.out}: {len(frames)} perception steps of episode {args.episode}")
+    return 0
 
 
 def main(argv=None) -> int:
@@ -121,6 +150,8 @@ def main(argv=None) -> int:
             if not args.quiet:
                 print(table([summary]))
             return 0
+        if args.command == "replay":
+            return _replay(args)
         ref = _load_summary(args.reference) if args.reference else None
         summaries = []
         for d in args.dirs:

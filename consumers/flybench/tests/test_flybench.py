@@ -389,3 +389,27 @@ def test_ajna_flies_the_checkpoint_it_is_given_and_records_its_sha256(tmp_path, 
     assert main([*argv, "--checkpoint", str(tmp_path / "nope.pt"), "--quiet"]) == 1
     assert capsys.readouterr().err.strip() == f"flybench: --checkpoint: {tmp_path / 'nope.pt'}: no Ajna checkpoint"
     assert not out.exists()
+
+
+def test_a_replayed_episode_gives_back_its_stored_depth_and_more(tmp_path):
+    """Replay regenerates the scene from dataset.json and renders at the stored poses and capture times: the
+    exact ray caster's depth is the shard's bit for bit, and other modalities come with it."""
+    from flybench.replay import replay
+
+    spec = _forest("dataset.scenes=1", "generator.forest.density=0.3")
+    out = tmp_path / "b"
+    run_benchmark(spec, out, "gt", "depth", timeout=2.0, progress=False)
+    reader = ShardReader(out)
+    refs = reader.shards["000000"]
+    frames = list(replay(out, 0, ("depth", "rgb")))
+    assert len(frames) == len(refs) > 4
+    for k in (0, 4, len(refs) - 1):
+        stored = reader.read(refs[k])["depth"].numpy()[0]
+        assert np.array_equal(frames[k]["depth"], stored)
+        assert frames[k]["rgb"].shape == (48, 64, 3)
+    assert not np.array_equal(frames[0]["depth"], frames[-1]["depth"])  # it flew
+    assert main(["replay", str(out), "--out", str(tmp_path / "sheet.png"), "--every", "4"]) == 0
+    assert (tmp_path / "sheet.png").read_bytes()[:4] == b"\x89PNG"
+    assert main(["replay", str(out), "--episode", "3", "--out", str(tmp_path / "x.png")]) == 1  # not flown
+    assert main(["replay", str(out), "--modalities", "colour", "--out", str(tmp_path / "y.png")]) == 1
+    assert not (tmp_path / "x.png").exists() and not (tmp_path / "y.png").exists()
