@@ -82,6 +82,35 @@ from worldgen.scene import Camera
 
 PERCEPTIONS = ("gt", "ajna", "dis_medium", "tinydepth")
 POLICIES = ("hold", "straight", "depth", "uncertainty", "dodge", "gap", "drive")
+# what each perception's observation holds (gt's obstacle mask: the thrown objects, in the dodge scene) and
+# what each policy reads: one of the alternatives (the gap policy flies on depth or on the uncertainty score)
+GIVES = {
+    "gt": {"depth", "obstacle"},
+    "ajna": {"score", "obstacle"},
+    "dis_medium": {"score", "obstacle"},
+    "tinydepth": {"depth"},
+}
+NEEDS: dict[str, list[set[str]]] = {
+    "hold": [set()],
+    "straight": [set()],
+    "depth": [{"depth"}],
+    "drive": [{"depth"}],
+    "uncertainty": [{"score"}],
+    "dodge": [{"obstacle"}],
+    "gap": [{"depth"}, {"score"}],
+}
+
+
+def check_pair(perception: str, policy: str) -> None:
+    """Refuse, before anything is flown or written, a policy that reads what the perception does not give."""
+    if not any(need <= GIVES[perception] for need in NEEDS[policy]):
+        wants = " or ".join("+".join(sorted(n)) for n in NEEDS[policy])
+        raise ValueError(
+            f"--policy {policy}: reads {wants}, which --perception {perception} does not give "
+            f"(it gives {', '.join(sorted(GIVES[perception]))})"
+        )
+
+
 NO_POINT = np.full(2, np.nan)
 DODGE_HISTORY = 3  # centroids the image velocity is fitted to (thesis 2.3.3)
 # forward stick: 1 m/s at ArduCopter's default LOIT_SPEED of 5 m/s (at 1.5 m/s, half the forests were hit

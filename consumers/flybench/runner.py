@@ -19,6 +19,7 @@ from worldgen.randomness import scene_rng
 from worldgen.renderers import make_renderer
 from worldgen.spec import Spec
 
+from .agents import check_pair
 from .episode import LATENCY, TIMEOUT, fly
 from .plot import draw_paths
 from .store import open_benchmark, read_episode, read_latency, run_config, write_episode
@@ -69,6 +70,7 @@ def run_benchmark(
             f"generator.kind: flybench flies {', '.join(GENERATORS)} scenes (city: the car's street "
             f"task), got {spec.generator.kind!r}"
         )
+    check_pair(perception, policy)
     config = run_config(spec, perception, policy, timeout, latency, checkpoint, tof)
     episodes = spec.dataset.scenes
     todo = open_benchmark(out, spec, config, episodes)

@@ -274,6 +274,15 @@ def test_cli_errors_are_one_line_and_write_nothing(tmp_path, capsys):
     assert not out.exists()
     assert main(["run", str(SPECS / "forest.toml"), "--policy", "depth", "--out", str(out), "--episodes", "0"]) == 1
     assert capsys.readouterr().err.strip() == "flybench: --episodes: must be >= 1, got 0"
+    # a policy that reads what the perception does not give (dodging needs an obstacle mask, TinyDepth gives depth)
+    dodge = ["run", str(SPECS / "dodge.toml"), "--perception", "tinydepth", "--policy", "dodge", "--out", str(out)]
+    assert main(dodge) == 1
+    assert capsys.readouterr().err.strip() == (
+        "flybench: --policy dodge: reads obstacle, which --perception tinydepth does not give (it gives depth)"
+    )
+    assert not out.exists()
+    assert main([*dodge[:3], "gt", "--policy", "uncertainty", *dodge[-2:]]) == 1
+    assert "reads score, which --perception gt does not give" in capsys.readouterr().err
     d = tmp_path / "b"
     assert (
         main(
