@@ -12,12 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from worldgen.format import SHARDS_DIR, load_dataset_json, load_manifest, shard_name
-from worldgen.pipeline import generate_scene
-from worldgen.renderers import make_renderer
 from worldgen.spec import validate_data
 
+from .runner import task_world
 from .store import read_episode
-from .world import TaskWorld
 
 
 def replay(
@@ -35,8 +33,7 @@ def replay(
     if manifest is None:
         raise FileNotFoundError(f"{out / SHARDS_DIR / shard_name(episode)}: episode {episode} is not finished")
     captured = read_episode(out, episode)[1]["captured"]
-    seen = None if spec.render.renderer == "raycast" else make_renderer(spec)
-    world = TaskWorld(generate_scene(spec, episode), seen)
+    world = task_world(spec, episode)
     for sample, t in zip(manifest["samples"], captured):
         pose = np.asarray(sample["metadata"]["camera_to_world"], np.float64)
-        yield world.render(pose, float(t), modalities, seen=seen is not None)
+        yield world.render(pose, float(t), modalities, seen=True)  # the ray caster unless Cycles was asked

@@ -34,6 +34,11 @@ def vehicle_seed(spec: Spec, index: int) -> int:
     return int(scene_rng(spec.dataset.seed, index, STREAM_FLY).integers(2**32))
 
 
+def task_world(spec: Spec, index: int) -> TaskWorld:
+    """Scene ``index`` of ``spec`` as a task world, the perception seeing it through the spec's renderer."""
+    return TaskWorld(generate_scene(spec, index), None if spec.render.renderer == "raycast" else make_renderer(spec))
+
+
 def fly_episode(
     spec: Spec,
     index: int,
@@ -46,7 +51,7 @@ def fly_episode(
     tof: str = "realistic",
 ):
     """(world, episode) of episode ``index``: in memory, nothing written."""
-    world = TaskWorld(generate_scene(spec, index), None if spec.render.renderer == "raycast" else make_renderer(spec))
+    world = task_world(spec, index)
     return world, fly(
         world, perception, policy, vehicle_seed(spec, index), timeout, keep_depth, latency, checkpoint, tof
     )
