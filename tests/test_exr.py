@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from worldgen import writer
+from worldgen import exr, writer
 from worldgen.data import WorldGenDataset
 from worldgen.exr import COMPRESSIONS, read_channels, read_exr, uncompressed_view, write_exr
+from worldgen.format import MODALITIES, exr_planes
 from worldgen.spec import load_spec
 
 RNG = np.random.default_rng(0)
@@ -35,6 +36,28 @@ def test_every_codec_round_trips_exactly(codec, kind, tmp_path):
     for name, plane in PLANES[kind].items():
         assert decoded[name].dtype == reference[name].dtype == plane.dtype
         assert np.array_equal(decoded[name], plane) and np.array_equal(reference[name], plane)
+
+
+@pytest.mark.parametrize("half", [False, True])
+@pytest.mark.parametrize("name", sorted(m for m in MODALITIES if MODALITIES[m].file == "exr"))
+def test_uncompressed_files_are_openexrs_own_bytes(name, half, tmp_path):
+    """The NumPy-assembled uncompressed file equals, byte for byte, what OpenEXR writes for every modality."""
+    mod = MODALITIES[name]
+    shape = (23, 37) + ((len(mod.exr_channels()),) if len(mod.exr_channels()) > 1 else ())
+    values = RNG.normal(size=shape) * 1e3 if np.dtype(mod.dtype).kind == "f" else RNG.integers(0, 2**32, shape)
+    planes = exr_planes(name, values, half=half)
+    assert exr.uncompressed_bytes(planes) is not None  # the assembled path is the one taken
+    write_exr(tmp_path / "numpy.exr", planes, "none")
+    exr._openexr_write(tmp_path / "openexr.exr", planes, "none")
+    assert (tmp_path / "numpy.exr").read_bytes() == (tmp_path / "openexr.exr").read_bytes()
+
+
+def test_mixed_pixel_types_are_left_to_openexr(tmp_path):
+    mixed = {"A": np.ones((3, 4), np.float32), "B": np.ones((3, 4), np.uint32)}
+    assert exr.uncompressed_bytes(mixed) is None
+    write_exr(tmp_path / "m.exr", mixed, "none")
+    decoded = read_exr(tmp_path / "m.exr")
+    assert decoded["A"].dtype == np.float32 and decoded["B"].dtype == np.uint32
 
 
 def test_view_refuses_anything_unexpected(tmp_path):

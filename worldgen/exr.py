@@ -7,11 +7,21 @@ bytes. An uncompressed scanline EXR is a header, an offset table and one chunk p
 used in place. :func:`read_channels` takes that view only after checking every structural field
 (magic, single-part scanline, channel list, compression, line order, offset table, each chunk's
 y and size); anything else (compressed, tiled, multi-part, unexpected) is decoded by OpenEXR.
+
+Writing the same files through OpenEXR's Python module costs about three times laying their
+bytes out with NumPy (it copies every channel twice on the way), and writing is a tenth of a
+frame's render time. So an uncompressed file of one pixel type is assembled here: the header is
+OpenEXR's own, taken once per layout (channel names, pixel type, size) from a file OpenEXR
+writes, and only kept when :func:`uncompressed_view` reads that file back as the layout above;
+the offsets and rows follow it. The bytes equal OpenEXR's (tested per modality); every other
+codec, and any layout the check refuses, is written by OpenEXR.
 """
 
 from __future__ import annotations
 
+import os
 import struct
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -43,8 +53,68 @@ def write_exr(path: Path, channels: dict[str, np.ndarray], compression: str = "z
     for name, arr in channels.items():
         if arr.dtype not in _WRITABLE:
             raise TypeError(f"EXR channel {name}: dtype {arr.dtype} (expected float16, float32 or uint32)")
+    data = uncompressed_bytes(channels) if compression == "none" else None
+    if data is not None:
+        with open(path, "wb") as f:
+            f.write(data)
+        return
+    _openexr_write(path, channels, compression)
+
+
+def _openexr_write(path: Path | str, channels: dict[str, np.ndarray], compression: str) -> None:
     header = {"compression": COMPRESSIONS[compression], "type": OpenEXR.scanlineimage}
     OpenEXR.File(header, {k: np.ascontiguousarray(v) for k, v in channels.items()}, num_threads=0).write(str(path))
+
+
+def uncompressed_bytes(channels: dict[str, np.ndarray]) -> np.ndarray | None:
+    """The bytes (uint8) OpenEXR writes for these channels uncompressed, laid out by NumPy; None when the
+    channels are not all 2-D of one shape and pixel type, or OpenEXR's file of that layout is not the
+    layout :func:`uncompressed_view` reads (then OpenEXR must write it)."""
+    arrays = list(channels.values())
+    first = arrays[0] if arrays else None
+    if first is None or first.ndim != 2 or any(a.shape != first.shape or a.dtype != first.dtype for a in arrays):
+        return None
+    layout = _layout(tuple(channels), first.dtype, first.shape)
+    if layout is None:
+        return None
+    header, order = layout
+    height, width = first.shape
+    row = len(order) * width * first.dtype.itemsize
+    start = len(header) + 8 * height
+    data = np.empty(start + height * (8 + row), np.uint8)
+    data[: len(header)] = np.frombuffer(header, np.uint8)
+    data[len(header) : start].view("<u8")[:] = start + (8 + row) * np.arange(height, dtype=np.uint64)
+    rows = data[start:].reshape(height, 8 + row)
+    heads = rows[:, :8].view("<i4")
+    heads[:, 0], heads[:, 1] = np.arange(height), row
+    pixels = rows[:, 8:].view(first.dtype.newbyteorder("<")).reshape(height, len(order), width)
+    for k, name in enumerate(order):
+        pixels[:, k] = channels[name]
+    return data
+
+
+_LAYOUTS: dict[tuple, tuple[bytes, list[str]] | None] = {}
+
+
+def _layout(names: tuple[str, ...], dtype: np.dtype, shape: tuple[int, ...]) -> tuple[bytes, list[str]] | None:
+    """(OpenEXR's header bytes, the channels in file order) of an uncompressed file of this layout, from a
+    file of zeros OpenEXR writes once per process and layout; None if that file is not the plain layout."""
+    key = (tuple(sorted(names)), dtype.str, shape)
+    if key not in _LAYOUTS:
+        fd, tmp = tempfile.mkstemp(suffix=".exr", prefix="worldgen-layout-")
+        os.close(fd)
+        try:
+            _openexr_write(tmp, {n: np.zeros(shape, dtype) for n in key[0]}, "none")
+            raw = np.fromfile(tmp, np.uint8)
+        finally:
+            os.unlink(tmp)
+        view = uncompressed_view(raw)
+        if view is None or sorted(view) != list(key[0]) or any(v.shape != shape for v in view.values()):
+            _LAYOUTS[key] = None
+        else:
+            end = _header(bytes(raw[:_HEADER_MAX]))[0]
+            _LAYOUTS[key] = (bytes(raw[:end]), list(view))
+    return _LAYOUTS[key]
 
 
 def read_exr(path: str | Path) -> dict[str, np.ndarray]:

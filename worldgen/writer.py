@@ -83,15 +83,26 @@ def sample_entry(meta: dict[str, np.ndarray], files: list[str]) -> dict:
 
 
 def seal_files(folder: Path, names: list[str]) -> dict[str, dict]:
-    """fsync every file and return its manifest entry ``{sha256, bytes}`` (one read of each, from the page cache)."""
+    """fsync every file and return its manifest entry ``{sha256, bytes}`` (one read of each, from the page cache,
+    into one reused buffer: a fresh 4 MiB block per read costs its page faults, a fifth of the hashing).
+
+    Once a file is on disk its pages leave the page cache (``POSIX_FADV_DONTNEED``): a dataset is written
+    once and read later, and a page cache that only grows makes every write take fresh pages from the
+    kernel, which costs several times the copy itself (on a VM whose memory is backed on first touch,
+    7x: ``bench/bench_pipeline.py``'s write breakdown); dropped pages are reused by the next files.
+    """
     files = {}
+    buffer = memoryview(bytearray(1 << 20))
     for name in names:
-        with open(folder / name, "rb") as f:
-            h = hashlib.sha256()
-            for block in iter(lambda: f.read(1 << 22), b""):
-                h.update(block)
+        with open(folder / name, "rb", buffering=0) as f:
+            h, size = hashlib.sha256(), 0
+            while n := f.readinto(buffer):
+                h.update(buffer[:n])
+                size += n
             os.fsync(f.fileno())
-            files[name] = {"sha256": h.hexdigest(), "bytes": f.tell()}
+            if hasattr(os, "posix_fadvise"):
+                os.posix_fadvise(f.fileno(), 0, 0, os.POSIX_FADV_DONTNEED)
+            files[name] = {"sha256": h.hexdigest(), "bytes": size}
     return files
 
 
