@@ -16,8 +16,8 @@ Every figure is a ratio against a baseline measured in the same process, medians
   most even split of their times in two);
 - CPU time (user + system, of this process or summed over the workers) of the same runs, as
   ratios: other jobs on a shared machine stretch wall time but not the CPU time the work needs;
-- a per-frame breakdown of the writing: EXR encoding, NPZ, sha256 + fsync (seal), as shares of
-  one frame's render time.
+- a per-frame breakdown of the writing: encoding (EXR + NPZ, in the rendering thread) and sealing
+  (write, blake3, fsync, in the writer's sealing thread), as shares of one frame's render time.
 
 The default is 16 scenes (one shard each), not the spec's 4: a pile scene's cost varies about 2x
 with the objects' settling time, and the best split of 4 measured shards in two allowed ~x1.85, so
@@ -51,7 +51,7 @@ from pathlib import Path  # noqa: E402
 from distributed import Client, get_task_stream  # noqa: E402
 
 from worldgen import writer  # noqa: E402
-from worldgen.format import MODALITIES, exr_name, exr_planes, npz_bytes, write_exr  # noqa: E402
+from worldgen.format import encode_frame  # noqa: E402
 from worldgen.generators import generate_scene  # noqa: E402
 from worldgen.jobs import local_cluster, render_dataset  # noqa: E402
 from worldgen.renderers import make_renderer  # noqa: E402
@@ -145,27 +145,18 @@ def best_split(seconds: list[float]) -> float:
 
 
 def breakdown(spec, frames, folder: Path) -> dict[str, float]:
-    """Seconds per frame of each writing step, for scene 0's frames."""
+    """Seconds per frame of each writing step, for scene 0's frames: what the rendering thread does (encoding)
+    and what the writer's sealing thread does beside it (write, blake3, fsync)."""
     codec, half = spec.outputs.compression, spec.outputs.half_float
-    t = {"EXR encode": 0.0, "NPZ": 0.0, "sha256 + fsync": 0.0}
+    t = {"encode EXR + NPZ (rendering thread)": 0.0, "write + blake3 + fsync (sealing thread)": 0.0}
     for scene, f, arrays in frames:
-        names = []
         t0 = time.perf_counter()
-        stem = f"bench-{f:04d}"
-        for m in sorted(arrays):
-            if MODALITIES[m].file == "exr":
-                names.append(exr_name(stem, m))
-                write_exr(folder / names[-1], exr_planes(m, arrays[m], half=half), codec)
+        files = encode_frame(folder, f"bench-{f:04d}", arrays, writer.frame_metadata(scene, 0, f), codec, half)
         t1 = time.perf_counter()
-        npz = {**writer.frame_metadata(scene, 0, f), **{m: a for m, a in arrays.items() if MODALITIES[m].file == "npz"}}
-        (folder / f"{stem}.npz").write_bytes(npz_bytes(npz))
-        names.append(f"{stem}.npz")
+        writer.seal_files(folder, files)
         t2 = time.perf_counter()
-        writer.seal_files(folder, names)
-        t3 = time.perf_counter()
-        t["EXR encode"] += t1 - t0
-        t["NPZ"] += t2 - t1
-        t["sha256 + fsync"] += t3 - t2
+        t["encode EXR + NPZ (rendering thread)"] += t1 - t0
+        t["write + blake3 + fsync (sealing thread)"] += t2 - t1
     return {k: v / len(frames) for k, v in t.items()}
 
 

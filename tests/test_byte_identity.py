@@ -35,11 +35,12 @@ CASES: dict[str, tuple[str, list[str], bool]] = {
 
 
 def render_checksums(case: str) -> dict[str, dict[str, str]]:
-    """``{shard id: {file name: sha256}}`` of the case's dataset, rendered in a temporary folder."""
+    """``{shard id: {file name: sha256}}`` of the case's dataset, rendered in a temporary folder (sha256 of
+    the files themselves, not the manifest's digests: the goldens predate the v3 manifests' blake3)."""
     sys.path.insert(0, str(ROOT / "tests"))
     from conftest import render_in_process
 
-    from worldgen.format import SHARDS_DIR, load_manifest
+    from worldgen.format import SHARDS_DIR, load_manifest, sha256_file
     from worldgen.spec import load_spec
 
     name, extra, _ = CASES[case]
@@ -47,7 +48,7 @@ def render_checksums(case: str) -> dict[str, dict[str, str]]:
     with tempfile.TemporaryDirectory(prefix=f"worldgen-golden-{case}-") as tmp:
         out = render_in_process(spec, Path(tmp))
         return {
-            folder.name: {f: e["sha256"] for f, e in sorted(load_manifest(folder)["files"].items())}
+            folder.name: {f: sha256_file(folder / f) for f in sorted(load_manifest(folder)["files"])}
             for folder in sorted((out / SHARDS_DIR).iterdir())
         }
 

@@ -80,7 +80,8 @@ def test_upgrade_keeps_every_array_and_verifies(v1_copy, capsys):
     assert len(plan_of(meta)) == len(load_dataset_json(V1 / v1_copy.name)["shards"])
     for sid in plan_of(meta).ids():
         manifest = load_manifest(v1_copy / SHARDS_DIR / sid)
-        assert manifest["format_version"] == 2 and all("metadata" in s for s in manifest["samples"])
+        assert manifest["format_version"] == 3 and all("metadata" in s for s in manifest["samples"])
+        assert all(set(e) == {"blake3", "bytes"} for e in manifest["files"].values())  # v3 digests
         assert not any(name.endswith("-0000.exr") for name in manifest["files"])  # no v1 sample EXR left
     assert same(before, read_everything(v1_copy))
     assert main(["inspect", str(v1_copy), "--verify"]) == 0
@@ -111,7 +112,7 @@ def test_interrupted_upgrade_resumes_to_the_same_bytes(tmp_path, monkeypatch):
         upgrade.upgrade_dataset(broken)
     monkeypatch.undo()
     assert not (broken / SHARDS_DIR / "000001").exists()  # half-swapped: readers see it as unfinished
-    assert load_manifest(broken / SHARDS_DIR / "000000")["format_version"] == 2
+    assert load_manifest(broken / SHARDS_DIR / "000000")["format_version"] == 3
     assert len(WorldGenDataset(broken, ["depth"])) == 2  # the mixed dataset still reads
     report = upgrade.upgrade_dataset(broken)
     assert report.upgraded == ["000001"] and report.already == ["000000"]

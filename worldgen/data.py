@@ -27,7 +27,6 @@ the variable-length ``events_*`` arrays too (batching them needs a custom collat
 
 from __future__ import annotations
 
-import hashlib
 import io
 import mmap
 import os
@@ -52,6 +51,7 @@ from .format import (
     exr_name,
     load_dataset_json,
     load_manifest,
+    matches_entry,
     plan_of,
     read_exr,
     sample_stem,
@@ -235,7 +235,7 @@ class ShardReader:
             raise FormatError(f"{path}: unreadable: {e.strerror or e}") from None
         key = f"{shard}/{name}"
         if self.verify and key not in self._verified:
-            if hashlib.sha256(data.data).hexdigest() != entry["sha256"]:
+            if not matches_entry(data.data, entry):
                 raise FormatError(f"{path}: checksum mismatch, the shard is corrupt (worldgen inspect --verify)")
             self._verified.add(key)
         return data
@@ -252,7 +252,7 @@ class ShardReader:
             raise FormatError(f"{path}: checksum mismatch, the shard is corrupt (worldgen inspect --verify)")
         key = f"{shard}/{name}"
         if self.verify and key not in self._verified:
-            if hashlib.sha256(raw).hexdigest() != entry["sha256"]:
+            if not matches_entry(raw, entry):
                 raise FormatError(f"{path}: checksum mismatch, the shard is corrupt (worldgen inspect --verify)")
             self._verified.add(key)
         return np.frombuffer(raw, np.uint8)

@@ -21,18 +21,22 @@ import json
 import os
 import re
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+import blake3
 import numpy as np
 
-from .exr import COMPRESSIONS, read_exr, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
+from .exr import COMPRESSIONS, read_exr, uncompressed_bytes, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
 from .storage import Location, RemotePath, location
 
 FORMAT_VERSION = 3  # of dataset.json: v3 describes a spec's shard plan instead of listing every shard
 READABLE_VERSIONS = (1, 2, 3)
-SHARD_VERSION = 2  # a manifest's format_version: the shard layout, which v3 left as v2 wrote it
+SHARD_VERSION = 3  # a manifest's format_version: v3 records each file's blake3 where v1/v2 recorded sha256
+READABLE_SHARD_VERSIONS = (1, 2, 3)
+FILE_DIGEST = "blake3"  # the digest a v3 manifest records per file: 5x sha256's speed here, as collision-resistant
 HALF_MODALITIES = ("rgb", "normals")  # stored as 16-bit floats with `[outputs] half_float = true`
 DATASET_FILE = "dataset.json"
 MANIFEST_FILE = "manifest.json"
@@ -344,11 +348,51 @@ def sha256_bytes(data: bytes) -> str:
 
 def sha256_file(path: Path) -> str:
     """sha256 of a local or remote (:mod:`worldgen.storage`) file, read in blocks."""
-    h = hashlib.sha256()
-    with path.open("rb") if hasattr(path, "open") else open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
+    return digest_file(path, "sha256")
+
+
+# A shard manifest's ``files`` entry is ``{<digest>: hex, bytes: n}``; the key names the algorithm.
+_DIGESTS: dict[str, Callable[[], Any]] = {"blake3": blake3.blake3, "sha256": hashlib.sha256}
+
+
+def new_digest(algorithm: str = FILE_DIGEST):
+    """A fresh hash object of a manifest digest (``update``, ``hexdigest``); one thread, GIL released."""
+    return _DIGESTS[algorithm]()
+
+
+def entry_digest(entry: dict) -> tuple[str, str]:
+    """(algorithm, hex digest) that a manifest ``files`` entry records."""
+    for algorithm in _DIGESTS:
+        if algorithm in entry:
+            return algorithm, entry[algorithm]
+    raise KeyError(f"no known digest in {sorted(entry)}")
+
+
+def digest_bytes(data, algorithm: str = FILE_DIGEST) -> str:
+    h = new_digest(algorithm)
+    h.update(data)
     return h.hexdigest()
+
+
+def digest_file(path: Path, algorithm: str = FILE_DIGEST) -> str:
+    """The digest of a local or remote (:mod:`worldgen.storage`) file, read in blocks into one buffer."""
+    h, buffer = new_digest(algorithm), memoryview(bytearray(1 << 20))
+    with path.open("rb") if hasattr(path, "open") else open(path, "rb", buffering=0) as f:
+        while n := f.readinto(buffer):
+            h.update(buffer[:n])
+    return h.hexdigest()
+
+
+def matches_entry(data, entry: dict) -> bool:
+    """Whether ``data`` (bytes-like) is the file a manifest ``files`` entry describes: its size and digest."""
+    algorithm, expected = entry_digest(entry)
+    return len(data) == entry["bytes"] and digest_bytes(data, algorithm) == expected
+
+
+def file_matches_entry(path: Path, entry: dict) -> bool:
+    """:func:`matches_entry` for a local or remote file, read once in blocks."""
+    algorithm, expected = entry_digest(entry)
+    return path.stat().st_size == entry["bytes"] and digest_file(path, algorithm) == expected
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -458,6 +502,32 @@ def exr_planes(name: str, arr: np.ndarray, version: int = FORMAT_VERSION, half: 
     return {names[0]: arr} if len(names) == 1 else {c: arr[..., k] for k, c in enumerate(names)}
 
 
+def encode_frame(
+    folder: Path,
+    stem: str,
+    arrays: dict[str, np.ndarray],
+    meta: dict[str, np.ndarray],
+    compression: str = "none",
+    half: bool = False,
+) -> list[tuple[str, np.ndarray | bytes | None]]:
+    """One sample's files, ``stem.npz`` (masks, metadata) then one ``stem.<modality>.exr`` per image modality,
+    as (name, bytes) for the caller to write, or (name, None) for a file already written into ``folder``
+    (compressed EXR: OpenEXR encodes to a path). Handing the bytes over lets the writer put them on disk
+    and hash them from memory in its sealing thread, off the rendering thread."""
+    npz = dict(meta)
+    files: list[tuple[str, np.ndarray | bytes | None]] = []
+    for name in sorted(arrays):
+        if MODALITIES[name].file == "npz":
+            npz[name] = np.asarray(arrays[name], dtype=MODALITIES[name].dtype)
+            continue
+        file, planes = exr_name(stem, name), exr_planes(name, arrays[name], half=half)
+        data = uncompressed_bytes(planes) if compression == "none" else None
+        if data is None:
+            write_exr(folder / file, planes, compression)
+        files.append((file, data))
+    return [(f"{stem}.npz", npz_bytes(npz)), *files]
+
+
 def write_frame(
     folder: Path,
     stem: str,
@@ -466,21 +536,18 @@ def write_frame(
     compression: str = "none",
     half: bool = False,
 ) -> list[str]:
-    """Write one sample as ``stem.npz`` (masks, metadata) and one ``stem.<modality>.exr`` per image modality.
+    """Write one sample's files (:func:`encode_frame`) into ``folder`` and return their names.
 
-    Returns the file names. The caller writes into a private folder that becomes visible only as
-    a whole (see writer.py), so these files need no atomic rename of their own.
+    The caller writes into a private folder that becomes visible only as a whole (see writer.py), so
+    these files need no atomic rename of their own.
     """
-    npz = dict(meta)
-    names = [f"{stem}.npz"]
-    for name in sorted(arrays):
-        if MODALITIES[name].file == "npz":
-            npz[name] = np.asarray(arrays[name], dtype=MODALITIES[name].dtype)
-            continue
-        names.append(exr_name(stem, name))
-        write_exr(folder / names[-1], exr_planes(name, arrays[name], half=half), compression)
-    (folder / names[0]).write_bytes(npz_bytes(npz))
-    return names
+    files = encode_frame(folder, stem, arrays, meta, compression, half)
+    for name, data in files:
+        if isinstance(data, np.ndarray):
+            data.tofile(folder / name)
+        elif data is not None:
+            (folder / name).write_bytes(data)
+    return [name for name, _ in files]
 
 
 def decode_exr(
@@ -666,6 +733,17 @@ def load_manifest(shard_dir: Location) -> dict | None:
     )
     if not ok:
         raise FormatError(f"{path}: manifest without its files/samples tables; {REPAIR_HINT}")
+    version = manifest.get("format_version", 1)
+    if version not in READABLE_SHARD_VERSIONS:
+        raise FormatError(
+            f"{path}: shard format_version {version!r} is not one this WorldGen reads "
+            f"({', '.join(map(str, READABLE_SHARD_VERSIONS))}); a newer WorldGen wrote it"
+        )
+    for name, entry in manifest["files"].items():
+        if not (isinstance(entry, dict) and isinstance(entry.get("bytes"), int) and any(k in entry for k in _DIGESTS)):
+            raise FormatError(
+                f"{path}: files entry {name!r} has no bytes and digest ({', '.join(_DIGESTS)}); {REPAIR_HINT}"
+            )
     return manifest
 
 
@@ -682,7 +760,7 @@ def verify_shard(shard_dir: Path) -> list[str]:
         path = shard_dir / name
         if not path.is_file():
             problems.append(f"{path}: missing")
-        elif path.stat().st_size != entry["bytes"] or sha256_file(path) != entry["sha256"]:
+        elif not file_matches_entry(path, entry):
             problems.append(f"{path}: checksum mismatch")
     listed = set(manifest["files"]) | {MANIFEST_FILE}
     for path in sorted(shard_dir.iterdir()):

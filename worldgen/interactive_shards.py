@@ -26,11 +26,11 @@ from .format import (
     FORMAT_VERSION,
     MODALITIES,
     SHARDS_DIR,
+    file_matches_entry,
     load_dataset_json,
     load_manifest,
     read_npz,
     sample_stem,
-    sha256_file,
     shard_name,
     write_frame,
 )
@@ -151,7 +151,7 @@ def read_episode(out: str | Path, seed: int) -> tuple[dict, list[dict[str, np.nd
     files = manifest["files"]
 
     def checked(name: str) -> bytes:
-        if sha256_file(shard / name) != files[name]["sha256"]:
+        if not file_matches_entry(shard / name, files[name]):
             raise ValueError(f"{shard / name}: checksum mismatch (worldgen inspect --verify)")
         return (shard / name).read_bytes()
 

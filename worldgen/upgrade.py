@@ -1,8 +1,9 @@
 """``worldgen upgrade DIR``: rewrite a v1 or v2 dataset as format v3, in place, resumably and verifiably.
 
 v2 -> v3 changed dataset.json only (the shard plan described, not listed): a v2 dataset gets a
-resealed v3 dataset.json of the same spec (its codec kept) and nothing else changes. A v1 dataset's
-shards are rewritten as follows.
+resealed v3 dataset.json of the same spec (its codec kept) and nothing else changes. Shard manifests
+of version 3 record blake3 digests where v2 recorded sha256, in the same layout: v2 shards are read
+as they are and left alone. A v1 dataset's shards are rewritten as follows.
 
 Nothing changes until every v1 shard has passed its checksums. Each shard is then rewritten into
 a private ``shards/.tmp-<id>-<token>`` folder (the writer's own ``write_frame`` and sealing), every
@@ -219,6 +220,6 @@ def _identical(a: dict, b: dict) -> bool:
 def describe(report: UpgradeReport, root: Path) -> str:
     return (
         f"{root}: format v{FORMAT_VERSION}: {len(report.upgraded)} shards upgraded to the v{SHARD_VERSION} layout, "
-        f"{len(report.already)} already v{SHARD_VERSION}"
+        f"{len(report.already)} already in the per-modality layout (v2 or later)"
         + (f", {len(report.unfinished)} unfinished (render finishes them)" if report.unfinished else "")
     )

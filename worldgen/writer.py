@@ -19,7 +19,6 @@ re-render shards whose files no longer match.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -27,21 +26,24 @@ import uuid
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from .format import (
     DATASET_FILE,
+    FILE_DIGEST,
     MANIFEST_FILE,
     SHARD_VERSION,
     SHARDS_DIR,
     FormatError,
+    encode_frame,
     load_dataset_json,
     load_manifest,
+    new_digest,
     seal_json,
     shard_name,
     verify_shard,
-    write_frame,
     write_json,
 )
 from .pipeline import Sample, dataset_metadata, frame_metadata, scenes_of, shard_count, shard_samples
@@ -82,28 +84,37 @@ def sample_entry(meta: dict[str, np.ndarray], files: list[str]) -> dict:
     }
 
 
-def seal_files(folder: Path, names: list[str]) -> dict[str, dict]:
-    """fsync every file and return its manifest entry ``{sha256, bytes}`` (one read of each, from the page cache,
-    into one reused buffer: a fresh 4 MiB block per read costs its page faults, a fifth of the hashing).
+def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]]) -> dict[str, dict]:
+    """Put each file on disk (fsync) and return its manifest entry ``{blake3, bytes}``. A ``(name, data)`` item is
+    written here from ``data`` (bytes-like) and hashed from memory; a name is a file already in ``folder``,
+    hashed by one read from the page cache into a reused buffer (a fresh 4 MiB block per read costs its page
+    faults, a fifth of the hashing).
 
     Once a file is on disk its pages leave the page cache (``POSIX_FADV_DONTNEED``): a dataset is written
     once and read later, and a page cache that only grows makes every write take fresh pages from the
     kernel, which costs several times the copy itself (on a VM whose memory is backed on first touch,
     7x: ``bench/bench_pipeline.py``'s write breakdown); dropped pages are reused by the next files.
     """
-    files = {}
+    entries = {}
     buffer = memoryview(bytearray(1 << 20))
-    for name in names:
-        with open(folder / name, "rb", buffering=0) as f:
-            h, size = hashlib.sha256(), 0
-            while n := f.readinto(buffer):
-                h.update(buffer[:n])
-                size += n
+    for item in files:
+        name, data = (item, None) if isinstance(item, str) else item
+        h, size = new_digest(), 0
+        with open(folder / name, "rb" if data is None else "wb", buffering=0) as f:
+            if data is None:
+                while n := f.readinto(buffer):
+                    h.update(buffer[:n])
+                    size += n
+            else:
+                view = memoryview(data).cast("B")
+                while size < len(view):
+                    size += f.write(view[size:])
+                h.update(view)
             os.fsync(f.fileno())
             if hasattr(os, "posix_fadvise"):
                 os.posix_fadvise(f.fileno(), 0, 0, os.POSIX_FADV_DONTNEED)
-            files[name] = {"sha256": h.hexdigest(), "bytes": size}
-    return files
+        entries[name] = {FILE_DIGEST: h.hexdigest(), "bytes": size}
+    return entries
 
 
 def check_target(out: Path, meta: dict, repair: bool = False) -> None:
@@ -237,12 +248,12 @@ def write_samples(
     finished shard is returned as it is, without consuming them.
     """
 
-    def fill(tmp: Path, seal: Callable[[list[str]], None]) -> list[dict]:
+    def fill(tmp: Path, seal: Callable[[list], None]) -> list[dict]:
         entries = []
         for sample in samples:
-            names = write_frame(tmp, sample.stem, sample.arrays, sample.metadata, codec, half)
-            entries.append(sample_entry(sample.metadata, names))
-            seal(names)
+            files = encode_frame(tmp, sample.stem, sample.arrays, sample.metadata, codec, half)
+            entries.append(sample_entry(sample.metadata, [name for name, _ in files]))
+            seal(files)
         return entries
 
     return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill)
@@ -253,7 +264,7 @@ def publish_shard(
     shard_id: str,
     scenes: list[int],
     spec_sha256: str,
-    fill: Callable[[Path, Callable[[list[str]], None]], list[dict]],
+    fill: Callable[[Path, Callable[[list], None]], list[dict]],
 ) -> dict:
     """Publish ``shards/<shard_id>`` atomically: ``fill(tmp, seal)`` writes the files into a private folder and
     returns the samples; every file in it is checksummed into the sealed manifest, written last, and
@@ -261,9 +272,10 @@ def publish_shard(
     an exception leaves nothing behind. The one way shards appear: the renderer and the closed loop use it.
     On an object store ``tmp`` is a local folder, uploaded file by file with the manifest last.
 
-    ``seal(names)`` hands finished files to a thread that hashes and fsyncs them while ``fill`` goes on
-    rendering (fsync mostly waits for the disk, and that wait is hidden behind rendering); files ``fill``
-    never hands over (shard-level files) are sealed at the end.
+    ``seal(files)`` hands finished files, names of files in ``tmp`` or (name, bytes) to be written there, to a
+    thread that writes, hashes and fsyncs them (:func:`seal_files`) while ``fill`` goes on rendering (fsync
+    mostly waits for the disk, and that wait is hidden behind rendering); files ``fill`` never hands over
+    (shard-level files) are sealed at the end.
     """
     final = out / SHARDS_DIR / shard_id
     existing = load_manifest(final)

@@ -28,6 +28,7 @@ from worldgen.format import (
     MODALITIES,
     SHARDS_DIR,
     atomic_write_bytes,
+    file_matches_entry,
     load_dataset_json,
     load_manifest,
     npz_bytes,
@@ -188,6 +189,6 @@ def read_episode(out: Path, episode: int) -> tuple[dict, dict[str, np.ndarray]]:
     if manifest is None:
         raise FileNotFoundError(f"{shard}: episode {episode} is not finished")
     for name in ("episode.json", "episode.npz"):
-        if sha256_file(shard / name) != manifest["files"][name]["sha256"]:
+        if not file_matches_entry(shard / name, manifest["files"][name]):
             raise ValueError(f"{shard / name}: checksum mismatch (worldgen inspect --verify)")
     return json.loads((shard / "episode.json").read_text()), read_npz((shard / "episode.npz").read_bytes())

@@ -1,0 +1,100 @@
+"""Shard manifests' file digests: v3 writes blake3, v1/v2 shards (sha256) still read and verify, and a
+manifest this WorldGen cannot read is refused in one line naming it."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from worldgen.cli.main import main
+from worldgen.data import WorldGenDataset
+from worldgen.format import (
+    MANIFEST_FILE,
+    SHARDS_DIR,
+    FormatError,
+    digest_bytes,
+    load_manifest,
+    seal_json,
+    verify_shard,
+    write_json,
+)
+from worldgen.testing import TINY_PILE, render_spec
+from worldgen.writer import seal_files
+
+TWO_SHARDS = ["dataset.scenes=2", "dataset.scenes_per_shard=1", "dataset.frames=2"]
+
+
+@pytest.fixture
+def dataset(tmp_path):
+    return render_spec(tmp_path, TINY_PILE, TWO_SHARDS, index=False)
+
+
+def rewrite(shard, **changes) -> None:
+    manifest = {k: v for k, v in load_manifest(shard).items() if k != "checksum"}
+    write_json(shard / MANIFEST_FILE, seal_json({**manifest, **changes}))
+
+
+def as_v2(shard) -> None:
+    """The manifest a v2 writer would have sealed for the same files: sha256 digests."""
+    files = {n: {"sha256": hashlib.sha256((shard / n).read_bytes()).hexdigest(), "bytes": e["bytes"]}
+             for n, e in load_manifest(shard)["files"].items()}  # fmt: skip
+    rewrite(shard, format_version=2, files=files)
+
+
+def test_v3_manifests_record_the_blake3_of_every_file(dataset):
+    for shard in sorted((dataset / SHARDS_DIR).iterdir()):
+        manifest = load_manifest(shard)
+        assert manifest["format_version"] == 3
+        for name, entry in manifest["files"].items():
+            data = (shard / name).read_bytes()
+            assert entry == {"blake3": digest_bytes(data, "blake3"), "bytes": len(data)}
+
+
+def test_a_v2_shard_with_sha256_digests_reads_and_verifies_beside_v3_ones(dataset):
+    v2 = dataset / SHARDS_DIR / "000000"
+    as_v2(v2)
+    modalities = ["rgb", "depth", "flow_fw_valid"]
+    assert len(WorldGenDataset(dataset, modalities)) == 4
+    for sample in WorldGenDataset(dataset, modalities):
+        assert sample["depth"].shape[-2:] == sample["rgb"].shape[-2:]
+    assert verify_shard(v2) == [] and main(["inspect", str(dataset), "--verify"]) == 0
+    victim = next(n for n in sorted(load_manifest(v2)["files"]) if n.endswith(".depth.exr"))
+    data = bytearray((v2 / victim).read_bytes())
+    data[-1] ^= 1  # same size, one bit: only the sha256 can see it
+    (v2 / victim).write_bytes(bytes(data))
+    assert verify_shard(v2) == [f"{v2 / victim}: checksum mismatch"]
+    with pytest.raises(FormatError, match="checksum mismatch"):
+        [s["depth"] for s in WorldGenDataset(dataset, ["depth"])]
+
+
+def test_a_flipped_bit_in_a_v3_file_is_caught(dataset):
+    shard = dataset / SHARDS_DIR / "000001"
+    victim = next(n for n in sorted(load_manifest(shard)["files"]) if n.endswith(".rgb.exr"))
+    data = bytearray((shard / victim).read_bytes())
+    data[len(data) // 2] ^= 4
+    (shard / victim).write_bytes(bytes(data))
+    assert verify_shard(shard) == [f"{shard / victim}: checksum mismatch"]
+    with pytest.raises(FormatError, match="checksum mismatch"):
+        [s["rgb"] for s in WorldGenDataset(dataset, ["rgb"])]
+
+
+def test_a_manifest_of_a_newer_worldgen_or_without_digests_is_refused_naming_it(dataset):
+    shard = dataset / SHARDS_DIR / "000000"
+    files = {n: {"bytes": e["bytes"], "md5": "0" * 32} for n, e in load_manifest(shard)["files"].items()}
+    rewrite(shard, format_version=4)
+    with pytest.raises(FormatError, match=r"manifest.json: shard format_version 4 is not one this WorldGen reads"):
+        load_manifest(shard)
+    write_json(shard / MANIFEST_FILE, seal_json({**load_manifest(dataset / SHARDS_DIR / "000001"), "files": files}))
+    with pytest.raises(FormatError, match=r"manifest.json: files entry '.*' has no bytes and digest"):
+        load_manifest(shard)
+
+
+def test_sealing_writes_handed_over_bytes_and_hashes_them_like_a_file_read_back(tmp_path):
+    blob, array = b"worldgen" * 1000, np.arange(70000, dtype=np.uint8)
+    (tmp_path / "c.bin").write_bytes(b"on disk already")
+    entries = seal_files(tmp_path, [("a.bin", blob), ("b.exr", array), "c.bin"])
+    assert (tmp_path / "a.bin").read_bytes() == blob and (tmp_path / "b.exr").read_bytes() == array.tobytes()
+    assert entries == seal_files(tmp_path, ["a.bin", "b.exr", "c.bin"])  # the same as reading them back
+    assert entries["b.exr"] == {"blake3": digest_bytes(array.tobytes()), "bytes": 70000}
