@@ -12,6 +12,7 @@ from pathlib import Path
 
 from worldgen.format import FormatError
 
+from .data import TARGETS
 from .model import CONFIGS
 from .uncertainty import DEFAULT, PRESETS
 
@@ -51,6 +52,13 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, help="torch.set_num_threads (the recipe uses 1)")
     t.add_argument(
         "--static-pairs", type=float, default=0.0, help="share of training items made static pairs (zero flow)"
+    )
+    t.add_argument(
+        "--target",
+        choices=TARGETS,
+        default="valid",
+        help="label: valid = flow_fw where flow_fw_valid only; full = also occluded and out-of-view pixels, "
+        "by the reprojected flow (needs depth and instance)",
     )
     t.add_argument(
         "--bn-pass", action="store_true", help="recompute model.pt's BatchNorm statistics over the training pairs"
@@ -131,6 +139,7 @@ def _train(args) -> None:
         threads=args.threads,
         static_pairs=args.static_pairs,
         bn_pass=args.bn_pass,
+        target=args.target,
     )
     print(f"wrote {train(cfg, resume=args.resume)}")
 

@@ -11,6 +11,12 @@ instance is not an object: the ground), projected by camera f+1 -- pinhole camer
 pixels this reproduces ``flow_fw`` (tests/test_data.py); on occluded and out-of-view pixels it is the
 motion the network cannot see, which the occluded-pixel EPE is measured against.
 
+Training target (``target``): ``"valid"`` trains on ``flow_fw`` where ``flow_fw_valid`` only, so the loss never sees an
+occluded pixel and Υ has no reason to rise there. ``"full"`` trains on every pixel where the reprojected flow is
+defined (``flow_fw`` where valid, the reprojection elsewhere: occluded and out-of-view surface points), as the thesis's
+FlyingChairs/FlyingThings3D labels are: the network cannot see where an occluded point went, its error is large there,
+and the learned Υ with it -- what dodging (2.3.3), the gap (2.3.5) and the pile (2.3.6) threshold.
+
 Training augmentation (deterministic: ``numpy.random.default_rng([seed, epoch, index])``): a random crop
 (flow unchanged), a horizontal flip (u negated), the same brightness/contrast jitter on both frames and
 a little sensor noise per frame. With ``static`` > 0, that share of the items becomes a *static pair*: frame f
@@ -32,6 +38,7 @@ from worldgen.format import load_dataset_json
 RGB, FLOW, VALID, BOUNDARY, DEPTH, INSTANCE = "rgb", "flow_fw", "flow_fw_valid", "boundary", "depth", "instance"
 TRAIN_MODALITIES = [RGB, FLOW, VALID]
 FULL_MODALITIES = [RGB, FLOW, VALID, DEPTH, INSTANCE]  # + boundary when the dataset has it
+TARGETS = ("valid", "full")  # the training label: flow_fw where valid, or the reprojected flow wherever defined
 
 
 def pixel_grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
@@ -114,6 +121,16 @@ def static_flow(sample: dict) -> torch.Tensor:
     return torch.from_numpy(flow).permute(2, 0, 1).contiguous()
 
 
+def full_target(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ``"full"`` training label of a ``pairs=True`` sample read with depth, instance and the object metadata:
+    (2 x H x W flow, H x W mask) -- ``flow_fw`` where ``flow_fw_valid`` (the stored ground truth), the reprojected
+    flow on the other pixels where it is defined (:func:`full_flow`)."""
+    f0 = sample["frame0"]
+    flow, valid = f0[FLOW].float(), f0[VALID][0]
+    reproj, defined = full_flow(sample)
+    return torch.where(valid[None], flow, reproj), valid | defined
+
+
 def stack_frames(rgb0: torch.Tensor, rgb1: torch.Tensor) -> torch.Tensor:
     """The network input: two sRGB frames (3 x H x W each, [0, 1]) stacked, 6 x H x W."""
     return torch.cat([rgb0, rgb1], 0).float()
@@ -154,9 +171,10 @@ class AjnaPairs(Dataset):
 
     Items: ``input`` 6 x H x W, ``flow`` 2 x H x W, ``valid`` H x W; with ``full`` also ``flow_full``
     2 x H x W and ``full_valid`` H x W (the reprojected flow, see the module docstring) and ``boundary``
-    H x W (all False when the dataset has no ``boundary``). With ``augment`` (training) the draws come
-    from ``default_rng([seed, epoch, index])``; call :meth:`set_epoch` every epoch. ``static``: the share of
-    augmented items turned into static pairs (:func:`augment`).
+    H x W (all False when the dataset has no ``boundary``). With ``target="full"`` ``flow``/``valid`` are
+    :func:`full_target`'s label instead of ``flow_fw``/``flow_fw_valid`` (training only: evaluation keeps
+    ``"valid"``). With ``augment`` (training) the draws come from ``default_rng([seed, epoch, index])``; call
+    :meth:`set_epoch` every epoch. ``static``: the share of augmented items turned into static pairs (:func:`augment`).
     """
 
     def __init__(
@@ -168,23 +186,34 @@ class AjnaPairs(Dataset):
         full: bool = False,
         verify: bool = True,
         static: float = 0.0,
+        target: str = "valid",
     ):
         self.root = str(root)
-        names = _modalities(self.root)
-        missing = [m for m in (FULL_MODALITIES if full else TRAIN_MODALITIES) if m not in names]
+        if target not in TARGETS:
+            raise ValueError(f"target: unknown {target!r} (choose from {list(TARGETS)})")
+        meta = load_dataset_json(self.root)
+        names = {m["name"] for m in meta["modalities"]}
+        reproject = full or target == "full"
+        missing = [m for m in (FULL_MODALITIES if reproject else TRAIN_MODALITIES) if m not in names]
         if missing:
+            why = " (target full reprojects depth with ids)" if target == "full" and not full else ""
             raise ValueError(
-                f"{root}: Ajna needs the modalities {missing} (set them in [outputs]); this dataset has {sorted(names)}"
+                f"{root}: Ajna needs the modalities {missing}{why} (set them in [outputs]); "
+                f"this dataset has {sorted(names)}"
             )
-        mods = (FULL_MODALITIES + ([BOUNDARY] if BOUNDARY in names else [])) if full else TRAIN_MODALITIES
+        model = ((meta.get("spec") or {}).get("camera") or {}).get("model") or "pinhole"
+        if reproject and model != "pinhole":
+            raise ValueError(f"{root}: camera.model is {model!r}; the reprojected flow needs a pinhole camera")
+        mods = (FULL_MODALITIES + ([BOUNDARY] if BOUNDARY in names and full else [])) if reproject else TRAIN_MODALITIES
         self.pairs = WorldGenDataset(
-            root, mods, pairs=True, verify=verify, metadata=DEFAULT_METADATA + (OBJECT_METADATA if full else ())
+            root, mods, pairs=True, verify=verify, metadata=DEFAULT_METADATA + (OBJECT_METADATA if reproject else ())
         )
         if len(self.pairs) == 0:
             raise ValueError(f"{root}: no consecutive frame pairs (needs at least 2 frames per scene)")
         if not 0.0 <= static < 1.0:
             raise ValueError(f"static pairs: {static} is not a share in [0, 1)")
         self.augment, self.crop, self.seed, self.full, self.static = augment, crop, seed, full, static
+        self.target = target
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -201,14 +230,11 @@ class AjnaPairs(Dataset):
             "flow": f0[FLOW].float(),
             "valid": f0[VALID][0],
         }
+        if self.target == "full":
+            item["flow"], item["valid"] = full_target(s)
         if self.augment:
             return augment(item, self.crop, np.random.default_rng([self.seed, self.epoch, i]), self.static)
         if self.full:
             item["flow_full"], item["full_valid"] = full_flow(s)
             item["boundary"] = f0[BOUNDARY][0] if BOUNDARY in f0 else torch.zeros_like(item["valid"])
         return item
-
-
-def _modalities(root: str) -> set[str]:
-    meta = load_dataset_json(root)
-    return {m["name"] for m in meta["modalities"]}

@@ -38,7 +38,19 @@ from .uncertainty import DEFAULT, GeneralizedLoss, make_loss
 
 # settings that must match for --resume to continue the same run; epochs and lr_drop_epoch may change
 # (lengthen or shorten a run): the continued epochs follow the new schedule, which lr_at reads per epoch
-RESUME_KEYS = ("data", "model", "crop", "seed", "batch_size", "max_pairs", "loss", "lam", "lr", "static_pairs")
+RESUME_KEYS = (
+    "data",
+    "model",
+    "crop",
+    "seed",
+    "batch_size",
+    "max_pairs",
+    "loss",
+    "lam",
+    "lr",
+    "static_pairs",
+    "target",
+)
 
 
 @dataclass
@@ -59,6 +71,7 @@ class TrainConfig:
     threads: int | None = None  # torch.set_num_threads; None leaves torch's default
     static_pairs: float = 0.0  # share of training items made static pairs (zero flow; ajna.data.augment)
     bn_pass: bool = False  # model.pt's BatchNorm statistics: one exact average over the training pairs (below)
+    target: str = "valid"  # the label: "valid" flow_fw pixels only, "full" also occluded ones (ajna.data, TARGETS)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -157,7 +170,7 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
     (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
     log(
         f"{cfg.model}: {parameter_count(model):,} parameters, loss {loss.name} (lambda {loss.lam}); "
-        f"{len(subset)} training pairs, crop {cfg.crop}, {torch.get_num_threads()} threads"
+        f"{len(subset)} training pairs ({cfg.target} target), crop {cfg.crop}, {torch.get_num_threads()} threads"
     )
 
     for epoch in range(start_epoch, cfg.epochs):
@@ -243,11 +256,15 @@ def _training_pairs(cfg: TrainConfig) -> AjnaPairs | _Pooled:
     """The augmented pairs of ``cfg.data``; dataset k draws its augmentation from seed + 7919 k (k = 0 keeps a
     single dataset's draws), and without a crop every dataset must have the first one's resolution."""
     if isinstance(cfg.data, str):
-        return AjnaPairs(cfg.data, augment=True, crop=cfg.crop, seed=cfg.seed, static=cfg.static_pairs)
+        return AjnaPairs(
+            cfg.data, augment=True, crop=cfg.crop, seed=cfg.seed, static=cfg.static_pairs, target=cfg.target
+        )
     if not cfg.data:
         raise ValueError("data: no training dataset given")
     sets = [
-        AjnaPairs(root, augment=True, crop=cfg.crop, seed=cfg.seed + 7919 * k, static=cfg.static_pairs)
+        AjnaPairs(
+            root, augment=True, crop=cfg.crop, seed=cfg.seed + 7919 * k, static=cfg.static_pairs, target=cfg.target
+        )
         for k, root in enumerate(cfg.data)
     ]
     if cfg.crop is None:

@@ -70,3 +70,37 @@ def test_static_pairs_are_frame_f_twice_with_zero_flow(pile):
     assert 5 < made < 35
     with pytest.raises(ValueError, match=r"static pairs: 1.0 is not a share"):
         AjnaPairs(pile, augment=True, static=1.0)
+
+
+def test_full_target_labels_occluded_pixels_and_augments_them_like_the_valid_ones(pile):
+    evald, full = AjnaPairs(pile, full=True), AjnaPairs(pile, target="full")
+    occluded = 0
+    for i in range(len(full)):
+        e, f = evald[i], full[i]
+        assert torch.equal(f["valid"], e["valid"] | e["full_valid"])
+        assert torch.equal(f["flow"], torch.where(e["valid"][None], e["flow"], e["flow_full"]))
+        assert torch.equal(f["input"], e["input"])
+        occluded += int((f["valid"] & ~e["valid"]).sum())
+    assert occluded > 0  # the label reaches pixels flow_fw_valid drops
+
+    # augmented: the same draws (crop, flip, jitter, static pairs) as the valid target, applied to the new label
+    for static in (0.0, 0.5):
+        plain = AjnaPairs(pile, augment=True, crop=(48, 32), seed=3, static=static)
+        more = AjnaPairs(pile, augment=True, crop=(48, 32), seed=3, static=static, target="full")
+        extra = 0
+        for i in range(len(more)):
+            p, m = plain[i], more[i]
+            assert torch.equal(p["input"], m["input"])
+            assert (m["valid"] | ~p["valid"]).all()
+            assert torch.allclose(m["flow"][:, p["valid"]], p["flow"][:, p["valid"]])
+            extra += int((m["valid"] & ~p["valid"]).sum())
+        assert extra > 0 or static > 0
+
+
+def test_full_target_needs_depth_and_ids(tmp_path, render_pile):
+    out = render_pile(tmp_path / "nodepth", ["outputs.depth=false", "dataset.scenes=1", "dataset.frames=2"])
+    AjnaPairs(out)  # the valid target does not need them
+    with pytest.raises(ValueError, match=r"needs the modalities \['depth'\] \(target full reprojects"):
+        AjnaPairs(out, target="full")
+    with pytest.raises(ValueError, match=r"target: unknown 'all'"):
+        AjnaPairs(out, target="all")

@@ -109,3 +109,27 @@ def test_bn_pass_recomputes_exact_mean_statistics(pile, tmp_path):
     assert torch.allclose(model.stem[0][1].running_mean, torch.stack(means).mean(0), atol=1e-5)
     log = json.loads((tmp_path / "e" / "log.json").read_text())
     assert "val_epe_bn" in log[-1]
+
+
+def test_full_target_trains_on_occluded_pixels_and_is_part_of_the_run(pile, tmp_path):
+    from ajna.data import AjnaPairs
+    from ajna.train import _training_pairs
+
+    cfg = _cfg(pile, tmp_path / "f")
+    cfg.epochs, cfg.lr_drop_epoch, cfg.target = 1, None, "full"
+    pairs = _training_pairs(cfg)
+    label = AjnaPairs(str(pile), full=True)
+    pairs.set_epoch(0)
+    seen = sum(int(pairs[i]["valid"].sum()) for i in range(len(pairs)))
+    plain = AjnaPairs(str(pile), augment=True, crop=cfg.crop, seed=cfg.seed)
+    valid = sum(int(plain[i]["valid"].sum()) for i in range(len(plain)))
+    assert seen > valid  # the loss's mask reaches the pixels flow_fw_valid drops
+    assert any((label[i]["full_valid"] & ~label[i]["valid"]).any() for i in range(len(label)))
+
+    log = []
+    train(cfg, log=log.append)
+    assert "(full target)" in log[0]
+    assert json.loads((tmp_path / "f" / "config.json").read_text())["target"] == "full"
+    cfg.target, cfg.epochs = "valid", 2
+    with pytest.raises(ValueError, match="cannot resume, target was 'full'"):
+        train(cfg, resume=True, log=lambda s: None)
