@@ -3,7 +3,8 @@
 Determinism: the pair order comes from a ``torch.Generator`` seeded with (seed, epoch), the augmentation
 from ``default_rng([seed, epoch, index])`` (:mod:`ajna.data`), the initial weights from ``seed``; weights and
 optimiser state are checkpointed after every epoch, so a run stopped after any epoch and resumed gives the
-same weights as an uninterrupted one (same device and thread count; tests/test_train.py).
+same weights as an uninterrupted one (same device and thread count; tests/test_ajna_train.py). The run
+folder, its checkpoint and the resume checks are :mod:`trainkit.checkpoints`'s, as tinydepth's.
 
 The run folder holds ``config.json``, ``last.pt`` (model, optimiser, epoch), ``model.pt`` (weights, model
 config and loss preset: what ``eval``/``predict``/``apply`` load), ``log.csv`` and ``log.json`` (one row per
@@ -19,8 +20,6 @@ is unchanged, and the log's last row gains ``val_epe_bn`` (the validation EPE wi
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -31,6 +30,7 @@ import torch.nn.functional as F
 from torch.optim.swa_utils import update_bn
 from torch.utils.data import DataLoader
 from trainkit import deterministic
+from trainkit.checkpoints import save_checkpoint, start_run, write_logs
 
 from .data import AjnaPairs
 from .model import CONFIGS, Ajna, ModelConfig, parameter_count, predict_padded
@@ -149,25 +149,8 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
     torch.manual_seed(cfg.seed)
     model = Ajna(CONFIGS[cfg.model])
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    start_epoch, history = 0, []
-    if resume and (out / "last.pt").is_file():
-        saved = json.loads((out / "config.json").read_text())
-        defaults = TrainConfig(data="", out="").to_dict()  # keys a run's config.json predates
-        for key in RESUME_KEYS:
-            if saved.get(key, defaults[key]) != cfg.to_dict().get(key):
-                raise ValueError(
-                    f"{out}: cannot resume, {key} was {saved.get(key)!r} and is now {cfg.to_dict().get(key)!r}"
-                )
-        ck = torch.load(out / "last.pt", weights_only=False)
-        model.load_state_dict(ck["state_dict"])
-        opt.load_state_dict(ck["optimizer"])
-        start_epoch = ck["epoch"] + 1
-        history = [h for h in json.loads((out / "log.json").read_text()) if h["epoch"] < start_epoch]
-        log(f"resumed from {out / 'last.pt'} after epoch {ck['epoch']}")
-    elif (out / "last.pt").is_file():
-        raise ValueError(f"{out}: holds a run already (last.pt); pass --resume to continue it or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    defaults = TrainConfig(data="", out="").to_dict()  # the values of keys a run's config.json predates
+    start_epoch, history = start_run(out, cfg.to_dict(), RESUME_KEYS, model, opt, resume, defaults, log=log)
     log(
         f"{cfg.model}: {parameter_count(model):,} parameters, loss {loss.name} (lambda {loss.lam}); "
         f"{len(subset)} training pairs ({cfg.target} target), crop {cfg.crop}, {torch.get_num_threads()} threads"
@@ -203,25 +186,16 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
             row |= {f"val_{k}": v for k, v in validate(model, val_loader, loss).items()}
         row["seconds"] = time.perf_counter() - t0
         history.append(row)
-        torch.save(
-            {
-                "model_config": model.config.to_dict(),
-                "loss": loss.name,
-                "lam": loss.lam,
-                "state_dict": model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "epoch": epoch,
-            },
-            out / "last.pt.tmp",
+        save_checkpoint(
+            out, model, opt, epoch, {"model_config": model.config.to_dict(), "loss": loss.name, "lam": loss.lam}
         )
-        (out / "last.pt.tmp").replace(out / "last.pt")
-        _write_logs(out, history)
+        write_logs(out, history)
         log(" ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
     if cfg.bn_pass:
         recompute_bn(model, train_set, subset, cfg)
         if val_loader is not None:
             history[-1]["val_epe_bn"] = validate(model, val_loader, loss)["epe"]
-            _write_logs(out, history)
+            write_logs(out, history)
             log(f"BatchNorm statistics recomputed over {len(subset)} pairs: val_epe {history[-1]['val_epe_bn']:.4g}")
     save_model(out / "model.pt", model, loss, {"train_config": cfg.to_dict()})
     return out / "model.pt"
@@ -276,15 +250,3 @@ def _training_pairs(cfg: TrainConfig) -> AjnaPairs | _Pooled:
                     "pass --crop to train on datasets of different sizes"
                 )
     return _Pooled(sets)
-
-
-def _write_logs(out: Path, history: list[dict]) -> None:
-    tmp = out / "log.json.tmp"
-    tmp.write_text(json.dumps(history, indent=1) + "\n")
-    tmp.replace(out / "log.json")
-    keys = list(dict.fromkeys(k for row in history for k in row))
-    with open(out / "log.csv.tmp", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(history)
-    (out / "log.csv.tmp").replace(out / "log.csv")
