@@ -60,6 +60,7 @@ def _parser() -> argparse.ArgumentParser:
         help="label: valid = flow_fw where flow_fw_valid only; full = also occluded and out-of-view pixels, "
         "by the reprojected flow (needs depth and instance)",
     )
+    t.add_argument("--init", help="model.pt of an earlier run to start from (a second stage, e.g. --target full)")
     t.add_argument(
         "--bn-pass", action="store_true", help="recompute model.pt's BatchNorm statistics over the training pairs"
     )
@@ -140,6 +141,7 @@ def _train(args) -> None:
         static_pairs=args.static_pairs,
         bn_pass=args.bn_pass,
         target=args.target,
+        init=args.init,
     )
     print(f"wrote {train(cfg, resume=args.resume)}")
 

@@ -50,6 +50,7 @@ RESUME_KEYS = (
     "lr",
     "static_pairs",
     "target",
+    "init",
 )
 
 
@@ -72,6 +73,7 @@ class TrainConfig:
     static_pairs: float = 0.0  # share of training items made static pairs (zero flow; ajna.data.augment)
     bn_pass: bool = False  # model.pt's BatchNorm statistics: one exact average over the training pairs (below)
     target: str = "valid"  # the label: "valid" flow_fw pixels only, "full" also occluded ones (ajna.data, TARGETS)
+    init: str | None = None  # model.pt whose weights start the run (a second stage); None: random from seed
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -148,6 +150,8 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
 
     torch.manual_seed(cfg.seed)
     model = Ajna(CONFIGS[cfg.model])
+    if cfg.init:
+        _init_from(model, cfg.init, loss)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     defaults = TrainConfig(data="", out="").to_dict()  # the values of keys a run's config.json predates
     start_epoch, history = start_run(out, cfg.to_dict(), RESUME_KEYS, model, opt, resume, defaults, log=log)
@@ -199,6 +203,20 @@ def _train(cfg: TrainConfig, resume: bool, log) -> Path:
             log(f"BatchNorm statistics recomputed over {len(subset)} pairs: val_epe {history[-1]['val_epe_bn']:.4g}")
     save_model(out / "model.pt", model, loss, {"train_config": cfg.to_dict()})
     return out / "model.pt"
+
+
+def _init_from(model: Ajna, path: str, loss: GeneralizedLoss) -> None:
+    """Start from the weights of an earlier run's model.pt (same architecture and loss preset, since Υ's meaning
+    must not change between the stages); the optimiser starts fresh."""
+    start, start_loss = load_model(path)
+    if start.config != model.config:
+        raise ValueError(f"init: {path} is a {start.config.to_dict()} model, not this run's {model.config.to_dict()}")
+    if (start_loss.name, start_loss.lam) != (loss.name, loss.lam):
+        raise ValueError(
+            f"init: {path} was trained with loss {start_loss.name} (lambda {start_loss.lam}), "
+            f"this run uses {loss.name} (lambda {loss.lam})"
+        )
+    model.load_state_dict(start.state_dict())
 
 
 def recompute_bn(model: Ajna, train_set, subset, cfg: TrainConfig) -> None:

@@ -133,3 +133,26 @@ def test_full_target_trains_on_occluded_pixels_and_is_part_of_the_run(pile, tmp_
     cfg.target, cfg.epochs = "valid", 2
     with pytest.raises(ValueError, match="cannot resume, target was 'full'"):
         train(cfg, resume=True, log=lambda s: None)
+
+
+def test_init_starts_a_second_stage_from_an_earlier_model(pile, tmp_path):
+    first = _cfg(pile, tmp_path / "g1")
+    first.epochs, first.lr_drop_epoch = 1, None
+    start = train(first, log=lambda s: None)
+    second = _cfg(pile, tmp_path / "g2")
+    second.epochs, second.lr_drop_epoch, second.lr, second.target, second.init = 1, None, 1e-12, "full", str(start)
+    a, b = load_model(start)[0].state_dict(), load_model(train(second, log=lambda s: None))[0].state_dict()
+    weights = [k for k in a if k.endswith("weight") and a[k].dim() == 4]
+    assert weights and all(torch.allclose(a[k], b[k], atol=1e-9) for k in weights)  # lr ~0: the start's weights
+    fresh = _cfg(pile, tmp_path / "g3")
+    fresh.epochs, fresh.lr_drop_epoch, fresh.lr = 1, None, 1e-12
+    c = load_model(train(fresh, log=lambda s: None))[0].state_dict()
+    assert not all(torch.allclose(a[k], c[k], atol=1e-6) for k in weights)
+
+    other = _cfg(pile, tmp_path / "g4")
+    other.model, other.init = "ajna", str(start)
+    with pytest.raises(ValueError, match="init: .* is a .* model, not this run's"):
+        train(other, log=lambda s: None)
+    other.model, other.loss = "ajna-s", "kendall"
+    with pytest.raises(ValueError, match="init: .* was trained with loss ajna"):
+        train(other, log=lambda s: None)
