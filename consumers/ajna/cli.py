@@ -60,6 +60,12 @@ def _parser() -> argparse.ArgumentParser:
         help="label: valid = flow_fw where flow_fw_valid only; full = also occluded and out-of-view pixels, "
         "by the reprojected flow (needs depth and instance)",
     )
+    t.add_argument(
+        "--occluded-weight",
+        type=float,
+        default=1.0,
+        help="with --target full: loss weight of the pixels flow_fw_valid drops (default 1)",
+    )
     t.add_argument("--init", help="model.pt of an earlier run to start from (a second stage, e.g. --target full)")
     t.add_argument(
         "--bn-pass", action="store_true", help="recompute model.pt's BatchNorm statistics over the training pairs"
@@ -142,6 +148,7 @@ def _train(args) -> None:
         bn_pass=args.bn_pass,
         target=args.target,
         init=args.init,
+        occluded_weight=args.occluded_weight,
     )
     print(f"wrote {train(cfg, resume=args.resume)}")
 

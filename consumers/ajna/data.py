@@ -121,14 +121,19 @@ def static_flow(sample: dict) -> torch.Tensor:
     return torch.from_numpy(flow).permute(2, 0, 1).contiguous()
 
 
-def full_target(sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
+def full_target(sample: dict, occluded_weight: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
     """The ``"full"`` training label of a ``pairs=True`` sample read with depth, instance and the object metadata:
     (2 x H x W flow, H x W mask) -- ``flow_fw`` where ``flow_fw_valid`` (the stored ground truth), the reprojected
-    flow on the other pixels where it is defined (:func:`full_flow`)."""
+    flow on the other pixels where it is defined (:func:`full_flow`). With ``occluded_weight`` != 1 the mask is a
+    float weight: 1 on valid pixels, ``occluded_weight`` on the others where the flow is defined (they are a few
+    per cent of a frame; the weight changes how much of the gradient they get, not the per-pixel optimum)."""
     f0 = sample["frame0"]
     flow, valid = f0[FLOW].float(), f0[VALID][0]
     reproj, defined = full_flow(sample)
-    return torch.where(valid[None], flow, reproj), valid | defined
+    label = torch.where(valid[None], flow, reproj)
+    if occluded_weight == 1.0:
+        return label, valid | defined
+    return label, valid.float() + occluded_weight * (defined & ~valid).float()
 
 
 def stack_frames(rgb0: torch.Tensor, rgb1: torch.Tensor) -> torch.Tensor:
@@ -187,10 +192,13 @@ class AjnaPairs(Dataset):
         verify: bool = True,
         static: float = 0.0,
         target: str = "valid",
+        occluded_weight: float = 1.0,
     ):
         self.root = str(root)
         if target not in TARGETS:
             raise ValueError(f"target: unknown {target!r} (choose from {list(TARGETS)})")
+        if not occluded_weight > 0 or (occluded_weight != 1.0 and target != "full"):
+            raise ValueError(f"occluded weight: {occluded_weight} needs target full and a value > 0")
         meta = load_dataset_json(self.root)
         names = {m["name"] for m in meta["modalities"]}
         reproject = full or target == "full"
@@ -213,7 +221,7 @@ class AjnaPairs(Dataset):
         if not 0.0 <= static < 1.0:
             raise ValueError(f"static pairs: {static} is not a share in [0, 1)")
         self.augment, self.crop, self.seed, self.full, self.static = augment, crop, seed, full, static
-        self.target = target
+        self.target, self.occluded_weight = target, occluded_weight
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -231,7 +239,7 @@ class AjnaPairs(Dataset):
             "valid": f0[VALID][0],
         }
         if self.target == "full":
-            item["flow"], item["valid"] = full_target(s)
+            item["flow"], item["valid"] = full_target(s, self.occluded_weight)
         if self.augment:
             return augment(item, self.crop, np.random.default_rng([self.seed, self.epoch, i]), self.static)
         if self.full:

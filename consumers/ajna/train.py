@@ -51,6 +51,7 @@ RESUME_KEYS = (
     "static_pairs",
     "target",
     "init",
+    "occluded_weight",
 )
 
 
@@ -73,6 +74,7 @@ class TrainConfig:
     static_pairs: float = 0.0  # share of training items made static pairs (zero flow; ajna.data.augment)
     bn_pass: bool = False  # model.pt's BatchNorm statistics: one exact average over the training pairs (below)
     target: str = "valid"  # the label: "valid" flow_fw pixels only, "full" also occluded ones (ajna.data, TARGETS)
+    occluded_weight: float = 1.0  # target full: the loss weight of the pixels flow_fw_valid drops (ajna.data)
     init: str | None = None  # model.pt whose weights start the run (a second stage); None: random from seed
 
     def to_dict(self) -> dict:
@@ -249,13 +251,25 @@ def _training_pairs(cfg: TrainConfig) -> AjnaPairs | _Pooled:
     single dataset's draws), and without a crop every dataset must have the first one's resolution."""
     if isinstance(cfg.data, str):
         return AjnaPairs(
-            cfg.data, augment=True, crop=cfg.crop, seed=cfg.seed, static=cfg.static_pairs, target=cfg.target
+            cfg.data,
+            augment=True,
+            crop=cfg.crop,
+            seed=cfg.seed,
+            static=cfg.static_pairs,
+            target=cfg.target,
+            occluded_weight=cfg.occluded_weight,
         )
     if not cfg.data:
         raise ValueError("data: no training dataset given")
     sets = [
         AjnaPairs(
-            root, augment=True, crop=cfg.crop, seed=cfg.seed + 7919 * k, static=cfg.static_pairs, target=cfg.target
+            root,
+            augment=True,
+            crop=cfg.crop,
+            seed=cfg.seed + 7919 * k,
+            static=cfg.static_pairs,
+            target=cfg.target,
+            occluded_weight=cfg.occluded_weight,
         )
         for k, root in enumerate(cfg.data)
     ]

@@ -104,3 +104,18 @@ def test_full_target_needs_depth_and_ids(tmp_path, render_pile):
         AjnaPairs(out, target="full")
     with pytest.raises(ValueError, match=r"target: unknown 'all'"):
         AjnaPairs(out, target="all")
+
+
+def test_occluded_weight_weighs_only_the_pixels_flow_fw_valid_drops(pile):
+    plain, heavy = AjnaPairs(pile, target="full"), AjnaPairs(pile, target="full", occluded_weight=5.0)
+    evald = AjnaPairs(pile, full=True)
+    for i in range(len(heavy)):
+        p, h, e = plain[i], heavy[i], evald[i]
+        occ = e["full_valid"] & ~e["valid"]
+        assert h["valid"].dtype == torch.float32 and torch.equal(h["flow"], p["flow"])
+        assert (h["valid"][e["valid"]] == 1).all() and (h["valid"][occ] == 5).all()
+        assert (h["valid"][~p["valid"]] == 0).all()
+    with pytest.raises(ValueError, match="occluded weight: 5.0 needs target full"):
+        AjnaPairs(pile, occluded_weight=5.0)
+    with pytest.raises(ValueError, match="occluded weight: 0.0"):
+        AjnaPairs(pile, target="full", occluded_weight=0.0)

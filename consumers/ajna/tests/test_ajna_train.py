@@ -134,6 +134,12 @@ def test_full_target_trains_on_occluded_pixels_and_is_part_of_the_run(pile, tmp_
     with pytest.raises(ValueError, match="cannot resume, target was 'full'"):
         train(cfg, resume=True, log=lambda s: None)
 
+    weighted = _cfg(pile, tmp_path / "f2")  # a float weight mask trains as the boolean one does
+    weighted.epochs, weighted.lr_drop_epoch, weighted.target, weighted.occluded_weight = 1, None, "full", 5.0
+    train(weighted, log=lambda s: None)
+    row = json.loads((tmp_path / "f2" / "log.json").read_text())[0]
+    assert row["train_total"] > 0 and json.loads((tmp_path / "f2" / "config.json").read_text())["occluded_weight"] == 5
+
 
 def test_init_starts_a_second_stage_from_an_earlier_model(pile, tmp_path):
     first = _cfg(pile, tmp_path / "g1")
