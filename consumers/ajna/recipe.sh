@@ -9,9 +9,9 @@
 #   renders OUT/pile320_heldout and OUT/task320_{gap,forest,dodge} at 320x240.
 # The shipped file is OUT/run/model.pt copied to consumers/ajna/weights/ajna_default.pt (its log.csv beside it).
 # AJNA_FULL=1 also trains the candidates the shipped one was judged against (README, "The occluded-pixel target"):
-#   OUT/run_full8 (this recipe with --target full from scratch) and three second stages started from OUT/run/model.pt,
-#   4 epochs at 1e-4 each: OUT/run2_full (--target full), OUT/run2_full_w10 (--occluded-weight 10), OUT/run2_valid
-#   (the same 4 epochs on the valid target: the control for the extra training).
+#   OUT/run_full8 (this recipe with --target full from scratch), OUT/run3_{valid,full} (3 epochs from scratch) and
+#   second stages at 1e-4 started from OUT/run/model.pt: OUT/run2_full, run2_full_w10 (--occluded-weight 10) and
+#   run2_valid (4 epochs; valid: the control for the extra training), run2_full16 and run2_valid16 (16 epochs).
 # Rendering and training are run under nice: the machine is shared. Training: a tenth of the items are static
 # pairs (zero flow: the camera holds still), and model.pt's BatchNorm statistics are recomputed over the
 # pooled training pairs after the last epoch (ajna/train.py).
@@ -52,12 +52,15 @@ OMP_NUM_THREADS=1 nice ajna train "$OUT/pile_train" "$OUT/gap_train" "$OUT/fores
     --static-pairs 0.1 --bn-pass
 if [ "${AJNA_FULL:-0}" = 1 ]; then
   DATA=("$OUT/pile_train" "$OUT/gap_train" "$OUT/forest_train" "$OUT/dodge_train")
-  COMMON=(--val "$OUT/pile_heldout" --model ajna-s --crop 96,64 --batch-size 8 --threads 1 --seed 0 --static-pairs 0.1 --bn-pass)
-  OMP_NUM_THREADS=1 nice ajna train "${DATA[@]}" --out "$OUT/run_full8" "${COMMON[@]}" --epochs 8 --lr 1e-3 --lr-drop-epoch 6 \
-      --target full
-  stage2() { OMP_NUM_THREADS=1 nice ajna train "${DATA[@]}" --out "$OUT/$1" "${COMMON[@]}" --epochs 4 --lr 1e-4 \
-      --init "$OUT/run/model.pt" "${@:2}"; }
-  stage2 run2_full --target full
-  stage2 run2_full_w10 --target full --occluded-weight 10
-  stage2 run2_valid --target valid
+  COMMON=(--val "$OUT/pile_heldout" --model ajna-s --crop 96,64 --batch-size 8 --threads 1 --seed 0
+          --static-pairs 0.1 --bn-pass)
+  train() { OMP_NUM_THREADS=1 nice ajna train "${DATA[@]}" --out "$OUT/$1" "${COMMON[@]}" "${@:2}"; }
+  train run_full8 --epochs 8 --lr 1e-3 --lr-drop-epoch 6 --target full        # the recipe on the full label
+  for t in valid full; do train "run3_$t" --epochs 3 --lr 1e-3 --lr-drop-epoch 2 --target $t; done
+  stage2() { train "$1" --epochs "$2" --lr 1e-4 --init "$OUT/run/model.pt" "${@:3}"; }   # from the shipped run
+  stage2 run2_full 4 --target full
+  stage2 run2_full_w10 4 --target full --occluded-weight 10
+  stage2 run2_valid 4 --target valid
+  stage2 run2_full16 16 --target full
+  stage2 run2_valid16 16 --target valid
 fi
