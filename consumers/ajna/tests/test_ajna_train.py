@@ -109,3 +109,56 @@ def test_bn_pass_recomputes_exact_mean_statistics(pile, tmp_path):
     assert torch.allclose(model.stem[0][1].running_mean, torch.stack(means).mean(0), atol=1e-5)
     log = json.loads((tmp_path / "e" / "log.json").read_text())
     assert "val_epe_bn" in log[-1]
+
+
+def test_full_target_trains_on_occluded_pixels_and_is_part_of_the_run(pile, tmp_path):
+    from ajna.data import AjnaPairs
+    from ajna.train import _training_pairs
+
+    cfg = _cfg(pile, tmp_path / "f")
+    cfg.epochs, cfg.lr_drop_epoch, cfg.target = 1, None, "full"
+    pairs = _training_pairs(cfg)
+    label = AjnaPairs(str(pile), full=True)
+    pairs.set_epoch(0)
+    seen = sum(int(pairs[i]["valid"].sum()) for i in range(len(pairs)))
+    plain = AjnaPairs(str(pile), augment=True, crop=cfg.crop, seed=cfg.seed)
+    valid = sum(int(plain[i]["valid"].sum()) for i in range(len(plain)))
+    assert seen > valid  # the loss's mask reaches the pixels flow_fw_valid drops
+    assert any((label[i]["full_valid"] & ~label[i]["valid"]).any() for i in range(len(label)))
+
+    log = []
+    train(cfg, log=log.append)
+    assert "(full target)" in log[0]
+    assert json.loads((tmp_path / "f" / "config.json").read_text())["target"] == "full"
+    cfg.target, cfg.epochs = "valid", 2
+    with pytest.raises(ValueError, match="cannot resume, target was 'full'"):
+        train(cfg, resume=True, log=lambda s: None)
+
+    weighted = _cfg(pile, tmp_path / "f2")  # a float weight mask trains as the boolean one does
+    weighted.epochs, weighted.lr_drop_epoch, weighted.target, weighted.occluded_weight = 1, None, "full", 5.0
+    train(weighted, log=lambda s: None)
+    row = json.loads((tmp_path / "f2" / "log.json").read_text())[0]
+    assert row["train_total"] > 0 and json.loads((tmp_path / "f2" / "config.json").read_text())["occluded_weight"] == 5
+
+
+def test_init_starts_a_second_stage_from_an_earlier_model(pile, tmp_path):
+    first = _cfg(pile, tmp_path / "g1")
+    first.epochs, first.lr_drop_epoch = 1, None
+    start = train(first, log=lambda s: None)
+    second = _cfg(pile, tmp_path / "g2")
+    second.epochs, second.lr_drop_epoch, second.lr, second.target, second.init = 1, None, 1e-12, "full", str(start)
+    a, b = load_model(start)[0].state_dict(), load_model(train(second, log=lambda s: None))[0].state_dict()
+    weights = [k for k in a if k.endswith("weight") and a[k].dim() == 4]
+    assert weights and all(torch.allclose(a[k], b[k], atol=1e-9) for k in weights)  # lr ~0: the start's weights
+    fresh = _cfg(pile, tmp_path / "g3")
+    fresh.epochs, fresh.lr_drop_epoch, fresh.lr = 1, None, 1e-12
+    c = load_model(train(fresh, log=lambda s: None))[0].state_dict()
+    assert not all(torch.allclose(a[k], c[k], atol=1e-6) for k in weights)
+
+    other = _cfg(pile, tmp_path / "g4")
+    other.model, other.init = "ajna", str(start)
+    with pytest.raises(ValueError, match="init: .* is a .* model, not this run's"):
+        train(other, log=lambda s: None)
+    other.model, other.loss = "ajna-s", "kendall"
+    with pytest.raises(ValueError, match="init: .* was trained with loss ajna"):
+        train(other, log=lambda s: None)
