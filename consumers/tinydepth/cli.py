@@ -73,6 +73,14 @@ def _parser() -> argparse.ArgumentParser:
         help="a per-pixel confidence scales the correction of the ToF prior (model.py), starting near 0",
     )
     t.add_argument(
+        "--zone-fit",
+        type=float,
+        default=0.0,
+        metavar="KAPPA",
+        help="end the model with the ZoneFit layer (model.py): each zone's level follows its ToF reading, "
+        "trusted by kappa^2 / (kappa^2 + disagreement^2) in log depth (e.g. 0.15); 0: off",
+    )
+    t.add_argument(
         "--val-l5-noise",
         action="store_true",
         help="validate with the training ToF noise (fixed seed, like eval --l5-noise thesis)",
@@ -197,11 +205,14 @@ def _train(args) -> None:
         augment=aug,
         tof_residual=not args.no_tof_residual,
         gate=args.gate,
+        zone_fit=args.zone_fit,
         val_l5_noise=args.val_l5_noise,
         reading_mix=args.reading_mix,
         val_reading=args.val_reading,
         lr_schedule=args.lr_schedule,
     )
+    if args.zone_fit < 0:
+        raise ValueError(f"--zone-fit: kappa must be >= 0 (0: off), got {args.zone_fit}")
     if args.reading_mix is not None and len(args.reading_mix) != 3:
         raise ValueError(f"--reading-mix: expected 3 weights (exact, realistic, thesis), got {len(args.reading_mix)}")
     if args.threads is not None:

@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from scipy import ndimage
 
 from .augment import paint
+from .model import TinyDepth
 
 THRESHOLDS = (1.25, 1.25**2, 1.25**3)
 
@@ -139,7 +140,11 @@ def evaluate(
         gt, valid = batch["depth"], batch["valid"]
         edges = edge_mask(gt, valid)
         if model is not None:
-            pred = model(batch["input"].to(device)).float().cpu()
+            x = batch["input"].to(device)
+            # a TinyDepth module takes the zone map (its ZoneFit layer; exact on any crop); an exported
+            # TorchScript model assumes evenly tiled zones, which the centre crops of the square rigs are
+            zones = batch["zones"].to(device) if isinstance(model, TinyDepth) else None
+            pred = (model(x) if zones is None else model(x, zones)).float().cpu()
             net.add(pred, gt, valid)
             net_edge.add(pred, gt, edges)
         if baseline:

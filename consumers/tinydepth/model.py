@@ -54,6 +54,8 @@ class ModelConfig:
     # is the plain max_depth * sigmoid output of checkpoints saved before it
     gate: bool = False  # with tof_residual: a per-pixel confidence c in (0, 1) scales the correction (c * r);
     # False: the head's correction alone, as in checkpoints saved before it
+    zone_fit: float = 0.0  # > 0: the ZoneFit output layer with this kappa (log-depth disagreement at which a
+    # zone's reading is trusted half); 0: off, as in checkpoints saved before it
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -116,6 +118,86 @@ class ResidualOutput(nn.Module):
         return torch.sigmoid(torch.log(p) - torch.log1p(-p) + r) * self.max_depth
 
 
+def regular_zone_map(height: int, width: int, cells: int, device=None) -> torch.Tensor:
+    """(H, W) zone index row * cells + col of evenly tiled zones (pixel centres decide): the map of a ToF whose
+    square field of view is the image's (a centre crop of the thesis's co-located 45° rig)."""
+    rows = ((torch.arange(height, device=device) + 0.5) * cells / height).long().clamp(0, cells - 1)
+    cols = ((torch.arange(width, device=device) + 0.5) * cells / width).long().clamp(0, cells - 1)
+    return rows[:, None] * cells + cols[None, :]
+
+
+class ZoneFit(nn.Module):
+    """The sensor consistency as a layer: correct the depth per zone so that the zone's reading statistic
+    agrees with the reading, by as much as the reading can be trusted. No parameters.
+
+    What an L5 zone reports (worldgen.sensors.tof.measure) is the mean depth of its strongest return, each ray
+    weighted by 1 / z²: the near surface of a zone that also sees a far one. The layer computes the same statistic
+    of the network's depth D, in log depth, with each pixel weighted by D⁻² times its closeness to the reading
+    (exp(-(log D - log v)² / 2 tau²), which picks the return the reading came from; the weights carry no
+    gradient), and the disagreement delta = log v - S per zone. The zone's trust is
+    alpha = kappa² / (kappa² + delta²): a reading the network agrees with up to a few per cent (an exact reading
+    once trained) pins the zone's level almost fully; one it contradicts by far (a stale zone, a thesis-noised
+    one, the wrong return) hardly moves it; a zone without a valid value (0 in the painted ToF) not at all. The
+    correction alpha * delta is interpolated bilinearly between zone centres (on a crop's zones: painted and
+    box-filtered one zone wide, the same tent), normalised by the interpolated validity (an invalid zone takes its
+    valid neighbours' correction): D' = D * exp(correction), clamped to (0, max_depth]. Within a zone the network's
+    structure (edges, slopes) is kept; only its level follows the sensor.
+
+    ``zones`` (N x H x W, -1 outside the ToF's field of view) is the training crops' zone map; None: evenly tiled
+    ``cells`` x ``cells`` zones (a centre crop: eval, predict, flybench, the TorchScript export)."""
+
+    def __init__(self, kappa: float, max_depth: float = MAX_DEPTH, cells: int = TOF_CELLS, tau: float = 0.1):
+        super().__init__()
+        if not kappa > 0:
+            raise ValueError(f"zone_fit: kappa must be > 0, got {kappa}")
+        self.kappa, self.max_depth, self.cells, self.tau = float(kappa), max_depth, cells, tau
+
+    def forward(self, depth: torch.Tensor, tof: torch.Tensor, zones: torch.Tensor | None = None) -> torch.Tensor:
+        n, v, h, w = depth.shape
+        z2 = self.cells * self.cells
+        regular = zones is None
+        if regular:
+            zones = regular_zone_map(h, w, self.cells, depth.device)
+        zid = torch.where(zones >= 0, zones, torch.full_like(zones, z2)).expand(n, h, w)  # z2: outside the fov
+        b = n * v
+        zid = zid[:, None].expand(n, v, h, w).reshape(b, h * w)
+        idx = (zid + torch.arange(b, device=depth.device)[:, None] * (z2 + 1)).reshape(-1)
+
+        def zone_sum(x: torch.Tensor) -> torch.Tensor:
+            out = torch.zeros(b * (z2 + 1), dtype=x.dtype, device=x.device)
+            return out.index_add(0, idx, x.reshape(-1)).view(b, z2 + 1)
+
+        t = tof.reshape(b, h * w)
+        have = (t > 0).to(depth.dtype)
+        count = zone_sum(have)
+        valid = (count > 0) & (torch.arange(z2 + 1, device=depth.device) < z2)
+        log_v = torch.log((zone_sum(t * have) / count.clamp_min(1.0)).clamp_min(1e-3))
+        u = torch.log(depth.reshape(b, h * w).clamp_min(1e-3))
+        with torch.no_grad():
+            logit = -0.5 * ((u - log_v.gather(1, zid)) / self.tau) ** 2 - 2.0 * u
+            top = torch.full((b, z2 + 1), -torch.inf, dtype=u.dtype, device=u.device)
+            top = top.scatter_reduce(1, zid, logit, reduce="amax")
+            weight = torch.exp(logit - top.gather(1, zid))
+        stat = zone_sum(weight * u) / zone_sum(weight).clamp_min(1e-12)
+        delta = torch.where(valid, log_v - stat, torch.zeros_like(stat))
+        alpha = valid.to(u.dtype) * self.kappa**2 / (self.kappa**2 + delta.detach() ** 2)
+        known = valid.to(u.dtype)
+        if regular:  # bilinear between zone centres (size-generic, so an exported model takes any input size)
+            grid = torch.stack([alpha * delta, known], 1)[..., :z2].reshape(b, 2, self.cells, self.cells)
+            up = F.interpolate(grid, size=(h, w), mode="bilinear", align_corners=False)
+        else:  # a crop's zones: painted, then box-filtered one zone wide (box * box: the same tent), per item
+            painted = torch.stack([(alpha * delta).gather(1, zid), known.gather(1, zid)], 1).view(b, 2, h, w)
+            side = zone_sum(torch.ones_like(t))[:, :z2].amax(1).sqrt().view(n, v)[:, 0]  # zone side, px, per item
+            up = torch.cat([_box(painted[i * v : (i + 1) * v], int(side[i].round()) | 1) for i in range(n)])
+        correction = (up[:, 0] / up[:, 1].clamp_min(0.05)).view(n, v, h, w)  # fades out far from readings
+        return (depth * torch.exp(correction)).clamp(1e-3, self.max_depth)
+
+
+def _box(x: torch.Tensor, k: int) -> torch.Tensor:
+    """k x k mean filter with edge replication (k odd)."""
+    return F.avg_pool2d(F.pad(x, (k // 2,) * 4, mode="replicate"), k, 1) if k > 1 else x
+
+
 class TinyDepth(nn.Module):
     def __init__(self, config: ModelConfig):
         super().__init__()
@@ -140,9 +222,15 @@ class TinyDepth(nn.Module):
                 with torch.no_grad():
                     self.head.weight[2:].zero_()
                     self.head.bias[2:].fill_(GATE_INIT)
+        self.zonefit = ZoneFit(config.zone_fit, config.max_depth) if config.zone_fit > 0 else None
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x: N x 8 x H x W (H, W multiples of 2**(stages+1)) -> N x 2 x H x W depth in metres."""
+    def forward(self, x: torch.Tensor, zones: torch.Tensor | None = None) -> torch.Tensor:
+        """x: N x 8 x H x W (H, W multiples of 2**(stages+1)) -> N x 2 x H x W depth in metres. ``zones``
+        (N x H x W) only matters to a ZoneFit model: the ToF zone map of augmented crops (None: even tiles)."""
+        return self.depths(x, zones)[0]
+
+    def depths(self, x: torch.Tensor, zones: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(output, the network's own depth before ZoneFit): the same tensor without a ZoneFit layer."""
         skips = [self.stem(x)]
         for stage in self.stages:
             skips.append(stage(skips[-1]))
@@ -151,8 +239,12 @@ class TinyDepth(nn.Module):
             y = up(y) + skips.pop()
         y = F.interpolate(self.head(y), scale_factor=2.0, mode="bilinear", align_corners=False)
         if self.config.tof_residual:
-            return self.output(y, self.prior(x[:, 6:8]))
-        return torch.sigmoid(y) * self.config.max_depth
+            depth = self.output(y, self.prior(x[:, 6:8]))
+        else:
+            depth = torch.sigmoid(y) * self.config.max_depth
+        if self.zonefit is not None:
+            return self.zonefit(depth, x[:, 6:8], zones), depth
+        return depth, depth
 
     @property
     def multiple(self) -> int:

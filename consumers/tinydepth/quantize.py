@@ -7,6 +7,8 @@ we use torch.ao FX *static* post-training quantisation instead: int8 weights (pe
 int8 activations, calibrated on a few real inputs, on the x86 backend. It is the stricter scheme;
 the head (last conv + sigmoid, and the ToF prior and residual output) stays float so the metric depth keeps
 sub-centimetre resolution.
+A ZoneFit layer (model.py) stays float and outside the FX graph: its per-zone gathers are data-dependent
+indexing that FX cannot trace, and it has nothing to quantise; the int8 network is followed by it.
 The quantised graph is exported with ``torch.jit.trace`` and saved as a TorchScript file that loads
 without this package (``torch.jit.load``).
 """
@@ -22,8 +24,24 @@ import torch
 from torch import nn
 
 
-def quantize_int8(model: nn.Module, calibration: list[torch.Tensor], backend: str = "x86") -> torch.fx.GraphModule:
+class WithZoneFit(nn.Module):
+    """An (int8) network followed by the float ZoneFit layer of the model it was quantised from."""
+
+    def __init__(self, net: nn.Module, zonefit: nn.Module):
+        super().__init__()
+        self.net, self.zonefit = net, zonefit
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.zonefit(self.net(x), x[:, 6:8])
+
+
+def quantize_int8(model: nn.Module, calibration: list[torch.Tensor], backend: str = "x86") -> nn.Module:
     """An int8 copy of ``model`` (eval mode) calibrated on ``calibration`` input batches (N x 8 x H x W)."""
+    zonefit = getattr(model, "zonefit", None)
+    if zonefit is not None:
+        core = copy.deepcopy(model)
+        core.zonefit = None
+        return WithZoneFit(quantize_int8(core, calibration, backend), copy.deepcopy(zonefit)).eval()
     from torch.ao.quantization import get_default_qconfig_mapping
     from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx
 

@@ -15,6 +15,7 @@ LR=${LR:-2e-3}
 LR_SCHEDULE=${LR_SCHEDULE:-constant}
 TRUST=${TRUST:-0.5}
 GATE=${GATE:-0}  # 1: --gate (a per-pixel confidence on the correction)
+ZONE_FIT=${ZONE_FIT:-0.15}  # kappa of the ZoneFit output layer (model.py: zone levels follow the reading); 0: off
 RUN=$OUT/${RUN:-run}
 PILE_SCENES=${PILE_SCENES:-20}
 TASK_SCENES=${TASK_SCENES:-5}
@@ -46,13 +47,22 @@ render "$SPECS/tinydepth_fragmentation.toml" --out "$OUT/fragmentation" "${LEAN[
 [ "${RENDER_ONLY:-0}" = 1 ] && exit 0
 
 # curriculum: each pair's L5 is the exact reading, the realistic model or the thesis augmentation (1:1:1);
-# the trust term (and with GATE=1 the confidence gate) keeps the output at the prior where the prior is right
+# the ZoneFit layer pins each zone's level to a reading the network agrees with, the trust term (and with GATE=1
+# the confidence gate) keeps the output at the prior where the prior is right
 RESUME=(); [ -f "$RUN/last.pt" ] && RESUME=(--resume)
 GATED=(); [ "$GATE" = 1 ] && GATED=(--gate)
+ZONED=(); [ "$ZONE_FIT" != 0 ] && ZONED=(--zone-fit "$ZONE_FIT")
 tinydepth train "$OUT/pile" "$OUT/city" "$OUT/forest" "$OUT/gap" --out "$RUN" --val "$OUT/pile_heldout" \
     --model tinydepth-s --size "$SIZE" --epochs "$EPOCHS" --batch-size 8 --lr "$LR" --lr-schedule "$LR_SCHEDULE" \
-    --loss l1 "${GATED[@]}" --reading-mix 1,1,1 --trust-weight "$TRUST" --val-reading realistic --threads 1 "${RESUME[@]}"
+    --loss l1 "${GATED[@]}" "${ZONED[@]}" --reading-mix 1,1,1 --trust-weight "$TRUST" --val-reading realistic --threads 1 "${RESUME[@]}"
 tinydepth export "$RUN/model.pt" --data "$OUT/pile" --size "$SIZE" --out "$RUN/model_int8.pt"
+# the validation splits (what choices are made on), exact and realistic reading
+for v in pile_heldout city_val forest_val gap_val; do
+    for reading in realistic none; do
+        tinydepth eval "$OUT/$v" --checkpoint "$RUN/model.pt" --size "$SIZE" --l5-noise "$reading" \
+            --json "$RUN/val_${v}_$reading.json" > /dev/null
+    done
+done
 # issue 19's target table: both held-out sets under the exact, realistic and thesis readings, float and int8
 python "$(dirname "$0")/../../bench/bench_tinydepth_targets.py" --in-domain "$OUT/pile_heldout" \
     --out-of-domain "$OUT/fragmentation" --checkpoint "$RUN/model.pt" --torchscript "$RUN/model_int8.pt" \

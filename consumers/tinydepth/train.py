@@ -32,8 +32,10 @@ from .model import CONFIGS, ModelConfig, TinyDepth, swap_views
 
 # settings that must match for --resume to continue the same run (epochs and the schedule may change), and the
 # value of those added later in runs saved before them
-RESUME_KEYS = ("data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual", "gate", "reading_mix")
-RESUME_DEFAULTS = {"tof_residual": False, "gate": False}
+RESUME_KEYS = (
+    "data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual", "gate", "zone_fit", "reading_mix"
+)
+RESUME_DEFAULTS = {"tof_residual": False, "gate": False, "zone_fit": 0.0}
 
 
 @dataclass
@@ -56,6 +58,7 @@ class TrainConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     tof_residual: bool = True  # the model corrects the ToF prior (model.py); False: plain sigmoid output
     gate: bool = False  # a per-pixel confidence scales that correction (model.ModelConfig.gate)
+    zone_fit: float = 0.0  # > 0: the ZoneFit output layer with this kappa (model.ZoneFit); 0: off
     val_l5_noise: bool = False  # validation ToF with the training noise model, fixed seed
     # curriculum of ToF reading models: weights of (exact, realistic, thesis) per training pair (data.READINGS);
     # None: the dataset's stored reading with the thesis augmentation on every pair (the original recipe)
@@ -142,6 +145,8 @@ def train(cfg: TrainConfig, resume: bool = False, log=print) -> Path:
     """Train per ``cfg``; with ``resume`` continue from ``out/last.pt``. Returns the path of model.pt."""
     if cfg.model not in CONFIGS:
         raise ValueError(f"model: unknown {cfg.model!r} (choose from {sorted(CONFIGS)})")
+    if cfg.zone_fit < 0:
+        raise ValueError(f"zone_fit: kappa must be >= 0 (0: off), got {cfg.zone_fit}")
     epoch_lr(cfg, 0)  # a bad schedule name fails before anything is written
     device = pick_device(cfg.device)
     with deterministic(device):
@@ -171,7 +176,7 @@ def _train(cfg: TrainConfig, resume: bool, log, device: torch.device) -> Path:
         val_loader = DataLoader(val_set, batch_size=cfg.batch_size, num_workers=cfg.workers)
 
     torch.manual_seed(cfg.seed)
-    model_cfg = replace(CONFIGS[cfg.model], tof_residual=cfg.tof_residual, gate=cfg.gate)
+    model_cfg = replace(CONFIGS[cfg.model], tof_residual=cfg.tof_residual, gate=cfg.gate, zone_fit=cfg.zone_fit)
     model = TinyDepth(model_cfg).to(device)  # weights from the seed
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
     start_epoch, history = start_run(
@@ -202,9 +207,13 @@ def _train(cfg: TrainConfig, resume: bool, log, device: torch.device) -> Path:
         for batch in loader:
             batch = {k: v.to(device) for k, v in batch.items()}
             x = batch["input"]
-            pred = model(x)
-            swapped = model(swap_views(x)) if cfg.loss.w_fb else None
+            pred, raw = model.depths(x, batch["zones"])  # the crop's zone map (ZoneFit); both views share it
+            swapped = model(swap_views(x), batch["zones"]) if cfg.loss.w_fb else None
             loss, parts = total_loss(pred, swapped, batch, cfg.loss)
+            if model.zonefit is not None:  # the network's own depth too: zones the layer pins teach it nothing
+                raw_loss, raw_parts = total_loss(raw, None, batch, replace(cfg.loss, w_fb=0.0))
+                loss = loss + raw_loss
+                parts |= {"raw": raw_parts["total"], "total": float(loss.detach())}
             if not math.isfinite(parts["total"]):
                 raise FloatingPointError(f"epoch {epoch}: non-finite loss {parts}")
             opt.zero_grad(set_to_none=True)

@@ -106,6 +106,20 @@ def test_train_logs_and_resume_is_exact(tof_dataset, tmp_path):
         train(_cfg(tof_dataset, tmp_path / "a", 2), log=lambda *_: None)
 
 
+def test_zone_fit_trains_on_crops_and_is_kept_by_the_checkpoint(tof_dataset, tmp_path):
+    from dataclasses import replace
+
+    cfg = replace(_cfg(tof_dataset, tmp_path / "z", 1), zone_fit=0.15)
+    model = load_model(train(cfg, log=lambda *_: None))
+    assert model.zonefit is not None and model.zonefit.kappa == 0.15  # what eval, predict and flybench load
+    row = json.loads((tmp_path / "z" / "log.json").read_text())[0]
+    assert np.isfinite(row["train_raw"]) and row["train_total"] > row["train_raw"]  # both depths are trained
+    with pytest.raises(ValueError, match="zone_fit was 0.15"):  # another kappa is another run
+        train(replace(cfg, zone_fit=0.4, epochs=2), resume=True, log=lambda *_: None)
+    with pytest.raises(ValueError, match="kappa"):
+        train(replace(cfg, out=str(tmp_path / "bad"), zone_fit=-1.0), log=lambda *_: None)
+
+
 def test_training_switches_determinism_on_only_while_it_runs(tof_dataset, tmp_path):
     inside = []
     rng_before = torch.get_rng_state()

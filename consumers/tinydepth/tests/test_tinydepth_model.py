@@ -17,6 +17,7 @@ from tinydepth.model import (
     ModelConfig,
     TinyDepth,
     ToFPrior,
+    ZoneFit,
     build,
     count_parameters,
     swap_views,
@@ -91,10 +92,10 @@ def test_input_size_must_fit_the_stages():
         m(torch.rand(1, 8, 36, 36))  # 36 is not a multiple of 8: skip shapes disagree
 
 
-@pytest.mark.parametrize("gate", [False, True])
-def test_int8_export_round_trip(tmp_path, gate):
+@pytest.mark.parametrize("gate,zone_fit", [(False, 0.0), (True, 0.0), (False, 0.15)])
+def test_int8_export_round_trip(tmp_path, gate, zone_fit):
     torch.manual_seed(0)
-    m = TinyDepth(replace(CONFIGS["tinydepth-s"], gate=gate))
+    m = TinyDepth(replace(CONFIGS["tinydepth-s"], gate=gate, zone_fit=zone_fit))
     m.train()
     with torch.no_grad():
         for _ in range(3):  # settle the BatchNorm statistics away from their init
@@ -175,3 +176,58 @@ def test_gated_residual_scales_the_correction_by_its_confidence():
             assert torch.allclose(odds, 2**c * ref / (4.0 - ref), rtol=1e-4)  # D odds scaled by e^(c r)
     ungated = TinyDepth(ModelConfig(widths=(4, 8, 8), blocks=(1, 1), slow_levels=1, tof_residual=True))
     assert count_parameters(m) == count_parameters(ungated) + 2 * (4 * 9 + 1)  # two confidence channels
+
+
+def _zone_image(values: torch.Tensor, size: int = 32) -> torch.Tensor:
+    """1 x 2 x size x size: an 8 x 8 reading per view painted over evenly tiled zones (0 = no signal)."""
+    return paint(values, values > 0, regular_zones(size, size, 8))[None]
+
+
+def test_zone_fit_pins_each_zone_to_an_exact_reading_and_keeps_the_structure_inside():
+    # the truth: fronto-parallel zones at the reading's depth, with a step inside every zone (the near half
+    # is the strongest return: the reading reports it); the network has the structure but every level x 1.3
+    values = torch.full((2, 8, 8), 0.8, dtype=torch.float64)  # one level: the bilinear field is exactly that
+    tof = _zone_image(values)
+    truth = tof.clone()
+    truth[..., 1::4, :] *= 1.6  # a far row in every zone (4 px zones): within-zone structure
+    net = truth * 1.3
+    out = ZoneFit(kappa=100.0)(net, tof)
+    assert torch.allclose(out, truth, rtol=1e-4)  # the level follows the reading, the step is kept
+    assert torch.allclose(out[..., 1::4, :] / out[..., 0::4, :], torch.full_like(out[..., 0::4, :], 1.6))
+    # trust falls with the disagreement: kappa 0.15 against a 2x contradiction moves the level by ~3 %
+    far = ZoneFit(kappa=0.15)(truth * 2.0, tof)
+    assert torch.all((far / (truth * 2.0)).log().abs() < 0.035)
+    d = float(torch.log(torch.tensor(1.3)))  # 1.3x: moved by alpha = k² / (k² + d²) of the way
+    left = (ZoneFit(kappa=0.15)(net, tof) / truth).log()
+    assert torch.allclose(left, torch.full_like(left, d * (1 - 0.15**2 / (0.15**2 + d**2))), atol=2e-3)
+
+
+def test_zone_fit_leaves_zones_without_a_reading_to_the_network():
+    net = torch.rand(1, 2, 32, 32, dtype=torch.float64) + 1.0
+    assert torch.equal(ZoneFit(kappa=1.0)(net, torch.zeros_like(net)), net.clamp(1e-3, 4.0))
+    values = torch.full((2, 8, 8), 2.0, dtype=torch.float64)
+    values[:, :, 4:] = 0.0  # the right half silent
+    out = ZoneFit(kappa=100.0)(torch.full_like(net, 2.5), _zone_image(values))
+    assert torch.allclose(out[..., :, :12], torch.full_like(out[..., :, :12], 2.0))  # pinned, away from the border
+    # a silent zone next to the valid ones takes their correction (normalised), far from them the network's
+    assert torch.allclose(out[..., :, 16:18], torch.full_like(out[..., :, 16:18], 2.0), rtol=0.02)
+    assert torch.allclose(out[..., :, 24:], torch.full_like(out[..., :, 24:], 2.5))
+
+
+def test_zone_fit_on_a_crop_zone_map_matches_the_even_tiles_and_the_model_passes_it_on():
+    torch.manual_seed(4)
+    net = torch.rand(2, 2, 64, 64, dtype=torch.float64) + 1.0
+    tof = paint(torch.rand(4, 8, 8, dtype=torch.float64) * 2 + 0.5, torch.ones(4, 8, 8, dtype=torch.bool),
+                regular_zones(64, 64, 8)).view(2, 2, 64, 64)
+    zf = ZoneFit(kappa=100.0)
+    even, mapped = zf(net, tof), zf(net, tof, regular_zones(64, 64, 8).expand(2, 64, 64))
+    moved = float((even - net).abs().mean())
+    assert float((even - mapped).abs().mean()) < 0.1 * moved  # bilinear vs the 9 px box over 8 px zones
+    m = TinyDepth(replace(CONFIGS["tinydepth-s"], zone_fit=0.15)).eval()
+    assert count_parameters(m) == count_parameters(build("tinydepth-s"))  # the layer has no parameters
+    x = torch.rand(2, 8, 64, 64)
+    x[:, 6:] = tof.float()
+    with torch.no_grad():
+        assert torch.allclose(m(x), m(x, regular_zones(64, 64, 8).expand(2, 64, 64)), atol=0.05)
+    with pytest.raises(ValueError, match="kappa"):
+        ZoneFit(kappa=0.0)
