@@ -2,11 +2,12 @@
 # The recipe of TinyDepth-S's shipped default weights (consumers/tinydepth/weights/): render the WorldGen mix
 # with the realistic L5, train on it with the reading curriculum, export int8, evaluate. Rerun it as is:
 #   consumers/tinydepth/recipe.sh [OUT]        (default OUT = out/tinydepth_recipe; every stage resumes)
-# Small on purpose (CPU, one torch thread): 128 px renders, 64 px network input. Scale SCENES/EPOCHS/SIZE up
-# with the environment variables below when a bigger machine is at hand. The defaults are the shipped weights'
-# settings (rerun today they give weights of the same quality, not the same bytes: README, "Shipped weights");
-# the larger gated candidate of README's table (not shipped: worse out of domain) is
-#   PILE_SCENES=80 TASK_SCENES=20 EPOCHS=40 LR_SCHEDULE=cosine TRUST=1.0 GATE=1 consumers/tinydepth/recipe.sh OUT
+# Small on purpose (CPU, one torch thread): 128 px renders, 64 px network input, 14 epochs. Scale
+# SCENES/EPOCHS/SIZE up with the environment variables below when a bigger machine is at hand. The defaults are
+# the shipped weights' settings (rerun today they give weights of the same quality, not the same bytes: README,
+# "Shipped weights"). Candidates of README's table, not shipped (better in domain, worse out of domain):
+#   ZoneFit:  ZONE_FIT=0.15 PILE_SCENES=80 TASK_SCENES=20 consumers/tinydepth/recipe.sh OUT     (~9 min training)
+#   gated:    PILE_SCENES=80 TASK_SCENES=20 EPOCHS=40 LR_SCHEDULE=cosine TRUST=1.0 GATE=1 consumers/tinydepth/recipe.sh OUT
 set -euo pipefail
 OUT=${1:-out/tinydepth_recipe}
 SIZE=${SIZE:-64}
@@ -15,7 +16,8 @@ LR=${LR:-2e-3}
 LR_SCHEDULE=${LR_SCHEDULE:-constant}
 TRUST=${TRUST:-0.5}
 GATE=${GATE:-0}  # 1: --gate (a per-pixel confidence on the correction)
-ZONE_FIT=${ZONE_FIT:-0.15}  # kappa of the ZoneFit output layer (model.py: zone levels follow the reading); 0: off
+READING_MIX=${READING_MIX:-1,1,1}  # curriculum weights of the exact, realistic and thesis-augmented reading
+ZONE_FIT=${ZONE_FIT:-0}  # kappa of the ZoneFit output layer (model.py: zone levels follow the reading); 0: off
 RUN=$OUT/${RUN:-run}
 PILE_SCENES=${PILE_SCENES:-20}
 TASK_SCENES=${TASK_SCENES:-5}
@@ -46,7 +48,7 @@ done
 render "$SPECS/tinydepth_fragmentation.toml" --out "$OUT/fragmentation" "${LEAN[@]}" --set dataset.scenes="$HELDOUT_SCENES"
 [ "${RENDER_ONLY:-0}" = 1 ] && exit 0
 
-# curriculum: each pair's L5 is the exact reading, the realistic model or the thesis augmentation (1:1:1);
+# curriculum: each pair's L5 is the exact reading, the realistic model or the thesis augmentation (READING_MIX);
 # the ZoneFit layer pins each zone's level to a reading the network agrees with, the trust term (and with GATE=1
 # the confidence gate) keeps the output at the prior where the prior is right
 RESUME=(); [ -f "$RUN/last.pt" ] && RESUME=(--resume)
@@ -54,7 +56,7 @@ GATED=(); [ "$GATE" = 1 ] && GATED=(--gate)
 ZONED=(); [ "$ZONE_FIT" != 0 ] && ZONED=(--zone-fit "$ZONE_FIT")
 tinydepth train "$OUT/pile" "$OUT/city" "$OUT/forest" "$OUT/gap" --out "$RUN" --val "$OUT/pile_heldout" \
     --model tinydepth-s --size "$SIZE" --epochs "$EPOCHS" --batch-size 8 --lr "$LR" --lr-schedule "$LR_SCHEDULE" \
-    --loss l1 "${GATED[@]}" "${ZONED[@]}" --reading-mix 1,1,1 --trust-weight "$TRUST" --val-reading realistic --threads 1 "${RESUME[@]}"
+    --loss l1 "${GATED[@]}" "${ZONED[@]}" --reading-mix "$READING_MIX" --trust-weight "$TRUST" --val-reading realistic --threads 1 "${RESUME[@]}"
 tinydepth export "$RUN/model.pt" --data "$OUT/pile" --size "$SIZE" --out "$RUN/model_int8.pt"
 # the validation splits (what choices are made on), exact and realistic reading
 for v in pile_heldout city_val forest_val gap_val; do
