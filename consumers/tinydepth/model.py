@@ -24,6 +24,10 @@ untrained network stays near its prior, and opens only where the losses pay for 
 is right where the reading is wrong and zero where the reading is right no longer have to come from one
 map. It adds 2 * (widths[0] * 9 + 1) parameters (146 for tinydepth-s).
 
+ZoneFit (``zone_fit`` = kappa > 0, train ``--zone-fit``; off in the shipped TinyDepth-S): a parameter-free last
+layer that corrects each ToF zone's level so that the zone's reading statistic of the output agrees with the
+reading, trusted by kappa² / (kappa² + disagreement²) (:class:`ZoneFit`).
+
 Sizes (parameter counts are checked by consumers/tinydepth/tests/test_tinydepth_model.py):
 
 - ``tinydepth``:   15,764,083 parameters (thesis: 15.782 M, 61 MB float32).
