@@ -33,7 +33,16 @@ from .model import CONFIGS, ModelConfig, TinyDepth, swap_views
 # settings that must match for --resume to continue the same run (epochs and the schedule may change), and the
 # value of those added later in runs saved before them
 RESUME_KEYS = (
-    "data", "model", "size", "seed", "batch_size", "max_pairs", "tof_residual", "gate", "zone_fit", "reading_mix"
+    "data",
+    "model",
+    "size",
+    "seed",
+    "batch_size",
+    "max_pairs",
+    "tof_residual",
+    "gate",
+    "zone_fit",
+    "reading_mix",
 )
 RESUME_DEFAULTS = {"tof_residual": False, "gate": False, "zone_fit": 0.0}
 

@@ -217,8 +217,11 @@ def test_zone_fit_leaves_zones_without_a_reading_to_the_network():
 def test_zone_fit_on_a_crop_zone_map_matches_the_even_tiles_and_the_model_passes_it_on():
     torch.manual_seed(4)
     net = torch.rand(2, 2, 64, 64, dtype=torch.float64) + 1.0
-    tof = paint(torch.rand(4, 8, 8, dtype=torch.float64) * 2 + 0.5, torch.ones(4, 8, 8, dtype=torch.bool),
-                regular_zones(64, 64, 8)).view(2, 2, 64, 64)
+    tof = paint(
+        torch.rand(4, 8, 8, dtype=torch.float64) * 2 + 0.5,
+        torch.ones(4, 8, 8, dtype=torch.bool),
+        regular_zones(64, 64, 8),
+    ).view(2, 2, 64, 64)
     zf = ZoneFit(kappa=100.0)
     even, mapped = zf(net, tof), zf(net, tof, regular_zones(64, 64, 8).expand(2, 64, 64))
     moved = float((even - net).abs().mean())
