@@ -8,6 +8,8 @@
 # "Shipped weights"). Candidates of README's table, not shipped (better in domain, worse out of domain):
 #   ZoneFit:  ZONE_FIT=0.15 PILE_SCENES=80 TASK_SCENES=20 consumers/tinydepth/recipe.sh OUT     (~9 min training)
 #   gated:    PILE_SCENES=80 TASK_SCENES=20 EPOCHS=40 LR_SCHEDULE=cosine TRUST=1.0 GATE=1 consumers/tinydepth/recipe.sh OUT
+# and the next one (README: selected on the validation splits and leave-one-generator-out, not yet tested):
+#   ZoneFit with full trust:  ZONE_FIT=100 PILE_SCENES=80 TASK_SCENES=20 consumers/tinydepth/recipe.sh OUT
 set -euo pipefail
 OUT=${1:-out/tinydepth_recipe}
 SIZE=${SIZE:-64}
