@@ -8,9 +8,9 @@ used in place. :func:`read_channels` takes that view only after checking every s
 (magic, single-part scanline, channel list, compression, line order, offset table, each chunk's
 y and size); anything else (compressed, tiled, multi-part, unexpected) is decoded by OpenEXR.
 
-Writing the same files through OpenEXR's Python module costs about three times laying their
-bytes out with NumPy (it copies every channel twice on the way), and writing is a tenth of a
-frame's render time. So an uncompressed file of one pixel type is assembled here: the header is
+Writing the same files through OpenEXR's Python module copies every channel twice on the way
+(its own interleaving after ``ascontiguousarray``), on the rendering thread of every frame. So an
+uncompressed file of one pixel type is assembled here, in one copy: the header is
 OpenEXR's own, taken once per layout (channel names, pixel type, size) from a file OpenEXR
 writes, and only kept when :func:`uncompressed_view` reads that file back as the layout above;
 the offsets and rows follow it. The bytes equal OpenEXR's (tested per modality); every other

@@ -93,7 +93,8 @@ def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]]) -> dict[str
     Once a file is on disk its pages leave the page cache (``POSIX_FADV_DONTNEED``): a dataset is written
     once and read later, and a page cache that only grows makes every write take fresh pages from the
     kernel, which costs several times the copy itself (on a VM whose memory is backed on first touch,
-    7x: ``bench/bench_pipeline.py``'s write breakdown); dropped pages are reused by the next files.
+    7-11x the CPU time of writing into dropped pages: ``bench/bench_page_cache.py``); dropped pages are
+    reused by the next files.
     """
     entries = {}
     buffer = memoryview(bytearray(1 << 20))
