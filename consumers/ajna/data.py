@@ -8,8 +8,8 @@ For evaluation (``full=True``) the item also carries the flow *everywhere* a sur
 format's own reprojection rule (docs/FORMAT.md, "Flow is exact reprojection"): X' = P_{f+1} P_f⁻¹ X with
 X rebuilt from ``depth`` and ``K`` and the pose P of the pixel's ``instance`` (world-fixed where the
 instance is not an object: the ground), projected by camera f+1 -- pinhole cameras only. On valid
-pixels this reproduces ``flow_fw`` (tests/test_data.py); on occluded and out-of-view pixels it is the
-motion the network cannot see, which the occluded-pixel EPE is measured against.
+pixels this reproduces ``flow_fw`` (consumers/ajna/tests/test_ajna_data.py); on occluded and out-of-view
+pixels it is the motion the network cannot see, which the occluded-pixel EPE is measured against.
 
 Training target (``target``): ``"valid"`` trains on ``flow_fw`` where ``flow_fw_valid`` only, so the loss never sees an
 occluded pixel and Υ has no reason to rise there. ``"full"`` trains on every pixel where the reprojected flow is
