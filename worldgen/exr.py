@@ -48,17 +48,24 @@ _WRITABLE = (np.float16, np.float32, np.uint32)
 
 def write_exr(path: Path, channels: dict[str, np.ndarray], compression: str = "zip") -> None:
     """A single-part scanline EXR of HALF/FLOAT/UINT channels (float16/float32/uint32); deterministic bytes."""
+    data = encode_exr(path, channels, compression)
+    if data is not None:
+        with open(path, "wb") as f:
+            f.write(data)
+
+
+def encode_exr(path: Path, channels: dict[str, np.ndarray], compression: str = "zip") -> np.ndarray | None:
+    """The file :func:`write_exr` would write, as bytes for the caller to write to ``path`` (uncompressed
+    files, :func:`uncompressed_bytes`), or None once OpenEXR has written ``path`` itself (every other case)."""
     if compression not in COMPRESSIONS:
         raise ValueError(f"EXR compression {compression!r}: this OpenEXR knows {sorted(COMPRESSIONS)}")
     for name, arr in channels.items():
         if arr.dtype not in _WRITABLE:
             raise TypeError(f"EXR channel {name}: dtype {arr.dtype} (expected float16, float32 or uint32)")
     data = uncompressed_bytes(channels) if compression == "none" else None
-    if data is not None:
-        with open(path, "wb") as f:
-            f.write(data)
-        return
-    _openexr_write(path, channels, compression)
+    if data is None:
+        _openexr_write(path, channels, compression)
+    return data
 
 
 def _openexr_write(path: Path | str, channels: dict[str, np.ndarray], compression: str) -> None:

@@ -29,7 +29,7 @@ from typing import Any
 import blake3
 import numpy as np
 
-from .exr import COMPRESSIONS, read_exr, uncompressed_bytes, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
+from .exr import COMPRESSIONS, encode_exr, read_exr, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
 from .storage import Location, RemotePath, location
 
 FORMAT_VERSION = 3  # of dataset.json: v3 describes a spec's shard plan instead of listing every shard
@@ -376,11 +376,18 @@ def digest_bytes(data, algorithm: str = FILE_DIGEST) -> str:
 
 def digest_file(path: Path, algorithm: str = FILE_DIGEST) -> str:
     """The digest of a local or remote (:mod:`worldgen.storage`) file, read in blocks into one buffer."""
-    h, buffer = new_digest(algorithm), memoryview(bytearray(1 << 20))
     with path.open("rb") if hasattr(path, "open") else open(path, "rb", buffering=0) as f:
-        while n := f.readinto(buffer):
-            h.update(buffer[:n])
-    return h.hexdigest()
+        return digest_stream(f, algorithm)[0]
+
+
+def digest_stream(f, algorithm: str = FILE_DIGEST) -> tuple[str, int]:
+    """(digest, bytes) of what is left to read of an open binary file, read in blocks into one reused
+    buffer (a fresh block per read costs its page faults, a fifth of the hashing)."""
+    h, buffer, size = new_digest(algorithm), memoryview(bytearray(1 << 20)), 0
+    while n := f.readinto(buffer):
+        h.update(buffer[:n])
+        size += n
+    return h.hexdigest(), size
 
 
 def matches_entry(data, entry: dict) -> bool:
@@ -521,10 +528,7 @@ def encode_frame(
             npz[name] = np.asarray(arrays[name], dtype=MODALITIES[name].dtype)
             continue
         file, planes = exr_name(stem, name), exr_planes(name, arrays[name], half=half)
-        data = uncompressed_bytes(planes) if compression == "none" else None
-        if data is None:
-            write_exr(folder / file, planes, compression)
-        files.append((file, data))
+        files.append((file, encode_exr(folder / file, planes, compression)))
     return [(f"{stem}.npz", npz_bytes(npz)), *files]
 
 

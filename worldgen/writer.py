@@ -37,10 +37,11 @@ from .format import (
     SHARD_VERSION,
     SHARDS_DIR,
     FormatError,
+    digest_bytes,
+    digest_stream,
     encode_frame,
     load_dataset_json,
     load_manifest,
-    new_digest,
     seal_json,
     shard_name,
     verify_shard,
@@ -87,8 +88,7 @@ def sample_entry(meta: dict[str, np.ndarray], files: list[str]) -> dict:
 def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]]) -> dict[str, dict]:
     """Put each file on disk (fsync) and return its manifest entry ``{blake3, bytes}``. A ``(name, data)`` item is
     written here from ``data`` (bytes-like) and hashed from memory; a name is a file already in ``folder``,
-    hashed by one read from the page cache into a reused buffer (a fresh 4 MiB block per read costs its page
-    faults, a fifth of the hashing).
+    hashed by one read from the page cache (:func:`worldgen.format.digest_stream`).
 
     Once a file is on disk its pages leave the page cache (``POSIX_FADV_DONTNEED``): a dataset is written
     once and read later, and a page cache that only grows makes every write take fresh pages from the
@@ -97,24 +97,20 @@ def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]]) -> dict[str
     reused by the next files.
     """
     entries = {}
-    buffer = memoryview(bytearray(1 << 20))
     for item in files:
         name, data = (item, None) if isinstance(item, str) else item
-        h, size = new_digest(), 0
         with open(folder / name, "rb" if data is None else "wb", buffering=0) as f:
             if data is None:
-                while n := f.readinto(buffer):
-                    h.update(buffer[:n])
-                    size += n
+                digest, size = digest_stream(f)
             else:
-                view = memoryview(data).cast("B")
+                view, size = memoryview(data).cast("B"), 0
                 while size < len(view):
                     size += f.write(view[size:])
-                h.update(view)
+                digest = digest_bytes(view)
             os.fsync(f.fileno())
             if hasattr(os, "posix_fadvise"):
                 os.posix_fadvise(f.fileno(), 0, 0, os.POSIX_FADV_DONTNEED)
-        entries[name] = {FILE_DIGEST: h.hexdigest(), "bytes": size}
+        entries[name] = {FILE_DIGEST: digest, "bytes": size}
     return entries
 
 
