@@ -249,20 +249,9 @@ class _Pooled(torch.utils.data.ConcatDataset):
 def _training_pairs(cfg: TrainConfig) -> AjnaPairs | _Pooled:
     """The augmented pairs of ``cfg.data``; dataset k draws its augmentation from seed + 7919 k (k = 0 keeps a
     single dataset's draws), and without a crop every dataset must have the first one's resolution."""
-    if isinstance(cfg.data, str):
+
+    def pairs(root: str, k: int) -> AjnaPairs:
         return AjnaPairs(
-            cfg.data,
-            augment=True,
-            crop=cfg.crop,
-            seed=cfg.seed,
-            static=cfg.static_pairs,
-            target=cfg.target,
-            occluded_weight=cfg.occluded_weight,
-        )
-    if not cfg.data:
-        raise ValueError("data: no training dataset given")
-    sets = [
-        AjnaPairs(
             root,
             augment=True,
             crop=cfg.crop,
@@ -271,8 +260,12 @@ def _training_pairs(cfg: TrainConfig) -> AjnaPairs | _Pooled:
             target=cfg.target,
             occluded_weight=cfg.occluded_weight,
         )
-        for k, root in enumerate(cfg.data)
-    ]
+
+    if isinstance(cfg.data, str):
+        return pairs(cfg.data, 0)
+    if not cfg.data:
+        raise ValueError("data: no training dataset given")
+    sets = [pairs(root, k) for k, root in enumerate(cfg.data)]
     if cfg.crop is None:
         sizes = [tuple(d.pairs[0]["frame0"]["flow_fw_valid"].shape[-2:]) for d in sets]
         for root, size in zip(cfg.data, sizes):
