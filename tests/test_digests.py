@@ -60,24 +60,24 @@ def test_a_v2_shard_with_sha256_digests_reads_and_verifies_beside_v3_ones(datase
     for sample in WorldGenDataset(dataset, modalities):
         assert sample["depth"].shape[-2:] == sample["rgb"].shape[-2:]
     assert verify_shard(v2) == [] and main(["inspect", str(dataset), "--verify"]) == 0
-    victim = next(n for n in sorted(load_manifest(v2)["files"]) if n.endswith(".depth.exr"))
-    data = bytearray((v2 / victim).read_bytes())
-    data[-1] ^= 1  # same size, one bit: only the sha256 can see it
-    (v2 / victim).write_bytes(bytes(data))
-    assert verify_shard(v2) == [f"{v2 / victim}: checksum mismatch"]
-    with pytest.raises(FormatError, match="checksum mismatch"):
-        [s["depth"] for s in WorldGenDataset(dataset, ["depth"])]
+    assert_a_flipped_bit_is_caught(dataset, v2, "depth", lambda n: n - 1, 1)  # one bit: only the sha256 sees it
 
 
 def test_a_flipped_bit_in_a_v3_file_is_caught(dataset):
     shard = dataset / SHARDS_DIR / "000001"
-    victim = next(n for n in sorted(load_manifest(shard)["files"]) if n.endswith(".rgb.exr"))
+    assert_a_flipped_bit_is_caught(dataset, shard, "rgb", lambda n: n // 2, 4)
+
+
+def assert_a_flipped_bit_is_caught(dataset, shard, modality: str, offset, bit: int) -> None:
+    """Flip ``bit`` at byte ``offset(size)`` of the shard's first ``modality`` EXR (same size): the shard check
+    and the loader must both name it as a checksum mismatch."""
+    victim = next(n for n in sorted(load_manifest(shard)["files"]) if n.endswith(f".{modality}.exr"))
     data = bytearray((shard / victim).read_bytes())
-    data[len(data) // 2] ^= 4
+    data[offset(len(data))] ^= bit
     (shard / victim).write_bytes(bytes(data))
     assert verify_shard(shard) == [f"{shard / victim}: checksum mismatch"]
     with pytest.raises(FormatError, match="checksum mismatch"):
-        [s["rgb"] for s in WorldGenDataset(dataset, ["rgb"])]
+        [s[modality] for s in WorldGenDataset(dataset, [modality])]
 
 
 def test_a_manifest_of_a_newer_worldgen_or_without_digests_is_refused_naming_it(dataset):
