@@ -1,13 +1,16 @@
-"""What a growing page cache costs the writer: CPU time to write and fsync new files, kept in the cache or dropped.
+"""What the page cache costs the writer: CPU time to write and fsync new files through the cache (pages kept or
+dropped) or around it (``O_DIRECT``).
 
     python bench/bench_page_cache.py [--files 40] [--mb 16] [--repeats 2]
 
 Writes ``--files`` new files of ``--mb`` MB each (a frame of every modality at 640x480 is ~16 MB), each
-written and fsynced as the writer's sealing thread does, once leaving the pages in the page cache and
-once dropping them after the fsync (``POSIX_FADV_DONTNEED``, what ``worldgen.writer.seal_files`` does),
-alternating, and prints the CPU time (user + system, this thread) per file of each and their ratio.
-Files stay on disk during a run, like a dataset's. On a VM whose memory is backed on first touch, every
-page the cache grows by is a fresh page from the host; dropped pages are reused by the next file.
+written and fsynced as the writer's sealing thread does, alternating three ways: a plain write leaving the
+pages in the page cache; a plain write dropping them after the fsync (``POSIX_FADV_DONTNEED``); and
+``worldgen.writer.create_file`` from a page-aligned buffer (``O_DIRECT`` for the whole pages, what
+``seal_files`` does with the writer's buffers), then fsync and DONTNEED. Prints the CPU time (user + system,
+this thread) per file of each, and the ratios. Files stay on disk during a run, like a dataset's. On a VM
+whose memory is backed on first touch, every page the cache grows by is a fresh page from the host; dropped
+pages are reused by the next file.
 """
 
 from __future__ import annotations
@@ -20,16 +23,25 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 
-def write_all(folder: Path, n: int, data: bytes, drop: bool) -> float:
-    """CPU seconds per file to write and fsync ``n`` new files (and drop their pages if ``drop``)."""
+from worldgen import writer
+from worldgen.buffers import PageBuffers
+
+
+def write_all(folder: Path, n: int, data: memoryview, how: str) -> float:
+    """CPU seconds per file to write and fsync ``n`` new files ``how`` (kept, dropped, direct)."""
     t0 = time.thread_time()
     for k in range(n):
-        with open(folder / f"f{k}", "wb", buffering=0) as f:
-            f.write(data)
-            os.fsync(f.fileno())
-            if drop:
-                os.posix_fadvise(f.fileno(), 0, 0, os.POSIX_FADV_DONTNEED)
+        if how == "direct":
+            fd = writer.create_file(folder / f"f{k}", data)
+        else:
+            fd = os.open(folder / f"f{k}", os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            os.write(fd, data)
+        os.fsync(fd)
+        if how != "kept":
+            os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+        os.close(fd)
     return (time.thread_time() - t0) / n
 
 
@@ -39,19 +51,23 @@ def main() -> None:
     ap.add_argument("--mb", type=int, default=16)
     ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args()
-    data = os.urandom(args.mb << 20)
-    runs: dict[bool, list[float]] = {False: [], True: []}
+    size = (args.mb << 20) + 1000  # not a whole number of pages, like the EXR files
+    data = PageBuffers().take(size)
+    data[:] = np.frombuffer(os.urandom(size), np.uint8)
+    hows = ["kept", "dropped", "direct"]
+    runs: dict[str, list[float]] = {how: [] for how in hows}
     for rep in range(args.repeats):
-        for drop in (False, True) if rep % 2 == 0 else (True, False):
+        for how in hows if rep % 2 == 0 else hows[::-1]:
             folder = Path(tempfile.mkdtemp(prefix="worldgen-bench-pages-", dir=Path.cwd()))
             try:
-                runs[drop].append(write_all(folder, args.files, data, drop))
+                runs[how].append(write_all(folder, args.files, memoryview(data), how))
             finally:
                 shutil.rmtree(folder)
-    kept, dropped = statistics.median(runs[False]), statistics.median(runs[True])
+    kept, dropped, direct = (statistics.median(runs[how]) for how in hows)
     print(f"{args.files} new files of {args.mb} MB, write + fsync, CPU per file, medians of {args.repeats}:")
-    print(f"pages kept in the cache : {kept * 1e3:7.1f} ms")
-    print(f"pages dropped (DONTNEED): {dropped * 1e3:7.1f} ms  (x{kept / dropped:.1f} cheaper)")
+    print(f"pages kept in the cache     : {kept * 1e3:7.1f} ms")
+    print(f"pages dropped (DONTNEED)    : {dropped * 1e3:7.1f} ms  (x{kept / dropped:.1f} cheaper than kept)")
+    print(f"O_DIRECT (writer.create_file): {direct * 1e3:6.1f} ms  (x{dropped / direct:.2f} cheaper than dropped)")
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ Every figure is a ratio against a baseline measured in the same process, medians
 - CPU time (user + system, of this process or summed over the workers) of the same runs, as
   ratios: other jobs on a shared machine stretch wall time but not the CPU time the work needs;
 - a per-frame breakdown of the writing: encoding (EXR + NPZ, in the rendering thread) and sealing
-  (write, blake3, fsync, in the writer's sealing thread), as shares of one frame's render time.
+  (write, blake3, fsync, in the writer's sealing thread: its wall and CPU time), as shares of one frame's render time.
 
 The default is 16 scenes (one shard each), not the spec's 4: a pile scene's cost varies about 2x
 with the objects' settling time, and the best split of 4 measured shards in two allowed ~x1.85, so
@@ -51,9 +51,9 @@ from pathlib import Path  # noqa: E402
 from distributed import Client, get_task_stream  # noqa: E402
 
 from worldgen import writer  # noqa: E402
-from worldgen.format import encode_frame  # noqa: E402
 from worldgen.generators import generate_scene  # noqa: E402
 from worldgen.jobs import local_cluster, render_dataset  # noqa: E402
+from worldgen.pipeline import Sample  # noqa: E402
 from worldgen.renderers import make_renderer  # noqa: E402
 from worldgen.spec import load_spec  # noqa: E402
 
@@ -146,17 +146,21 @@ def best_split(seconds: list[float]) -> float:
 
 def breakdown(spec, frames, folder: Path) -> dict[str, float]:
     """Seconds per frame of each writing step, for scene 0's frames: what the rendering thread does (encoding)
-    and what the writer's sealing thread does beside it (write, blake3, fsync)."""
+    and what the writer's sealing thread does beside it (write, blake3, fsync: its wall time, most of it the
+    wait for the disk, and its CPU time, what it takes from a core another worker could use)."""
     codec, half = spec.outputs.compression, spec.outputs.half_float
-    t = {"encode EXR + NPZ (rendering thread)": 0.0, "write + blake3 + fsync (sealing thread)": 0.0}
+    keys = ("encode EXR + NPZ (rendering thread)", "seal: write + blake3 + fsync, wall", "seal CPU")
+    t = dict.fromkeys(keys, 0.0)
     for scene, f, arrays in frames:
+        sample = Sample(scene.index, scene.cameras[0].name, f, arrays, writer.frame_metadata(scene, 0, f))
         t0 = time.perf_counter()
-        files = encode_frame(folder, f"bench-{f:04d}", arrays, writer.frame_metadata(scene, 0, f), codec, half)
-        t1 = time.perf_counter()
+        files, give_back = writer.encode_reusing(folder, sample, codec, half)  # as the writer encodes
+        t1, c1 = time.perf_counter(), time.thread_time()
         writer.seal_files(folder, files)
-        t2 = time.perf_counter()
-        t["encode EXR + NPZ (rendering thread)"] += t1 - t0
-        t["write + blake3 + fsync (sealing thread)"] += t2 - t1
+        give_back()
+        t2, c2 = time.perf_counter(), time.thread_time()
+        for key, dt in zip(keys, (t1 - t0, t2 - t1, c2 - c1)):
+            t[key] += dt
     return {k: v / len(frames) for k, v in t.items()}
 
 

@@ -30,6 +30,7 @@ LAYERS: dict[str, list[str]] = {
         "worldgen.transforms",
         "worldgen.camera_models",
         "worldgen.exr",
+        "worldgen.buffers",
         "worldgen.cache",
         "worldgen.storage",
     ],

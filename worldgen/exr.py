@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 import struct
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,13 @@ _MAGIC = 20000630
 _PIXEL_TYPES = {0: np.dtype("<u4"), 1: np.dtype("<f2"), 2: np.dtype("<f4")}  # EXR UINT, HALF, FLOAT
 _WRITABLE = (np.float16, np.float32, np.uint32)
 
+Take = Callable[[int], np.ndarray]  # nbytes -> a uint8 array of that size to lay a file out in
+
+
+def fresh(nbytes: int) -> np.ndarray:
+    """The default :data:`Take`: a new array."""
+    return np.empty(nbytes, np.uint8)
+
 
 def write_exr(path: Path, channels: dict[str, np.ndarray], compression: str = "zip") -> None:
     """A single-part scanline EXR of HALF/FLOAT/UINT channels (float16/float32/uint32); deterministic bytes."""
@@ -54,15 +62,18 @@ def write_exr(path: Path, channels: dict[str, np.ndarray], compression: str = "z
             f.write(data)
 
 
-def encode_exr(path: Path, channels: dict[str, np.ndarray], compression: str = "zip") -> np.ndarray | None:
+def encode_exr(
+    path: Path, channels: dict[str, np.ndarray], compression: str = "zip", take: Take = fresh
+) -> np.ndarray | None:
     """The file :func:`write_exr` would write, as bytes for the caller to write to ``path`` (uncompressed
-    files, :func:`uncompressed_bytes`), or None once OpenEXR has written ``path`` itself (every other case)."""
+    files, :func:`uncompressed_bytes`, laid out in ``take(nbytes)``), or None once OpenEXR has written ``path``
+    itself (every other case)."""
     if compression not in COMPRESSIONS:
         raise ValueError(f"EXR compression {compression!r}: this OpenEXR knows {sorted(COMPRESSIONS)}")
     for name, arr in channels.items():
         if arr.dtype not in _WRITABLE:
             raise TypeError(f"EXR channel {name}: dtype {arr.dtype} (expected float16, float32 or uint32)")
-    data = uncompressed_bytes(channels) if compression == "none" else None
+    data = uncompressed_bytes(channels, take) if compression == "none" else None
     if data is None:
         _openexr_write(path, channels, compression)
     return data
@@ -73,10 +84,11 @@ def _openexr_write(path: Path | str, channels: dict[str, np.ndarray], compressio
     OpenEXR.File(header, {k: np.ascontiguousarray(v) for k, v in channels.items()}, num_threads=0).write(str(path))
 
 
-def uncompressed_bytes(channels: dict[str, np.ndarray]) -> np.ndarray | None:
-    """The bytes (uint8) OpenEXR writes for these channels uncompressed, laid out by NumPy; None when the
-    channels are not all 2-D of one shape and pixel type, or OpenEXR's file of that layout is not the
-    layout :func:`uncompressed_view` reads (then OpenEXR must write it)."""
+def uncompressed_bytes(channels: dict[str, np.ndarray], take: Take = fresh) -> np.ndarray | None:
+    """The bytes (uint8) OpenEXR writes for these channels uncompressed, laid out by NumPy in ``take(nbytes)``
+    (a fresh array, or a reused one: :class:`worldgen.buffers.PageBuffers`); None when the channels are not
+    all 2-D of one shape and pixel type, or OpenEXR's file of that layout is not the layout
+    :func:`uncompressed_view` reads (then OpenEXR must write it, and nothing is taken)."""
     arrays = list(channels.values())
     first = arrays[0] if arrays else None
     if first is None or first.ndim != 2 or any(a.shape != first.shape or a.dtype != first.dtype for a in arrays):
@@ -88,7 +100,7 @@ def uncompressed_bytes(channels: dict[str, np.ndarray]) -> np.ndarray | None:
     height, width = first.shape
     row = len(order) * width * first.dtype.itemsize
     start = len(header) + 8 * height
-    data = np.empty(start + height * (8 + row), np.uint8)
+    data = take(start + height * (8 + row))
     data[: len(header)] = np.frombuffer(header, np.uint8)
     data[len(header) : start].view("<u8")[:] = start + (8 + row) * np.arange(height, dtype=np.uint64)
     rows = data[start:].reshape(height, 8 + row)

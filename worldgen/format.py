@@ -29,7 +29,7 @@ from typing import Any
 import blake3
 import numpy as np
 
-from .exr import COMPRESSIONS, encode_exr, read_exr, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
+from .exr import COMPRESSIONS, Take, encode_exr, fresh, read_exr, write_exr  # noqa: F401  (re-exported: the format's EXR I/O)
 from .storage import Location, RemotePath, location
 
 FORMAT_VERSION = 3  # of dataset.json: v3 describes a spec's shard plan instead of listing every shard
@@ -516,11 +516,13 @@ def encode_frame(
     meta: dict[str, np.ndarray],
     compression: str = "none",
     half: bool = False,
+    take: Take = fresh,
 ) -> list[tuple[str, np.ndarray | bytes | None]]:
     """One sample's files, ``stem.npz`` (masks, metadata) then one ``stem.<modality>.exr`` per image modality,
     as (name, bytes) for the caller to write, or (name, None) for a file already written into ``folder``
     (compressed EXR: OpenEXR encodes to a path). Handing the bytes over lets the writer put them on disk
-    and hash them from memory in its sealing thread, off the rendering thread."""
+    and hash them from memory in its sealing thread, off the rendering thread. ``take(nbytes)`` gives the
+    arrays uncompressed EXR files are laid out in (default: fresh ones)."""
     npz = dict(meta)
     files: list[tuple[str, np.ndarray | bytes | None]] = []
     for name in sorted(arrays):
@@ -528,7 +530,7 @@ def encode_frame(
             npz[name] = np.asarray(arrays[name], dtype=MODALITIES[name].dtype)
             continue
         file, planes = exr_name(stem, name), exr_planes(name, arrays[name], half=half)
-        files.append((file, encode_exr(folder / file, planes, compression)))
+        files.append((file, encode_exr(folder / file, planes, compression, take)))
     return [(f"{stem}.npz", npz_bytes(npz)), *files]
 
 

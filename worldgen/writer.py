@@ -19,17 +19,20 @@ re-render shards whose files no longer match.
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
 import shutil
 import uuid
 from collections.abc import Callable, Iterable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .buffers import PAGE, PageBuffers
 from .format import (
     DATASET_FILE,
     FILE_DIGEST,
@@ -56,9 +59,11 @@ from .storage import Location, RemotePath, location, scratch_folder, upload_fold
 __all__ = [
     "check_target",
     "clean_debris",
+    "create_file",
     "damaged_shards",
     "dataset_metadata",
     "discard_shard",
+    "encode_reusing",
     "frame_metadata",
     "pending_shards",
     "prepare",
@@ -87,8 +92,8 @@ def sample_entry(meta: dict[str, np.ndarray], files: list[str]) -> dict:
 
 def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]]) -> dict[str, dict]:
     """Put each file on disk (fsync) and return its manifest entry ``{blake3, bytes}``. A ``(name, data)`` item is
-    written here from ``data`` (bytes-like) and hashed from memory; a name is a file already in ``folder``,
-    hashed by one read from the page cache (:func:`worldgen.format.digest_stream`).
+    written here from ``data`` (bytes-like, :func:`create_file`) and hashed from memory; a name is a file already
+    in ``folder``, hashed by one read from the page cache (:func:`worldgen.format.digest_stream`).
 
     Once a file is on disk its pages leave the page cache (``POSIX_FADV_DONTNEED``): a dataset is written
     once and read later, and a page cache that only grows makes every write take fresh pages from the
@@ -99,19 +104,69 @@ def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]]) -> dict[str
     entries = {}
     for item in files:
         name, data = (item, None) if isinstance(item, str) else item
-        with open(folder / name, "rb" if data is None else "wb", buffering=0) as f:
-            if data is None:
+        if data is None:
+            fd = os.open(folder / name, os.O_RDONLY)
+            with open(fd, "rb", buffering=0, closefd=False) as f:
                 digest, size = digest_stream(f)
-            else:
-                view, size = memoryview(data).cast("B"), 0
-                while size < len(view):
-                    size += f.write(view[size:])
-                digest = digest_bytes(view)
-            os.fsync(f.fileno())
+        else:
+            view = memoryview(data).cast("B")
+            fd = create_file(folder / name, view)
+            digest, size = digest_bytes(view), len(view)
+        try:
+            os.fsync(fd)
             if hasattr(os, "posix_fadvise"):
-                os.posix_fadvise(f.fileno(), 0, 0, os.POSIX_FADV_DONTNEED)
+                os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+        finally:
+            os.close(fd)
         entries[name] = {FILE_DIGEST: digest, "bytes": size}
     return entries
+
+
+_O_DIRECT = getattr(os, "O_DIRECT", 0)
+
+
+def create_file(path: Path, view: memoryview) -> int:
+    """Create ``path`` holding ``view``'s bytes and return its open descriptor (not yet fsynced).
+
+    A page-aligned buffer (:class:`worldgen.buffers.PageBuffers`) has its whole pages written with ``O_DIRECT``,
+    straight from the buffer to the disk, and only the last partial page through the page cache: no copy into
+    the cache, no cache pages to take and drop, no writeback thread (a third less CPU time per frame than a
+    buffered write, measured with ``bench/bench_pipeline.py``'s sealing breakdown). Where the file system
+    refuses ``O_DIRECT`` (tmpfs, some network file systems) or the buffer is not aligned, it is a plain write.
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC
+    head = len(view) - len(view) % PAGE if _O_DIRECT and _page_aligned(view) else 0
+    fd = -1
+    if head:
+        try:
+            fd = os.open(path, flags | _O_DIRECT, 0o644)
+            _write_all(fd, view[:head])
+        except OSError as e:
+            if e.errno != errno.EINVAL:
+                raise
+            if fd >= 0:
+                os.close(fd)
+            fd, head = -1, 0
+    if fd < 0:
+        fd = os.open(path, flags, 0o644)
+    else:
+        fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) & ~_O_DIRECT)  # the tail is not a whole page
+    try:
+        _write_all(fd, view[head:])
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
+def _page_aligned(view: memoryview) -> bool:
+    return len(view) > 0 and np.frombuffer(view, np.uint8).ctypes.data % PAGE == 0
+
+
+def _write_all(fd: int, view: memoryview) -> None:
+    done = 0
+    while done < len(view):
+        done += os.write(fd, view[done:])
 
 
 def check_target(out: Path, meta: dict, repair: bool = False) -> None:
@@ -245,15 +300,41 @@ def write_samples(
     finished shard is returned as it is, without consuming them.
     """
 
-    def fill(tmp: Path, seal: Callable[[list], None]) -> list[dict]:
+    def fill(tmp: Path, seal: Callable[[list], Future]) -> list[dict]:
         entries = []
         for sample in samples:
-            files = encode_frame(tmp, sample.stem, sample.arrays, sample.metadata, codec, half)
+            files, give_back = encode_reusing(tmp, sample, codec, half)
             entries.append(sample_entry(sample.metadata, [name for name, _ in files]))
-            seal(files)
+            seal(files).add_done_callback(lambda _, give_back=give_back: give_back())  # once on disk and hashed
         return entries
 
     return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill)
+
+
+# The EXR buffers of the frames in flight, reused by every shard this process writes (see worldgen.buffers).
+FRAME_BUFFERS = PageBuffers()
+
+
+def encode_reusing(
+    folder: Path, sample: Sample, codec: str = "none", half: bool = False
+) -> tuple[list[tuple[str, Any]], Callable[[], None]]:
+    """:func:`worldgen.format.encode_frame` of ``sample`` with its EXR bytes laid out in :data:`FRAME_BUFFERS`:
+    the files, and the call that gives those buffers back, to be made once the files are on disk."""
+    taken: list[np.ndarray] = []
+
+    def take(nbytes: int) -> np.ndarray:
+        taken.append(FRAME_BUFFERS.take(nbytes))
+        return taken[-1]
+
+    def give_back() -> None:
+        while taken:
+            FRAME_BUFFERS.give(taken.pop())
+
+    try:
+        return encode_frame(folder, sample.stem, sample.arrays, sample.metadata, codec, half, take), give_back
+    except BaseException:
+        give_back()
+        raise
 
 
 def publish_shard(
@@ -261,7 +342,7 @@ def publish_shard(
     shard_id: str,
     scenes: list[int],
     spec_sha256: str,
-    fill: Callable[[Path, Callable[[list], None]], list[dict]],
+    fill: Callable[[Path, Callable[[list], Future]], list[dict]],
 ) -> dict:
     """Publish ``shards/<shard_id>`` atomically: ``fill(tmp, seal)`` writes the files into a private folder and
     returns the samples; every file in it is checksummed into the sealed manifest, written last, and
@@ -271,7 +352,8 @@ def publish_shard(
 
     ``seal(files)`` hands finished files, names of files in ``tmp`` or (name, bytes) to be written there, to a
     thread that writes, hashes and fsyncs them (:func:`seal_files`) while ``fill`` goes on rendering (fsync
-    mostly waits for the disk, and that wait is hidden behind rendering); files ``fill`` never hands over
+    mostly waits for the disk, and that wait is hidden behind rendering), and returns the Future of that
+    (done once they are on disk: then their bytes may be reused); files ``fill`` never hands over
     (shard-level files) are sealed at the end.
     """
     final = out / SHARDS_DIR / shard_id
@@ -282,7 +364,12 @@ def publish_shard(
     try:
         sealed = []
         with ThreadPoolExecutor(1, thread_name_prefix="worldgen-seal") as sealer:
-            samples = fill(tmp, lambda names: sealed.append(sealer.submit(seal_files, tmp, names)))
+
+            def seal(names: list) -> Future:
+                sealed.append(sealer.submit(seal_files, tmp, names))
+                return sealed[-1]
+
+            samples = fill(tmp, seal)
             files = {name: entry for fut in sealed for name, entry in fut.result().items()}
         files.update(seal_files(tmp, sorted(p.name for p in tmp.iterdir() if p.name not in files)))
         manifest = seal_json(
