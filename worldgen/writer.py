@@ -305,7 +305,7 @@ def write_samples(
         for sample in samples:
             files, give_back = encode_reusing(tmp, sample, codec, half)
             entries.append(sample_entry(sample.metadata, [name for name, _ in files]))
-            seal(files).add_done_callback(lambda _, give_back=give_back: give_back())  # once on disk and hashed
+            seal(files).add_done_callback(give_back)  # once the files are on disk and hashed
         return entries
 
     return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill)
@@ -317,16 +317,17 @@ FRAME_BUFFERS = PageBuffers()
 
 def encode_reusing(
     folder: Path, sample: Sample, codec: str = "none", half: bool = False
-) -> tuple[list[tuple[str, Any]], Callable[[], None]]:
+) -> tuple[list[tuple[str, Any]], Callable[..., None]]:
     """:func:`worldgen.format.encode_frame` of ``sample`` with its EXR bytes laid out in :data:`FRAME_BUFFERS`:
-    the files, and the call that gives those buffers back, to be made once the files are on disk."""
+    the files, and the call that gives those buffers back, to be made once the files are on disk (it takes
+    and ignores one argument, so it can be the sealing Future's done callback)."""
     taken: list[np.ndarray] = []
 
     def take(nbytes: int) -> np.ndarray:
         taken.append(FRAME_BUFFERS.take(nbytes))
         return taken[-1]
 
-    def give_back() -> None:
+    def give_back(_done: object = None) -> None:
         while taken:
             FRAME_BUFFERS.give(taken.pop())
 
