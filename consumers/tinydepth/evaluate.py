@@ -125,53 +125,71 @@ def edge_mask(
     return (near & v).reshape(shape)
 
 
+def read_mask(l5_valid: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
+    """(N, V, H, W) bool: pixels whose zone has a valid reading in their own view (``l5_valid`` N x V x Z x Z,
+    ``zones`` N x H x W); False outside the ToF's field of view. Its complement are the "silent" pixels,
+    where only the network (or the baseline's neighbour filling) decides the depth."""
+    n, v = l5_valid.shape[:2]
+    idx = zones.clamp_min(0).reshape(n, 1, -1).expand(n, v, -1)
+    hit = l5_valid.reshape(n, v, -1).gather(2, idx).reshape(n, v, *zones.shape[-2:])
+    return hit & (zones >= 0)[:, None]
+
+
 @torch.no_grad()
 def evaluate(
     model: torch.nn.Module | None, loader, device: torch.device, max_depth: float = 4.0, baseline: bool = True
 ) -> dict[str, dict[str, float]]:
     """Metrics of ``model`` (when given) and of the ToF baseline over every batch of ``loader``.
 
-    Batches come from :class:`tinydepth.data.TinyDepthPairs` with a ``zones`` entry per item.
+    Batches come from :class:`tinydepth.data.TinyDepthPairs` with a ``zones`` entry per item. Besides the
+    pooled metrics: at edges (``edge_*``, :func:`edge_mask`), in zones with a valid reading (``read_*``) and in
+    zones without one (``silent_*``, :func:`read_mask`) -- where the error sits.
     """
-    net, l5, net_edge, l5_edge = DepthMetrics(), DepthMetrics(), DepthMetrics(), DepthMetrics()
+    parts = ("all", "edge", "read", "silent")
+    net, l5 = ({k: DepthMetrics() for k in parts} for _ in range(2))
     if model is not None:
         model.eval()
     for batch in loader:
         gt, valid = batch["depth"], batch["valid"]
-        edges = edge_mask(gt, valid)
+        read = read_mask(batch["l5_valid"], batch["zones"])
+        masks = {"all": valid, "edge": edge_mask(gt, valid), "read": valid & read, "silent": valid & ~read}
         if model is not None:
             x = batch["input"].to(device)
             # a TinyDepth module takes the zone map (its ZoneFit layer; exact on any crop); an exported
             # TorchScript model assumes evenly tiled zones, which the centre crops of the square rigs are
             zones = batch["zones"].to(device) if isinstance(model, TinyDepth) else None
             pred = (model(x) if zones is None else model(x, zones)).float().cpu()
-            net.add(pred, gt, valid)
-            net_edge.add(pred, gt, edges)
+            for k in parts:
+                net[k].add(pred, gt, masks[k])
         if baseline:
             for i in range(gt.shape[0]):
                 base = l5_baseline(batch["l5"][i], batch["l5_valid"][i], batch["zones"][i], max_depth)
-                l5.add(base, gt[i], valid[i])
-                l5_edge.add(base, gt[i], edges[i])
+                for k in parts:
+                    l5[k].add(base, gt[i], masks[k][i])
     out = {}
-    if model is not None:
-        out["tinydepth"] = net.summary() | _edge(net_edge)
-    if baseline:
-        out["l5_smooth"] = l5.summary() | _edge(l5_edge)
+    for name, m, on in (("tinydepth", net, model is not None), ("l5_smooth", l5, baseline)):
+        if on:
+            out[name] = m["all"].summary() | {k: v for p in parts[1:] for k, v in _part(m[p], p).items()}
     return out
 
 
-def _edge(m: DepthMetrics) -> dict[str, float]:
-    """The metrics at edges (:func:`edge_mask`), keys prefixed ``edge_``."""
-    return {f"edge_{k}": v for k, v in m.summary().items() if k in ("rmse", "rel", "delta1", "pixels")}
+def _part(m: DepthMetrics, prefix: str) -> dict[str, float]:
+    """The metrics of one part of the pixels, keys prefixed (``edge_rmse``, ``silent_rel``, ...)."""
+    return {f"{prefix}_{k}": v for k, v in m.summary().items() if k in ("rmse", "rel", "delta1", "pixels")}
 
 
 def format_table(results: dict[str, dict[str, float]], reference: dict[str, dict[str, float]] | None = None) -> str:
     """A plain-text table, with the thesis's numbers alongside when ``reference`` is given."""
-    lines = [f"{'method':<34}{'RMSE':>8}{'REL':>8}{'d1':>8}{'d2':>8}{'d3':>8}{'pixels':>11}{'edge d1':>9}"]
+    lines = [
+        f"{'method':<34}{'RMSE':>8}{'REL':>8}{'d1':>8}{'d2':>8}{'d3':>8}{'pixels':>11}{'edge d1':>9}"
+        f"{'read REL':>10}{'silent REL':>12}{'silent px':>11}"
+    ]
     for name, m in results.items():
         lines.append(
             f"{name:<34}{m['rmse']:>8.3f}{m['rel']:>8.3f}{m['delta1']:>8.3f}{m['delta2']:>8.3f}"
             f"{m['delta3']:>8.3f}{m['pixels']:>11d}{m.get('edge_delta1', math.nan):>9.3f}"
+            f"{m.get('read_rel', math.nan):>10.3f}{m.get('silent_rel', math.nan):>12.3f}"
+            f"{m.get('silent_pixels', 0):>11d}"
         )
     for name, m in (reference or {}).items():
         lines.append(

@@ -13,7 +13,7 @@ import torch
 from tinydepth.augment import AugmentConfig
 from tinydepth.cli import main
 from tinydepth.data import READINGS, TinyDepthPairs
-from tinydepth.evaluate import edge_mask
+from tinydepth.evaluate import edge_mask, evaluate, read_mask
 from tinydepth.losses import trust_loss
 from tinydepth.train import load_model
 from worldgen.data import WorldGenDataset
@@ -86,6 +86,35 @@ def test_edge_mask_is_three_pixels_either_side_of_a_depth_step():
     small = depth.clone()
     small[..., 8:] = 1.02  # a 2 % step is a slope, not an occlusion
     assert not edge_mask(small, torch.ones_like(depth, dtype=torch.bool)).any()
+
+
+def test_read_and_silent_pixels_split_the_error_by_the_zones_validity():
+    zones = torch.arange(4).reshape(2, 2).repeat_interleave(4, 0).repeat_interleave(4, 1)[None]  # 2x2 zones of 4 px
+    l5_valid = torch.tensor([[[[True, False], [True, True]], [[True, True], [True, True]]]])  # view 0: zone 1 silent
+    read = read_mask(l5_valid, zones)
+    assert int((~read[0, 0]).sum()) == 16 and not read[0, 0, :4, 4:].any() and read[0, 1].all()
+    assert not read_mask(l5_valid, torch.where(zones == 3, -1, zones))[0, 1, 4:, 4:].any()  # outside the fov
+    gt = torch.full((1, 2, 8, 8), 2.0)
+    pred = gt.clone()
+    pred[0, 0, :4, 4:] = 3.0  # wrong only where view 0 has no reading
+
+    class Fixed(torch.nn.Module):
+        def forward(self, x):
+            return pred
+
+    batch = {
+        "input": torch.zeros(1, 8, 8, 8),
+        "depth": gt,
+        "valid": torch.ones_like(gt, dtype=torch.bool),
+        "l5": torch.full((1, 2, 2, 2), 2.0),
+        "l5_valid": l5_valid,
+        "zones": zones,
+    }
+    m = evaluate(Fixed(), [batch], torch.device("cpu"))
+    net, base = m["tinydepth"], m["l5_smooth"]
+    assert net["read_pixels"] + net["silent_pixels"] == net["pixels"] == 128 and net["silent_pixels"] == 16
+    assert net["read_rel"] == 0.0 and net["silent_rel"] == pytest.approx(0.5) and net["rel"] == pytest.approx(0.5 / 8)
+    assert base["silent_rel"] == pytest.approx(0.0)  # the silent zone filled from its neighbours' 2 m
 
 
 def test_train_on_a_mix_export_and_evaluate_under_every_reading(realistic_dataset, exact_dataset, tmp_path, capsys):
