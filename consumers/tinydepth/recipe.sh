@@ -5,10 +5,11 @@
 # Small on purpose (CPU, one torch thread): 128 px renders, 64 px network input, 14 epochs. Scale
 # SCENES/EPOCHS/SIZE up with the environment variables below when a bigger machine is at hand. The defaults are
 # the shipped weights' settings (rerun today they give weights of the same quality, not the same bytes: README,
-# "Shipped weights"). Candidates of README's table, not shipped (better in domain, worse out of domain):
+# "Shipped weights"). Candidates of README's tables, not shipped:
 #   ZoneFit:  ZONE_FIT=0.15 PILE_SCENES=80 TASK_SCENES=20 consumers/tinydepth/recipe.sh OUT     (~9 min training)
 #   gated:    PILE_SCENES=80 TASK_SCENES=20 EPOCHS=40 LR_SCHEDULE=cosine TRUST=1.0 GATE=1 consumers/tinydepth/recipe.sh OUT
-# and the next one (README: selected on the validation splits and leave-one-generator-out, not yet tested):
+# and (README: selected on the validation splits and leave-one-generator-out, tested once; better on every target
+# row, worse with the thesis-noised reading and on delta1 out of domain with the realistic L5):
 #   ZoneFit with full trust:  ZONE_FIT=100 PILE_SCENES=80 TASK_SCENES=20 consumers/tinydepth/recipe.sh OUT
 set -euo pipefail
 OUT=${1:-out/tinydepth_recipe}
