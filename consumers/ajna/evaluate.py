@@ -9,8 +9,10 @@ Pixels (pooled over every pair of the dataset; "surface" = a pixel whose reproje
 - ``fl_all``: % of surface pixels whose EPE exceeds both 3 px and 5 % of the true flow's length (KITTI);
 - ``pearson``: correlation of the uncertainty score with the EPE on valid pixels (eq. 2.4 asks for > 0);
 - ``ause`` / ``ause_rel``: area between the sparsification curve (mean EPE of the valid pixels left after
-  removing the most uncertain fraction, fractions 0, 0.02, ..., 0.98) and the oracle's (removing the largest
-  errors first), in pixels / divided by the EPE at fraction 0 (Ilg et al. 2018);
+  removing the most uncertain fraction, at :data:`FRACTIONS` 0, 0.02, ..., 0.98) and the oracle's (removing the
+  largest errors first), in pixels / divided by the EPE at fraction 0 (Ilg et al. 2018); both curves are kept
+  as ``sparsification`` and ``oracle`` (lists, px) and the fractions as the results' ``fractions``, so that
+  :mod:`ajna.plot` can draw them from the saved JSON;
 - ``occ_ap``, ``occ_precision``, ``occ_recall``: average precision of the score as a detector of occluded
   surface pixels (``flow_fw_valid`` false), and precision/recall at the threshold of best F1 (reported as
   ``occ_threshold``, in the score's units); ``bnd_*`` the same for ``boundary`` pixels.
@@ -36,16 +38,28 @@ FRACTIONS = np.arange(0.0, 1.0, 0.02)
 def sparsification(score: np.ndarray, err: np.ndarray, fractions: np.ndarray = FRACTIONS) -> np.ndarray:
     """Mean ``err`` of what is left after removing the ``fraction`` of highest ``score`` (ties by order)."""
     order = np.argsort(-score, kind="stable")
-    tail = np.cumsum(err[order][::-1])[::-1]  # tail[k] = sum of errors from rank k on
+    # tail[k] = sum of errors from rank k on, in float64 (a float32 sum over 700k pixels drifts by 5e-5 relative)
+    tail = np.cumsum(err[order][::-1], dtype=np.float64)[::-1]
     n = len(err)
-    ks = np.minimum((fractions * n).astype(np.int64), n - 1)
+    # floor(fraction * n) removed; the 1e-9 keeps 0.58 * 50 = 28.999... at 29
+    ks = np.minimum(np.floor(np.asarray(fractions) * n + 1e-9).astype(np.int64), n - 1)
     return tail[ks] / (n - ks)
 
 
-def ause(score: np.ndarray, err: np.ndarray) -> tuple[float, float]:
-    curve, oracle = sparsification(score, err), sparsification(err, err)
-    area = float(np.trapz(curve - oracle, FRACTIONS))
+def curves(score: np.ndarray, err: np.ndarray, fractions: np.ndarray = FRACTIONS) -> tuple[np.ndarray, np.ndarray]:
+    """The sparsification curve of ``score`` and the oracle's (the errors ranking themselves)."""
+    return sparsification(score, err, fractions), sparsification(err, err, fractions)
+
+
+def area_between(curve: np.ndarray, oracle: np.ndarray, fractions: np.ndarray = FRACTIONS) -> tuple[float, float]:
+    """AUSE (trapezoidal area between the curves, px) and AUSE relative to the curve's start (the mean error)."""
+    area = float(np.trapz(np.asarray(curve) - np.asarray(oracle), fractions))
     return area, area / max(float(curve[0]), 1e-12)
+
+
+def ause(score: np.ndarray, err: np.ndarray) -> tuple[float, float]:
+    """:func:`area_between` of ``score``'s curve and the oracle's at :data:`FRACTIONS`."""
+    return area_between(*curves(score, err))
 
 
 def precision_recall(score: np.ndarray, target: np.ndarray) -> dict[str, float]:
@@ -67,7 +81,7 @@ def precision_recall(score: np.ndarray, target: np.ndarray) -> dict[str, float]:
 
 def metrics(
     epe: np.ndarray, gt_mag: np.ndarray, valid: np.ndarray, boundary: np.ndarray, score: np.ndarray | None
-) -> dict[str, float]:
+) -> dict:
     """The module docstring's metrics from pooled surface pixels (1-D arrays of equal length)."""
     occ = ~valid
     out = {
@@ -80,7 +94,9 @@ def metrics(
     }
     if score is not None:
         out["pearson"] = float(np.corrcoef(score[valid], epe[valid])[0, 1])
-        out["ause"], out["ause_rel"] = ause(score[valid], epe[valid])
+        curve, oracle = curves(score[valid], epe[valid])
+        out["ause"], out["ause_rel"] = area_between(curve, oracle)
+        out["sparsification"], out["oracle"] = curve.tolist(), oracle.tolist()
         for key, target in (("occ", occ), ("bnd", boundary)):
             out |= {f"{key}_{k}": v for k, v in precision_recall(score, target).items()}
     return out
@@ -116,7 +132,7 @@ def evaluate_dataset(
             pooled[name]["epe"].append((f - gt).norm(dim=1)[surface].numpy())
             pooled[name]["score"].append(score[surface].numpy())
     cat = {k: np.concatenate(v) for k, v in common.items()}
-    results = {"data": str(root), "pairs": len(ds), "methods": {}}
+    results = {"data": str(root), "pairs": len(ds), "fractions": FRACTIONS.tolist(), "methods": {}}
     for name in names:
         m = metrics(
             np.concatenate(pooled[name]["epe"]),
