@@ -1,4 +1,4 @@
-"""The ``ajna`` command: ``train``, ``eval``, ``predict``, ``apply``, ``export``.
+"""The ``ajna`` command: ``train``, ``eval``, ``plot``, ``predict``, ``apply``, ``export``.
 
 Errors (bad flags, files, datasets) print one line naming what is wrong and exit 1.
 """
@@ -10,7 +10,7 @@ import json
 import sys
 from pathlib import Path
 
-from worldgen.format import FormatError
+from worldgen.format import FormatError, atomic_write_bytes
 
 from .data import TARGETS
 from .model import CONFIGS
@@ -79,7 +79,12 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--no-baselines", action="store_true", help="skip OpenCV DIS and Farneback")
     e.add_argument("--max-pairs", type=int, help="evaluate only the first N pairs")
     e.add_argument("--threads", type=int)
-    e.add_argument("--json", help="also write the metrics to this file")
+    e.add_argument("--json", help="also write the metrics (with the sparsification curves) to this file")
+    e.add_argument("--plot", help="also draw the sparsification curves and their oracles into this PNG")
+
+    g = sub.add_parser("plot", help="the sparsification PNG of a saved ajna eval --json, without recomputing")
+    g.add_argument("results", help="JSON written by ajna eval --json")
+    g.add_argument("--out", required=True, help="PNG to write")
 
     r = sub.add_parser(
         "predict", help="flow + uncertainty of two images: PREFIX.npz, PREFIX_flow.png, PREFIX_uncertainty.png"
@@ -169,13 +174,35 @@ def _eval(args) -> None:
     import torch
 
     from .evaluate import evaluate_dataset, format_table
+    from .plot import draw_sparsification
 
+    for flag, path in (("--json", args.json), ("--plot", args.plot)):
+        _check_folder(flag, path)  # before the evaluation, not after it
     if args.threads:
         torch.set_num_threads(args.threads)
     results = evaluate_dataset(args.data, _predictor(args), baselines=not args.no_baselines, max_pairs=args.max_pairs)
     print(format_table(results))
+    files = {}  # everything is encoded before the first byte is written
     if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+        files[args.json] = (json.dumps(results, indent=2) + "\n").encode()
+    if args.plot:
+        files[args.plot] = draw_sparsification(results)
+    for path, data in files.items():
+        atomic_write_bytes(Path(path), data)
+
+
+def _plot(args) -> None:
+    from .plot import draw_sparsification, load_results
+
+    _check_folder("--out", args.out)
+    png = draw_sparsification(load_results(args.results))
+    atomic_write_bytes(Path(args.out), png)
+    print(f"wrote {args.out}")
+
+
+def _check_folder(flag: str, path: str | None) -> None:
+    if path and not Path(path).resolve().parent.is_dir():
+        raise FileNotFoundError(f"{Path(path).parent}: no such folder for {flag}")
 
 
 def _predict(args) -> None:
@@ -199,7 +226,15 @@ def _apply(args) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        {"train": _train, "eval": _eval, "predict": _predict, "apply": _apply, "export": _export}[args.command](args)
+        commands = {
+            "train": _train,
+            "eval": _eval,
+            "plot": _plot,
+            "predict": _predict,
+            "apply": _apply,
+            "export": _export,
+        }
+        commands[args.command](args)
     except (ValueError, FileNotFoundError, FormatError, FloatingPointError) as e:
         print(f"ajna {args.command}: error: {e}", file=sys.stderr)
         return 1

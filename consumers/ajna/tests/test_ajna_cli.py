@@ -1,4 +1,5 @@
-"""The ``ajna`` command end to end on the tiny pile: predict's files, eval's JSON, apply pile, one-line errors."""
+"""The ``ajna`` command end to end on the tiny pile: predict's files, eval's JSON and sheet (and plot's from the
+JSON), apply pile, one-line errors."""
 
 import json
 
@@ -9,6 +10,7 @@ import torch
 
 from ajna.cli import main
 from ajna.model import CONFIGS, Ajna
+from ajna.plot import SIZE
 from ajna.train import save_model
 from ajna.uncertainty import make_loss
 
@@ -76,11 +78,26 @@ def test_errors_are_one_line(tmp_path, checkpoint, pile, capsys):
 
 
 def test_eval_and_apply_pile(tmp_path, checkpoint, pile, capsys):
-    assert main(["eval", str(pile), "--checkpoint", str(checkpoint), "--json", str(tmp_path / "m.json")]) == 0
+    sheet = tmp_path / "sheet.png"
+    eval_args = ["eval", str(pile), "--checkpoint", str(checkpoint), "--json", str(tmp_path / "m.json")]
+    assert main([*eval_args, "--plot", str(sheet)]) == 0
     out = capsys.readouterr().out
     assert "dis_medium" in out and "farneback" in out
     res = json.loads((tmp_path / "m.json").read_text())
     assert res["pairs"] == 4 and {"ajna", "dis_medium", "farneback", "zero_flow"} == set(res["methods"])
+    assert all(len(res["methods"][m]["sparsification"]) == len(res["fractions"]) for m in ("ajna", "farneback"))
+    # the sheet redrawn from the saved JSON, without recomputing, is the one eval drew
+    assert main(["plot", str(tmp_path / "m.json"), "--out", str(tmp_path / "again.png")]) == 0
+    assert (tmp_path / "again.png").read_bytes() == sheet.read_bytes()
+    assert cv2.imread(str(sheet)).shape == (SIZE[1], SIZE[0], 3)
+    # a folder that is not there fails before the evaluation, and nothing is written
+    assert main([*eval_args[:-1], str(tmp_path / "m2.json"), "--plot", str(tmp_path / "no" / "s.png")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ajna eval: error:") and "--plot" in err and not (tmp_path / "m2.json").exists()
+    (tmp_path / "old.json").write_text(json.dumps({k: v for k, v in res.items() if k != "fractions"}))
+    assert main(["plot", str(tmp_path / "old.json"), "--out", str(tmp_path / "old.png")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "old.json" in err and "fractions" in err and "\n" not in err and not (tmp_path / "old.png").exists()
     assert main(["apply", "pile", str(pile), "--checkpoint", str(checkpoint), "--json", str(tmp_path / "a.json")]) == 0
     table = json.loads((tmp_path / "a.json").read_text())
     assert set(table["methods"]) == {"ajna", "dis_medium", "dis_residual", "farneback", "ground_truth"}
