@@ -29,9 +29,11 @@ INK, GRID, WHITE = (40, 40, 40), (225, 225, 225), (255, 255, 255)
 
 @dataclass(frozen=True)
 class Axes:
-    """Data (fraction removed, EPE px) to sheet pixels: x in [0, 1], y in [0, ymax] fill :data:`PLOT_BOX`."""
+    """Data (fraction removed, EPE px) to sheet pixels: x in [0, 1], y in [0, ymax] fill :data:`PLOT_BOX`;
+    y ticks every ``step``."""
 
     ymax: float
+    step: float
 
     def px(self, x: float, y: float) -> tuple[int, int]:
         left, top, right, bottom = PLOT_BOX
@@ -44,11 +46,11 @@ def scored_methods(results: dict) -> dict[str, dict]:
 
 
 def axes_for(results: dict) -> Axes:
-    """y from 0 to the first tick of a 1-2-5 step (about five of them) at or above 1.08 x the highest curve."""
+    """y from 0 to the first tick of a 1-2-5 step (at most six of them) at or above 1.08 x the highest curve."""
     top = max(max(max(m["sparsification"]), max(m["oracle"])) for m in scored_methods(results).values())
     target = max(top, 1e-6) * 1.08
-    step = _nice_step(target / 5)
-    return Axes(ymax=step * math.ceil(target / step - 1e-9))
+    step = _nice_step(target / 6)
+    return Axes(ymax=step * math.ceil(target / step - 1e-9), step=step)
 
 
 def _nice_step(span: float) -> float:
@@ -104,11 +106,10 @@ def draw_sparsification(results: dict) -> bytes:
     ax = axes_for(results)
     left, top, right, bottom = PLOT_BOX
     img = np.full((SIZE[1], SIZE[0], 3), 255, np.uint8)
-    step = _nice_step(ax.ymax / 5)
-    for k in range(round(ax.ymax / step) + 1):  # horizontal grid and y ticks
-        y = k * step
+    for k in range(round(ax.ymax / ax.step) + 1):  # horizontal grid and y ticks
+        y = k * ax.step
         cv2.line(img, ax.px(0, y), ax.px(1, y), GRID, 1)
-        label = f"{y:.{max(0, -math.floor(math.log10(step)))}f}"
+        label = f"{y:.{max(0, -math.floor(math.log10(ax.step)))}f}"
         (w, h), _ = cv2.getTextSize(label, FONT, 0.4, 1)
         _text(img, label, (left - 6 - w, ax.px(0, y)[1] + h // 2), 0.4)
     for k in range(6):  # vertical grid and x ticks
