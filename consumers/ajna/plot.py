@@ -61,7 +61,8 @@ def _nice_step(span: float) -> float:
 
 
 def _lighter(colour: tuple[int, int, int]) -> tuple[int, int, int]:
-    return tuple(round(c + (255 - c) * LIGHTEN) for c in colour)  # type: ignore[return-value]
+    b, g, r = (round(c + (255 - c) * LIGHTEN) for c in colour)
+    return b, g, r
 
 
 def _dashed(img: np.ndarray, points: list[tuple[int, int]], colour, thickness: int) -> None:
