@@ -4,13 +4,12 @@
 #   consumers/tinydepth/recipe.sh [OUT]        (default OUT = out/tinydepth_recipe; every stage resumes)
 # Small on purpose (CPU, one torch thread): 128 px renders, 64 px network input, 14 epochs. Scale
 # SCENES/EPOCHS/SIZE up with the environment variables below when a bigger machine is at hand. The defaults are
-# the shipped weights' settings (rerun today they give weights of the same quality, not the same bytes: README,
-# "Shipped weights"). Candidates of README's tables, not shipped:
-#   ZoneFit:  ZONE_FIT=0.15 PILE_SCENES=80 TASK_SCENES=20 consumers/tinydepth/recipe.sh OUT     (~9 min training)
-#   gated:    PILE_SCENES=80 TASK_SCENES=20 EPOCHS=40 LR_SCHEDULE=cosine TRUST=1.0 GATE=1 consumers/tinydepth/recipe.sh OUT
-# and (README: selected on the validation splits and leave-one-generator-out, tested once; better on every target
-# row, worse with the thesis-noised reading and on delta1 out of domain with the realistic L5):
-#   ZoneFit with full trust:  ZONE_FIT=100 PILE_SCENES=80 TASK_SCENES=20 consumers/tinydepth/recipe.sh OUT
+# the shipped weights' settings: the ZoneFit layer with full trust (kappa 100) on the 4x mix (80 pile + 3 x 20 task
+# scenes, 700 pairs; ~6 min of training on one core); retrained from scratch they give the shipped float weights'
+# tensors back bit for bit (README, "Shipped weights"). Other settings of README's tables, not shipped:
+#   previous weights (no layer, 1x mix; not their bytes today):  ZONE_FIT=0 PILE_SCENES=20 TASK_SCENES=5 ... OUT
+#   ZoneFit trusting by disagreement:     ZONE_FIT=0.15 consumers/tinydepth/recipe.sh OUT
+#   gated:  ZONE_FIT=0 EPOCHS=40 LR_SCHEDULE=cosine TRUST=1.0 GATE=1 consumers/tinydepth/recipe.sh OUT
 set -euo pipefail
 OUT=${1:-out/tinydepth_recipe}
 SIZE=${SIZE:-64}
@@ -20,10 +19,10 @@ LR_SCHEDULE=${LR_SCHEDULE:-constant}
 TRUST=${TRUST:-0.5}
 GATE=${GATE:-0}  # 1: --gate (a per-pixel confidence on the correction)
 READING_MIX=${READING_MIX:-1,1,1}  # curriculum weights of the exact, realistic and thesis-augmented reading
-ZONE_FIT=${ZONE_FIT:-0}  # kappa of the ZoneFit output layer (model.py: zone levels follow the reading); 0: off
+ZONE_FIT=${ZONE_FIT:-100}  # kappa of the ZoneFit output layer (model.py: zone levels follow the reading); 0: off
 RUN=$OUT/${RUN:-run}
-PILE_SCENES=${PILE_SCENES:-20}
-TASK_SCENES=${TASK_SCENES:-5}
+PILE_SCENES=${PILE_SCENES:-80}
+TASK_SCENES=${TASK_SCENES:-20}
 HELDOUT_SCENES=${HELDOUT_SCENES:-6}  # pile_heldout, fragmentation and each generator's validation split
 WORKERS=${WORKERS:-2}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
