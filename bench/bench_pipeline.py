@@ -16,8 +16,11 @@ Every figure is a ratio against a baseline measured in the same process, medians
   most even split of their times in two);
 - CPU time (user + system, of this process or summed over the workers) of the same runs, as
   ratios: other jobs on a shared machine stretch wall time but not the CPU time the work needs;
-- a per-frame breakdown of the writing: encoding (EXR + NPZ, in the rendering thread) and sealing
-  (write, blake3, fsync, in the writer's sealing thread: its wall and CPU time), as shares of one frame's render time.
+- the machine's idle and iowait share during the two-worker runs: time no worker could use, by the load
+  balance (idle) or because a worker waited for the disk (iowait: a shard's end waits for its fsyncs);
+- a per-frame breakdown of the writing: encoding (EXR + NPZ, in the rendering thread), sealing (write,
+  blake3, in the writer's sealing thread: its wall and CPU time) and the fsyncs (at the shard's end), as
+  shares of one frame's render time.
 
 The default is 16 scenes (one shard each), not the spec's 4: a pile scene's cost varies about 2x
 with the objects' settling time, and the best split of 4 measured shards in two allowed ~x1.85, so
@@ -69,6 +72,13 @@ def cpu_seconds() -> float:
 def load_average() -> str:
     """The 1, 5 and 15 minute load averages, as ``uptime`` prints them."""
     return ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def machine_seconds() -> dict[str, float]:
+    """The whole machine's idle and iowait seconds so far, summed over its cores (/proc/stat; Linux)."""
+    with open("/proc/stat") as f:
+        ticks = [int(x) for x in f.readline().split()[1:6]]
+    return {"idle": ticks[3] / os.sysconf("SC_CLK_TCK"), "iowait": ticks[4] / os.sysconf("SC_CLK_TCK")}
 
 
 def timed(fn, client=None) -> tuple[float, float]:
@@ -145,21 +155,23 @@ def best_split(seconds: list[float]) -> float:
 
 
 def breakdown(spec, frames, folder: Path) -> dict[str, float]:
-    """Seconds per frame of each writing step, for scene 0's frames: what the rendering thread does (encoding)
-    and what the writer's sealing thread does beside it (write, blake3, fsync: its wall time, most of it the
-    wait for the disk, and its CPU time, what it takes from a core another worker could use)."""
+    """Seconds per frame of each writing step, for scene 0's frames, as the writer takes them: what the rendering
+    thread does (encoding), what the sealing thread does beside it (write and blake3: its wall time and its CPU
+    time, what it takes from a core another worker could use), and the fsyncs a shard's end waits for."""
     codec, half = spec.outputs.compression, spec.outputs.half_float
-    keys = ("encode EXR + NPZ (rendering thread)", "seal: write + blake3 + fsync, wall", "seal CPU")
+    keys = ("encode EXR + NPZ (rendering thread)", "seal: write + blake3, wall", "seal CPU", "fsync at the shard's end")
     t = dict.fromkeys(keys, 0.0)
     for scene, f, arrays in frames:
         sample = Sample(scene.index, scene.cameras[0].name, f, arrays, writer.frame_metadata(scene, 0, f))
         t0 = time.perf_counter()
         files, give_back = writer.encode_reusing(folder, sample, codec, half)  # as the writer encodes
         t1, c1 = time.perf_counter(), time.thread_time()
-        writer.seal_files(folder, files)
+        writer.seal_files(folder, files, sync=False)
         give_back()
         t2, c2 = time.perf_counter(), time.thread_time()
-        for key, dt in zip(keys, (t1 - t0, t2 - t1, c2 - c1)):
+        writer.sync_files(folder, [name for name, _ in files])
+        t3 = time.perf_counter()
+        for key, dt in zip(keys, (t1 - t0, t2 - t1, c2 - c1, t3 - t2)):
             t[key] += dt
     return {k: v / len(frames) for k, v in t.items()}
 
@@ -186,6 +198,7 @@ def main() -> None:
     )
     runs: dict[str, list[float]] = {"bare": [], "files": [], "pool1": [], "pool2": []}
     cpu: dict[str, list[float]] = {k: [] for k in runs}
+    waits: dict[str, list[dict]] = {k: [] for k in runs}  # the machine's idle / iowait share of two cores
     tasks: dict[str, list[list]] = {"pool1": [], "pool2": []}  # per repeat: (worker, start, stop) of each shard task
     with (
         tempfile.TemporaryDirectory(prefix="worldgen-bench-") as tmp,
@@ -212,9 +225,12 @@ def main() -> None:
                 ("pool2", lambda o: pool(spec, o, c2, tasks["pool2"][-1]), c2),
             ):
                 out = tmp / f"{key}-{r}"
+                m0 = machine_seconds()
                 wall, used = timed(lambda fn=fn, out=out: fn(out), client)
+                m1 = machine_seconds()
                 runs[key].append(wall)
                 cpu[key].append(used)
+                waits[key].append({k: (m1[k] - m0[k]) / (2 * wall) for k in m0})
                 shutil.rmtree(out)
         parts = breakdown(spec, frames, tmp)
     med = {k: statistics.median(v) for k, v in runs.items()}
@@ -239,6 +255,11 @@ def main() -> None:
         f"CPU time (user+sys) : in-process + files x{mcpu['files'] / mcpu['bare']:.3f}, pool 1 worker "
         f"x{mcpu['pool1'] / mcpu['bare']:.3f}, pool 2 workers x{mcpu['pool2'] / mcpu['bare']:.3f} of in-process "
         f"(robust to other jobs on the machine: their load changes wall time, not this work's CPU time)"
+    )
+    share = {k: statistics.median(w[k] for w in waits["pool2"]) for k in ("idle", "iowait")}
+    print(
+        f"machine, pool 2     : its two cores idle {share['idle']:.1%} and waiting on I/O {share['iowait']:.1%} "
+        f"of the run (/proc/stat: what no process could use)"
     )
     print(f"load average after  : {load_average()}")
     frame = med["bare"] / n

@@ -1,4 +1,4 @@
-"""The writer's reused EXR buffers (never handed out twice, back only once on disk) and its O_DIRECT writes."""
+"""The writer's reused EXR buffers (never handed out twice, back only once written) and its O_DIRECT writes."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def test_idle_buffers_beyond_the_cap_are_dropped():
     assert c.ctypes.data == address_a and d.ctypes.data != address_a and pool.out == 2
 
 
-def test_a_buffer_is_not_reused_before_its_file_is_on_disk(tiny_spec_path, tmp_path, monkeypatch):
+def test_a_buffer_is_not_reused_before_its_file_is_written(tiny_spec_path, tmp_path, monkeypatch):
     """The sealing thread is made slow, so the next frames are encoded while a frame's files still wait to be
     written: had its buffers been given back early, a later frame would overwrite them and the file on disk
     would hold that frame's bytes. Every file is compared with a fresh-array encoding of its sample."""
@@ -51,9 +51,9 @@ def test_a_buffer_is_not_reused_before_its_file_is_on_disk(tiny_spec_path, tmp_p
     real_seal, takes = writer.seal_files, []
     real_take = writer.FRAME_BUFFERS.take
 
-    def slow_seal(folder, files):
+    def slow_seal(folder, files, *args):
         time.sleep(0.15)
-        return real_seal(folder, files)
+        return real_seal(folder, files, *args)
 
     def counting_take(nbytes):
         takes.append(real_take(nbytes))

@@ -4,10 +4,13 @@ manifest this WorldGen cannot read is refused in one line naming it."""
 from __future__ import annotations
 
 import hashlib
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from worldgen import writer
 from worldgen.cli.main import main
 from worldgen.data import WorldGenDataset
 from worldgen.format import (
@@ -17,9 +20,11 @@ from worldgen.format import (
     digest_bytes,
     load_manifest,
     seal_json,
+    shard_name,
     verify_shard,
     write_json,
 )
+from worldgen.spec import load_spec
 from worldgen.testing import TINY_PILE, render_spec
 from worldgen.writer import seal_files
 
@@ -98,3 +103,28 @@ def test_sealing_writes_handed_over_bytes_and_hashes_them_like_a_file_read_back(
     assert (tmp_path / "a.bin").read_bytes() == blob and (tmp_path / "b.exr").read_bytes() == array.tobytes()
     assert entries == seal_files(tmp_path, ["a.bin", "b.exr", "c.bin"])  # the same as reading them back
     assert entries["b.exr"] == {"blake3": digest_bytes(array.tobytes()), "bytes": 70000}
+
+
+def test_every_file_of_a_shard_is_fsynced_before_its_manifest_is_written(tiny_spec_path, tmp_path, monkeypatch):
+    """The per-frame seals write without fsync; the shard's end fsyncs them all, and only then the manifest."""
+    spec = load_spec(tiny_spec_path, ['outputs.compression="none"'])
+    events, real_fsync, real_write_json = [], os.fsync, writer.write_json
+
+    def spy_fsync(fd):
+        events.append(("fsync", os.path.basename(os.readlink(f"/proc/self/fd/{fd}"))))
+        return real_fsync(fd)
+
+    def spy_write_json(path, data):
+        events.append(("json", Path(path).name))
+        return real_write_json(path, data)
+
+    monkeypatch.setattr(os, "fsync", spy_fsync)
+    monkeypatch.setattr(writer, "write_json", spy_write_json)
+    out = tmp_path / "out"
+    writer.prepare(out, writer.dataset_metadata(spec))
+    events.clear()
+    writer.write_shard(spec, 0, out)
+    manifest_at = events.index(("json", MANIFEST_FILE))
+    synced = {name for kind, name in events[:manifest_at] if kind == "fsync"}
+    files = {p.name for p in (out / SHARDS_DIR / shard_name(0)).iterdir()} - {MANIFEST_FILE}
+    assert len(files) > 2 and files <= synced

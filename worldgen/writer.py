@@ -72,6 +72,7 @@ __all__ = [
     "sample_entry",
     "scenes_of",
     "seal_files",
+    "sync_files",
     "shard_count",
     "write_samples",
     "write_shard",
@@ -90,15 +91,16 @@ def sample_entry(meta: dict[str, np.ndarray], files: list[str]) -> dict:
     }
 
 
-def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]]) -> dict[str, dict]:
-    """Put each file on disk (fsync) and return its manifest entry ``{blake3, bytes}``. A ``(name, data)`` item is
+def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]], sync: bool = True) -> dict[str, dict]:
+    """Write (or read) each file and return its manifest entry ``{blake3, bytes}``. A ``(name, data)`` item is
     written here from ``data`` (bytes-like, :func:`create_file`) and hashed from memory; a name is a file already
-    in ``folder``, hashed by one read from the page cache (:func:`worldgen.format.digest_stream`).
+    in ``folder``, hashed by one read from the page cache (:func:`worldgen.format.digest_stream`). With ``sync``
+    each file is fsynced here; without, the caller fsyncs them later (:func:`sync_files`).
 
-    Once a file is on disk its pages leave the page cache (``POSIX_FADV_DONTNEED``): a dataset is written
-    once and read later, and a page cache that only grows makes every write take fresh pages from the
-    kernel, which costs several times the copy itself (on a VM whose memory is backed on first touch,
-    7-11x the CPU time of writing into dropped pages: ``bench/bench_page_cache.py``); dropped pages are
+    A file's pages then leave the page cache (``POSIX_FADV_DONTNEED``; a dirty page's writeback starts): a
+    dataset is written once and read later, and a page cache that only grows makes every write take fresh
+    pages from the kernel, which costs several times the copy itself (on a VM whose memory is backed on first
+    touch, 7-16x the CPU time of writing into dropped pages: ``bench/bench_page_cache.py``); dropped pages are
     reused by the next files.
     """
     entries = {}
@@ -113,13 +115,26 @@ def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]]) -> dict[str
             fd = create_file(folder / name, view)
             digest, size = digest_bytes(view), len(view)
         try:
-            os.fsync(fd)
+            if sync:
+                os.fsync(fd)
             if hasattr(os, "posix_fadvise"):
                 os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
         finally:
             os.close(fd)
         entries[name] = {FILE_DIGEST: digest, "bytes": size}
     return entries
+
+
+def sync_files(folder: Path, names: Iterable[str]) -> None:
+    """fsync files :func:`seal_files` wrote without it (and let their pages go), all at once: the shard's end."""
+    for name in names:
+        fd = os.open(folder / name, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+            if hasattr(os, "posix_fadvise"):
+                os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+        finally:
+            os.close(fd)
 
 
 _O_DIRECT = getattr(os, "O_DIRECT", 0)
@@ -305,7 +320,7 @@ def write_samples(
         for sample in samples:
             files, give_back = encode_reusing(tmp, sample, codec, half)
             entries.append(sample_entry(sample.metadata, [name for name, _ in files]))
-            seal(files).add_done_callback(give_back)  # once the files are on disk and hashed
+            seal(files).add_done_callback(give_back)  # once the files are written and hashed
         return entries
 
     return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill)
@@ -319,7 +334,7 @@ def encode_reusing(
     folder: Path, sample: Sample, codec: str = "none", half: bool = False
 ) -> tuple[list[tuple[str, Any]], Callable[..., None]]:
     """:func:`worldgen.format.encode_frame` of ``sample`` with its EXR bytes laid out in :data:`FRAME_BUFFERS`:
-    the files, and the call that gives those buffers back, to be made once the files are on disk (it takes
+    the files, and the call that gives those buffers back, to be made once the files are written (it takes
     and ignores one argument, so it can be the sealing Future's done callback)."""
     taken: list[np.ndarray] = []
 
@@ -352,10 +367,13 @@ def publish_shard(
     On an object store ``tmp`` is a local folder, uploaded file by file with the manifest last.
 
     ``seal(files)`` hands finished files, names of files in ``tmp`` or (name, bytes) to be written there, to a
-    thread that writes, hashes and fsyncs them (:func:`seal_files`) while ``fill`` goes on rendering (fsync
-    mostly waits for the disk, and that wait is hidden behind rendering), and returns the Future of that
-    (done once they are on disk: then their bytes may be reused); files ``fill`` never hands over
-    (shard-level files) are sealed at the end.
+    thread that writes and hashes them (:func:`seal_files`) while ``fill`` goes on rendering, and returns the
+    Future of that (done once they are written: then their bytes may be reused); files ``fill`` never hands
+    over (shard-level files) are sealed at the end. Every file is fsynced before the manifest is written, all
+    at the shard's end (:func:`sync_files`) rather than one by one as they are written: the disk's journal
+    commits and cache flushes come once per shard instead of once per file, and with two workers the per-file
+    fsyncs queued behind each other's and left a core waiting on I/O (``bench/bench_pipeline.py`` prints
+    the machine's iowait during the two-worker runs).
     """
     final = out / SHARDS_DIR / shard_id
     existing = load_manifest(final)
@@ -367,11 +385,12 @@ def publish_shard(
         with ThreadPoolExecutor(1, thread_name_prefix="worldgen-seal") as sealer:
 
             def seal(names: list) -> Future:
-                sealed.append(sealer.submit(seal_files, tmp, names))
+                sealed.append(sealer.submit(seal_files, tmp, names, False))
                 return sealed[-1]
 
             samples = fill(tmp, seal)
             files = {name: entry for fut in sealed for name, entry in fut.result().items()}
+        sync_files(tmp, list(files))
         files.update(seal_files(tmp, sorted(p.name for p in tmp.iterdir() if p.name not in files)))
         manifest = seal_json(
             {

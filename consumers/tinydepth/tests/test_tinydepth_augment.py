@@ -123,8 +123,10 @@ def test_scale_divides_depth_tof_and_baseline():
 
 
 def test_color_jitter_definitions():
-    rgb = torch.rand(2, 3, 4, 4) * 0.8
-    assert torch.allclose(color_jitter(rgb, 1.0, 1.0, 1.0), rgb)
+    rgb = torch.rand(2, 3, 4, 4, generator=torch.Generator().manual_seed(0)) * 0.8
+    # mean + (x - mean) * 1 rounds to within an ulp of the mean, not of x: an absolute tolerance (a near-zero x
+    # failed the default relative one now and then while the input was unseeded)
+    assert torch.allclose(color_jitter(rgb, 1.0, 1.0, 1.0), rgb, atol=1e-6)
     assert torch.allclose(color_jitter(rgb, 1.2, 1.0, 1.0), (rgb * 1.2).clamp(0, 1))
     grey = color_jitter(rgb, 1.0, 1.0, 0.0)
     assert torch.allclose(grey[:, 0], grey[:, 1]) and torch.allclose(grey[:, 1], grey[:, 2])
