@@ -1,9 +1,11 @@
 """Reusable page-aligned byte buffers for the files of the frames in flight.
 
 Why: an uncompressed frame is ~18 MB of EXR bytes at 640x480, and a fresh array of that size is fresh pages.
-On a VM whose memory is backed on first touch, faulting them in costs several times the copy that fills
-them (``bench/bench_page_cache.py`` measures the same effect for the page cache). The frames of a shard have
-the same files, so after the first frame every file is laid out in a buffer that is already mapped.
+On a VM whose memory is backed on first touch, faulting them in costs more than the copy that fills them
+(encoding a 640x480 pile frame took 9.5 ms of CPU with reused buffers against 13.6 ms with fresh arrays,
+medians of 20 interleaved; ``bench/bench_page_cache.py`` shows the same effect for the page cache). The
+frames of a shard have the same files, so after the first frame every file is laid out in a buffer that is
+already mapped.
 
 A buffer is taken by the rendering thread (:meth:`PageBuffers.take`) and given back by the sealing thread once
 its file is written and hashed (:meth:`PageBuffers.give`); a buffer is never handed out twice while it is out.
@@ -40,7 +42,8 @@ class PageBuffers:
                 self._free_bytes -= pages * PAGE
             else:
                 m = mmap.mmap(-1, pages * PAGE)
-                m.madvise(mmap.MADV_HUGEPAGE)
+                if hasattr(mmap, "MADV_HUGEPAGE"):  # as NumPy asks for its large arrays: fewer TLB misses
+                    m.madvise(mmap.MADV_HUGEPAGE)
             array = np.frombuffer(m, np.uint8, count=nbytes)
             self._out[id(array)] = m
         return array

@@ -145,9 +145,10 @@ def create_file(path: Path, view: memoryview) -> int:
 
     A page-aligned buffer (:class:`worldgen.buffers.PageBuffers`) has its whole pages written with ``O_DIRECT``,
     straight from the buffer to the disk, and only the last partial page through the page cache: no copy into
-    the cache, no cache pages to take and drop, no writeback thread (a third less CPU time per frame than a
-    buffered write, measured with ``bench/bench_pipeline.py``'s sealing breakdown). Where the file system
-    refuses ``O_DIRECT`` (tmpfs, some network file systems) or the buffer is not aligned, it is a plain write.
+    the cache, no cache pages to take and drop, no writeback thread (writing and fsyncing a 16 MB file took
+    0.9-1.8 ms of CPU against 7.1-7.6 ms buffered with its pages dropped: ``bench/bench_page_cache.py``). Where
+    the file system refuses ``O_DIRECT`` (tmpfs, some network file systems) or the buffer is not aligned, it is a
+    plain write.
     """
     flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC
     head = len(view) - len(view) % PAGE if _O_DIRECT and _page_aligned(view) else 0
