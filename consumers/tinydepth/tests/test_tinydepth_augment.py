@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 
 import numpy as np
@@ -124,14 +125,15 @@ def test_scale_divides_depth_tof_and_baseline():
 
 def test_color_jitter_definitions():
     rgb = torch.rand(2, 3, 4, 4, generator=torch.Generator().manual_seed(0)) * 0.8
-    # mean + (x - mean) * 1 rounds to within an ulp of the mean, not of x: an absolute tolerance (a near-zero x
-    # failed the default relative one now and then while the input was unseeded)
-    assert torch.allclose(color_jitter(rgb, 1.0, 1.0, 1.0), rgb, atol=1e-6)
-    assert torch.allclose(color_jitter(rgb, 1.2, 1.0, 1.0), (rgb * 1.2).clamp(0, 1))
+    # mean + (x - mean) * 1 rounds to within an ulp of the mean, not of x: absolute tolerances (with the default
+    # relative one a near-zero x failed the first check alone for 52 of 3000 random inputs; now 0 of 3000 fail)
+    close = functools.partial(torch.allclose, atol=1e-6)
+    assert close(color_jitter(rgb, 1.0, 1.0, 1.0), rgb)
+    assert close(color_jitter(rgb, 1.2, 1.0, 1.0), (rgb * 1.2).clamp(0, 1))
     grey = color_jitter(rgb, 1.0, 1.0, 0.0)
-    assert torch.allclose(grey[:, 0], grey[:, 1]) and torch.allclose(grey[:, 1], grey[:, 2])
+    assert close(grey[:, 0], grey[:, 1]) and close(grey[:, 1], grey[:, 2])
     flat = color_jitter(rgb, 1.0, 0.0, 1.0)  # zero contrast: every pixel the view's mean grey
-    assert torch.allclose(flat, flat[..., :1, :1].expand_as(flat))
+    assert close(flat, flat[..., :1, :1].expand_as(flat))
 
 
 def test_tof_noise_is_per_zone_with_the_drawn_sigma():
