@@ -24,6 +24,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from bench_pipeline import machine_seconds  # noqa: E402  (bench/ is on the path of a bench script)
 from distributed import Client  # noqa: E402
 
 from worldgen.jobs import local_cluster, render_dataset  # noqa: E402
@@ -46,13 +47,6 @@ def process_seconds() -> dict[int, tuple[str, int, float]]:
         name, rest = stat[stat.index("(") + 1 : stat.rindex(")")], stat[stat.rindex(")") + 2 :].split()
         out[int(pid)] = (name, int(rest[1]), (int(rest[11]) + int(rest[12])) / TICK)
     return out
-
-
-def machine_seconds() -> dict[str, float]:
-    """Idle and iowait seconds of the whole machine so far, summed over its cores."""
-    with open("/proc/stat") as f:
-        ticks = [int(x) for x in f.readline().split()[1:6]]
-    return {"idle": ticks[3] / TICK, "iowait": ticks[4] / TICK}
 
 
 def group_of(pid: int, name: str, ppid: int, workers: set[int]) -> str:
