@@ -10,14 +10,15 @@ Every figure is a ratio against a baseline measured in the same process, medians
   fsync, publish), without Dask: its ratio to the baseline is the cost of writing;
 - pool, 1 worker / 2 workers: ``render_dataset`` on a LocalCluster: pool 1 / in-process + files is
   the cost of Dask (task and result transfer), pool 1 / pool 2 the speed-up, taken apart from
-  Dask's task stream into the shards' own slow-down when two run at once (their summed compute
-  time, pool 2 / pool 1: memory bandwidth, the disk, other jobs) and the time a worker of pool 2
-  sat idle (load balance), next to the best any schedule of the measured shards could do (the
+  Dask's task stream into the shards' own slow-down when two run at once (their summed time on the
+  workers' threads, pool 2 / pool 1: memory bandwidth, the disk, other jobs) and the time a worker of
+  pool 2 sat idle (load balance), next to the best any schedule of the measured shards could do (the
   most even split of their times in two);
 - CPU time (user + system, of this process or summed over the workers) of the same runs, as
   ratios: other jobs on a shared machine stretch wall time but not the CPU time the work needs;
 - the machine's idle and iowait share during the two-worker runs: time no worker could use, by the load
-  balance (idle) or because a worker waited for the disk (iowait: a shard's end waits for its fsyncs);
+  balance (idle) or because a worker waited for the disk (iowait: a shard's end waits for its fsyncs, hidden
+  behind the next shard's rendering but for the last shards);
 - a per-frame breakdown of the writing: encoding (EXR + NPZ, in the rendering thread), sealing (write,
   blake3, in the writer's sealing thread: its wall and CPU time) and the fsyncs (at the shard's end), as
   shares of one frame's render time.
@@ -112,7 +113,7 @@ def in_process_files(spec, out: Path) -> float:
 
 def pool(spec, out: Path, client, shards: list | None = None) -> float:
     """Seconds of ``render_dataset``; ``shards`` gets (worker, start, stop) of each shard task's compute (Dask's
-    task stream; a task's compute includes its tail, the wait for its last files, which overlaps the next shard)."""
+    task stream; a task's compute includes its end, the wait for its last files, which overlaps the next shard)."""
     t0 = time.perf_counter()
     with get_task_stream(client) as stream:
         report = render_dataset(spec, out, progress=False, client=client)
@@ -128,19 +129,26 @@ def pool(spec, out: Path, client, shards: list | None = None) -> float:
     return elapsed
 
 
-def busy_seconds(tasks: list[tuple[str, float, float]]) -> float:
-    """Seconds in which each worker ran at least one shard task, summed over workers (overlaps counted once)."""
-    total = 0.0
+def thread_spans(tasks: list[tuple[str, float, float]]) -> list[tuple[str, float, float]]:
+    """Each shard task's time on its worker's thread: from its start to its end or, if sooner, the start of the
+    worker's next task (a shard hands its thread on once rendered, and its last files are written beside the next
+    one: ``worldgen.jobs.shard_task``), so that a worker's spans do not overlap."""
+    spans = []
     for worker in {w for w, _, _ in tasks}:
-        end = -float("inf")
-        for _, a, b in sorted(t for t in tasks if t[0] == worker):
-            total += max(0.0, b - max(a, end))
-            end = max(end, b)
-    return total
+        mine = sorted(t for t in tasks if t[0] == worker)
+        for (_, a, b), nxt in zip(mine, mine[1:] + [(worker, float("inf"), 0.0)]):
+            spans.append((worker, a, min(b, nxt[1])))
+    return spans
+
+
+def busy_seconds(tasks: list[tuple[str, float, float]]) -> float:
+    """Seconds in which each worker's thread ran a shard task, summed over workers."""
+    return sum(durations(tasks))
 
 
 def durations(tasks: list[tuple[str, float, float]]) -> list[float]:
-    return [b - a for _, a, b in tasks]
+    """Each task's seconds on its worker's thread (:func:`thread_spans`)."""
+    return [b - a for _, a, b in thread_spans(tasks)]
 
 
 def best_split(seconds: list[float]) -> float:
@@ -242,8 +250,8 @@ def main() -> None:
         f"(x{med['pool1'] / med['files']:.3f} of in-process + files: cost of Dask)"
     )
     print(f"pool, 2 workers     : speed-up over 1 worker x{med['pool1'] / med['pool2']:.2f}")
-    work = [sum(durations(ts)) for ts in tasks["pool2"]]
-    slow = statistics.median(b / sum(durations(ts1)) for b, ts1 in zip(work, tasks["pool1"]))
+    work = [busy_seconds(ts) for ts in tasks["pool2"]]
+    slow = statistics.median(b / busy_seconds(ts1) for b, ts1 in zip(work, tasks["pool1"]))
     idle = statistics.median(1 - busy_seconds(ts) / (2 * wall) for ts, wall in zip(tasks["pool2"], runs["pool2"]))
     bound = statistics.median(b / best_split(durations(ts)) for b, ts in zip(work, tasks["pool2"]))
     print(

@@ -252,13 +252,13 @@ def test_embedded_pool_workers_keep_glibc_dynamic_mmap_threshold(monkeypatch):
 _QUEUED_BEHIND = []  # per shard: how many other tasks waited in its worker's own queue while it ran
 
 
-def _write_shard_noting_worker_queue(spec, shard, out):
+def _write_shard_noting_worker_queue(spec, shard, out, rendered):
     """write_shard, noting the worker's local queue (module level: in-process workers share this list)."""
     from distributed import get_worker
 
     time.sleep(0.3)  # long enough for any other task the scheduler sends this worker to arrive
     _QUEUED_BEHIND.append(len(get_worker().state.ready))
-    return writer.write_shard(spec, shard, out)
+    return writer.write_shard(spec, shard, out, rendered)
 
 
 def test_pool_hands_a_shard_only_to_a_free_worker(tiny_spec_path, tmp_path, monkeypatch):
@@ -287,14 +287,14 @@ _STARTED: list[tuple[int, str]] = []  # (shard, worker address) as shards start
 _RELEASE_SHARD_0 = __import__("threading").Event()
 
 
-def _write_shard_holding_shard_0(spec, shard, out):
+def _write_shard_holding_shard_0(spec, shard, out, rendered):
     """write_shard, noting where each shard starts; shard 0 waits for the test (module level: in-process workers)."""
     from distributed import get_worker
 
     _STARTED.append((shard, get_worker().address))
     if shard == 0:
         assert _RELEASE_SHARD_0.wait(60)
-    return writer.write_shard(spec, shard, out)
+    return writer.write_shard(spec, shard, out, rendered)
 
 
 def test_pool_gives_shards_to_a_worker_that_joins_while_it_runs(tiny_spec_path, tmp_path, monkeypatch):
@@ -333,6 +333,82 @@ def test_pool_gives_shards_to_a_worker_that_joins_while_it_runs(tiny_spec_path, 
     first = during[0][1]
     assert [s for s, _ in during] == [0, 1, 2] and all(w != first for _, w in during[1:])
     assert reports[0].rendered == [0, 1, 2] and not reports[0].failed
+
+
+_TIMES: list[tuple[str, int, float]] = []  # ("start" | "rendered" | "end", shard, time) as shards run
+
+
+def _write_shard_timed(spec, shard, out, rendered):
+    """write_shard, noting when the shard starts, is rendered and ends (module level: in-process workers)."""
+
+    def note_rendered():
+        _TIMES.append(("rendered", shard, time.monotonic()))
+        rendered()
+
+    _TIMES.append(("start", shard, time.monotonic()))
+    try:
+        return writer.write_shard(spec, shard, out, note_rendered)
+    finally:
+        _TIMES.append(("end", shard, time.monotonic()))
+
+
+@pytest.mark.parametrize("fail_once", [False, True], ids=["ok", "shard-1-end-fails-once"])
+def test_next_shard_renders_while_the_last_files_are_written(tiny_spec_path, tmp_path, monkeypatch, fail_once):
+    """A worker's thread goes to the next shard once a shard's frames are rendered: with a slow shard end (the
+    fsyncs, here 0.5 s) shard k + 1 starts before shard k ends, yet no two shards ever render at once on the one
+    thread; an OSError in a shard's end, after its thread was handed on, is retried like any other, and the
+    dataset is the in-process one byte for byte."""
+    from distributed import Client, LocalCluster
+
+    from worldgen import jobs
+
+    real_sync = writer.sync_files
+    failed = []
+
+    def slow_sync(folder, names):
+        time.sleep(0.5)
+        if fail_once and not failed and ".tmp-000001-" in folder.name:
+            failed.append(folder)
+            raise OSError("the disk hiccuped")
+        real_sync(folder, names)
+
+    monkeypatch.setattr(jobs, "write_shard", _write_shard_timed)
+    monkeypatch.setattr(writer, "sync_files", slow_sync)
+    _TIMES.clear()
+    spec = load_spec(tiny_spec_path)
+    with (
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc,
+        Client(lc) as client,
+    ):
+        report = render_dataset(spec, tmp_path / "pool", progress=False, client=client)
+    assert report.rendered == [0, 1, 2] and not report.failed
+    assert len(failed) == int(fail_once)
+    runs = []  # (shard, start, rendered, end) of each try, in start order
+    for what, shard, t in _TIMES:
+        if what == "start":
+            runs.append([shard, t, None, None])
+        else:
+            run = next(r for r in reversed(runs) if r[0] == shard)
+            run[2 if what == "rendered" else 3] = t
+    assert [r[0] for r in runs] == ([0, 1, 2, 1] if fail_once else [0, 1, 2])
+    for before, after in zip(runs, runs[1:]):
+        assert before[2] <= after[1]  # one shard renders at a time
+    for before, after in zip(runs[:2], runs[1:3]):
+        assert after[1] < before[3]  # the next starts before the shard ends (a retry starts once the failure is in)
+    assert tree_bytes(tmp_path / "pool") == reference(spec, tmp_path / "ref")
+
+
+def test_cycles_shards_keep_their_worker_thread(tmp_path):
+    """bpy driven from a second thread of a process segfaults or hangs Blender, so a Cycles shard does not hand its
+    worker thread on: three shards in a row on one worker render (a subprocess, so that a hang fails the test)."""
+    out = tmp_path / "out"
+    sets = ["render.cycles.samples=1", "dataset.scenes=3", "dataset.frames=2", "camera.resolution=[32,24]"]
+    spec = Path(__file__).resolve().parents[1] / "scenespecs" / "pile_cycles.toml"
+    overrides = [a for s in sets for a in ("--set", s)]
+    cmd = worldgen_cmd("render", spec, "--out", out, "--quiet", "--workers", "1", *overrides)
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert subprocess.run(worldgen_cmd("inspect", out, "--verify"), capture_output=True).returncode == 0
 
 
 def test_embedded_pool_keeps_its_housekeeping_slow():

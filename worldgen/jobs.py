@@ -16,7 +16,9 @@ that worker is free: a small job's tasks all at submission, a large one's two pe
 worker (``worker-saturation`` 1.1), and work stealing acts only once a worker is idle; so a shard
 can wait behind a long one while another worker runs out of work (pile shards vary ~2x in cost:
 bench/bench_pipeline.py shows the idle share). The price is one scheduler round trip per shard:
-milliseconds against seconds of rendering.
+milliseconds against seconds of rendering, and hidden: a shard's worker thread is handed on as soon as its
+frames are rendered (:func:`shard_task`), and the next shard is submitted to that worker then, so it starts
+while the last files of the one before are still written and fsynced.
 """
 
 from __future__ import annotations
@@ -29,10 +31,12 @@ import queue
 import signal
 import threading
 import traceback
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .index import IndexWriter
+from .renderers import make_renderer
 from .spec import Spec
 from .storage import RemotePath, location, remove_tree
 from .writer import (
@@ -248,31 +252,68 @@ def render_dataset(
     return report
 
 
+def shard_task(spec: Spec, shard: int, out: str, topic: str) -> dict:
+    """:func:`worldgen.writer.write_shard` as a pool task. Once the shard's frames are rendered, only the wait
+    for its last files is left (the last seal, the fsyncs, the manifest: ~3 % of a pile shard, mostly I/O
+    wait): the task then leaves its worker's thread pool (Dask's ``secede``) and logs its key and worker on
+    ``topic``, so that :func:`_run` submits the next shard to this worker at once. Not for a renderer bound to
+    its thread (Cycles: the next shard would render on a new one): that shard keeps its thread to the end."""
+    from distributed import get_worker, secede
+    from distributed.worker import thread_state
+
+    if make_renderer(spec).thread_bound:
+        return write_shard(spec, shard, out)
+
+    def rendered() -> None:
+        secede()
+        worker = get_worker()
+        worker.log_event(topic, {"key": thread_state.key, "worker": worker.address})
+
+    return write_shard(spec, shard, out, rendered)
+
+
 def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: RunReport, index: IndexWriter) -> None:
-    """Keep one shard task per worker thread in flight; retry only TRANSIENT errors, up to ``retries`` times.
-    Each finished shard's manifest (the task's result) goes to the index."""
+    """Keep one rendering shard task per worker thread in flight; retry only TRANSIENT errors, up to ``retries``
+    times. Each finished shard's manifest (the task's result) goes to the index."""
     key = spec.sha256()[:12]
+    topic = f"worldgen-{key}-{uuid.uuid4().hex[:8]}-rendered"  # this run's alone, on a shared scheduler
     pending = iter(todo)
     attempts: dict[int, int] = {}
     futures = {}
-    finished: queue.Queue = queue.Queue()  # futures, as they finish (Dask calls back from its own thread)
+    by_key = {}  # task key -> its future, for shard_task's events
+    writing: set = set()  # futures past their rendering (their worker thread is free): shard ends, I/O mostly
+    finished: queue.Queue = queue.Queue()  # futures as they finish, and shard_task's events (Dask's threads)
 
-    def submit(s: int) -> None:
+    def submit(s: int, worker: str | None = None) -> None:
         attempts[s] = attempts.get(s, 0) + 1
-        fut = c.submit(write_shard, spec, s, str(out), key=f"worldgen-{key}-shard-{s}-try-{attempts[s]}", pure=False)
+        fut = c.submit(
+            shard_task,
+            spec,
+            s,
+            str(out),
+            topic,
+            key=f"worldgen-{key}-shard-{s}-try-{attempts[s]}",
+            pure=False,
+            workers=worker,  # the worker that freed the thread, or the one it goes to if that one has left
+            allow_other_workers=worker is not None,
+        )
         futures[fut] = s
+        by_key[fut.key] = fut
         fut.add_done_callback(finished.put)
 
-    def top_up() -> bool:
-        """Submit shards until every worker thread has one (one in flight while the pool has no worker yet)."""
+    def top_up(worker: str | None = None) -> bool:
+        """Submit shards until every worker thread renders one (one while the pool has no worker yet); the first
+        to ``worker``, whose thread has just been freed."""
         slots = max(1, sum(c.nthreads().values()))
-        while len(futures) < slots:
+        while len(futures) - len(writing) < slots:
             s = next(pending, None)
             if s is None:
                 return False
-            submit(s)
+            submit(s, worker)
+            worker = None
         return True
 
+    c.subscribe_topic(topic, lambda event: finished.put(event[1]))
     try:
         more = top_up()
         while futures:
@@ -281,7 +322,15 @@ def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: R
             except queue.Empty:
                 more = more and top_up()
                 continue
+            if isinstance(fut, dict):  # a shard's frames are rendered: its worker takes the next one
+                done = by_key.get(fut["key"])
+                if done is not None and not done.done():
+                    writing.add(done)
+                    more = more and top_up(fut["worker"])
+                continue
             s = futures.pop(fut)
+            writing.discard(fut)
+            by_key.pop(fut.key, None)
             if fut.status == "finished":
                 report.rendered.append(s)
                 index.add(s, fut.result())
@@ -298,3 +347,5 @@ def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: R
     except BaseException:
         c.cancel(list(futures))  # an interrupted run leaves nothing queued on a shared scheduler
         raise
+    finally:
+        c.unsubscribe_topic(topic)

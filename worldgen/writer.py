@@ -288,8 +288,9 @@ def discard_shard(out: Path, shard: int) -> None:
     shutil.rmtree(trash, ignore_errors=True)
 
 
-def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
-    """Render every scene of ``shard`` (:func:`worldgen.pipeline.shard_samples`) and publish the shard."""
+def write_shard(spec: Spec, shard: int, out: str | Path, rendered: Callable[[], None] | None = None) -> dict:
+    """Render every scene of ``shard`` (:func:`worldgen.pipeline.shard_samples`) and publish the shard;
+    ``rendered`` as in :func:`publish_shard`."""
     return write_samples(
         out,
         shard,
@@ -298,6 +299,7 @@ def write_shard(spec: Spec, shard: int, out: str | Path) -> dict:
         shard_samples(spec, shard),
         spec.outputs.compression,
         spec.outputs.half_float,
+        rendered,
     )
 
 
@@ -309,6 +311,7 @@ def write_samples(
     samples: Iterable[Sample],
     codec: str = "none",
     half: bool = False,
+    rendered: Callable[[], None] | None = None,
 ) -> dict:
     """Publish shard ``shard`` from ``samples``: one EXR + NPZ pair per sample, sealed into the manifest.
 
@@ -324,7 +327,7 @@ def write_samples(
             seal(files).add_done_callback(give_back)  # once the files are written and hashed
         return entries
 
-    return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill)
+    return publish_shard(location(out), shard_name(shard), scenes, spec_sha256, fill, rendered)
 
 
 # The EXR buffers of the frames in flight, reused by every shard this process writes (see worldgen.buffers).
@@ -360,6 +363,7 @@ def publish_shard(
     scenes: list[int],
     spec_sha256: str,
     fill: Callable[[Path, Callable[[list], Future]], list[dict]],
+    rendered: Callable[[], None] | None = None,
 ) -> dict:
     """Publish ``shards/<shard_id>`` atomically: ``fill(tmp, seal)`` writes the files into a private folder and
     returns the samples; every file in it is checksummed into the sealed manifest, written last, and
@@ -375,6 +379,10 @@ def publish_shard(
     commits and cache flushes come once per shard instead of once per file, and with two workers the per-file
     fsyncs queued behind each other's and left a core waiting on I/O (``bench/bench_pipeline.py`` prints
     the machine's iowait during the two-worker runs).
+
+    ``rendered()``, if given, is called once ``fill`` has returned, before the shard's end: from there on the
+    shard only waits for its last files to be written, hashed and fsynced, so a pool task uses it to give its
+    worker thread to the next shard (:func:`worldgen.jobs.shard_task`).
     """
     final = out / SHARDS_DIR / shard_id
     existing = load_manifest(final)
@@ -390,6 +398,8 @@ def publish_shard(
                 return sealed[-1]
 
             samples = fill(tmp, seal)
+            if rendered is not None:
+                rendered()
             files = {name: entry for fut in sealed for name, entry in fut.result().items()}
         sync_files(tmp, list(files))
         files.update(seal_files(tmp, sorted(p.name for p in tmp.iterdir() if p.name not in files)))

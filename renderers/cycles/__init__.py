@@ -130,6 +130,7 @@ class CyclesRenderer:
     """Photoreal RGB plus pass-derived ground truth (see module docstring)."""
 
     name = "cycles"
+    thread_bound = True  # bpy driven from a second thread of the process segfaults or hangs (bpy 5.0.1)
 
     def __init__(self, settings: CyclesSettings | None = None, boundary_depth_jump: float = 0.05):
         self.settings = settings or CyclesSettings()
