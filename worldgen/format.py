@@ -402,6 +402,27 @@ def file_matches_entry(path: Path, entry: dict) -> bool:
     return path.stat().st_size == entry["bytes"] and digest_file(path, algorithm) == expected
 
 
+def png_bytes(image: np.ndarray) -> bytes:
+    """PNG of an RGB (H, W, 3) or grey (H, W) image, uint8 or uint16, by OpenCV: the one PNG encoder of worldgen
+    and its consumers (the same pixels give the same bytes)."""
+    import cv2  # only pictures need it
+
+    if image.ndim == 3:
+        image = image[..., ::-1]  # OpenCV stores BGR
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(image))
+    if not ok:
+        raise ValueError(f"PNG encoding failed for an image of shape {image.shape}, dtype {image.dtype}")
+    return buf.tobytes()
+
+
+def write_png(path: str | Path, image: np.ndarray) -> Path:
+    """:func:`png_bytes` of ``image`` written atomically to ``path`` (its folder created); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, png_bytes(image))
+    return path
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write via a temp file in the same folder + fsync + rename: readers see all or nothing.
 

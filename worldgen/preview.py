@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .format import atomic_write_bytes
+from .format import write_png
 
 COLUMNS = ("rgb", "depth", "flow_fw", "normals", "instance")
 MASK_COLUMNS = ("gap_mask", "imo_mask", "free_mask")  # task scenes: shown when the frames have them
@@ -189,12 +189,7 @@ def write_contact_sheet(
     for r in rows:
         parts += [r, gap]
     sheet = np.concatenate(parts[:-1], axis=0)
-    path = Path(path)
-    ok, png = cv2.imencode(".png", sheet[..., ::-1])
-    if not ok:
-        raise OSError(f"{path}: PNG encoding failed")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, png.tobytes())
+    write_png(path, sheet)
 
 
 def parse_frames(text: str, available: int) -> list[int]:

@@ -13,6 +13,7 @@ import numpy as np
 import trimesh
 
 from .cache import cache_dir, write_atomic
+from .format import png_bytes
 
 PHOTOS = ("brick", "grass", "gravel", "coffee", "chelsea", "astronaut", "rocket", "hubble_deep_field")
 SIZE = 256  # longest side of the written PNG
@@ -37,17 +38,13 @@ def _photo(name: str) -> np.ndarray:
 
 def photo_texture(name: str) -> tuple[str, tuple[float, float, float]]:
     """(PNG path, mean linear colour) of a bundled photo; the colour is what the ray-cast preview shades with."""
-    import cv2
 
     folder = cache_dir("textures") or Path(tempfile.gettempdir()) / "worldgen-textures"
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{name}.png"
     img = _photo(name)
     if not path.is_file():
-        ok, png = cv2.imencode(".png", img[..., ::-1])
-        if not ok:
-            raise OSError(f"{path}: PNG encoding failed")
-        write_atomic(path, png.tobytes())
+        write_atomic(path, png_bytes(img))
     linear = (img.astype(np.float64) / 255.0) ** 2.2
     return str(path), tuple(float(c) for c in linear.reshape(-1, 3).mean(axis=0))
 

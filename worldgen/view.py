@@ -208,16 +208,9 @@ def view(
     plotter, counts = build_plotter(spec, s, off_screen=not interactive, window_size=window_size)
     target = "window"
     if out is not None:
-        from .format import atomic_write_bytes
+        from .format import write_png
 
-        img = plotter.screenshot(None, return_img=True)
-        import cv2
-
-        ok, png = cv2.imencode(".png", np.ascontiguousarray(img[..., :3][..., ::-1]))
-        if not ok:
-            raise OSError(f"{out}: PNG encoding failed")
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(Path(out), png.tobytes())
+        write_png(out, plotter.screenshot(None, return_img=True)[..., :3])
         target = str(out)
     if html is not None:
         plotter.export_html(html)

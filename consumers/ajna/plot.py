@@ -18,6 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from worldgen.format import png_bytes
+
 SIZE = (800, 420)  # W, H of the sheet in pixels
 PLOT_BOX = (72, 44, 520, 362)  # left, top, right, bottom of the plotting area
 COLOURS = [(190, 100, 20), (40, 40, 210), (40, 150, 40), (160, 60, 160), (0, 140, 230)]  # BGR, by method order
@@ -139,10 +141,7 @@ def draw_sparsification(results: dict) -> bytes:
         _dashed(img, [(right + 22, y + 16), (right + 52, y + 16)], _lighter(colours[name]), 2)
         _text(img, "its oracle", (right + 60, y + 20), 0.4, (110, 110, 110))
         y += 48
-    ok, png = cv2.imencode(".png", img)
-    if not ok:
-        raise RuntimeError("ajna plot: PNG encoding failed")
-    return png.tobytes()
+    return png_bytes(img[..., ::-1])  # drawn in OpenCV's BGR
 
 
 def load_results(path: str | Path) -> dict:

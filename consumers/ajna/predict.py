@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 import torch
 
+from worldgen.format import atomic_write_bytes, png_bytes
 from worldgen.preview import flow_to_display
 
 from .data import stack_frames
@@ -104,19 +105,6 @@ def uncertainty_to_display(std: np.ndarray) -> np.ndarray:
     return cv2.applyColorMap((norm * 255).astype(np.uint8), cv2.COLORMAP_PLASMA)[..., ::-1]
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
-
-
-def _png(rgb: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
-    if not ok:
-        raise ValueError("PNG encoding failed")
-    return buf.tobytes()
-
-
 def predict_files(predictor: Predictor, image1, image2, prefix) -> list[Path]:
     """Run on two image files; write PREFIX.npz, PREFIX_flow.png, PREFIX_uncertainty.png (all or none)."""
     a, b = read_image(image1), read_image(image2)
@@ -132,9 +120,9 @@ def predict_files(predictor: Predictor, image1, image2, prefix) -> list[Path]:
     )
     files = {
         prefix.with_name(prefix.name + ".npz"): buf.getvalue(),
-        prefix.with_name(prefix.name + "_flow.png"): _png(flow_to_display(flow)),
-        prefix.with_name(prefix.name + "_uncertainty.png"): _png(uncertainty_to_display(std)),
+        prefix.with_name(prefix.name + "_flow.png"): png_bytes(flow_to_display(flow)),
+        prefix.with_name(prefix.name + "_uncertainty.png"): png_bytes(uncertainty_to_display(std)),
     }
     for path, data in files.items():  # everything is encoded before the first byte is written
-        _write_atomic(path, data)
+        atomic_write_bytes(path, data)
     return list(files)

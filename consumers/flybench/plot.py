@@ -16,6 +16,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from worldgen.format import png_bytes
+
 PX_PER_M = 60
 MARGIN = 0.8  # metres around the drawn content
 STREET_NEAR = 15.0  # metres from a street route within which obstacles are drawn
@@ -111,7 +113,4 @@ def draw_paths(worlds, trajectories, outcomes) -> bytes:
         cv2.drawMarker(img, px(to_map(world.start)), (0, 0, 0), cv2.MARKER_TRIANGLE_UP, 14, 2)
         if world.goal is not None:
             cv2.drawMarker(img, px(to_map(world.goal)), (0, 0, 0), cv2.MARKER_STAR, 14, 2)
-    ok, png = cv2.imencode(".png", img)
-    if not ok:
-        raise RuntimeError("flybench: PNG encoding failed")
-    return png.tobytes()
+    return png_bytes(img[..., ::-1])  # drawn in OpenCV's BGR

@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from worldgen.format import atomic_write_bytes, shard_name
+from worldgen.format import shard_name, write_png
 from worldgen.interactive import open_episodes
 from worldgen.interactive import write_episode as write_shard
 
@@ -87,13 +87,7 @@ def contact_sheet(ep: Episode, path: str | Path) -> Path:
         gt[gt <= 1] = 0
         rows.append(np.concatenate([img, _flow_rgb(s.flow), _colour(s.hypothesis), _colour(gt)], 1))
     sheet = np.concatenate(rows, 0)
-    path = Path(path)
-    ok, png = cv2.imencode(".png", sheet[..., ::-1])
-    if not ok:
-        raise ValueError(f"{path}: could not encode the contact sheet")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, png.tobytes())
-    return path
+    return write_png(path, sheet)
 
 
 def sheet_path(out: str | Path, seed: int) -> Path:

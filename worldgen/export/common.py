@@ -5,12 +5,11 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
-import cv2
 import numpy as np
 from tqdm import tqdm
 
 from ..data import SampleRef, ShardReader
-from ..format import MODALITIES, FormatError, load_dataset_json
+from ..format import MODALITIES, FormatError, load_dataset_json, png_bytes
 
 PINHOLE_METADATA = ("scene", "frame", "K", "camera_to_world", "world_to_camera")
 
@@ -52,16 +51,6 @@ def _hwc(a: np.ndarray) -> np.ndarray:
 
 def sequence_name(ref: SampleRef) -> str:
     return f"{ref.scene:06d}-{ref.camera}"
-
-
-def png_bytes(image: np.ndarray) -> bytes:
-    """PNG via OpenCV (RGB input; uint8 or uint16); the same pixels give the same bytes."""
-    if image.ndim == 3:
-        image = image[..., ::-1]  # OpenCV stores BGR
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(image))
-    if not ok:
-        raise ValueError(f"PNG encoding failed for an image of shape {image.shape}, dtype {image.dtype}")
-    return buf.tobytes()
 
 
 def write_png(path: Path, image: np.ndarray) -> None:
