@@ -8,7 +8,10 @@ shipped pile spec, alternating. Around each render the CPU time of every process
 Python processes (the nannies) and kernel threads; the machine's idle and iowait come from ``/proc/stat``. It
 prints the two-worker speed-up and where the two cores went: if the workers' CPU time is the same with one and
 two workers and nothing else takes the cores, what keeps the speed-up from x2 is idle time (the tail of the
-last shards) and iowait (a worker waiting for the disk). Run it on an idle machine.
+last shards) and iowait (a worker waiting for the disk). The speed-up is then taken apart exactly: two times the
+share of the two cores the two workers used, times the workers' CPU time with one over two, over the cores the
+one worker used (more than one: its sealing thread and its shard ends overlap its rendering on the idle core).
+Run it on an idle machine.
 """
 
 from __future__ import annotations
@@ -100,6 +103,15 @@ def main() -> None:
         )
     speedup = statistics.median(a["wall"] / b["wall"] for a, b in zip(runs[1], runs[2]))
     print(f"two workers over one: x{speedup:.2f}")
+    # wall1 / wall2 = (cpu1 / cores1) / (cpu2 / (2 eff2)) = 2 eff2 (cpu1 / cpu2) / cores1, per repeat
+    cores1 = statistics.median(r["workers"] / r["wall"] for r in runs[1])
+    eff2 = statistics.median(r["workers"] / (2 * r["wall"]) for r in runs[2])
+    work = statistics.median(a["workers"] / b["workers"] for a, b in zip(runs[1], runs[2]))
+    print(
+        f"  = 2 x {eff2:.3f} (the share of two cores the two workers used) x {work:.3f} (the workers' CPU time, "
+        f"one over two) / {cores1:.3f} (the cores the one worker used: its sealing thread and shard ends run "
+        f"beside its rendering, on the core it leaves idle); medians of each"
+    )
 
 
 if __name__ == "__main__":
