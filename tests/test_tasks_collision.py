@@ -111,3 +111,21 @@ def test_thrown_objects_move_with_their_frame():
         dists.append(world.distance(probe))
         assert abs(dists[-1] - ref) < 1e-9
     assert dists[1] < dists[0] - 1.0  # it came closer: the query follows the frame's pose
+
+
+def test_nearest_is_the_minimum_over_every_shape():
+    """The nearest-sphere-first search with its bounds gives exactly what evaluating every shape at every point
+    gives: the smallest signed distance, ties to the earlier shape (thrown bodies, walls and the ground: meshes)."""
+    spec = load_spec(SPECS / "dodge.toml", ["dataset.frames=2", "camera.resolution=[32,24]"])
+    world = CollisionWorld.from_scene(generate_scene(spec, 0), 1)
+    assert sum(isinstance(s, MeshShape) for s in world.shapes) >= 3
+    rng = np.random.default_rng(2)
+    lo, hi = np.min([s.mesh.bounds[0] for s in world.shapes], 0), np.max([s.mesh.bounds[1] for s in world.shapes], 0)
+    pts = rng.uniform(lo - 1, hi + 1, (500, 3))
+    every = np.stack([s.signed_distance(pts) for s in world.shapes])  # (shapes, points)
+    first = every.argmin(axis=0)  # argmin: the first of equal minima
+    d, ids = world.nearest(pts, 0.05)
+    np.testing.assert_array_equal(d, every.min(axis=0) - 0.05)
+    np.testing.assert_array_equal(ids, [world.shapes[k].instance_id for k in first])
+    one, one_id = world.nearest(pts[7])
+    assert one[0] == every[:, 7].min() and one_id[0] == ids[7]

@@ -10,14 +10,18 @@ the sphere of ``robot_radius`` at ``p`` to the nearest surface of the scene at t
   triangles: the exact closest point (trimesh's point-triangle routine, against every triangle of a
   small mesh or the R-tree's candidates of a large one) and, for the sign, whether the point is inside
   the closed component (one watertight part at a time). A component's bounding sphere skips the
-  points it cannot be nearest to, which leaves the answer unchanged.
+  points it cannot be nearest to, which leaves the answer unchanged; the spheres are visited nearest
+  first and all measured at once (a city street has thousands of components).
 
-``python bench/bench_tasks.py`` times 10,000 queries per shipped task scene.
+``python bench/bench_collision.py`` times single queries (what the closed loop asks every tick) and batches
+against evaluating every shape: on the city street's 1,179 components 1.65 ms a query against 122 ms (visiting
+the spheres one by one in Python, as before, took 37 ms).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import trimesh
@@ -26,6 +30,7 @@ from .scene import Scene
 
 SMALL_MESH = 4096  # triangles; larger meshes are queried through trimesh's R-tree
 PAIRS = 1 << 20  # point-triangle pairs per vectorised batch
+BOUNDS = 1 << 22  # point-sphere pairs per batch of nearest()
 
 
 @dataclass(frozen=True)
@@ -65,12 +70,11 @@ class MeshShape:
     instance_id: int
     mesh: trimesh.Trimesh
 
-    def lower_bound(self, p: np.ndarray) -> np.ndarray:
-        """A bound below the signed distance: the distance to the bounding sphere (-inf inside it)."""
+    @cached_property
+    def sphere(self) -> tuple[np.ndarray, float]:
+        """(centre, radius) of a sphere holding the mesh: the distance to it is a bound below the signed one."""
         centre = (self.mesh.bounds[0] + self.mesh.bounds[1]) / 2
-        radius = float(np.max(np.linalg.norm(self.mesh.vertices - centre, axis=1)))
-        gap = np.linalg.norm(p - centre, axis=1) - radius
-        return np.where(gap > 0, gap, -np.inf)
+        return centre, float(np.max(np.linalg.norm(self.mesh.vertices - centre, axis=1)))
 
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         faces = len(self.mesh.faces)
@@ -103,6 +107,10 @@ class CollisionWorld:
         if not shapes:
             raise ValueError("collision world: no obstacles")
         self.shapes = shapes
+        self._meshes = np.array([k for k, s in enumerate(shapes) if isinstance(s, MeshShape)], dtype=np.int64)
+        spheres = [shapes[k].sphere for k in self._meshes]
+        self._centres = np.array([c for c, _ in spheres], np.float64).reshape(-1, 3)
+        self._radii = np.array([r for _, r in spheres], np.float64)
 
     @classmethod
     def from_scene(cls, scene: Scene, frame: int = 0, exclude: tuple[int, ...] = ()) -> CollisionWorld:
@@ -137,20 +145,37 @@ class CollisionWorld:
     def nearest(self, position, robot_radius: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(distance, instance id of the nearest obstacle) for (N, 3) or (3,) positions.
 
-        Exact: a mesh is evaluated only at the points whose bound (its bounding sphere) could beat the
-        nearest surface found so far; ties go to the earlier shape.
+        Exact: the analytic shapes are evaluated everywhere; then the meshes, nearest bounding sphere first
+        (every sphere's distance to every point in one array operation), each only at the points where its
+        sphere could tie or beat the nearest surface found so far, until no sphere can; ties go to the earlier
+        shape.
         """
         p = np.atleast_2d(np.asarray(position, dtype=np.float64))
         best = np.full(len(p), np.inf)
         ids = np.zeros(len(p), dtype=np.uint32)
-        for s in self.shapes:
-            todo = np.nonzero(s.lower_bound(p) < best)[0] if isinstance(s, MeshShape) else np.arange(len(p))
-            if len(todo) == 0:
-                continue
-            d = s.signed_distance(p[todo])
-            better = d < best[todo]
-            best[todo[better]] = d[better]
-            ids[todo[better]] = s.instance_id
+        by = np.full(len(p), len(self.shapes))  # the index of the shape that gave ``best``
+
+        def offer(k: int, todo: np.ndarray, d: np.ndarray) -> None:
+            better = (d < best[todo]) | ((d == best[todo]) & (k < by[todo]))
+            best[todo[better]], ids[todo[better]], by[todo[better]] = d[better], self.shapes[k].instance_id, k
+
+        everywhere = np.arange(len(p))
+        for k, s in enumerate(self.shapes):
+            if not isinstance(s, MeshShape):
+                offer(k, everywhere, s.signed_distance(p))
+        step = max(1, BOUNDS // max(1, len(self._meshes)))
+        for lo in range(0, len(p) if len(self._meshes) else 0, step):
+            chunk = np.arange(lo, min(lo + step, len(p)))
+            gap = np.linalg.norm(p[chunk][None] - self._centres[:, None], axis=2) - self._radii[:, None]
+            bound = np.where(gap > 0, gap, -np.inf)  # (meshes, points): below each mesh's signed distance
+            first = bound.min(axis=1)
+            for m in np.argsort(first, kind="stable"):
+                if first[m] > best[chunk].max():
+                    break  # this sphere and every later one are farther than the nearest surface at every point
+                todo = chunk[bound[m] <= best[chunk]]
+                if len(todo):
+                    k = int(self._meshes[m])
+                    offer(k, todo, self.shapes[k].signed_distance(p[todo]))
         return best - robot_radius, ids
 
     def distance(self, position, robot_radius: float = 0.0):
