@@ -35,7 +35,7 @@ from .format import (
     write_frame,
 )
 from .spec import canonical_json
-from .writer import frame_metadata, prepare, publish_shard, sample_entry
+from .writer import frame_metadata, index_shard, prepare, publish_shard, sample_entry
 
 CAMERA = "pile"
 EPISODE_MODALITIES = ("rgb", "depth", "instance", "flow_fw", "flow_fw_valid")
@@ -139,7 +139,9 @@ def write_episode(
         (tmp / "episode.json").write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
         return samples
 
-    return publish_shard(out, shard_name(seed), [seed], load_dataset_json(out)["spec_sha256"], fill)
+    manifest = publish_shard(out, shard_name(seed), [seed], load_dataset_json(out)["spec_sha256"], fill)
+    index_shard(out, seed, manifest)
+    return manifest
 
 
 def read_episode(out: str | Path, seed: int) -> tuple[dict, list[dict[str, np.ndarray]]]:

@@ -50,6 +50,7 @@ from .format import (
     verify_shard,
     write_json,
 )
+from .index import load_index, manifest_rows, merge
 from .pipeline import Sample, dataset_metadata, frame_metadata, scenes_of, shard_count, shard_samples
 from .spec import Spec
 from .storage import Location, RemotePath, location, scratch_folder, upload_folder
@@ -422,6 +423,16 @@ def publish_shard(
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def index_shard(out: Location, shard: int, manifest: dict) -> None:
+    """Add a shard published on its own (an episode of the closed loop or of the interactive environment) to the
+    dataset's index, so that opening the folder reads no manifest: the index is rewritten as one segment with the
+    shard's rows, unless it lists the shard already (a rerun). The render driver batches its shards instead
+    (:class:`worldgen.index.IndexWriter`); an index that misses a shard only costs that shard's manifest read."""
+    meta = load_dataset_json(out)
+    if shard not in load_index(out, meta).shards:
+        merge(out, meta, [manifest_rows(shard, manifest, [c["name"] for c in meta["cameras"]])])
 
 
 def publish(tmp: Path, final: Path) -> None:

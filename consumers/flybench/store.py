@@ -40,7 +40,7 @@ from worldgen.format import (
 )
 from worldgen.scene import Scene
 from worldgen.spec import Spec, canonical_json
-from worldgen.writer import dataset_metadata, frame_metadata, prepare, publish_shard, sample_entry
+from worldgen.writer import dataset_metadata, frame_metadata, index_shard, prepare, publish_shard, sample_entry
 
 from .episode import PERCEPTION_EVERY, RATE_HZ, TRAJECTORY_COLUMNS, Episode
 from .world import TaskWorld
@@ -169,6 +169,7 @@ def write_episode(out: Path, world: TaskWorld, ep: Episode, config: dict) -> dic
         return samples
 
     manifest = publish_shard(out, shard_name(ep.scene), [ep.scene], load_dataset_json(out)["spec_sha256"], fill)
+    index_shard(out, ep.scene, manifest)
     (out / LATENCY_DIR).mkdir(exist_ok=True)
     atomic_write_bytes(out / LATENCY_DIR / f"{shard_name(ep.scene)}.json", json.dumps(ep.latencies).encode())
     return manifest

@@ -15,7 +15,8 @@ import flybench.store as store
 from flybench.cli import main
 from flybench.runner import fly_episode, run_benchmark
 from worldgen.data import ShardReader
-from worldgen.format import SHARDS_DIR
+from worldgen.format import SHARDS_DIR, load_dataset_json
+from worldgen.index import load_index
 from worldgen.spec import load_spec
 
 SPECS = Path(__file__).resolve().parents[3] / "scenespecs"
@@ -193,6 +194,8 @@ def test_a_killed_benchmark_resumes_at_the_first_unfinished_episode(tmp_path, mo
     monkeypatch.setattr(runner, "fly_episode", lambda spec, i, *a, **k: flown.append(i) or real_fly(spec, i, *a, **k))
     summary = run_benchmark(spec, out, "gt", "depth", timeout=4.0, progress=False)
     assert flown == [1, 2] and summary["episodes"] == 3
+    for folder in (clean, out):  # every episode in the shard index, once (opening the folder reads no manifest)
+        assert load_index(folder, load_dataset_json(folder)).shards.tolist() == [0, 1, 2]
     for i in ("000000", "000001", "000002"):  # byte-identical to an uninterrupted run
         for f in sorted((clean / SHARDS_DIR / i).iterdir()):
             assert f.read_bytes() == (out / SHARDS_DIR / i / f.name).read_bytes(), f

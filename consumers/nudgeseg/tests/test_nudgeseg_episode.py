@@ -12,7 +12,8 @@ from nudgeseg.metrics import object_ious, summarise
 from nudgeseg.record import open_folder, write_episode
 from nudgeseg.refine import labels
 from worldgen.data import ShardReader
-from worldgen.format import SHARDS_DIR
+from worldgen.format import SHARDS_DIR, load_dataset_json, load_manifest
+from worldgen.index import load_index
 from worldgen.interactive import PileEnv, read_episode, replay
 
 
@@ -108,6 +109,9 @@ def test_episode_is_a_shard_the_loader_and_inspect_read(run, written, tmp_path, 
     assert (samples[2]["observation"] == ep.steps[2].obs).all()
     assert worldgen(["inspect", str(written), "--verify"]) == 0
     assert "1/1 finished" in capsys.readouterr().out
+    # the episode is in the shard index, once, whatever reruns write (opening the folder reads no manifest)
+    assert write_episode(written, env, ep) == load_manifest(written / SHARDS_DIR / "000000")
+    assert load_index(written, load_dataset_json(written)).shards.tolist() == [0]
     # a rerun keeps the finished episode; another configuration is refused
     assert open_folder(written, env, {"sequence": "rocks"}, [0], 20) == []
     with pytest.raises(FileExistsError, match="another spec"):
