@@ -506,3 +506,35 @@ def test_fragmentation_instances_match_the_exact_path():
     (can,) = [o for o in scene.objects if o.name == "can"]
     assert (out[d - 1]["instance"] == can.instance_id).sum() > 50 and (out[d]["instance"] == can.instance_id).sum() == 0
     assert len(set(np.unique(out[d]["instance"]).tolist()) & {o.instance_id for o in frags}) >= 3
+
+
+def test_a_second_thread_gets_an_error_not_a_crash():
+    """bpy driven from a second thread of a process segfaults or hangs Blender: the second thread is refused with a
+    one-line error, and the first goes on rendering (a subprocess: this one's bpy may belong to any thread)."""
+    import subprocess
+    import sys
+
+    script = """
+import threading
+from worldgen.generators import generate_scene
+from worldgen.renderers import make_renderer
+from worldgen.spec import load_spec
+sets = ["render.cycles.samples=1", "dataset.frames=1", "camera.resolution=[16,12]"]
+spec = load_spec("scenespecs/pile_cycles.toml", sets)
+r, scene = make_renderer(spec), generate_scene(spec, 0)
+r.render(scene, 0, {"depth"})
+errors = []
+def other():
+    try:
+        r.render(scene, 0, {"depth"})
+    except RuntimeError as e:
+        errors.append(str(e))
+t = threading.Thread(target=other)
+t.start()
+t.join()
+r.render(scene, 0, {"depth"})
+print(errors[0])
+"""
+    run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=180)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "another thread of this process drives Blender" in run.stdout

@@ -13,9 +13,12 @@ import contextlib
 import os
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
+
+_BLENDER_THREAD: list[int] = []  # the ident of the thread that drives bpy in this process, once one has
 
 
 def import_bpy():
@@ -26,7 +29,18 @@ def import_bpy():
     or a notebook) inherits that ``sys.path``, and its own ``import bpy`` would find the script
     package instead of the extension module ("No module named '_bpy'"). Those entries are dropped
     before the first import; bpy adds them back.
+
+    Blender must be driven from one thread per process: bpy 5.0.1 driven from a second thread segfaults or
+    hangs (tests/test_jobs.py). The first thread to ask owns it; another gets a one-line error instead.
     """
+    me = threading.get_ident()
+    if not _BLENDER_THREAD:
+        _BLENDER_THREAD.append(me)
+    elif _BLENDER_THREAD[0] != me:
+        raise RuntimeError(
+            "render.renderer = 'cycles': another thread of this process drives Blender already, and bpy crashes or "
+            "hangs when a second one does; render Cycles from one thread per process (single-threaded Dask workers)"
+        )
     if "bpy" not in sys.modules:
         sys.path[:] = [p for p in sys.path if not _blender_script_folder(p)]
     try:
