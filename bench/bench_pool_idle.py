@@ -10,18 +10,13 @@ printed shares are of one core.
 from __future__ import annotations
 
 import argparse
-import resource
 import time
 
 import dask
+from bench_pipeline import cpu_seconds  # bench/ is on the path of a bench script (and of its pool's workers)
 from distributed import Client
 
 from worldgen import jobs
-
-
-def cpu_seconds() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
 
 
 def idle_share(seconds: float) -> tuple[float, float]:
