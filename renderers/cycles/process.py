@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-_BLENDER_THREAD: list[int] = []  # the ident of the thread that drives bpy in this process, once one has
+_BLENDER_THREAD: list[int] = []  # the ident of the thread that drives bpy in this process: the first to ask
 
 
 def import_bpy():
@@ -31,7 +31,8 @@ def import_bpy():
     before the first import; bpy adds them back.
 
     Blender must be driven from one thread per process: bpy 5.0.1 driven from a second thread segfaults or
-    hangs (tests/test_jobs.py). The first thread to ask owns it; another gets a one-line error instead.
+    hangs (tests/test_cycles.py, tests/test_jobs.py). The first thread to ask owns it; another gets a one-line
+    error instead.
     """
     me = threading.get_ident()
     if not _BLENDER_THREAD:
