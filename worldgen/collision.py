@@ -139,7 +139,8 @@ class CollisionWorld:
             world.apply_transform(obj.poses[frame])
             parts = world.split(only_watertight=False) if world.body_count > 1 else [world]
             shapes += [MeshShape(obj.instance_id, part) for part in parts]
-        # analytic shapes first, then meshes from the cheapest: early exact answers prune later bounds
+        # analytic shapes first, then meshes from the cheapest: the order ties go by, and the order meshes whose
+        # spheres hold the point (an equal bound, -inf) are tried in, so cheap exact answers prune the costly ones
         return cls(sorted(shapes, key=lambda s: len(s.mesh.faces) if isinstance(s, MeshShape) else -1))
 
     def nearest(self, position, robot_radius: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
