@@ -276,7 +276,9 @@ def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: R
     """Keep one rendering shard task per worker thread in flight; retry only TRANSIENT errors, up to ``retries``
     times. Each finished shard's manifest (the task's result) goes to the index."""
     key = spec.sha256()[:12]
-    topic = f"worldgen-{key}-{uuid.uuid4().hex[:8]}-rendered"  # this run's alone, on a shared scheduler
+    # this run's alone, on a shared scheduler, which keeps a topic's last events (Dask's low-level-log-length,
+    # 1,000 by default: ~0.4 MB a run)
+    topic = f"worldgen-{key}-{uuid.uuid4().hex[:8]}-rendered"
     pending = iter(todo)
     attempts: dict[int, int] = {}
     futures = {}
@@ -348,4 +350,5 @@ def _run(c, spec: Spec, out: Path, todo: list[int], retries: int, bar, report: R
         c.cancel(list(futures))  # an interrupted run leaves nothing queued on a shared scheduler
         raise
     finally:
-        c.unsubscribe_topic(topic)
+        if c.status == "running":  # a client closed under the run (the pool died) has no subscription left
+            c.unsubscribe_topic(topic)
