@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +52,7 @@ def main() -> None:
         near = scene.cameras[0].poses[0][:3, 3] + rng.normal(0, 3, (args.queries, 3))
         batch = scene.cameras[0].poses[0][:3, 3] + rng.normal(0, 3, (10_000, 3))
         runs: dict[str, list[float]] = {k: [] for k in ("single", "single_base", "batch", "batch_base")}
-        base = lambda q, world=world: every_shape(world, q)  # noqa: E731
+        base = partial(every_shape, world)
         world.nearest(batch), base(batch)  # trimesh's lazily built caches (R-trees, ray intersectors) are start-up
         for _ in range(args.repeats):  # interleaved
             runs["single"].append(timed(world.nearest, near))
