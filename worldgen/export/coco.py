@@ -15,7 +15,7 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from ..preview import rgb_to_display
-from .common import open_reader, samples, sequence_name, write_png
+from .common import open_reader, samples, sequence_name, stage_png
 
 
 def annotations(instance: np.ndarray, semantic: np.ndarray, image_id: int, first_id: int) -> list[dict]:
@@ -46,7 +46,7 @@ def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
     images, anns = [], []
     for ref, s in samples(reader, progress, "coco"):
         rel = f"images/{sequence_name(ref)}/frame_{ref.frame:04d}.png"
-        write_png(out / rel, rgb_to_display(s["rgb"]))
+        stage_png(out / rel, rgb_to_display(s["rgb"]))
         image_id = len(images) + 1
         h, w = s["instance"].shape
         images.append(

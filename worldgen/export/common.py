@@ -53,6 +53,8 @@ def sequence_name(ref: SampleRef) -> str:
     return f"{ref.scene:06d}-{ref.camera}"
 
 
-def write_png(path: Path, image: np.ndarray) -> None:
+def stage_png(path: Path, image: np.ndarray) -> None:
+    """A PNG into the export's private folder, which is published whole (worldgen.export): a plain write, with no
+    per-file fsync and rename as :func:`worldgen.format.write_png` does for a picture published on its own."""
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(png_bytes(image))

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..preview import rgb_to_display
-from .common import open_reader, require_pinhole, samples, write_png
+from .common import open_reader, require_pinhole, samples, stage_png
 
 FLOW_LIMIT = (65535 - 2**15) / 64.0  # largest |u|, |v| a 16-bit channel stores
 
@@ -45,16 +45,16 @@ def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
         image = rgb_to_display(s["rgb"])  # 8-bit sRGB, as every exported image
         if previous is not None and previous[0].scene == ref.scene and previous[0].camera == ref.camera:
             k = len(index) - 1
-            write_png(train / "image_2" / f"{k:06d}_11.png", image)
+            stage_png(train / "image_2" / f"{k:06d}_11.png", image)
         if ref.frame < last:
             k = len(index)
             index.append({"id": f"{k:06d}", "scene": ref.scene, "camera": ref.camera, "frame": ref.frame})
-            write_png(train / "image_2" / f"{k:06d}_10.png", image)
+            stage_png(train / "image_2" / f"{k:06d}_10.png", image)
             encoded = flow_png(s["flow_fw"], s["flow_fw_valid"])
             for folder in ("flow_noc", "flow_occ"):
-                write_png(train / folder / f"{k:06d}_10.png", encoded)
+                stage_png(train / folder / f"{k:06d}_10.png", encoded)
             if "disparity" in s:
-                write_png(train / "disp_occ_0" / f"{k:06d}_10.png", disparity_png(s["disparity"]))
+                stage_png(train / "disp_occ_0" / f"{k:06d}_10.png", disparity_png(s["disparity"]))
         previous = (ref, s)
     (out / "index.json").write_text(json.dumps(index, indent=1) + "\n")
     return len(index)

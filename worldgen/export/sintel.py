@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..preview import rgb_to_display
-from .common import open_reader, require_pinhole, samples, sequence_name, write_png
+from .common import open_reader, require_pinhole, samples, sequence_name, stage_png
 
 TAG = np.float32(202021.25)
 UNKNOWN_FLOW = np.float32(1e10)  # Middlebury: |u| or |v| > 1e9 means unknown
@@ -50,7 +50,7 @@ def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
         seq, name = sequence_name(ref), f"frame_{ref.frame + 1:04d}"
         image = rgb_to_display(s["rgb"])
         for p in ("clean", "final"):
-            write_png(train / p / seq / f"{name}.png", image)
+            stage_png(train / p / seq / f"{name}.png", image)
         _write(train / "depth" / seq / f"{name}.dpt", dpt_bytes(s["depth"]))
         _write(train / "camdata_left" / seq / f"{name}.cam", cam_bytes(s["K"], s["world_to_camera"]))
         if ref.frame < last:
@@ -59,8 +59,8 @@ def export(root: Path, out: Path, cameras=None, progress: bool = False) -> int:
             flow = np.where(surface[..., None], s["flow_fw"], UNKNOWN_FLOW).astype(np.float32)
             _write(train / "flow" / seq / f"{name}.flo", flo_bytes(flow))
             # Sintel: occlusions = pixels that are occluded (or leave the image) in the next frame; invalid = no flow
-            write_png(train / "occlusions" / seq / f"{name}.png", np.where(surface & ~valid, 255, 0).astype(np.uint8))
-            write_png(train / "invalid" / seq / f"{name}.png", np.where(surface, 0, 255).astype(np.uint8))
+            stage_png(train / "occlusions" / seq / f"{name}.png", np.where(surface & ~valid, 255, 0).astype(np.uint8))
+            stage_png(train / "invalid" / seq / f"{name}.png", np.where(surface, 0, 255).astype(np.uint8))
         count += 1
     return count
 
