@@ -115,13 +115,7 @@ def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]], sync: bool 
             view = memoryview(data).cast("B")
             fd = create_file(folder / name, view)
             digest, size = digest_bytes(view), len(view)
-        try:
-            if sync:
-                os.fsync(fd)
-            if hasattr(os, "posix_fadvise"):
-                os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
-        finally:
-            os.close(fd)
+        _let_go(fd, sync)
         entries[name] = {FILE_DIGEST: digest, "bytes": size}
     return entries
 
@@ -129,13 +123,18 @@ def seal_files(folder: Path, files: Iterable[str | tuple[str, Any]], sync: bool 
 def sync_files(folder: Path, names: Iterable[str]) -> None:
     """fsync files :func:`seal_files` wrote without it (and let their pages go), all at once: the shard's end."""
     for name in names:
-        fd = os.open(folder / name, os.O_RDONLY)
-        try:
+        _let_go(os.open(folder / name, os.O_RDONLY), sync=True)
+
+
+def _let_go(fd: int, sync: bool) -> None:
+    """fsync ``fd`` if ``sync``, drop its pages from the page cache (see :func:`seal_files`), and close it."""
+    try:
+        if sync:
             os.fsync(fd)
-            if hasattr(os, "posix_fadvise"):
-                os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
-        finally:
-            os.close(fd)
+        if hasattr(os, "posix_fadvise"):
+            os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+    finally:
+        os.close(fd)
 
 
 _O_DIRECT = getattr(os, "O_DIRECT", 0)
