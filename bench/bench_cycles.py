@@ -52,25 +52,26 @@ def main() -> None:
     scene = generate_scene(spec, 0)
     renderer = make_renderer(spec)
     modalities = set(MODALITIES)
-    bpy = process.import_bpy()
+
+    def save_scene(bpy, blend: Path) -> None:
+        """The identical Blender scene: our build with the same passes, saved once."""
+        renderer.build(bpy, scene, 0)
+        renderer._enable_passes(bpy, modalities - {"rgb"}, False)
+        for image in bpy.data.images:  # generated textures live in memory: pack them into the file
+            image.pack()
+        bpy.ops.wm.save_as_mainfile(filepath=str(blend), compress=False)
 
     ours, bare, exact = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        # the identical Blender scene: our build with the same passes, saved once
-        built = renderer.build(bpy, scene, 0)
-        renderer._enable_passes(bpy, modalities - {"rgb"}, False)
-        for image in bpy.data.images:  # generated textures live in memory: pack them into the file
-            image.pack()
         blend = tmp / "scene.blend"
-        bpy.ops.wm.save_as_mainfile(filepath=str(blend), compress=False)
-        del built
+        process.blender(save_scene, blend)
         renderer.render(scene, 0, modalities)  # warm-up (kernel loading, caches)
         for r in range(a.repeats):
             t = time.perf_counter()
             renderer.render(scene, 0, modalities)
             ours.append((time.perf_counter() - t) / a.frames)
-            bare.append(bare_render(bpy, blend, tmp / f"bare{r}", a.frames) / a.frames)
+            bare.append(process.blender(bare_render, blend, tmp / f"bare{r}", a.frames) / a.frames)  # bpy's thread
             t = time.perf_counter()
             RaycastRenderer().render(scene, 0, modalities)
             exact.append((time.perf_counter() - t) / a.frames)
@@ -79,7 +80,7 @@ def main() -> None:
     print(f"worldgen cycles : {o * 1000:8.1f} ms/frame")
     print(f"bare bpy script : {b * 1000:8.1f} ms/frame")
     print(f"raycast GT      : {e * 1000:8.1f} ms/frame")
-    print(f"overhead ratio (worldgen / bare)  = {o / b:.3f}   (expect <= 1.10)")
+    print(f"overhead ratio (worldgen / bare)  = {o / b:.3f}   (target <= 1.05)")
     print(f"raycast / cycles time             = {e / o:.3f}")
 
 

@@ -20,10 +20,7 @@ from ..spec import Spec
 class Renderer(Protocol):
     """What the pipeline, the sensors and the closed loop need from a renderer."""
 
-    name: str
-    # True: every render of the process must come from one thread (bpy: a second thread crashes or hangs
-    # Blender), so a pool task keeps its worker thread to the end of its shard (worldgen.jobs.shard_task).
-    thread_bound: bool
+    name: str  # any thread may call render(): Cycles runs bpy on its process's one Blender thread
 
     def render(self, scene: Scene, camera: int, modalities: set[str] | frozenset[str]) -> list[dict[str, np.ndarray]]:
         """One dict of arrays per frame of ``scene.cameras[camera]``, holding at least ``modalities``."""

@@ -361,7 +361,6 @@ class RaycastRenderer:
     """Exact GT renderer: one float64-refined Embree ray per pixel centre (see module docstring)."""
 
     name = "raycast"
-    thread_bound = False  # any thread may render (Embree and NumPy are thread-safe)
 
     def __init__(self, boundary_depth_jump: float = 0.05, threads: int = 1, textures: str = "none"):
         if threads < 1:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import textwrap
 from pathlib import Path
 
@@ -16,6 +17,13 @@ hermetic_cache()  # at import time: subprocesses and Dask workers started by tes
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "scenespecs"
+
+
+def require_bpy() -> None:
+    """Skip the caller (a test or, at import, its module) where bpy is not installed, without importing it: Blender
+    starts on the thread that imports bpy, which must be WorldGen's Blender thread (renderers/cycles/process.py)."""
+    if importlib.util.find_spec("bpy") is None:
+        pytest.skip("bpy is not installed", allow_module_level=True)
 
 
 @pytest.fixture

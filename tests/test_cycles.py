@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from conftest import require_bpy  # noqa: E402
 from scipy.ndimage import binary_dilation
 
-pytest.importorskip("bpy")
+require_bpy()
 
 from worldgen.generators import generate_scene  # noqa: E402
 from worldgen.renderers import make_renderer  # noqa: E402
@@ -340,10 +341,13 @@ def test_variational_texture_mapping_gives_structurally_different_variants():
         m = out["instance"] == iid
         assert np.abs(out["rgb"][m] - plain["rgb"][m]).mean() > 0.02  # textured/relief differs from plain
     # the two boxes share a mesh but got different relief strengths
-    import bpy
+    from worldgen.renderers.cycles import process
 
-    renderer.build(bpy, scene, 0)
-    reliefs = [tuple(m["worldgen_relief"]) for m in bpy.data.materials if "worldgen_relief" in m]
+    def built_reliefs(bpy) -> list[tuple]:
+        renderer.build(bpy, scene, 0)
+        return [tuple(m["worldgen_relief"]) for m in bpy.data.materials if "worldgen_relief" in m]
+
+    reliefs = process.blender(built_reliefs)
     assert len(reliefs) == 3 and len(set(reliefs)) == 3
     for strength, distance in reliefs:
         assert 0.3 <= strength <= 1.0 and 0.005 <= distance <= 0.02
@@ -508,9 +512,12 @@ def test_fragmentation_instances_match_the_exact_path():
     assert len(set(np.unique(out[d]["instance"]).tolist()) & {o.instance_id for o in frags}) >= 3
 
 
-def test_a_second_thread_gets_an_error_not_a_crash():
-    """bpy driven from a second thread of a process segfaults or hangs Blender: the second thread is refused with a
-    one-line error, and the first goes on rendering (a subprocess: this one's bpy may belong to any thread)."""
+def test_any_thread_may_render_and_the_process_exits_cleanly():
+    """bpy 5.0.1 driven from a second thread of a process segfaults or hangs Blender, and a Blender started on a
+    thread other than the main one segfaulted at the interpreter's exit: every render goes to the process's one
+    Blender thread, from the main thread, from new threads one after the other and from two threads at once, with
+    the same result, and the process exits with 0 and nothing on stderr but the pyvista import's noise (a
+    subprocess: this one's Blender must not be the one that exits)."""
     import subprocess
     import sys
 
@@ -522,19 +529,42 @@ from worldgen.spec import load_spec
 sets = ["render.cycles.samples=1", "dataset.frames=1", "camera.resolution=[16,12]"]
 spec = load_spec("scenespecs/pile_cycles.toml", sets)
 r, scene = make_renderer(spec), generate_scene(spec, 0)
-r.render(scene, 0, {"depth"})
-errors = []
-def other():
-    try:
-        r.render(scene, 0, {"depth"})
-    except RuntimeError as e:
-        errors.append(str(e))
-t = threading.Thread(target=other)
-t.start()
-t.join()
-r.render(scene, 0, {"depth"})
-print(errors[0])
+depths = []
+def render():
+    depths.append(r.render(scene, 0, {"depth"})[0]["depth"].tobytes())
+render()
+for _ in range(2):
+    t = threading.Thread(target=render)
+    t.start()
+    t.join()
+both = [threading.Thread(target=render) for _ in range(2)]
+for t in both:
+    t.start()
+for t in both:
+    t.join()
+print(len(depths), len(set(depths)), threading.active_count())
 """
     run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stderr[-2000:]
-    assert "another thread of this process drives Blender" in run.stdout
+    assert run.stdout.split() == ["5", "1", "2"]  # five renders, one result; the main and the Blender thread left
+    noise = [line for line in run.stderr.splitlines() if "pyvista" not in line]
+    assert not any("Traceback" in line or "Error" in line for line in noise), run.stderr[-2000:]
+
+
+def test_bpy_imported_elsewhere_first_is_a_one_line_error():
+    """Blender runs on the thread that imported bpy: imported by other code first, the renderer cannot drive it and
+    says so instead of crashing (a subprocess: this one's bpy is imported already)."""
+    import subprocess
+    import sys
+
+    script = """
+import bpy
+from worldgen.renderers.cycles import process
+try:
+    process.blender(lambda bpy: None)
+except RuntimeError as e:
+    print(e)
+"""
+    run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "bpy was imported before WorldGen's first Cycles render" in run.stdout

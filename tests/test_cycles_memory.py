@@ -5,11 +5,9 @@ from __future__ import annotations
 import gc
 
 import numpy as np
-import pytest
+from conftest import SPECS, require_bpy  # noqa: E402
 
-pytest.importorskip("bpy")
-
-from conftest import SPECS  # noqa: E402
+require_bpy()
 
 from worldgen.generators import generate_scene  # noqa: E402
 from worldgen.renderers.cycles import CyclesRenderer, CyclesSettings  # noqa: E402

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import require_bpy
 
 from worldgen.interactive import SEQUENCES, PileEnv, build_pile, sequence
 
@@ -85,7 +86,7 @@ def test_bad_actions_and_names_are_refused():
 
 @pytest.mark.slow  # ~20 s on a loaded 2-core machine: Blender starts and renders twice
 def test_cycles_renders_the_frames_and_the_ground_truth_stays_exact():
-    pytest.importorskip("bpy")
+    require_bpy()
     ray = PileEnv("rocks", count=(3, 3), resolution=(32, 24))
     cyc = PileEnv("rocks", count=(3, 3), resolution=(32, 24), renderer="cycles", samples=2)
     assert cyc.config()["renderer"] == "cycles" and cyc.config()["samples"] == 2

@@ -398,17 +398,31 @@ def test_next_shard_renders_while_the_last_files_are_written(tiny_spec_path, tmp
     assert tree_bytes(tmp_path / "pool") == reference(spec, tmp_path / "ref")
 
 
-def test_cycles_shards_keep_their_worker_thread(tmp_path):
-    """bpy driven from a second thread of a process segfaults or hangs Blender, so a Cycles shard does not hand its
-    worker thread on: three shards in a row on one worker render (a subprocess, so that a hang fails the test)."""
-    out = tmp_path / "out"
+def test_cycles_shards_render_on_any_worker_thread(tmp_path):
+    """bpy driven from a second thread of a process segfaults or hangs Blender, yet a Dask worker runs each task on
+    one of its threads, and a shard that has handed its thread on is followed by one on a new thread: on a worker
+    with two threads, three Cycles shards render (their bpy work one after the other on the worker's one Blender
+    thread) and give the in-process dataset byte for byte (the pool in a subprocess, so that a hang fails the test).
+    With each task driving bpy on its own thread, the worker crashed and the shards failed (KilledWorker)."""
     sets = ["render.cycles.samples=1", "dataset.scenes=3", "dataset.frames=2", "camera.resolution=[32,24]"]
-    spec = Path(__file__).resolve().parents[1] / "scenespecs" / "pile_cycles.toml"
-    overrides = [a for s in sets for a in ("--set", s)]
-    cmd = worldgen_cmd("render", spec, "--out", out, "--quiet", "--workers", "1", *overrides)
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    path = str(Path(__file__).resolve().parents[1] / "scenespecs" / "pile_cycles.toml")
+    script = f"""
+import sys
+from distributed import Client, LocalCluster
+from worldgen.jobs import render_dataset
+from worldgen.spec import load_spec
+
+if __name__ == "__main__":
+    spec = load_spec({path!r}, {sets!r})
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, dashboard_address=None) as lc:
+        with Client(lc) as client:
+            report = render_dataset(spec, {str(tmp_path / "pool")!r}, client=client, progress=False)
+    print(report.rendered, [f.error for f in report.failed])
+"""
+    run = subprocess.run([PY, "-c", script], capture_output=True, text=True, timeout=240)
     assert run.returncode == 0, run.stderr[-2000:]
-    assert subprocess.run(worldgen_cmd("inspect", out, "--verify"), capture_output=True).returncode == 0
+    assert run.stdout.splitlines()[-1] == "[0, 1, 2] []", run.stdout[-2000:]
+    assert tree_bytes(tmp_path / "pool") == reference(load_spec(path, sets), tmp_path / "ref")
 
 
 def test_embedded_pool_keeps_its_housekeeping_slow():

@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from conftest import require_bpy  # noqa: E402
 
-pytest.importorskip("bpy")
+require_bpy()
 
 from worldgen.renderers.cycles import CyclesRenderer, CyclesSettings, passes, process  # noqa: E402
 from worldgen.renderers.cycles.lighting import LightingOptions, fog_sigma  # noqa: E402
@@ -46,16 +47,18 @@ def _wall_scene(distance: float) -> Scene:
 
 def _emission_seen(scene: Scene, settings: CyclesSettings) -> np.ndarray:
     """Cycles' Emit pass of frame 0 with the wall made a unit emitter: the transmittance to it."""
-    bpy = process.import_bpy()
     renderer = CyclesRenderer(settings)
-    renderer.build(bpy, scene, 0)
-    bsdf = bpy.data.objects["wall"].material_slots[0].material.node_tree.nodes["Principled BSDF"]
-    bsdf.inputs["Emission Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-    bsdf.inputs["Emission Strength"].default_value = 1.0
-    bpy.context.scene.view_layers[0].use_pass_emit = True
-    with process.private_folder() as tmp:
-        layer = passes.read_layers(process.render_animation(bpy, tmp, 1)[0])
-    return layer["Emission"][..., :3]
+
+    def emission(bpy) -> np.ndarray:
+        renderer.build(bpy, scene, 0)
+        bsdf = bpy.data.objects["wall"].material_slots[0].material.node_tree.nodes["Principled BSDF"]
+        bsdf.inputs["Emission Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+        bsdf.inputs["Emission Strength"].default_value = 1.0
+        bpy.context.scene.view_layers[0].use_pass_emit = True
+        with process.private_folder() as tmp:
+            return passes.read_layers(process.render_animation(bpy, tmp, 1)[0])["Emission"][..., :3]
+
+    return process.blender(emission)
 
 
 @pytest.mark.parametrize("distance", [2.0, 200.0])  # pile scale, city scale

@@ -36,7 +36,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .index import IndexWriter
-from .renderers import make_renderer
 from .spec import Spec
 from .storage import RemotePath, location, remove_tree
 from .writer import (
@@ -256,13 +255,10 @@ def shard_task(spec: Spec, shard: int, out: str, topic: str) -> dict:
     """:func:`worldgen.writer.write_shard` as a pool task. Once the shard's frames are rendered, only the wait
     for its last files is left (the last seal, the fsyncs, the manifest: ~3 % of a pile shard, mostly I/O
     wait): the task then leaves its worker's thread pool (Dask's ``secede``) and logs its key and worker on
-    ``topic``, so that :func:`_run` submits the next shard to this worker at once. Not for a renderer bound to
-    its thread (Cycles: the next shard would render on a new one): that shard keeps its thread to the end."""
+    ``topic``, so that :func:`_run` submits the next shard to this worker at once (it renders on a new thread;
+    Cycles too, whose bpy calls all go to the process's one Blender thread)."""
     from distributed import get_worker, secede
     from distributed.worker import thread_state
-
-    if make_renderer(spec).thread_bound:
-        return write_shard(spec, shard, out)
 
     def rendered() -> None:
         secede()

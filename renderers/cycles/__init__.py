@@ -130,7 +130,6 @@ class CyclesRenderer:
     """Photoreal RGB plus pass-derived ground truth (see module docstring)."""
 
     name = "cycles"
-    thread_bound = True  # bpy driven from a second thread of the process segfaults or hangs (bpy 5.0.1)
 
     def __init__(self, settings: CyclesSettings | None = None, boundary_depth_jump: float = 0.05):
         self.settings = settings or CyclesSettings()
@@ -255,7 +254,11 @@ class CyclesRenderer:
             raise ValueError(f"unknown modalities {sorted(unknown)}; known: {MODALITIES}")
         if not modalities:
             return [{} for _ in range(scene.frames)]
-        bpy = process.import_bpy()
+        layers = process.blender(self._render_layers, scene, camera, modalities)
+        return self.convert(scene, camera, modalities, layers)
+
+    def _render_layers(self, bpy, scene: Scene, camera: int, modalities: frozenset[str]) -> list[dict]:
+        """Build ``scene`` and render it (on the Blender thread): every frame's passes, read into arrays."""
         built = self.build(bpy, scene, camera)
         gt = modalities - {"rgb"}
         high_ids = max((o.instance_id for o in scene.objects), default=0) >= passes.INDEX_RADIX
@@ -279,7 +282,7 @@ class CyclesRenderer:
             else:
                 self._enable_passes(bpy, gt, high_ids)
                 layers = [passes.read_layers(p) for p in process.render_animation(bpy, tmp, scene.frames)]
-        return self.convert(scene, camera, modalities, layers)
+        return layers
 
     def convert(self, scene: Scene, camera: int, modalities: frozenset[str], layers: list[dict]) -> list[dict]:
         """Blender passes of every frame -> our per-frame modality dicts."""

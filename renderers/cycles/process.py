@@ -1,4 +1,5 @@
-"""The Blender process: lazy import, per-task reset, quiet rendering into a private folder, memory.
+"""The Blender process: one Blender thread, lazy import, per-task reset, quiet rendering into a private folder,
+memory, a clean exit.
 
 bpy holds global state (one Blender "main database" per process) and grows when datablocks pile up
 (BlenderProc #400, #920, #1167). Every render() therefore starts from
@@ -14,34 +15,86 @@ import os
 import sys
 import tempfile
 import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 
-_BLENDER_THREAD: list[int] = []  # the ident of the thread that drives bpy in this process: the first to ask
+T = TypeVar("T")
+_LOCK = threading.Lock()
+_THREAD: list[ThreadPoolExecutor] = []  # the process's Blender thread, started by the first call of blender()
+_EXITED: list[bool] = []
 
 
-def import_bpy():
-    """bpy, imported on first use (it is heavy and only the Cycles path needs it).
+def blender(fn: Callable[..., T], *args: Any) -> T:
+    """``fn(bpy, *args)`` run on this process's Blender thread; its result, or its exception raised here.
+
+    bpy 5.0.1 must be driven from one thread per process: from a second one it segfaults or hangs
+    (tests/test_cycles.py). So every bpy call of WorldGen goes through here, from any thread — a Dask
+    worker's several task threads, a shard's next thread after it handed its own on (worldgen.jobs), the
+    main thread of a script — and two callers' work runs one after the other (a Cycles render uses every core
+    itself). ``fn`` must finish its use of bpy before it returns: it gets the one Blender of the process,
+    and the next caller resets it. bpy is imported on that thread, so nothing else in the process may import it
+    first (a one-line error then).
+    """
+    with _LOCK:
+        if _EXITED:
+            raise RuntimeError("render.renderer = 'cycles': Blender has exited with the interpreter")
+        if not _THREAD:
+            if "bpy" in sys.modules:  # Blender started on the thread that imported it: that one alone may drive it
+                raise RuntimeError(
+                    "render.renderer = 'cycles': bpy was imported before WorldGen's first Cycles render, and Blender "
+                    "must be driven from the thread that imported it; let worldgen.renderers.cycles.process.blender "
+                    "import it (run bpy code through it)"
+                )
+            _THREAD.append(ThreadPoolExecutor(1, thread_name_prefix="blender"))
+            threading._register_atexit(_exit_blender)  # type: ignore[attr-defined]  # before threads are joined
+        thread = _THREAD[0]
+    return thread.submit(lambda: fn(_import_bpy(), *args)).result()
+
+
+def _exit_blender() -> None:
+    """Blender's exit, on its own thread, as the interpreter exits (before it joins the Blender thread).
+
+    Blender exits when the module's ``_bpy_detect_exit_singleton`` capsule is freed, after the
+    ``addon_utils.disable_all`` it registered with atexit has run; left to the interpreter, both happen on
+    the main thread, and with Blender started on another thread its exit segfaults there (in
+    ``ED_screen_exit``: a Dask worker or a script exited with rc 139 after all its work was done). Here they
+    run in that order on the Blender thread, and atexit forgets the first.
+    """
+    with _LOCK:
+        _EXITED.append(True)
+    if "bpy" not in sys.modules:  # the thread started, Blender never did (the import failed)
+        return
+
+    def leave() -> None:
+        import atexit
+
+        import _bpy  # type: ignore[import-not-found]
+        import addon_utils  # type: ignore[import-not-found]  # Blender's script modules, on sys.path now
+
+        atexit.unregister(addon_utils.disable_all)
+        addon_utils.disable_all()
+        for module in (_bpy, sys.modules["bpy"].types):
+            module.__dict__.pop("_bpy_detect_exit_singleton", None)  # the last references: Blender exits here
+
+    try:
+        _THREAD[0].submit(leave).result()
+    except Exception:  # another bpy than 5.0.1's layout: its exit is left to the interpreter, as before
+        pass
+
+
+def _import_bpy():
+    """bpy, imported on first use (it is heavy and only the Cycles path needs it), on the Blender thread.
 
     Importing bpy appends Blender's script folders to ``sys.path``; one of them holds a pure-Python
     ``bpy`` package. A process spawned from one that imported bpy (a Dask worker started by a test
     or a notebook) inherits that ``sys.path``, and its own ``import bpy`` would find the script
     package instead of the extension module ("No module named '_bpy'"). Those entries are dropped
     before the first import; bpy adds them back.
-
-    Blender must be driven from one thread per process: bpy 5.0.1 driven from a second thread segfaults or
-    hangs (tests/test_cycles.py, tests/test_jobs.py). The first thread to ask owns it; another gets a one-line
-    error instead.
     """
-    me = threading.get_ident()
-    if not _BLENDER_THREAD:
-        _BLENDER_THREAD.append(me)
-    elif _BLENDER_THREAD[0] != me:
-        raise RuntimeError(
-            "render.renderer = 'cycles': another thread of this process drives Blender already, and bpy crashes or "
-            "hangs when a second one does; render Cycles from one thread per process (single-threaded Dask workers)"
-        )
     if "bpy" not in sys.modules:
         sys.path[:] = [p for p in sys.path if not _blender_script_folder(p)]
     try:
