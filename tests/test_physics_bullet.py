@@ -35,3 +35,54 @@ def test_stderr_silenced_restores_fd_2_when_the_block_raises(capfd):
             raise RuntimeError("inside")
     os.write(2, b"shown\n")
     assert capfd.readouterr().err == "shown\n"
+
+
+def test_collision_shapes_keep_nothing_they_are_given():
+    """pybullet 3.2.7 keeps two references to a ``vertices``/``indices`` list and to each vertex in it, so every
+    collision mesh a worker built stayed in memory; ``create_collision_shape`` releases them, and the shape is the
+    same (the same AABB as the plain call's)."""
+    import numpy as np
+
+    from worldgen.physics.bullet import pb
+    from worldgen.physics.shapes import _owned, create_collision_shape
+
+    cid = pb.connect(pb.DIRECT)
+    try:
+        rng = np.random.default_rng(0)
+        vertices = rng.normal(size=(300, 3)).tolist()
+        indices = rng.integers(0, 300, size=900).tolist()
+        cases = [
+            (pb.GEOM_MESH, {"vertices": vertices}),
+            (pb.GEOM_MESH, {"vertices": vertices, "indices": indices, "flags": pb.GEOM_FORCE_CONCAVE_TRIMESH}),
+            (pb.GEOM_BOX, {"halfExtents": [0.1, 0.2, 0.3], "collisionFramePosition": rng.normal(size=3).tolist()}),
+        ]
+        for geometry, kwargs in cases:
+            given = [o for v in kwargs.values() if isinstance(v, list) for o in _owned(v)]
+            before = [sys.getrefcount(o) for o in given]
+            ours = create_collision_shape(cid, geometry, **kwargs)
+            after = [sys.getrefcount(o) for o in given]
+            assert after == before, geometry
+            plain = pb.createCollisionShape(geometry, physicsClientId=cid, **kwargs)
+            bodies = [pb.createMultiBody(0, s, physicsClientId=cid) for s in (ours, plain)]
+            assert pb.getAABB(bodies[0], physicsClientId=cid) == pb.getAABB(bodies[1], physicsClientId=cid)
+    finally:
+        pb.disconnect(cid)
+
+
+def test_simulating_a_scene_again_leaves_no_objects_behind(tiny_spec_path):
+    """The same pile scene generated again and again: Python's live objects stay as many (1,294 more per scene
+    before, the leaked vertex lists)."""
+    import gc
+
+    from worldgen.generators import generate_scene
+    from worldgen.spec import load_spec
+
+    spec = load_spec(tiny_spec_path)
+    for _ in range(2):
+        generate_scene(spec, 0)  # caches warm
+    gc.collect()
+    start = len(gc.get_objects())
+    for _ in range(4):
+        generate_scene(spec, 0)
+    gc.collect()
+    assert len(gc.get_objects()) - start < 4 * 20

@@ -176,7 +176,8 @@ def create_file(path: Path, view: memoryview) -> int:
 
 
 def _page_aligned(view: memoryview) -> bool:
-    return len(view) > 0 and np.frombuffer(view, np.uint8).ctypes.data % PAGE == 0
+    # the buffer's address from NumPy's array interface: ``.ctypes`` builds ctypes objects, some kept (tracemalloc)
+    return len(view) > 0 and np.frombuffer(view, np.uint8).__array_interface__["data"][0] % PAGE == 0
 
 
 def _write_all(fd: int, view: memoryview) -> None:

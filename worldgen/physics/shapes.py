@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import ctypes
+import sys
+from typing import Any
+
 import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
@@ -10,6 +14,41 @@ from ..transforms import invert, pose_matrix
 from .bullet import pb
 from .model import PhysicsError, RigidBody
 from .vhacd import convex_decomposition
+
+_DECREF = ctypes.pythonapi.Py_DecRef
+_DECREF.argtypes = [ctypes.py_object]
+_DECREF.restype = None
+
+
+def create_collision_shape(cid: int, geometry: int, **kwargs: Any) -> int:
+    """``pb.createCollisionShape`` that does not keep the lists it is given.
+
+    pybullet 3.2.7 takes a new reference to each list argument, to each vertex list in it and to each number
+    and never releases them (``sys.getrefcount`` rises by 1-3 per object, per call), so every collision mesh a
+    process ever built stayed in memory: tracemalloc counted ~260 kB per pile scene, 2.6 GB over 10,000 scenes on
+    one worker. The lists here are the call's own, fresh from ``tolist()`` (no other code or thread holds them
+    or their numbers, bar CPython's shared small ints, which are never freed and are left alone), so the
+    references the call adds to them are counted and released after it: none with a pybullet that does not leak.
+    """
+    objects = [o for v in kwargs.values() if isinstance(v, list) for o in _owned(v)]
+    before = [sys.getrefcount(o) for o in objects]
+    sid = pb.createCollisionShape(geometry, physicsClientId=cid, **kwargs)
+    after = [sys.getrefcount(o) for o in objects]  # counted as before was: a zip's tuple would hold one more
+    for o, n, m in zip(objects, before, after):
+        for _ in range(m - n):
+            _DECREF(o)
+    return sid
+
+
+def _owned(values: list) -> list:
+    """``values``, its nested lists and their numbers, but for CPython's cached small ints (-5 to 256)."""
+    out: list = [values]
+    for v in values:
+        if isinstance(v, list):
+            out.extend(_owned(v))
+        elif isinstance(v, float) or (isinstance(v, int) and not -5 <= v <= 256):
+            out.append(v)
+    return out
 
 
 def _solid(m: trimesh.Trimesh) -> trimesh.Trimesh:
@@ -23,38 +62,36 @@ def _shape(b: RigidBody, cid: int) -> tuple[int, trimesh.Trimesh | None]:
     if b.collision == "box":
         lo, hi = m.bounds
         centre, half = (lo + hi) / 2, (hi - lo) / 2
-        sid = pb.createCollisionShape(
-            pb.GEOM_BOX, halfExtents=half.tolist(), collisionFramePosition=centre.tolist(), physicsClientId=cid
+        sid = create_collision_shape(
+            cid, pb.GEOM_BOX, halfExtents=half.tolist(), collisionFramePosition=centre.tolist()
         )
         solid = trimesh.creation.box(extents=hi - lo, transform=pose_matrix(centre))
     elif b.collision == "sphere":
         r = float(np.linalg.norm(m.vertices, axis=1).max())
-        sid = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=cid)
+        sid = create_collision_shape(cid, pb.GEOM_SPHERE, radius=r)
         solid = trimesh.creation.icosphere(subdivisions=3, radius=r)
     elif b.collision == "cylinder":  # along the local z axis, around the bounding box's centre
         lo, hi = m.bounds
         centre = (lo + hi) / 2
         r = float(np.linalg.norm(m.vertices[:, :2] - centre[:2], axis=1).max())
         h = float(hi[2] - lo[2])
-        sid = pb.createCollisionShape(
-            pb.GEOM_CYLINDER, radius=r, height=h, collisionFramePosition=centre.tolist(), physicsClientId=cid
-        )
+        sid = create_collision_shape(cid, pb.GEOM_CYLINDER, radius=r, height=h, collisionFramePosition=centre.tolist())
         solid = trimesh.creation.cylinder(radius=r, height=h, sections=64, transform=pose_matrix(centre))
     elif b.collision == "mesh":
-        sid = pb.createCollisionShape(
+        sid = create_collision_shape(
+            cid,
             pb.GEOM_MESH,
             vertices=m.vertices.tolist(),
             indices=m.faces.reshape(-1).astype(int).tolist(),
             flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
-            physicsClientId=cid,
         )
         solid = None
     elif b.collision == "convex_decomposition":
-        sid = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(convex_decomposition(m)), physicsClientId=cid)
+        sid = create_collision_shape(cid, pb.GEOM_MESH, fileName=str(convex_decomposition(m)))
         solid = _solid(m)
     else:  # convex hull: hand Bullet the hull's vertices only (fewer points, same hull)
         solid = m.convex_hull
-        sid = pb.createCollisionShape(pb.GEOM_MESH, vertices=solid.vertices.tolist(), physicsClientId=cid)
+        sid = create_collision_shape(cid, pb.GEOM_MESH, vertices=solid.vertices.tolist())
     if sid < 0:
         raise PhysicsError(f"Bullet could not build a {b.collision!r} collision shape")
     return sid, solid
