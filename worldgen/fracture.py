@@ -32,16 +32,22 @@ class Fragment:
     volume: float  # m^3
 
 
+_MANIFOLD_ERROR = getattr(manifold3d, "ManifoldError", ())  # () catches nothing: manifold3d 3.x has no such class
+
+
 def to_manifold(mesh: trimesh.Trimesh, name: str = "mesh") -> manifold3d.Manifold:
     """The mesh as a float64 manifold3d solid; a mesh that is not a closed, oriented 2-manifold is refused."""
     geo = mesh.copy()
     geo.merge_vertices(merge_tex=True, merge_norm=True)  # UV/normal seams would open the surface
-    solid = manifold3d.Manifold(
-        manifold3d.Mesh64(
-            vert_properties=np.ascontiguousarray(geo.vertices, dtype=np.float64),
-            tri_verts=np.ascontiguousarray(geo.faces, dtype=np.uint64),
+    try:
+        solid = manifold3d.Manifold(
+            manifold3d.Mesh64(
+                vert_properties=np.ascontiguousarray(geo.vertices, dtype=np.float64),
+                tri_verts=np.ascontiguousarray(geo.faces, dtype=np.uint64),
+            )
         )
-    )
+    except _MANIFOLD_ERROR as e:  # manifold3d 4 raises where 3.x returned a solid with an error status
+        raise FractureError(f"{name}: not a closed solid ({e}); only watertight meshes can be fractured") from None
     if solid.status() != manifold3d.Error.NoError or solid.is_empty():
         raise FractureError(
             f"{name}: not a closed solid ({solid.status().name}); only watertight meshes can be fractured"
