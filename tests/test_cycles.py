@@ -568,3 +568,21 @@ except RuntimeError as e:
     run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr[-2000:]
     assert "bpy was imported before WorldGen's first Cycles render" in run.stdout
+
+
+def test_blender_work_may_ask_for_blender_again():
+    """Work on the Blender thread that calls ``blender`` again runs there at once instead of waiting for itself."""
+    import threading
+
+    from worldgen.renderers.cycles import process
+
+    def outer(bpy):
+        return process.blender(lambda bpy2: (bpy2 is bpy, threading.get_ident()))
+
+    result: list = []
+    caller = threading.Thread(target=lambda: result.append(process.blender(outer)), daemon=True)
+    caller.start()
+    caller.join(timeout=120)  # waiting for itself, it would never return
+    assert result, "blender() called from the Blender thread waited for itself"
+    same, ident = result[0]
+    assert same and ident not in (threading.get_ident(), caller.ident)

@@ -25,6 +25,7 @@ import numpy as np
 T = TypeVar("T")
 _LOCK = threading.Lock()
 _THREAD: list[ThreadPoolExecutor] = []  # the process's Blender thread, started by the first call of blender()
+_IDENT: list[int] = []  # that thread's ident, once it runs
 _EXITED: list[bool] = []
 
 
@@ -49,9 +50,11 @@ def blender(fn: Callable[..., T], *args: Any) -> T:
                     "must be driven from the thread that imported it; let worldgen.renderers.cycles.process.blender "
                     "import it (run bpy code through it)"
                 )
-            _THREAD.append(ThreadPoolExecutor(1, thread_name_prefix="blender"))
+            _THREAD.append(ThreadPoolExecutor(1, "worldgen-blender", lambda: _IDENT.append(threading.get_ident())))
             threading._register_atexit(_exit_blender)  # type: ignore[attr-defined]  # before threads are joined
         thread = _THREAD[0]
+    if threading.get_ident() in _IDENT:  # fn calling blender() again: it runs on the Blender thread already
+        return fn(_import_bpy(), *args)
     return thread.submit(lambda: fn(_import_bpy(), *args)).result()
 
 

@@ -23,12 +23,12 @@ _DECREF.restype = None
 def create_collision_shape(cid: int, geometry: int, **kwargs: Any) -> int:
     """``pb.createCollisionShape`` that does not keep the lists it is given.
 
-    pybullet 3.2.7 takes a new reference to each list argument, to each vertex list in it and to each number
-    and never releases them (``sys.getrefcount`` rises by 1-3 per object, per call), so every collision mesh a
-    process ever built stayed in memory: tracemalloc counted ~260 kB per pile scene, 2.6 GB over 10,000 scenes on
-    one worker. The lists here are the call's own, fresh from ``tolist()`` (no other code or thread holds them
-    or their numbers, bar CPython's shared small ints, which are never freed and are left alone), so the
-    references the call adds to them are counted and released after it: none with a pybullet that does not leak.
+    pybullet 3.2.7 takes two new references to each list argument and to each vertex list in it and never
+    releases them (``sys.getrefcount``), so every collision mesh a process ever built stayed in memory:
+    tracemalloc counted 232 kB per pile scene over 30, 2.3 GB over 10,000 scenes on one worker. The lists here are
+    the call's own, fresh from ``tolist()`` (no other code or thread holds them or their numbers, bar CPython's
+    shared small ints, which are never freed and are left alone), so the references the call adds to them and
+    to their numbers are counted and released after it: none with a pybullet that does not leak.
     """
     objects = [o for v in kwargs.values() if isinstance(v, list) for o in _owned(v)]
     before = [sys.getrefcount(o) for o in objects]
