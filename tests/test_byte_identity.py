@@ -1,7 +1,7 @@
 """Byte identity: every shipped spec, rendered small, matches the checksums committed in tests/golden/.
 
 The datasets are pure functions of the spec and of the dependencies' versions (constraints.txt: a
-fresh install of newer releases changed the bytes of every case, with no code changed), so a refactor
+fresh install of newer releases changed the bytes of 16 of the 17 cases, with no code changed), so a refactor
 that changes no behaviour changes no byte. Each case renders one shipped spec at a tiny override
 (:data:`CASES`) in this process and compares the sha256 of every file of every shard (the manifest's
 ``files`` table) with ``tests/golden/shipped_specs.json``. Manifests and dataset.json are left out on
