@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from conftest import require_bpy  # noqa: E402
+from conftest import require_bpy
 from scipy.ndimage import binary_dilation
 
 require_bpy()

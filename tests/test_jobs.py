@@ -407,7 +407,6 @@ def test_cycles_shards_render_on_any_worker_thread(tmp_path):
     sets = ["render.cycles.samples=1", "dataset.scenes=3", "dataset.frames=2", "camera.resolution=[32,24]"]
     path = str(Path(__file__).resolve().parents[1] / "scenespecs" / "pile_cycles.toml")
     script = f"""
-import sys
 from distributed import Client, LocalCluster
 from worldgen.jobs import render_dataset
 from worldgen.spec import load_spec

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from conftest import require_bpy  # noqa: E402
+from conftest import require_bpy
 
 require_bpy()
 
